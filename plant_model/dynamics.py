@@ -1,0 +1,131 @@
+"""Linear dynamics of the stage (paper eqs 9-14, corrected; spec MODEL.md §2).
+
+``M q'' + C q' + K q = Tᵀ f``, ``f_i = k_s,i k_amp,i d_e u_i`` with ``u_i`` the
+voltage-equivalent drive of leg i about its bias (κ and hysteresis enter through u,
+see :mod:`plant_model.plant`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.linalg
+
+from plant_model.kinematics import leg_matrix, radial_matrix
+from plant_model.parameters import StageParameters
+
+__all__ = ["StageDynamics", "DiscreteModel", "modes"]
+
+
+@dataclass(frozen=True)
+class DiscreteModel:
+    """Exact zero-order-hold model ``x⁺ = Ad x + Bd u`` for step ``step_s`` (spec §2)."""
+
+    step_s: float
+    Ad: np.ndarray
+    Bd: np.ndarray
+
+
+def modes(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Undamped natural frequencies (Hz, ascending) and M-normalised mode shapes of (K, M)."""
+    w2, phi = scipy.linalg.eigh(K, M)
+    return np.sqrt(np.maximum(w2, 0.0)) / (2 * np.pi), phi
+
+
+class StageDynamics:
+    """M, K, C and the continuous and discrete state spaces of one parameter set.
+
+    State ``x_m = [q; q']`` (12), input: the six leg drives in V about bias.
+    """
+
+    def __init__(self, params: StageParameters, with_peas: bool = True) -> None:
+        self.params = params
+        self.with_peas = with_peas
+        self.T = leg_matrix(params)
+        self._zoh_cache: dict[float, DiscreteModel] = {}
+
+    @cached_property
+    def M(self) -> np.ndarray:
+        """Mass matrix diag(m_p, m_p, I_zp, I_x, I_y, m_z) (eq 9)."""
+        p = self.params
+        return np.diag([p.m_p, p.m_p, p.I_zp, p.I_x, p.I_y, p.m_z])
+
+    def stiffness(self, with_peas: bool | None = None) -> np.ndarray:
+        """K = Tᵀ K_L T + k_t T_tᵀ T_t with k_a = k_ja + k_s,in, k_z = k_jz + k_s,out (spec §2)."""
+        p = self.params
+        peas = self.with_peas if with_peas is None else with_peas
+        k_a = p.k_ja + (p.k_s_in if peas else 0.0)
+        k_z = p.k_jz + (p.k_s_out if peas else 0.0)
+        K_L = np.diag([k_a, k_a, k_a, k_z, k_z, k_z])
+        Tt = radial_matrix(p)
+        return self.T.T @ K_L @ self.T + p.k_t * Tt.T @ Tt
+
+    @cached_property
+    def K(self) -> np.ndarray:
+        return self.stiffness()
+
+    @cached_property
+    def _modes(self) -> tuple[np.ndarray, np.ndarray]:
+        return modes(self.K, self.M)
+
+    @property
+    def mode_frequencies_hz(self) -> np.ndarray:
+        """Natural frequencies of (K, M), Hz, ascending."""
+        return self._modes[0]
+
+    @property
+    def mode_shapes(self) -> np.ndarray:
+        """M-normalised mode shapes Φ (columns), Φᵀ M Φ = I."""
+        return self._modes[1]
+
+    @cached_property
+    def C(self) -> np.ndarray:
+        """Modal damping C = M Φ diag(2 ζ ω_i) Φᵀ M (spec §2)."""
+        f, phi = self._modes
+        w = 2 * np.pi * f
+        return self.M @ phi @ np.diag(2 * self.params.zeta * w) @ phi.T @ self.M
+
+    @cached_property
+    def input_gain(self) -> np.ndarray:
+        """diag(k_s,i k_amp,i d_e): force per volt on each leg (eq 11)."""
+        p = self.params
+        return np.diag(np.array(p.k_s) * np.array(p.k_amp) * p.d_e)
+
+    @cached_property
+    def continuous(self) -> tuple[np.ndarray, np.ndarray]:
+        """``A_c = [[0, I], [−M⁻¹K, −M⁻¹C]]``, ``B_c = [0; M⁻¹ Tᵀ diag(k_s k_amp d_e)]``."""
+        Minv = np.linalg.inv(self.M)
+        Z, I6 = np.zeros((6, 6)), np.eye(6)
+        A = np.block([[Z, I6], [-Minv @ self.K, -Minv @ self.C]])
+        B = np.vstack([Z, Minv @ self.T.T @ self.input_gain])
+        return A, B
+
+    @cached_property
+    def static_gain(self) -> np.ndarray:
+        """Pose per volt at DC: K⁻¹ Tᵀ diag(k_s k_amp d_e) (the matrix G of spec §3)."""
+        return np.linalg.solve(self.K, self.T.T @ self.input_gain)
+
+    def discrete(self, step_s: float) -> DiscreteModel:
+        """Exact ZOH discretisation for ``step_s`` via the block matrix exponential, cached."""
+        if not step_s > 0:
+            raise ValueError(f"step_s must be > 0, got {step_s!r}")
+        model = self._zoh_cache.get(step_s)
+        if model is None:
+            A, B = self.continuous
+            n, m = B.shape
+            blk = np.zeros((n + m, n + m))
+            blk[:n, :n] = A * step_s
+            blk[:n, n:] = B * step_s
+            E = scipy.linalg.expm(blk)
+            model = DiscreteModel(step_s, E[:n, :n].copy(), E[:n, n:].copy())
+            self._zoh_cache[step_s] = model
+        return model
+
+    def strokes(self) -> np.ndarray:
+        """Single-DOF strokes (spec §3): 2·50 V / max_i |(G⁻¹)_ij| per pose coordinate."""
+        p = self.params
+        span = p.V_max - p.V_min
+        Ginv = np.linalg.inv(self.static_gain)
+        return span / np.max(np.abs(Ginv), axis=0)
