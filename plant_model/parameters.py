@@ -14,7 +14,6 @@ import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -161,6 +160,11 @@ class StageParameters:
     e10_freq_hz: float = _spec("float", _positive)
     e10_rise_rate: float = _spec("float", _positive)
     e10_duration_s: float = _spec("float", _positive)
+    tracking_periods: int = _spec("int", _positive)
+    e1_settle_band: float = _spec("float", _open_unit)
+    e2_hold_s: float = _spec("float", _positive)
+    e3_window_s: float = _spec("float", _positive)
+    e3_sigma_factor: float = _spec("float", _positive)
     # metadata, not model values
     units: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
     sources: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
@@ -215,7 +219,9 @@ def _value_fields() -> list:
 
 _FIELDS = {f.name: f for f in _value_fields()}
 
-DEFAULT_PARAMETER_FILE: Path = Path(str(resources.files("plant_model") / "data" / "stage6dof.toml"))
+# Relative to this file (not importlib.resources by package name): the FMUs carry the
+# library under a prefixed package name (spec INTERFACES.md §5).
+DEFAULT_PARAMETER_FILE: Path = Path(__file__).resolve().parent / "data" / "stage6dof.toml"
 
 
 def _coerce(name: str, value: Any) -> Any:

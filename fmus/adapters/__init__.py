@@ -1,0 +1,1 @@
+"""pythonfmu adapters: thin FMI shells over plant_model and controller (no model maths)."""

@@ -1,0 +1,301 @@
+"""Common base of our pythonfmu slaves (spec INTERFACES.md §5).
+
+What pythonfmu 0.7 leaves out and every FMU of ours needs:
+
+- units and ``UnitDefinitions``, Enumeration types with named items, ``min``/``max``;
+- ``dependencies=""`` on every output (all our FMUs act inside ``doStep``: no direct
+  feedthrough, so importers see no algebraic loop);
+- a value table indexed by value reference, so ``get_real``/``set_real`` are one list
+  comprehension (the C layer calls them once per FMI call, not once per variable);
+- NaN/inf inputs and out-of-range parameters refused with a message naming the variable;
+- an FMU state that holds the wrapped library object's complete snapshot (pickled);
+- ``reset()`` (``fmi2Reset``): back to the state after instantiation.
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Initial
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+__all__ = ["AdapterSlave", "FmuInputError", "UNIT_DEFINITIONS", "POSE_AXES"]
+
+POSE_AXES = ("x", "y", "alpha", "theta_x", "theta_y", "z")
+POSE_UNITS = ("m", "m", "rad", "rad", "rad", "m")
+
+# FMI 2.0 BaseUnit exponents (kg, m, s, A, K, mol, cd, rad).
+UNIT_DEFINITIONS: dict[str, dict[str, int]] = {
+    "m": {"m": 1},
+    "rad": {"rad": 1},
+    "s": {"s": 1},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
+    "V/(m.s)": {"kg": 1, "m": 1, "s": -4, "A": -1},
+    "1": {},
+}
+
+
+class FmuInputError(ValueError):
+    """A value set on the FMU is not acceptable (names the variable and the value)."""
+
+
+@dataclass(frozen=True)
+class _VarInfo:
+    name: str
+    kind: str  # "real" | "integer" | "boolean" | "string"
+    causality: Fmi2Causality
+    unit: str | None
+    enumeration: str | None
+    minimum: float | None
+    maximum: float | None
+
+
+class AdapterSlave(Fmi2Slave):
+    """Base class: declare variables with :meth:`add`, build the model lazily.
+
+    Subclasses implement ``_build()`` (construct the library object from the current
+    parameter values) and ``do_step``; they read inputs from and write outputs into
+    ``self._values`` by value reference.
+    """
+
+    author = "stage6dof"
+    license = "MIT"
+    version = "0.1.0"
+    #: name → (description, [(item name, item description), ...]); item k has value k + first
+    ENUMERATIONS: ClassVar[dict[str, tuple[str, int, tuple[tuple[str, str], ...]]]] = {}
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._values: list[Any] = []
+        self._info: list[_VarInfo] = []
+        self._checks: list[Callable[[Any], Any] | None] = []
+        self._starts: list[Any] = []
+        self._model: Any = None
+        self._model_key: tuple[Any, ...] | None = None
+        self._param_vrs: list[int] = []
+        self._steps = 0
+        self._initialized = False
+
+    # --- declaration ---------------------------------------------------------------
+    def add(
+        self,
+        kind: str,
+        name: str,
+        causality: Fmi2Causality,
+        start: Any,
+        *,
+        unit: str | None = None,
+        description: str | None = None,
+        minimum: float | None = None,
+        maximum: float | None = None,
+        enumeration: str | None = None,
+        variability: Fmi2Variability | None = None,
+    ) -> int:
+        """Register one scalar variable with its start value; returns its value reference."""
+        vr = len(self.vars)
+        self._values.append(start)
+        self._starts.append(start)
+        cls = {"real": Real, "integer": Integer, "boolean": Boolean, "string": String}[kind]
+        if variability is None:
+            variability = {
+                Fmi2Causality.parameter: Fmi2Variability.fixed,
+                Fmi2Causality.input: Fmi2Variability.continuous if kind == "real" else Fmi2Variability.discrete,
+                Fmi2Causality.output: Fmi2Variability.continuous if kind == "real" else Fmi2Variability.discrete,
+            }[causality]
+        initial = Fmi2Initial.exact if causality in (Fmi2Causality.output, Fmi2Causality.parameter) else None
+        values = self._values
+
+        def getter(vr: int = vr) -> Any:
+            return values[vr]
+
+        def setter(value: Any, vr: int = vr) -> None:
+            self._store(vr, value)
+
+        var = cls(
+            name,
+            causality=causality,
+            description=description,
+            variability=variability,
+            initial=initial,
+            getter=getter,
+            setter=setter,
+        )
+        self.register_variable(var)
+        if causality == Fmi2Causality.parameter:
+            self._param_vrs.append(vr)
+        self._info.append(_VarInfo(name, kind, causality, unit, enumeration, minimum, maximum))
+        self._checks.append(self._make_check(kind, name, causality, minimum, maximum))
+        return vr
+
+    def add_pose(self, suffix: str, causality: Fmi2Causality, description: str) -> list[int]:
+        """Six Real variables ``x<suffix> … z<suffix>`` in pose order with m/rad units."""
+        return [
+            self.add("real", f"{axis}{suffix}", causality, 0.0, unit=unit, description=f"{description} ({axis})")
+            for axis, unit in zip(POSE_AXES, POSE_UNITS, strict=True)
+        ]
+
+    @staticmethod
+    def _make_check(
+        kind: str, name: str, causality: Fmi2Causality, minimum: float | None, maximum: float | None
+    ) -> Callable[[Any], Any]:
+        def check(value: Any) -> Any:
+            if kind == "real":
+                value = float(value)
+                if not math.isfinite(value):
+                    raise FmuInputError(f"{name} = {value!r} is not a finite number")
+            elif kind == "integer":
+                value = int(value)
+            elif kind == "boolean":
+                value = bool(value)
+            else:
+                value = "" if value is None else str(value)
+            if minimum is not None and value < minimum:
+                raise FmuInputError(f"{name} = {value!r} is below its minimum {minimum!r}")
+            if maximum is not None and value > maximum:
+                raise FmuInputError(f"{name} = {value!r} is above its maximum {maximum!r}")
+            return value
+
+        return check
+
+    def _store(self, vr: int, value: Any) -> None:
+        info = self._info[vr]
+        if info.causality == Fmi2Causality.output:
+            raise FmuInputError(f"{info.name} is an output and cannot be set")
+        value = self._checks[vr](value)
+        if info.causality == Fmi2Causality.parameter:
+            if self._initialized:
+                raise FmuInputError(f"{info.name} is a fixed parameter: set it before initialisation")
+        self._values[vr] = value
+
+    # --- fast value access (one call per FMI call) -----------------------------------
+    def get_real(self, vrs: Sequence[int]) -> list[float]:
+        v = self._values
+        return [v[i] for i in vrs]
+
+    get_integer = get_real
+    get_boolean = get_real
+    get_string = get_real
+
+    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        v, info = self._values, self._info
+        for vr, x in zip(vrs, values, strict=True):
+            if info[vr].causality == Fmi2Causality.input and info[vr].kind == "real":
+                if x - x != 0.0:  # NaN or ±inf, without a function call on the hot path
+                    raise FmuInputError(f"input {info[vr].name} = {x!r} is not a finite number")
+                v[vr] = x
+            else:
+                self._store(vr, x)
+
+    def set_integer(self, vrs: Sequence[int], values: Sequence[int]) -> None:
+        for vr, x in zip(vrs, values, strict=True):
+            self._store(vr, x)
+
+    set_boolean = set_integer
+    set_string = set_integer
+
+    # --- lifecycle -----------------------------------------------------------------
+    def _build(self) -> Any:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _publish(self) -> None:
+        """Write the model's current outputs into the value table (subclass hook)."""
+
+    def model(self) -> Any:
+        """The library object, (re)built when the parameter values differ from its own."""
+        key = tuple(self._values[vr] for vr in self._param_vrs)
+        if self._model is None or key != self._model_key:
+            self._model = self._build()
+            self._model_key = key
+            self._publish()
+        return self._model
+
+    def exit_initialization_mode(self) -> None:
+        self.model()
+        self._initialized = True
+
+    def reset(self) -> None:
+        """fmi2Reset: every variable back to its start value, the model rebuilt on init."""
+        self._values[:] = list(self._starts)
+        self._model = None
+        self._steps = 0
+        self._initialized = False
+
+    # --- FMU state ------------------------------------------------------------------
+    def _model_snapshot(self) -> Any:
+        return None if self._model is None else self._model.snapshot()
+
+    def _model_restore(self, snap: Any) -> None:
+        self._model.restore(snap)
+
+    def _get_fmu_state(self) -> dict[str, Any]:
+        return {
+            "values": list(self._values),
+            "steps": self._steps,
+            "initialized": self._initialized,
+            "model": self._model_snapshot(),
+        }
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        self._values[:] = state["values"]
+        if state["model"] is None:
+            self._model = None
+        else:
+            self.model()  # rebuilt only if these parameter values differ from the model's
+            self._model_restore(state["model"])
+            self._values[:] = state["values"]  # the outputs as they were, not the rebuilt model's
+        self._steps = state["steps"]
+        self._initialized = state["initialized"]
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
+        return pickle.loads(data)  # noqa: S301 - the host hands back bytes this FMU produced
+
+    # --- model description ------------------------------------------------------------
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        root = super().to_xml(model_options or {})
+        used_units = sorted({i.unit for i in self._info if i.unit})
+        insert_at = 1  # after CoSimulation: UnitDefinitions, TypeDefinitions, LogCategories, …
+        if used_units:
+            units = Element("UnitDefinitions")
+            for u in used_units:
+                unit_el = SubElement(units, "Unit", {"name": u})
+                exps = UNIT_DEFINITIONS.get(u, {})
+                SubElement(unit_el, "BaseUnit", {k: str(v) for k, v in exps.items()})
+            root.insert(insert_at, units)
+            insert_at += 1
+        if self.ENUMERATIONS:
+            types = Element("TypeDefinitions")
+            for type_name, (desc, first, items) in self.ENUMERATIONS.items():
+                simple = SubElement(types, "SimpleType", {"name": type_name, "description": desc})
+                enum = SubElement(simple, "Enumeration")
+                for k, (item, item_desc) in enumerate(items):
+                    SubElement(enum, "Item", {"name": item, "value": str(first + k), "description": item_desc})
+            root.insert(insert_at, types)
+        variables = root.find("ModelVariables")
+        for sv, info in zip(variables, self._info, strict=True):
+            child = sv[0]
+            if info.enumeration:
+                child.tag = "Enumeration"
+                child.set("declaredType", info.enumeration)
+            if info.unit:
+                child.set("unit", info.unit)
+            if info.minimum is not None:
+                child.set("min", repr(info.minimum) if info.kind == "real" else str(info.minimum))
+            if info.maximum is not None:
+                child.set("max", repr(info.maximum) if info.kind == "real" else str(info.maximum))
+        outputs = root.find("ModelStructure/Outputs")
+        if outputs is not None:
+            for unknown in outputs:
+                unknown.set("dependencies", "")
+        return root

@@ -1,0 +1,186 @@
+"""Controller FMU shells: DMPC and the PID baseline (spec MODEL.md §5; INTERFACES.md §1, §2, §5).
+
+Both read the task-space reference ``x_ref … z_ref`` and the measured pose
+``x_meas … z_meas`` and write the six voltages ``V_1 … V_6``, so PID is a drop-in for
+DMPC. Both are designed for ``sample_time`` and refuse another communication step at
+the first ``doStep`` (INTERFACES.md §1).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from pythonfmu import Fmi2Causality
+
+from controller.dmpc import DMPC as _DMPC
+from controller.pid import PID as _PID
+from controller.settings import DMPCSettings, PIDSettings
+from fmus.adapters.base import AdapterSlave, FmuInputError
+from plant_model.parameters import load_parameters
+
+PARAMETER_FILE = "stage6dof.toml"
+STEP_TOLERANCE = 1e-9  # relative, INTERFACES.md §1
+TUNINGS = ("margins", "paper")
+
+
+class _ControllerSlave(AdapterSlave):
+    """Shared inputs/outputs and the step-size check of both controllers."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._file = Path(self.resources or ".") / PARAMETER_FILE
+        self.nominal = load_parameters(self._file)
+        P = Fmi2Causality.parameter
+        self.vr_ts = self.add(
+            "real", "sample_time", P, self.nominal.sample_time, unit="s", minimum=1e-7,
+            description="the controller's design sample time; the communication step must equal it",
+        )
+        self.vr_delay = self.add(
+            "integer", "loop_delay_samples", P, 0, minimum=0, maximum=10,
+            description="extra loop delay put into the design (0: Gauss-Seidel timing)",
+        )
+
+    def _add_signals(self) -> None:
+        I, O = Fmi2Causality.input, Fmi2Causality.output
+        self.vr_ref = self.add_pose("_ref", I, "task-space reference")
+        self.vr_meas = self.add_pose("_meas", I, "measured pose")
+        self.vr_volts = [
+            self.add("real", f"V_{i}", O, self.nominal.V_bias, unit="V", description=f"voltage command, PEA {i}")
+            for i in range(1, 7)
+        ]
+        self._in_vrs = self.vr_ref + self.vr_meas
+
+    def _check_step(self, step_size: float) -> None:
+        ts = self._values[self.vr_ts]
+        if abs(step_size - ts) > STEP_TOLERANCE * ts:
+            raise FmuInputError(
+                f"communication step {step_size!r} s differs from sample_time = {ts!r} s; "
+                "set sample_time to the step to run at another rate"
+            )
+
+    def _publish(self) -> None:
+        out = self._model.initial_output if self._steps == 0 else self._u
+        v = self._values
+        for vr, x in zip(self.vr_volts, out, strict=True):
+            v[vr] = float(x)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        ctrl = self.model()
+        if self._steps == 0:
+            self._check_step(step_size)
+        v = self._values
+        self._u = ctrl.step([v[i] for i in self.vr_ref], [v[i] for i in self.vr_meas])
+        self._steps += 1
+        self._publish()
+        return True
+
+    def reset(self) -> None:
+        super().reset()
+        self._u = None
+
+
+class DMPC(_ControllerSlave):
+    """FMI 2.0 shell over :class:`controller.dmpc.DMPC` (spec §5, eqs 15-20)."""
+
+    description = "Discrete-time MPC of the 6-DOF stage (OSQP for constrained steps), Kalman observer"
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._u = None
+        p, P = self.nominal, Fmi2Causality.parameter
+        self.vr_np = self.add("integer", "Np", P, p.Np, minimum=1, maximum=400, description="prediction horizon")
+        self.vr_nc = self.add("integer", "Nc", P, p.Nc, minimum=1, maximum=40, description="control horizon")
+        self.vr_rw = self.add("real", "r_w", P, p.r_w, minimum=0.0, description="move weight r_w (µm/V scaling)")
+        self.vr_umin = self.add("real", "u_min", P, p.V_min, unit="V", description="lower voltage bound")
+        self.vr_umax = self.add("real", "u_max", P, p.V_max, unit="V", description="upper voltage bound")
+        self.vr_du_in = self.add(
+            "real", "du_max_in", P, p.du_max_in, unit="V", minimum=0.0, description="|Δu| bound per sample, legs 1-3"
+        )
+        self.vr_du_out = self.add(
+            "real", "du_max_out", P, p.du_max_out, unit="V", minimum=0.0, description="|Δu| bound per sample, legs 4-6"
+        )
+        self.vr_preview = self.add(
+            "integer", "preview_samples", P, 0, minimum=0, maximum=400,
+            description="reference preview L: the source must run L samples ahead (INTERFACES.md §2)",
+        )
+        self._add_signals()
+        O = Fmi2Causality.output
+        self.vr_status = self.add(
+            "integer", "solver_status", O, 0,
+            description="0 fast path, 1 OSQP solved, 2 OSQP inaccurate/max-iter (clipped), 3 failed (u held)",
+        )
+        self.vr_iters = self.add("integer", "qp_iterations", O, 0, description="OSQP iterations of this step")
+        self.vr_bound = self.add("boolean", "bound_active", O, False, description="a bound shaped this step's move")
+
+    def _build(self) -> _DMPC:
+        v = self._values
+        if v[self.vr_umin] >= v[self.vr_umax]:
+            raise FmuInputError(f"u_min = {v[self.vr_umin]!r} must be below u_max = {v[self.vr_umax]!r}")
+        du = (v[self.vr_du_in],) * 3 + (v[self.vr_du_out],) * 3
+        settings = DMPCSettings.from_parameters(
+            self.nominal,
+            sample_time=v[self.vr_ts], Np=v[self.vr_np], Nc=v[self.vr_nc], r_w=v[self.vr_rw],
+            u_min=v[self.vr_umin], u_max=v[self.vr_umax], du_max=du,
+            preview_samples=v[self.vr_preview], loop_delay_samples=v[self.vr_delay],
+        )
+        return _DMPC(self.nominal, settings)
+
+    def _publish(self) -> None:
+        super()._publish()
+        st = self._model.status
+        v = self._values
+        v[self.vr_status] = int(st.solver_status)
+        v[self.vr_iters] = int(st.qp_iterations)
+        v[self.vr_bound] = bool(st.bound_active)
+
+    def _model_snapshot(self) -> Any:
+        snap = super()._model_snapshot()
+        return None if snap is None else (snap, None if self._u is None else list(self._u))
+
+    def _model_restore(self, snap: Any) -> None:
+        model_snap, u = snap
+        super()._model_restore(model_snap)
+        self._u = u
+
+
+class PID(_ControllerSlave):
+    """FMI 2.0 shell over :class:`controller.pid.PID` (spec §5, PID baseline)."""
+
+    description = "Six leg-space integral loops, margins (default) or paper tuning"
+    ENUMERATIONS = {
+        "Tuning": ("PID tuning rule", 1, (("margins", "highest gains with >= 45 deg / 6 dB"), ("paper", "25 Hz"))),
+    }
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._u = None
+        P = Fmi2Causality.parameter
+        self.vr_tuning = self.add(
+            "integer", "tuning", P, 1, minimum=1, maximum=2, enumeration="Tuning", description="1 margins, 2 paper"
+        )
+        default = _PID(self.nominal, PIDSettings.from_parameters(self.nominal))
+        self._rule_gains = tuple(float(k) for k in default.k_i)
+        self.vr_ki = [
+            self.add(
+                "real", f"k_i_{i}", P, self._rule_gains[i - 1], unit="V/(m.s)", minimum=0.0,
+                description=f"integral gain of leg {i}, V per (m s); defaults from the tuning rule",
+            )
+            for i in range(1, 7)
+        ]
+        self._add_signals()
+
+    def _build(self) -> _PID:
+        v = self._values
+        tuning = TUNINGS[int(v[self.vr_tuning]) - 1]
+        gains = tuple(float(v[vr]) for vr in self.vr_ki)
+        explicit = gains != self._rule_gains  # user-set gains win over the tuning rule
+        settings = PIDSettings.from_parameters(
+            self.nominal,
+            sample_time=v[self.vr_ts], tuning=tuning, loop_delay_samples=v[self.vr_delay],
+            **({"k_i": gains} if explicit else {}),
+        )
+        return _PID(self.nominal, settings)
+
+    _model_snapshot = DMPC._model_snapshot
+    _model_restore = DMPC._model_restore

@@ -1,0 +1,112 @@
+"""Trajectory FMU: the experiments' references E1-E10 and CSV references (spec MODEL.md §6).
+
+Outputs ``x_ref … z_ref``. With ``lead_samples`` = L it outputs r(t_k + L·Ts) at step k,
+for a previewing controller (INTERFACES.md §2). ``scenario`` k is experiment Ek, 0 the
+CSV file named by ``reference_csv``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from pythonfmu import Fmi2Causality
+
+from controller.references import load_reference_csv, sample_time_of_step, scenario_reference, transformed
+from fmus.adapters.base import AdapterSlave, FmuInputError
+from plant_model.parameters import load_parameters
+
+PARAMETER_FILE = "stage6dof.toml"
+SCENARIOS = (
+    ("csv", "reference from the CSV file reference_csv"),
+    ("E1_steps", "1 µm steps X, Y, Z"),
+    ("E2_strokes", "open-loop strokes (reference at home)"),
+    ("E3_staircase", "resolution staircase"),
+    ("E4_y_sine", "Y sine 1 Hz, 5 µm p-p"),
+    ("E5_xy_circle", "XY circle, radius 2.5 µm, 1 Hz"),
+    ("E6_axis_sines", "six single-axis sines"),
+    ("E7_yz_circle", "YZ circle"),
+    ("E8_eq21", "eq (21), XY"),
+    ("E9_pentagon", "pentagon, XZ"),
+    ("E10_helix", "helix, eq (22)"),
+)
+
+
+class Trajectory(AdapterSlave):
+    """FMI 2.0 shell over :mod:`controller.references`."""
+
+    description = "Reference source for the 6-DOF stage: the paper's experiments or a CSV file"
+    ENUMERATIONS = {"Scenario": ("experiment of spec §6 (0: CSV)", 0, SCENARIOS)}
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._file = Path(self.resources or ".") / PARAMETER_FILE
+        self.nominal = load_parameters(self._file)
+        P, O = Fmi2Causality.parameter, Fmi2Causality.output
+        self.vr_scenario = self.add(
+            "integer", "scenario", P, 5, minimum=0, maximum=len(SCENARIOS) - 1, enumeration="Scenario",
+            description="k = experiment Ek of spec §6, 0 = CSV",
+        )
+        self.vr_csv = self.add("string", "reference_csv", P, "", description="CSV file: time, x, y, alpha, …, z (SI)")
+        self.vr_amp = self.add("real", "amplitude_scale", P, 1.0, description="scales the reference about its centre")
+        self.vr_freq = self.add("real", "frequency_scale", P, 1.0, minimum=1e-9, description="speeds the reference up")
+        self.vr_centre = self.add_pose("_centre", P, "offset added to the reference")
+        self.vr_lead = self.add(
+            "integer", "lead_samples", P, 0, minimum=0, maximum=400,
+            description="run the reference L samples ahead for a previewing controller (INTERFACES.md §2)",
+        )
+        self.vr_ts = self.add(
+            "real", "sample_time", P, self.nominal.sample_time, unit="s", minimum=1e-7,
+            description="the sample the lead counts in; the communication step must equal it when lead_samples > 0",
+        )
+        self.vr_ref = self.add_pose("_ref", O, "task-space reference")
+        self._start = 0.0
+        self._h: float | None = None
+
+    def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None:
+        self._start = float(start_time)
+
+    def _build(self) -> Any:
+        v = self._values
+        k = int(v[self.vr_scenario])
+        if k == 0:
+            if not v[self.vr_csv]:
+                raise FmuInputError("scenario = 0 (CSV) needs reference_csv, which is empty")
+            base = load_reference_csv(v[self.vr_csv], self.nominal)
+        else:
+            base = scenario_reference(k, self.nominal)
+        return transformed(
+            base, v[self.vr_amp], v[self.vr_freq], tuple(v[vr] for vr in self.vr_centre)
+        )
+
+    def _emit(self, k: int, step_s: float) -> None:
+        r = self._model(self._start + sample_time_of_step(k, step_s, int(self._values[self.vr_lead])))
+        v = self._values
+        for vr, x in zip(self.vr_ref, r, strict=True):
+            v[vr] = float(x)
+
+    def _publish(self) -> None:
+        self._emit(self._steps, self._h or self._values[self.vr_ts])
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        self.model()
+        if self._steps == 0:
+            ts = self._values[self.vr_ts]
+            if self._values[self.vr_lead] > 0 and abs(step_size - ts) > 1e-9 * ts:
+                raise FmuInputError(
+                    f"communication step {step_size!r} s differs from sample_time = {ts!r} s with lead_samples > 0"
+                )
+            self._h = step_size
+        self._steps += 1
+        self._emit(self._steps, step_size)
+        return True
+
+    def reset(self) -> None:
+        super().reset()
+        self._h = None
+
+    def _model_snapshot(self) -> Any:
+        return None if self._model is None else ()  # a reference has no state beyond the step count
+
+    def _model_restore(self, snap: Any) -> None:
+        return None

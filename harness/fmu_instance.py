@@ -1,0 +1,182 @@
+"""One FMU instance on fmpy's low-level FMI 2.0 API, with a preallocated ctypes hot path.
+
+fmpy's list-based methods cost ~1.7 µs per call more than raw ctypes with arrays built
+once (TOOLCHAIN.md); the master's loop calls :meth:`set_inputs`, :meth:`do_step` and
+:meth:`get_outputs`, which use the arrays below and check every status. Log messages
+from the FMU are kept (the last ``log_limit``) to explain a failure.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+from collections import deque
+from collections.abc import Sequence
+from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
+from pathlib import Path
+from typing import Any
+
+from fmpy import extract
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+from fmpy.model_description import ModelDescription
+
+from harness.errors import FmuCallError
+
+__all__ = ["FmuInstance", "STATUS_NAMES"]
+
+STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+class FmuInstance:
+    """Extracts, loads and instantiates one co-simulation FMU; removes its folder on close."""
+
+    def __init__(self, name: str, fmu_path: str | Path, model: ModelDescription, log_limit: int = 200) -> None:
+        self.name = name
+        self.model = model
+        self.log: deque[str] = deque(maxlen=log_limit)
+        self.time = 0.0
+        self._unzip = extract(str(fmu_path))
+        self._slave: FMU2Slave | None = None
+        try:
+            self._slave = FMU2Slave(
+                guid=model.guid,
+                unzipDirectory=self._unzip,
+                modelIdentifier=model.coSimulation.modelIdentifier,
+                instanceName=name,
+            )
+            self._callbacks = fmi2CallbackFunctions()
+            self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+            from fmpy import calloc, free
+
+            self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            try:
+                from fmpy.logging import addLoggerProxy
+
+                addLoggerProxy(byref(self._callbacks))
+            except Exception:  # noqa: BLE001 - without the proxy messages arrive unformatted
+                pass
+            self._guarded("fmi2Instantiate", lambda: self._slave.instantiate(callbacks=self._callbacks, loggingOn=True))
+            dll = self._slave.dll
+            self._c = self._slave.component
+            self._do_step = _fn(dll, "fmi2DoStep", [c_void_p, c_double, c_double, c_int])
+            self._set_real = _fn(dll, "fmi2SetReal", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)])
+            self._get_real = _fn(dll, "fmi2GetReal", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)])
+        except BaseException:
+            self.close()
+            raise
+
+    # --- logging and status ----------------------------------------------------------
+    def _on_log(self, env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        self.log.append(f"[{label}] {text}")
+
+    def _fail(self, call: str, status: int | str) -> FmuCallError:
+        return FmuCallError(self.name, call, self.time, status, list(self.log))
+
+    def _guarded(self, call: str, fn: Any) -> Any:
+        try:
+            return fn()
+        except FmuCallError:
+            raise
+        except Exception as exc:  # fmpy raises FMICallException or plain Exception
+            status = getattr(exc, "status", "failed")
+            status = STATUS_NAMES[status] if isinstance(status, int) and status < len(STATUS_NAMES) else status
+            err = self._fail(call, status)
+            raise err from exc
+
+    # --- set-up ------------------------------------------------------------------------
+    def set_value(self, name: str, value: Any) -> None:
+        """Set one variable by name through fmpy (parameters and start values)."""
+        var = next((v for v in self.model.modelVariables if v.name == name), None)
+        if var is None:
+            raise self._fail(f"set {name}", "unknown variable")
+        vr = [var.valueReference]
+        kind = var.type
+        if kind == "Real":
+            self._guarded(f"fmi2SetReal({name})", lambda: self._slave.setReal(vr, [float(value)]))
+        elif kind in ("Integer", "Enumeration"):
+            self._guarded(f"fmi2SetInteger({name})", lambda: self._slave.setInteger(vr, [int(value)]))
+        elif kind == "Boolean":
+            self._guarded(f"fmi2SetBoolean({name})", lambda: self._slave.setBoolean(vr, [bool(value)]))
+        else:
+            self._guarded(f"fmi2SetString({name})", lambda: self._slave.setString(vr, [str(value)]))
+
+    def setup(self, start_s: float, stop_s: float | None) -> None:
+        self.time = start_s
+        self._guarded("fmi2SetupExperiment", lambda: self._slave.setupExperiment(startTime=start_s, stopTime=stop_s))
+
+    def enter_initialization(self) -> None:
+        self._guarded("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
+
+    def exit_initialization(self) -> None:
+        self._guarded("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
+
+    def get_values(self, kind: str, vrs: Sequence[int]) -> list[Any]:
+        """Slow path (fmpy lists) for Integer/Boolean/String values."""
+        fn = {"Integer": self._slave.getInteger, "Enumeration": self._slave.getInteger,
+              "Boolean": self._slave.getBoolean, "String": self._slave.getString, "Real": self._slave.getReal}[kind]
+        return self._guarded(f"fmi2Get{kind}", lambda: fn(list(vrs)))
+
+    def set_values(self, kind: str, vrs: Sequence[int], values: Sequence[Any]) -> None:
+        fn = {"Integer": self._slave.setInteger, "Enumeration": self._slave.setInteger,
+              "Boolean": self._slave.setBoolean, "String": self._slave.setString, "Real": self._slave.setReal}[kind]
+        self._guarded(f"fmi2Set{kind}", lambda: fn(list(vrs), list(values)))
+
+    # --- hot path ------------------------------------------------------------------------
+    @staticmethod
+    def arrays(vrs: Sequence[int]) -> tuple[ctypes.Array, ctypes.Array]:
+        """A value-reference array and a value buffer for the hot path."""
+        return (c_uint * len(vrs))(*vrs), (c_double * len(vrs))()
+
+    def set_real(self, vr_array: ctypes.Array, values: ctypes.Array) -> None:
+        st = self._set_real(self._c, vr_array, len(vr_array), values)
+        if st > 1:
+            raise self._fail("fmi2SetReal", STATUS_NAMES[st] if st < 6 else st)
+
+    def get_real(self, vr_array: ctypes.Array, values: ctypes.Array) -> None:
+        st = self._get_real(self._c, vr_array, len(vr_array), values)
+        if st > 1:
+            raise self._fail("fmi2GetReal", STATUS_NAMES[st] if st < 6 else st)
+
+    def do_step(self, t: float, h: float) -> None:
+        self.time = t
+        st = self._do_step(self._c, t, h, 1)
+        if st > 1:
+            raise self._fail("fmi2DoStep", STATUS_NAMES[st] if st < 6 else st)
+
+    # --- state and teardown --------------------------------------------------------------
+    @property
+    def slave(self) -> FMU2Slave:
+        """fmpy's object, for what the hot path does not cover (FMU state, reset)."""
+        return self._slave
+
+    def terminate(self) -> None:
+        self._guarded("fmi2Terminate", self._slave.terminate)
+
+    def close(self) -> None:
+        """Free the instance (if any) and remove the extracted folder; safe to call twice."""
+        slave, self._slave = self._slave, None
+        if slave is not None and getattr(slave, "component", None) is not None:
+            try:
+                slave.freeInstance()
+            except Exception:  # noqa: BLE001 - teardown must not mask the run's own error
+                pass
+        if self._unzip is not None:
+            shutil.rmtree(self._unzip, ignore_errors=True)
+            self._unzip = None
+
+
+def _fn(dll: ctypes.CDLL, name: str, argtypes: list) -> Any:
+    f = dll[name]
+    f.argtypes = argtypes
+    f.restype = c_int
+    return f
+

@@ -1,0 +1,279 @@
+"""The master algorithm: fixed-step co-simulation on fmpy's FMI 2.0 API (issue 4; INTERFACES §1).
+
+- Gauss-Seidel (default): the FMUs step one after another in the system's ``order``
+  (ours: controller, plant, trajectory), each reading the newest outputs; Jacobi: all
+  read the outputs of t_k, then all step.
+- Before the first step the connected outputs' values are copied into the inputs (as
+  libcosim does), so the plant sees the controller's 50 V bias from t_0.
+- Times are t_k = t_0 + k·h from the integer k (no drift).
+- Every FMI status is checked. On error/discard/fatal the run stops, the rows up to
+  that time stay on disk, and the result names the FMU, the call, the time and the
+  FMU's log. The FMUs' folders are removed, also on error.
+- Rows are recorded at t_0 and after every ``record_every``-th step: row k holds the
+  outputs at t_k (so a controller's V at t_{k+1} is the u(k) it applied over [t_k, t_k+1)).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from harness.errors import FmuCallError, HarnessError
+from harness.fmu_instance import FmuInstance
+from harness.recorder import CsvRecorder
+from harness.system import CheckedSystem, SystemDescription, check_system
+
+__all__ = ["RunResult", "Master", "run_system"]
+
+
+@dataclass
+class RunResult:
+    """What a run did: status, error, counts, timing, where the rows are."""
+
+    status: str  # "ok" | "error" | "interrupted"
+    error: str | None
+    steps: int
+    sim_time_s: float
+    wall_s: float
+    setup_s: float
+    columns: list[str]
+    timeseries: Path | None
+    failed_component: str | None = None
+    failed_call: str | None = None
+    log: list[str] = field(default_factory=list)
+    recorder: CsvRecorder | None = field(default=None, repr=False)
+    guids: dict[str, str] = field(default_factory=dict)
+
+    def rows(self) -> Any:
+        """The recorded rows as an array (time first)."""
+        if self.recorder is None:
+            raise HarnessError("this run kept no rows")
+        return self.recorder.rows()
+
+
+class _Wired:
+    """One component's hot-path arrays: inputs with their sources, outputs fetched each step."""
+
+    def __init__(self, inst: FmuInstance, in_vrs: list[int], out_vrs: list[int]) -> None:
+        self.inst = inst
+        self.in_vr, self.in_buf = FmuInstance.arrays(in_vrs)
+        self.out_vr, self.out_buf = FmuInstance.arrays(out_vrs)
+        self.sources: list[tuple[int, ctypes.Array, int]] = []  # (input slot, source buffer, source slot)
+        self.slow_inputs: list[tuple[str, int, _Wired, str, int]] = []
+
+    def pull(self) -> None:
+        """Inputs from the sources' output buffers, one fmi2SetReal."""
+        buf = self.in_buf
+        for i, src, j in self.sources:
+            buf[i] = src[j]
+        if len(buf):
+            self.inst.set_real(self.in_vr, buf)
+        for kind, vr, src, skind, svr in self.slow_inputs:
+            self.inst.set_values(kind, [vr], src.inst.get_values(skind, [svr]))
+
+    def fetch(self) -> None:
+        if len(self.out_buf):
+            self.inst.get_real(self.out_vr, self.out_buf)
+
+
+class Master:
+    """Runs one :class:`SystemDescription` (validated by :func:`check_system`)."""
+
+    def __init__(
+        self,
+        system: SystemDescription | CheckedSystem,
+        record: Sequence[str] | None = None,
+        record_every: int = 1,
+        out_csv: str | Path | None = None,
+        progress: bool = False,
+        realtime: bool = False,
+        on_step: Callable[[int, float], bool | None] | None = None,
+    ) -> None:
+        self.checked = system if isinstance(system, CheckedSystem) else check_system(system)
+        if record_every < 1:
+            raise HarnessError(f"record_every must be >= 1, got {record_every!r}")
+        self.record_every = int(record_every)
+        self.out_csv = Path(out_csv) if out_csv is not None else None
+        self.progress = progress
+        self.realtime = realtime
+        self.on_step = on_step
+        self.record = list(record) if record is not None else self._default_record()
+        self._check_record()
+
+    # --- what is recorded ------------------------------------------------------------------
+    def _default_record(self) -> list[str]:
+        out = []
+        for comp in (c.name for c in self.checked.description.components):
+            for v in self.checked.variables[comp].values():
+                if v.causality == "output" and v.type != "String":
+                    out.append(f"{comp}.{v.name}")
+        return out
+
+    def _check_record(self) -> None:
+        for ref in self.record:
+            comp, _, var = ref.partition(".")
+            if comp not in self.checked.variables or var not in self.checked.variables[comp]:
+                raise HarnessError(f"cannot record {ref!r}: no such component variable")
+
+    # --- the run ---------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        desc = self.checked.description
+        t_setup = time.perf_counter()
+        instances: dict[str, FmuInstance] = {}
+        recorder: CsvRecorder | None = None
+        steps_done = 0
+        wall = 0.0
+        t0 = 0.0
+        h = desc.step_s
+        n_steps = int(round(desc.stop_s / h))
+        try:
+            for c in desc.components:
+                instances[c.name] = FmuInstance(c.name, c.fmu, self.checked.models[c.name])
+            for c in desc.components:
+                inst = instances[c.name]
+                for name, value in c.parameters.items():
+                    inst.set_value(name, value)
+                inst.setup(t0, t0 + n_steps * h)
+                inst.enter_initialization()
+            for c in desc.components:
+                instances[c.name].exit_initialization()
+            wired, record_plan = self._wire(instances)
+            for w in wired.values():
+                w.fetch()
+            for w in wired.values():  # connected outputs → inputs before the first step
+                w.pull()
+            recorder = CsvRecorder(self.out_csv, self.record)
+            sample = self._sampler(wired, record_plan)
+            recorder.append([t0, *sample()])
+            setup_s = time.perf_counter() - t_setup
+            steps_done, wall = self._loop(desc, wired, recorder, sample, n_steps, t0, h)
+            for inst in instances.values():
+                inst.terminate()
+            status, error, comp, call, log = "ok", None, None, None, []
+        except FmuCallError as exc:
+            setup_s = time.perf_counter() - t_setup if recorder is None else setup_s
+            steps_done = getattr(exc, "steps_done", steps_done)
+            wall = getattr(exc, "wall_s", wall)
+            status, error, comp, call, log = "error", str(exc), exc.component, exc.call, exc.log
+        except KeyboardInterrupt as exc:
+            setup_s = time.perf_counter() - t_setup if recorder is None else setup_s
+            steps_done = getattr(exc, "steps_done", steps_done)
+            wall = getattr(exc, "wall_s", wall)
+            status, error, comp, call, log = "interrupted", "interrupted by the user", None, None, []
+        finally:
+            if recorder is not None:
+                recorder.close()
+            for inst in instances.values():
+                inst.close()
+        guids = {name: m.guid for name, m in self.checked.models.items()}
+        return RunResult(
+            status, error, steps_done, steps_done * h, wall, setup_s,
+            recorder.columns if recorder else ["time", *self.record], self.out_csv,
+            comp, call, log, recorder, guids,
+        )
+
+    def _wire(self, instances: dict[str, FmuInstance]) -> tuple[dict[str, _Wired], list]:
+        chk = self.checked
+        real_in: dict[str, list] = {c: [] for c in instances}
+        real_out: dict[str, list[int]] = {c: [] for c in instances}
+        slow: list = []
+        for sc, s, tc, t in chk.connections:
+            if s.type == "Real":
+                if s.valueReference not in real_out[sc]:
+                    real_out[sc].append(s.valueReference)
+                real_in[tc].append((t.valueReference, sc, s.valueReference))
+            else:
+                slow.append((sc, s, tc, t))
+        record_plan = []
+        for ref in self.record:
+            comp, _, var = ref.partition(".")
+            v = chk.variables[comp][var]
+            if v.type == "Real" and v.causality == "output":
+                if v.valueReference not in real_out[comp]:
+                    real_out[comp].append(v.valueReference)
+                record_plan.append(("real", comp, real_out[comp].index(v.valueReference)))
+            else:
+                record_plan.append((v.type, comp, v.valueReference))
+        wired = {c: _Wired(instances[c], [vr for vr, _, _ in real_in[c]], real_out[c]) for c in instances}
+        for c, items in real_in.items():
+            for i, (_vr, sc, svr) in enumerate(items):
+                wired[c].sources.append((i, wired[sc].out_buf, real_out[sc].index(svr)))
+        for sc, s, tc, t in slow:
+            wired[tc].slow_inputs.append((t.type, t.valueReference, wired[sc], s.type, s.valueReference))
+        return wired, record_plan
+
+    @staticmethod
+    def _sampler(wired: dict[str, _Wired], plan: list) -> Callable[[], list[float]]:
+        getters: list[Callable[[], float]] = []
+        for kind, comp, idx in plan:
+            w = wired[comp]
+            if kind == "real":
+                getters.append(lambda buf=w.out_buf, i=idx: buf[i])
+            else:
+                getters.append(lambda w=w, k=kind, vr=idx: float(w.inst.get_values(k, [vr])[0]))
+        return lambda: [g() for g in getters]
+
+    def _loop(
+        self, desc: SystemDescription, wired: dict[str, _Wired], recorder: CsvRecorder,
+        sample: Callable[[], list[float]], n_steps: int, t0: float, h: float,
+    ) -> tuple[int, float]:
+        order = [wired[name] for name in self.checked.order]
+        jacobi = desc.coupling == "jacobi"
+        every = self.record_every
+        bar = _progress(n_steps) if self.progress else None
+        on_step = self.on_step
+        wall_start = time.perf_counter()
+        pace_ns = int(round(h * 1e9))
+        start_ns = time.perf_counter_ns()
+        k = 0
+        try:
+            for k in range(n_steps):
+                t = t0 + k * h
+                if jacobi:
+                    for w in order:
+                        w.pull()
+                    for w in order:
+                        w.inst.do_step(t, h)
+                    for w in order:
+                        w.fetch()
+                else:
+                    for w in order:
+                        w.pull()
+                        w.inst.do_step(t, h)
+                        w.fetch()
+                if (k + 1) % every == 0:
+                    recorder.append([t0 + (k + 1) * h, *sample()])
+                if bar is not None and k % 1000 == 999:
+                    bar.update(1000)
+                if on_step is not None and on_step(k, t + h) is False:
+                    k += 1
+                    break
+                if self.realtime:
+                    deadline = start_ns + (k + 1) * pace_ns
+                    while time.perf_counter_ns() < deadline:
+                        pass
+            else:
+                k = n_steps
+        except (FmuCallError, KeyboardInterrupt) as exc:
+            exc.steps_done = k  # type: ignore[attr-defined]
+            exc.wall_s = time.perf_counter() - wall_start  # type: ignore[attr-defined]
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+        return k, time.perf_counter() - wall_start
+
+
+def _progress(total: int) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="step", unit_scale=True, leave=False, mininterval=0.5)
+
+
+def run_system(system: SystemDescription, **kwargs: Any) -> RunResult:
+    """Check and run ``system`` (see :class:`Master` for the options)."""
+    return Master(system, **kwargs).run()
