@@ -9,6 +9,7 @@ from the FMU are kept (the last ``log_limit``) to explain a failure.
 from __future__ import annotations
 
 import ctypes
+import itertools
 import shutil
 from collections import deque
 from collections.abc import Sequence
@@ -16,7 +17,7 @@ from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
 from pathlib import Path
 from typing import Any
 
-from fmpy import extract
+from fmpy import calloc, extract, free
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -41,6 +42,7 @@ class FmuInstance:
         self.model = model
         self.log: deque[str] = deque(maxlen=log_limit)
         self.time = 0.0
+        self._log_key = 0
         self._unzip = extract(str(fmu_path))
         self._slave: FMU2Slave | None = None
         try:
@@ -50,18 +52,7 @@ class FmuInstance:
                 modelIdentifier=model.coSimulation.modelIdentifier,
                 instanceName=name,
             )
-            self._callbacks = fmi2CallbackFunctions()
-            self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
-            from fmpy import calloc, free
-
-            self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-            self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-            try:
-                from fmpy.logging import addLoggerProxy
-
-                addLoggerProxy(byref(self._callbacks))
-            except Exception:  # noqa: BLE001 - without the proxy messages arrive unformatted
-                pass
+            self._callbacks = _callbacks_for(self)
             self._guarded("fmi2Instantiate", lambda: self._slave.instantiate(callbacks=self._callbacks, loggingOn=True))
             dll = self._slave.dll
             self._c = self._slave.component
@@ -73,11 +64,6 @@ class FmuInstance:
             raise
 
     # --- logging and status ----------------------------------------------------------
-    def _on_log(self, env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
-        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
-        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
-        self.log.append(f"[{label}] {text}")
-
     def _fail(self, call: str, status: int | str) -> FmuCallError:
         return FmuCallError(self.name, call, self.time, status, list(self.log))
 
@@ -169,9 +155,48 @@ class FmuInstance:
                 slave.freeInstance()
             except Exception:  # noqa: BLE001 - teardown must not mask the run's own error
                 pass
+        _LOGS.pop(self._log_key, None)
         if self._unzip is not None:
             shutil.rmtree(self._unzip, ignore_errors=True)
             self._unzip = None
+
+
+# fmpy's logger proxy (which formats the FMU's printf-style message) keeps ONE Python
+# logger for the whole process: every instance uses this one, kept alive for the life of
+# the process, which dispatches on the componentEnvironment key to the instance's log.
+_LOGS: dict[int, deque[str]] = {}
+_next_key = itertools.count(1)
+
+
+def _dispatch(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+    log = _LOGS.get(env or 0)
+    if log is None:
+        return
+    label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+    text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+    log.append(f"[{label}] {text}")
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
+_ALLOCATE = fmi2CallbackAllocateMemoryTYPE(calloc)
+_FREE = fmi2CallbackFreeMemoryTYPE(free)
+
+
+def _callbacks_for(inst: FmuInstance) -> fmi2CallbackFunctions:
+    inst._log_key = next(_next_key)
+    _LOGS[inst._log_key] = inst.log
+    cb = fmi2CallbackFunctions()
+    cb.logger = _LOGGER
+    cb.allocateMemory = _ALLOCATE
+    cb.freeMemory = _FREE
+    cb.componentEnvironment = inst._log_key
+    try:
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(byref(cb))
+    except Exception:  # noqa: BLE001 - without the proxy, messages arrive unformatted
+        pass
+    return cb
 
 
 def _fn(dll: ctypes.CDLL, name: str, argtypes: list) -> Any:

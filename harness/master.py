@@ -63,13 +63,16 @@ class _Wired:
         self.in_vr, self.in_buf = FmuInstance.arrays(in_vrs)
         self.out_vr, self.out_buf = FmuInstance.arrays(out_vrs)
         self.sources: list[tuple[int, ctypes.Array, int]] = []  # (input slot, source buffer, source slot)
+        self.functions: list[tuple[int, Callable[[float], float]]] = []  # (input slot, f(t_k))
         self.slow_inputs: list[tuple[str, int, _Wired, str, int]] = []
 
-    def pull(self) -> None:
-        """Inputs from the sources' output buffers, one fmi2SetReal."""
+    def pull(self, t: float) -> None:
+        """Inputs from the sources' output buffers (and input functions of t), one fmi2SetReal."""
         buf = self.in_buf
         for i, src, j in self.sources:
             buf[i] = src[j]
+        for i, f in self.functions:
+            buf[i] = f(t)
         if len(buf):
             self.inst.set_real(self.in_vr, buf)
         for kind, vr, src, skind, svr in self.slow_inputs:
@@ -92,6 +95,7 @@ class Master:
         progress: bool = False,
         realtime: bool = False,
         on_step: Callable[[int, float], bool | None] | None = None,
+        inputs: dict[str, Callable[[float], float]] | None = None,
     ) -> None:
         self.checked = system if isinstance(system, CheckedSystem) else check_system(system)
         if record_every < 1:
@@ -103,6 +107,8 @@ class Master:
         self.on_step = on_step
         self.record = list(record) if record is not None else self._default_record()
         self._check_record()
+        self.inputs = dict(inputs or {})
+        self._check_inputs()
 
     # --- what is recorded ------------------------------------------------------------------
     def _default_record(self) -> list[str]:
@@ -118,6 +124,16 @@ class Master:
             comp, _, var = ref.partition(".")
             if comp not in self.checked.variables or var not in self.checked.variables[comp]:
                 raise HarnessError(f"cannot record {ref!r}: no such component variable")
+
+    def _check_inputs(self) -> None:
+        connected = {f"{tc}.{t.name}" for _sc, _s, tc, t in self.checked.connections}
+        for ref in self.inputs:
+            comp, _, var = ref.partition(".")
+            v = self.checked.variables.get(comp, {}).get(var)
+            if v is None or v.causality != "input" or v.type != "Real":
+                raise HarnessError(f"input function for {ref!r}: not a Real input of the system")
+            if ref in connected:
+                raise HarnessError(f"input function for {ref!r}: that input is connected already")
 
     # --- the run ---------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -145,7 +161,7 @@ class Master:
             for w in wired.values():
                 w.fetch()
             for w in wired.values():  # connected outputs → inputs before the first step
-                w.pull()
+                w.pull(t0)
             recorder = CsvRecorder(self.out_csv, self.record)
             sample = self._sampler(wired, record_plan)
             recorder.append([t0, *sample()])
@@ -198,10 +214,19 @@ class Master:
                 record_plan.append(("real", comp, real_out[comp].index(v.valueReference)))
             else:
                 record_plan.append((v.type, comp, v.valueReference))
-        wired = {c: _Wired(instances[c], [vr for vr, _, _ in real_in[c]], real_out[c]) for c in instances}
+        fn_in: dict[str, list] = {c: [] for c in instances}
+        for ref, fn in self.inputs.items():
+            comp, _, var = ref.partition(".")
+            fn_in[comp].append((chk.variables[comp][var].valueReference, fn))
+        wired = {
+            c: _Wired(instances[c], [vr for vr, _, _ in real_in[c]] + [vr for vr, _ in fn_in[c]], real_out[c])
+            for c in instances
+        }
         for c, items in real_in.items():
             for i, (_vr, sc, svr) in enumerate(items):
                 wired[c].sources.append((i, wired[sc].out_buf, real_out[sc].index(svr)))
+            for i, (_vr, fn) in enumerate(fn_in[c], start=len(items)):
+                wired[c].functions.append((i, fn))
         for sc, s, tc, t in slow:
             wired[tc].slow_inputs.append((t.type, t.valueReference, wired[sc], s.type, s.valueReference))
         return wired, record_plan
@@ -235,14 +260,14 @@ class Master:
                 t = t0 + k * h
                 if jacobi:
                     for w in order:
-                        w.pull()
+                        w.pull(t)
                     for w in order:
                         w.inst.do_step(t, h)
                     for w in order:
                         w.fetch()
                 else:
                     for w in order:
-                        w.pull()
+                        w.pull(t)
                         w.inst.do_step(t, h)
                         w.fetch()
                 if (k + 1) % every == 0:

@@ -1,0 +1,181 @@
+"""The ``stage6dof`` command line (also ``python -m harness``).
+
+Subcommands: build, run, reproduce, export-ssp, host-env (and hil, sweep where present).
+A user error prints one line and exits non-zero; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from controller.references import ReferenceError
+from harness.errors import HarnessError
+from plant_model.parameters import ParameterError
+
+__all__ = ["main", "build_parser"]
+
+USER_ERRORS = (HarnessError, ReferenceError, ParameterError, FileNotFoundError)
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    from fmus.build import build_all
+
+    for path in build_all(Path(args.out)):
+        print(path)
+    return 0
+
+
+def _spec_from(args: argparse.Namespace):
+    from harness.scenarios import RunSpec
+
+    return RunSpec(
+        scenario=args.scenario.lower(),
+        controller=args.controller,
+        preview=args.preview,
+        pid_tuning=args.pid_tuning,
+        reference_csv=Path(args.reference) if args.reference else None,
+        duration_s=args.duration,
+        step_s=args.step,
+        coupling=args.coupling,
+        seed=args.seed,
+        window_start_s=args.window_start,
+        record_every=args.record_every,
+    )
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from harness.run import run_scenario
+
+    spec = _spec_from(args)
+    out = Path(args.out) if args.out else Path("results") / "runs" / f"{args.scenario}-{args.controller}"
+    metrics = run_scenario(spec, out, fmu_dir=Path(args.fmu_dir), progress=not args.quiet, realtime=args.realtime)
+    if metrics["status"] != "ok":
+        print(f"stage6dof run: {metrics['error']} (results up to t = {metrics['sim_time_s']:.6g} s in {out})",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    print(_summary(metrics, out))
+    return 0
+
+
+def _summary(metrics: dict, out: Path) -> str:
+    lines = [f"{metrics['reference']} / {metrics['controller']}: {metrics['steps']} steps, "
+             f"{metrics['sim_time_s']:.4g} s simulated in {metrics['wall_s']:.3g} s wall → {out}"]  # fmt: skip
+    for axis, e in metrics.get("axes", {}).items():
+        if e.get("max_error_pct") is not None:
+            lines.append(f"  {axis:8s} max error {e['max_error_pct']:.3f} % (measured), "
+                         f"{e['max_error_true_pct']:.3f} % (true) of range")  # fmt: skip
+    if metrics.get("settling_time_s"):
+        for axis, v in metrics["settling_time_s"].items():
+            lines.append(f"  {axis:8s} 2 % settling {'—' if v is None else f'{v * 1e3:.2f} ms'}")
+    return "\n".join(lines)
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from harness.report import reproduce
+
+    report = reproduce(Path(args.out), duration_s=args.duration, fmu_dir=Path(args.fmu_dir),
+                       experiments=args.experiments, seed=args.seed)  # fmt: skip
+    print(f"report: {report}")
+    return 0
+
+
+def _cmd_export_ssp(args: argparse.Namespace) -> int:
+    from harness.ssp import export_ssp
+
+    path = export_ssp(Path(args.out), fmu_dir=Path(args.fmu_dir), controller=args.controller,
+                      scenario=args.scenario, preview=args.preview, stop_s=args.duration)  # fmt: skip
+    print(path)
+    return 0
+
+
+def _cmd_host_env(args: argparse.Namespace) -> int:
+    from fmus.binary import host_env
+
+    env = host_env()
+    if args.json:
+        print(json.dumps(env, indent=2))
+    else:
+        for k, v in env.items():
+            print(f"export {k}={v}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from harness.scenarios import DEFAULT_FMU_DIR
+
+    parser = argparse.ArgumentParser(prog="stage6dof", description="6-DOF stage + DMPC FMUs: build, run, reproduce")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("build", help="build the four FMUs", description="Build StagePlant, DMPC, PID, Trajectory.")
+    p.add_argument("--out", default=str(DEFAULT_FMU_DIR), help="output folder (default build/fmus)")
+    p.set_defaults(func=_cmd_build)
+
+    p = sub.add_parser("run", help="co-simulate one scenario", description="Co-simulate one experiment (spec §6).")
+    p.add_argument("scenario", help="e1 … e10 (or an alias such as circle-xy), or 'reference' with --reference")
+    p.add_argument("--controller", choices=("dmpc", "pid"), default="dmpc")
+    p.add_argument("--preview", type=int, default=None, help="DMPC preview samples (default 10; 0 = paper's form)")
+    p.add_argument("--pid-tuning", choices=("margins", "paper"), default="margins")
+    p.add_argument("--reference", help="CSV reference: time, x, y, alpha, theta_x, theta_y, z (SI, header row)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time, s (default: the scenario's)")
+    p.add_argument("--step", type=float, default=None, help="communication step, s (default 1e-4)")
+    p.add_argument("--coupling", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    p.add_argument("--window-start", type=float, default=None, help="error window start, s (default: 1st period)")
+    p.add_argument("--record-every", type=int, default=1, help="record every N-th step")
+    p.add_argument("--out", default=None, help="output folder")
+    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
+    p.add_argument("--realtime", action="store_true", help="pace the loop to wall-clock time")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("reproduce", help="all experiments, every controller, and the report",
+                       description="Run E1-E10 with the four controllers of spec §6 and write the report.")
+    p.add_argument("--out", default="results")
+    p.add_argument("--duration", type=float, default=None, help="cap each run's simulated time, s")
+    p.add_argument("--experiments", nargs="*", default=None, help="subset, e.g. e4 e5")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
+    p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("export-ssp", help="write the closed loop as an SSP 1.0 file",
+                       description="Write Trajectory → controller → StagePlant as an .ssp archive.")
+    p.add_argument("--out", default="build/stage6dof.ssp")
+    p.add_argument("--controller", choices=("dmpc", "pid"), default="dmpc")
+    p.add_argument("--scenario", default="e5")
+    p.add_argument("--preview", type=int, default=0)
+    p.add_argument("--duration", type=float, default=1.0)
+    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
+    p.set_defaults(func=_cmd_export_ssp)
+
+    p = sub.add_parser("host-env", help="environment a C host needs to load the FMUs",
+                       description="Print LD_PRELOAD, PYTHONHOME and PYTHONPATH for a non-Python FMI host.")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_host_env)
+
+    for extra in ("harness.hil.cli", "harness.sweep.cli"):
+        try:
+            module = __import__(extra, fromlist=["add_parser"])
+        except ImportError:
+            continue
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except USER_ERRORS as exc:
+        print(f"stage6dof {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"stage6dof {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

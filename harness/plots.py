@@ -1,0 +1,116 @@
+"""Plots of one run (µm/µrad at this presentation edge only, spec §0).
+
+reference vs response per moving axis, error over time, the XY/XZ/YZ path, E1's step
+responses with the ±2 % band, E3's staircase.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from controller.references import AXES, Reference  # noqa: E402
+from harness.recorder import read_timeseries  # noqa: E402
+from harness.scoring import pose_columns  # noqa: E402
+
+__all__ = ["run_plots", "AXIS_SCALE", "AXIS_UNIT"]
+
+AXIS_SCALE = {"x": 1e6, "y": 1e6, "z": 1e6, "alpha": 1e6, "theta_x": 1e6, "theta_y": 1e6}
+AXIS_UNIT = {"x": "µm", "y": "µm", "z": "µm", "alpha": "µrad", "theta_x": "µrad", "theta_y": "µrad"}
+MAX_POINTS = 20_000
+
+
+def _load(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    cols, rows = read_timeseries(out / "timeseries.csv")
+    stride = max(1, rows.shape[0] // MAX_POINTS)
+    rows = rows[::stride]
+    meas, true = pose_columns(cols)
+    return rows[:, 0], rows[:, meas], rows[:, true]
+
+
+def run_plots(out: Path, reference: Reference, spec: object) -> list[Path]:
+    """Write the run's plots into ``out``; returns their paths."""
+    t, ym, yt = _load(out)
+    r = reference.sample(t)
+    axes = list(reference.moving_axes) or [0, 1, 5]
+    files = []
+    title = f"{reference.name} — {getattr(spec, 'name', '')}"
+
+    fig, ax = plt.subplots(len(axes), 2, figsize=(11, 2.4 * len(axes)), squeeze=False)
+    for row, j in enumerate(axes):
+        a, s = AXES[j], AXIS_SCALE[AXES[j]]
+        ax[row, 0].plot(t, r[:, j] * s, "k--", lw=1, label="reference")
+        ax[row, 0].plot(t, ym[:, j] * s, lw=0.8, label="measured")
+        ax[row, 0].plot(t, yt[:, j] * s, lw=0.8, label="true")
+        ax[row, 0].set_ylabel(f"{a} [{AXIS_UNIT[a]}]")
+        ax[row, 1].plot(t, (r[:, j] - ym[:, j]) * s, lw=0.6, label="error (measured)")
+        ax[row, 1].plot(t, (r[:, j] - yt[:, j]) * s, lw=0.6, label="error (true)")
+        ax[row, 1].set_ylabel(f"e_{a} [{AXIS_UNIT[a]}]")
+    ax[0, 0].legend(fontsize=7)
+    ax[0, 1].legend(fontsize=7)
+    ax[-1, 0].set_xlabel("t [s]")
+    ax[-1, 1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    files.append(out / "response.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    if len(axes) >= 2 and reference.kind == "tracking":
+        i, j = axes[0], axes[1]
+        fig, ax = plt.subplots(figsize=(5, 5))
+        si, sj = AXIS_SCALE[AXES[i]], AXIS_SCALE[AXES[j]]
+        ax.plot(r[:, i] * si, r[:, j] * sj, "k--", lw=1, label="reference")
+        ax.plot(ym[:, i] * si, ym[:, j] * sj, lw=0.7, label="measured")
+        ax.set_xlabel(f"{AXES[i]} [{AXIS_UNIT[AXES[i]]}]")
+        ax.set_ylabel(f"{AXES[j]} [{AXIS_UNIT[AXES[j]]}]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(fontsize=7)
+        ax.set_title(title, fontsize=9)
+        fig.tight_layout()
+        files.append(out / "path.png")
+        fig.savefig(files[-1], dpi=110)
+        plt.close(fig)
+
+    if reference.kind == "steps" and reference.steps:
+        fig, ax = plt.subplots(1, len(reference.steps), figsize=(4 * len(reference.steps), 3), squeeze=False)
+        for n, st in enumerate(reference.steps):
+            a, s = AXES[st.axis], AXIS_SCALE[AXES[st.axis]]
+            sel = (t >= st.time_s - 0.005) & (t < st.end_s)
+            level = st.size
+            band = (reference.settle_band or 0.02) * abs(st.size)
+            ax[0, n].plot((t[sel] - st.time_s) * 1e3, yt[sel, st.axis] * s, lw=0.9, label="true")
+            ax[0, n].plot((t[sel] - st.time_s) * 1e3, r[sel, st.axis] * s, "k--", lw=0.8, label="reference")
+            ax[0, n].axhspan((level - band) * s, (level + band) * s, color="g", alpha=0.2, label="±2 % band")
+            ax[0, n].set_xlabel("t − t_step [ms]")
+            ax[0, n].set_ylabel(f"{a} [{AXIS_UNIT[a]}]")
+        ax[0, 0].legend(fontsize=7)
+        fig.suptitle(title)
+        fig.tight_layout()
+        files.append(out / "steps.png")
+        fig.savefig(files[-1], dpi=110)
+        plt.close(fig)
+
+    if reference.kind == "staircase":
+        axes_st = sorted({s.axis for s in reference.staircase})
+        fig, ax = plt.subplots(len(axes_st), 1, figsize=(8, 2 * len(axes_st)), squeeze=False)
+        for n, j in enumerate(axes_st):
+            a, s = AXES[j], 1e9  # nm or nrad
+            steps = [st for st in reference.staircase if st.axis == j]
+            sel = (t >= min(st.t_start for st in steps)) & (t < max(st.t_end for st in steps))
+            ax[n, 0].plot(t[sel], ym[sel, j] * s, lw=0.6, label="measured")
+            ax[n, 0].plot(t[sel], r[sel, j] * s, "k--", lw=0.8, label="reference")
+            ax[n, 0].set_ylabel(f"{a} [n{AXIS_UNIT[a][1:]}]")
+        ax[0, 0].legend(fontsize=7)
+        ax[-1, 0].set_xlabel("t [s]")
+        fig.suptitle(title)
+        fig.tight_layout()
+        files.append(out / "staircase.png")
+        fig.savefig(files[-1], dpi=110)
+        plt.close(fig)
+    return files

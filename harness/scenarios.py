@@ -1,0 +1,140 @@
+"""The closed loop of our FMUs as a system description, per experiment and controller.
+
+Trajectory → controller (DMPC or PID) → StagePlant, connected by name, stepped in the
+order controller, plant, trajectory (INTERFACES.md §1). The DMPC's ``preview_samples``
+and the Trajectory's ``lead_samples`` are set to the same L (§2). E2 is open loop: the
+plant alone, its inputs driven by the stroke voltages of spec §3.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from controller.references import Reference, load_reference_csv, scenario_number, scenario_reference
+from harness.errors import HarnessError
+from harness.system import Component, SystemDescription
+from plant_model.parameters import StageParameters, load_parameters
+
+__all__ = ["RunSpec", "CONTROLLERS", "build_system", "reference_for", "input_functions", "REPORT_CONTROLLERS"]
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_FMU_DIR = ROOT / "build" / "fmus"
+CONTROLLERS = ("dmpc", "pid", "none")
+PID_TUNINGS = {"margins": 1, "paper": 2}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of the harness: what ``stage6dof run`` takes."""
+
+    scenario: str
+    controller: str = "dmpc"
+    preview: int | None = None  # None: the harness default (parameter file) for the DMPC, 0 for PID
+    pid_tuning: str = "margins"
+    reference_csv: Path | None = None
+    duration_s: float | None = None
+    step_s: float | None = None
+    coupling: str = "gauss-seidel"
+    seed: int = 0
+    window_start_s: float | None = None
+    record_every: int = 1
+    label: str | None = None
+
+    def resolved(self, params: StageParameters) -> RunSpec:
+        """Defaults filled in and checked (each error names the option and the value)."""
+        if self.controller not in CONTROLLERS:
+            raise HarnessError(f"--controller {self.controller!r} is not one of dmpc, pid")
+        if self.pid_tuning not in PID_TUNINGS:
+            raise HarnessError(f"--pid-tuning {self.pid_tuning!r} is not one of {', '.join(PID_TUNINGS)}")
+        preview = self.preview
+        if preview is None:
+            preview = params.harness_preview_samples if self.controller == "dmpc" else 0
+        if preview < 0:
+            raise HarnessError(f"--preview {preview} must be >= 0")
+        if self.controller != "dmpc" and preview:
+            raise HarnessError(f"--preview {preview}: only the DMPC takes a preview (PID: 0)")
+        if self.scenario == "reference" and self.reference_csv is None:
+            raise HarnessError("scenario 'reference' needs --reference FILE.csv")
+        number = 0 if self.scenario == "reference" else scenario_number(self.scenario)
+        controller = "none" if number == 2 else self.controller
+        if self.record_every < 1:
+            raise HarnessError(f"--record-every {self.record_every} must be >= 1")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise HarnessError(f"--duration {self.duration_s} must be > 0")
+        step = self.step_s if self.step_s is not None else params.sample_time
+        if not step > 0:
+            raise HarnessError(f"--step {step} must be > 0")
+        return replace(self, preview=preview, controller=controller, step_s=step)
+
+    @property
+    def name(self) -> str:
+        if self.label:
+            return self.label
+        if self.controller == "dmpc":
+            return f"dmpc-preview{self.preview}"
+        if self.controller == "pid":
+            return f"pid-{self.pid_tuning}"
+        return "open-loop"
+
+
+def reference_for(spec: RunSpec, params: StageParameters) -> Reference:
+    """The library reference of the run (the metrics compare against it, INTERFACES §6)."""
+    if spec.scenario == "reference":
+        return load_reference_csv(spec.reference_csv, params)
+    return scenario_reference(spec.scenario, params)
+
+
+def build_system(
+    spec: RunSpec, params: StageParameters | None = None, fmu_dir: Path = DEFAULT_FMU_DIR
+) -> SystemDescription:
+    """The system description of one run (``spec`` resolved first)."""
+    p = params if params is not None else load_parameters()
+    spec = spec.resolved(p)
+    reference = reference_for(spec, p)
+    duration = spec.duration_s if spec.duration_s is not None else reference.duration_s
+    plant = Component("plant", fmu_dir / "StagePlant.fmu", {"seed": int(spec.seed)})
+    if spec.controller == "none":
+        return SystemDescription((plant,), (), spec.step_s, duration, spec.coupling, ("plant",), True)
+    scenario = 0 if spec.scenario == "reference" else scenario_number(spec.scenario)
+    traj_params: dict = {"scenario": scenario, "lead_samples": int(spec.preview), "sample_time": spec.step_s}
+    if scenario == 0:
+        traj_params["reference_csv"] = str(Path(spec.reference_csv).resolve())
+    trajectory = Component("trajectory", fmu_dir / "Trajectory.fmu", traj_params)
+    if spec.controller == "dmpc":
+        ctrl = Component(
+            "controller", fmu_dir / "DMPC.fmu", {"preview_samples": int(spec.preview), "sample_time": spec.step_s}
+        )
+    else:
+        ctrl = Component(
+            "controller", fmu_dir / "PID.fmu", {"tuning": PID_TUNINGS[spec.pid_tuning], "sample_time": spec.step_s}
+        )
+    return SystemDescription(
+        (ctrl, plant, trajectory), (), spec.step_s, duration, spec.coupling,
+        ("controller", "plant", "trajectory"), True,
+    )  # fmt: skip
+
+
+def input_functions(spec: RunSpec, params: StageParameters) -> dict[str, Callable[[float], float]]:
+    """E2's open-loop voltages as per-input functions of t_k (empty for closed loops)."""
+    spec = spec.resolved(params)
+    if spec.controller != "none":
+        return {}
+    ref = reference_for(spec, params)
+
+    def leg(i: int) -> Callable[[float], float]:
+        return lambda t: float(ref.sample_volts(np.array([t]))[0, i])
+
+    return {f"plant.V_{i + 1}": leg(i) for i in range(6)}
+
+
+# The report's four controllers (spec §6): PID paper, PI margins, DMPC paper form, DMPC with preview.
+REPORT_CONTROLLERS: tuple[RunSpec, ...] = (
+    RunSpec("e1", "pid", pid_tuning="paper", label="pid-paper"),
+    RunSpec("e1", "pid", pid_tuning="margins", label="pi-margins"),
+    RunSpec("e1", "dmpc", preview=0, label="dmpc-paper"),
+    RunSpec("e1", "dmpc", preview=None, label="dmpc-preview"),
+)
