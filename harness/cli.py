@@ -73,6 +73,30 @@ def _summary(metrics: dict, out: Path) -> str:
     return "\n".join(lines)
 
 
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from harness.master import Master
+    from harness.run import write_json
+    from harness.system import load_system
+
+    desc = load_system(args.system)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    master = Master(desc, record_every=args.record_every, out_csv=out / "timeseries.csv", progress=not args.quiet)
+    result = master.run()
+    write_json(out / "metrics.json", {
+        "system": str(args.system), "status": result.status, "error": result.error,
+        "failed_component": result.failed_component, "failed_call": result.failed_call, "fmu_log": result.log[-20:],
+        "steps": result.steps, "sim_time_s": result.sim_time_s, "wall_s": result.wall_s, "setup_s": result.setup_s,
+        "fmu_guids": result.guids,
+    })  # fmt: skip
+    if result.status != "ok":
+        print(f"stage6dof simulate: {result.error} (results up to t = {result.sim_time_s:.6g} s in {out})",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    print(f"{result.steps} steps, {result.sim_time_s:.6g} s simulated in {result.wall_s:.3g} s → {out}")
+    return 0
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from harness.report import reproduce
 
@@ -130,6 +154,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="pace the loop to wall-clock time")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("simulate", help="co-simulate a system description (TOML)",
+                       description="Run any system of FMI 2.0 co-simulation FMUs described in a TOML file.")
+    p.add_argument("system", help="system description (see harness/system.py)")
+    p.add_argument("--out", default="results/simulate")
+    p.add_argument("--record-every", type=int, default=1)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("reproduce", help="all experiments, every controller, and the report",
                        description="Run E1-E10 with the four controllers of spec §6 and write the report.")

@@ -4,7 +4,8 @@
   (ours: controller, plant, trajectory), each reading the newest outputs; Jacobi: all
   read the outputs of t_k, then all step.
 - Before the first step the connected outputs' values are copied into the inputs (as
-  libcosim does), so the plant sees the controller's 50 V bias from t_0.
+  libcosim does), so the plant sees the controller's 50 V bias from t_0
+  (``start_inputs="zero"`` starts them at 0 instead, as fmpy's SSP simulator does).
 - Times are t_k = t_0 + k·h from the integer k (no drift).
 - Every FMI status is checked. On error/discard/fatal the run stops, the rows up to
   that time stay on disk, and the result names the FMU, the call, the time and the
@@ -96,6 +97,7 @@ class Master:
         realtime: bool = False,
         on_step: Callable[[int, float], bool | None] | None = None,
         inputs: dict[str, Callable[[float], float]] | None = None,
+        start_inputs: str = "copy",
     ) -> None:
         self.checked = system if isinstance(system, CheckedSystem) else check_system(system)
         if record_every < 1:
@@ -109,6 +111,9 @@ class Master:
         self._check_record()
         self.inputs = dict(inputs or {})
         self._check_inputs()
+        if start_inputs not in ("copy", "zero"):
+            raise HarnessError(f"start_inputs must be 'copy' or 'zero', got {start_inputs!r}")
+        self.start_inputs = start_inputs
 
     # --- what is recorded ------------------------------------------------------------------
     def _default_record(self) -> list[str]:
@@ -143,6 +148,7 @@ class Master:
         recorder: CsvRecorder | None = None
         steps_done = 0
         wall = 0.0
+        setup_s: float | None = None
         t0 = 0.0
         h = desc.step_s
         n_steps = int(round(desc.stop_s / h))
@@ -160,23 +166,27 @@ class Master:
             wired, record_plan = self._wire(instances)
             for w in wired.values():
                 w.fetch()
-            for w in wired.values():  # connected outputs → inputs before the first step
-                w.pull(t0)
             recorder = CsvRecorder(self.out_csv, self.record)
             sample = self._sampler(wired, record_plan)
             recorder.append([t0, *sample()])
+            if self.start_inputs == "zero":  # fmpy's SSP simulator: every connected input 0 at the first step
+                for w in wired.values():
+                    for i in range(len(w.out_buf)):
+                        w.out_buf[i] = 0.0
+            for w in wired.values():  # connected outputs → inputs before the first step
+                w.pull(t0)
             setup_s = time.perf_counter() - t_setup
             steps_done, wall = self._loop(desc, wired, recorder, sample, n_steps, t0, h)
             for inst in instances.values():
                 inst.terminate()
             status, error, comp, call, log = "ok", None, None, None, []
         except FmuCallError as exc:
-            setup_s = time.perf_counter() - t_setup if recorder is None else setup_s
+            setup_s = setup_s if setup_s is not None else time.perf_counter() - t_setup
             steps_done = getattr(exc, "steps_done", steps_done)
             wall = getattr(exc, "wall_s", wall)
             status, error, comp, call, log = "error", str(exc), exc.component, exc.call, exc.log
         except KeyboardInterrupt as exc:
-            setup_s = time.perf_counter() - t_setup if recorder is None else setup_s
+            setup_s = setup_s if setup_s is not None else time.perf_counter() - t_setup
             steps_done = getattr(exc, "steps_done", steps_done)
             wall = getattr(exc, "wall_s", wall)
             status, error, comp, call, log = "interrupted", "interrupted by the user", None, None, []

@@ -1,0 +1,121 @@
+"""SSP 1.0 export of the closed loop (issue 4): an ``.ssp`` that fmpy and libcosim load.
+
+The archive holds ``SystemStructure.ssd`` and the three FMUs under ``resources/``. Only
+connected connectors are declared (fmpy's SSP simulator sets every declared input from
+its connector each step). Parameter bindings carry the run's parameters (libcosim
+honours them; fmpy's simulator ignores them: pass :func:`parameter_set` to it). The
+step is in the OSP annotation and in ``DefaultExperiment`` (libcosim, TOOLCHAIN.md).
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from typing import Any
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+from fmpy import read_model_description
+
+from harness.scenarios import DEFAULT_FMU_DIR, RunSpec, build_system
+from harness.system import SystemDescription, check_system
+from plant_model.parameters import load_parameters
+
+__all__ = ["export_ssp", "system_to_ssd", "parameter_set"]
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{prefix}:{tag}"
+
+
+def _value_element(parent: Element, kind: str, value: Any) -> None:
+    if kind == "Boolean":
+        SubElement(parent, _q("ssv", "Boolean"), {"value": "true" if value else "false"})
+    elif kind == "Real":
+        SubElement(parent, _q("ssv", "Real"), {"value": repr(float(value))})
+    elif kind == "Integer":
+        SubElement(parent, _q("ssv", "Integer"), {"value": str(int(value))})
+    else:
+        SubElement(parent, _q("ssv", "String"), {"value": str(value)})
+
+
+def system_to_ssd(desc: SystemDescription, fmu_names: dict[str, str]) -> bytes:
+    """The ``.ssd`` of a checked system; ``fmu_names`` maps component → file name in resources/."""
+    checked = check_system(desc)
+    root = Element(_q("ssd", "SystemStructureDescription"), {
+        **{f"xmlns:{k}": v for k, v in NS.items()}, "version": "1.0", "name": "stage6dof",
+    })  # fmt: skip
+    system = SubElement(root, _q("ssd", "System"), {"name": "closed_loop"})
+    elements = SubElement(system, _q("ssd", "Elements"))
+    used: dict[str, list[tuple[str, str, str]]] = {c.name: [] for c in desc.components}
+    for sc, s, tc, t in checked.connections:
+        used[sc].append((s.name, "output", _TYPE[s.type]))
+        used[tc].append((t.name, "input", _TYPE[t.type]))
+    for comp in desc.components:
+        el = SubElement(elements, _q("ssd", "Component"), {
+            "name": comp.name, "type": "application/x-fmu-sharedlibrary", "source": f"resources/{fmu_names[comp.name]}",
+        })  # fmt: skip
+        conns = SubElement(el, _q("ssd", "Connectors"))
+        for name, kind, typ in used[comp.name]:
+            c = SubElement(conns, _q("ssd", "Connector"), {"name": name, "kind": kind})
+            SubElement(c, _q("ssc", typ))
+        if comp.parameters:
+            bindings = SubElement(el, _q("ssd", "ParameterBindings"))
+            binding = SubElement(bindings, _q("ssd", "ParameterBinding"))
+            values = SubElement(binding, _q("ssd", "ParameterValues"))
+            pset = SubElement(values, _q("ssv", "ParameterSet"), {"version": "1.0", "name": f"{comp.name}_parameters"})
+            params = SubElement(pset, _q("ssv", "Parameters"))
+            for pname, value in comp.parameters.items():
+                v = checked.variables[comp.name][pname]
+                p = SubElement(params, _q("ssv", "Parameter"), {"name": pname})
+                _value_element(p, _TYPE[v.type], value)
+    connections = SubElement(system, _q("ssd", "Connections"))
+    for sc, s, tc, t in checked.connections:
+        SubElement(connections, _q("ssd", "Connection"), {
+            "startElement": sc, "startConnector": s.name, "endElement": tc, "endConnector": t.name,
+        })  # fmt: skip
+    annotations = SubElement(system, _q("ssd", "Annotations"))
+    ann = SubElement(annotations, _q("ssc", "Annotation"), {"type": "com.opensimulationplatform"})
+    info = SubElement(ann, _q("osp", "SimulationInformation"))
+    SubElement(info, _q("osp", "FixedStepMaster"), {"description": "FixedStepAlgorithm", "stepSize": repr(desc.step_s)})
+    SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(desc.stop_s)})
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, encoding="utf-8")
+
+
+def export_ssp(
+    out: Path, fmu_dir: Path = DEFAULT_FMU_DIR, controller: str = "dmpc", scenario: str = "e5",
+    preview: int = 0, stop_s: float = 1.0, seed: int = 0,
+) -> Path:
+    """Write the closed loop Trajectory → controller → StagePlant as an SSP 1.0 archive."""
+    spec = RunSpec(scenario, controller, preview=preview if controller == "dmpc" else 0, duration_s=stop_s, seed=seed)
+    desc = build_system(spec, load_parameters(), fmu_dir)
+    names = {c.name: Path(c.fmu).name for c in desc.components}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", system_to_ssd(desc, names))
+        for c in desc.components:
+            z.write(c.fmu, f"resources/{names[c.name]}")
+    return out
+
+
+def parameter_set(desc: SystemDescription) -> Any:
+    """The system's parameters as an fmpy ``ParameterSet`` (fmpy's SSP simulator ignores bindings)."""
+    from fmpy.ssp.ssd import Parameter, ParameterSet
+
+    pset = ParameterSet()
+    pset.parameters = []
+    for comp in desc.components:
+        md = read_model_description(str(comp.fmu))
+        types = {v.name: v.type for v in md.modelVariables}
+        for name, value in comp.parameters.items():
+            p = Parameter()
+            p.name, p.type, p.value = f"{comp.name}.{name}", _TYPE[types[name]], value
+            pset.parameters.append(p)
+    return pset

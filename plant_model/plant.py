@@ -1,0 +1,381 @@
+"""The simulated stage: amplifiers → Bouc-Wen PEAs → creep → linear dynamics → sensors.
+
+Spec MODEL.md §2 (eq 11 about home), §4 (realism); INTERFACES.md §1 (any positive step,
+sub-steps of at most ``max_substep_s``), §4 (seeds). API: docs/interfaces-internal.md.
+
+Per leg the linear structure is driven by the voltage-equivalent deviation from home
+
+    u_i = κ [(V_i − V_b) − (h_i − h_0)]     (hysteresis on; κ, h_0 from :mod:`bouc_wen`)
+    u_i = V_i − V_b                           (hysteresis off)
+
+passed through the creep operator ``1 + Σ w_j/(τ_j s + 1)`` (creep on), with V_i the
+amplifier's output. ``step(volts, step_s)`` applies ``volts`` (held) over
+[t, t + step_s): the step is cut into ``n = ceil(step_s / max_substep_s)`` equal
+sub-steps (one when step_s ≤ max_substep_s). In each sub-step:
+
+1. amplifier on: low-pass, slew limit, clip (:mod:`amplifier`) give the PEA voltage at
+   the sub-step's end; the voltage moves monotonically from its start value, and
+   Bouc-Wen is advanced exactly along that path. Amplifier off: the clipped command
+   holds over the whole step, so V (and h) jump at the step's start.
+2. **Drive convention**: the drive held over the sub-step is the average of u at the
+   sub-step's start and at its end (u evaluated with the PEA voltage and h at each
+   instant: a trapezoid on the ramp). With the amplifier off both are the post-jump value,
+   so the drive is the held command's u, exactly.
+3. the structure and the creep lags (one LTI block, :func:`creep.creep_state_space`) are
+   advanced by the exact ZOH of that held drive: one matrix-vector product with the
+   fused ``[Ad | Bd]`` (with creep off the ZOH is ``StageDynamics.discrete(dt)``).
+
+The sensor sample at the step's end (misalignment, noise, quantiser: :mod:`sensors`) is
+fused into the last sub-step's product as six extra rows. The noise is one sample of six
+normals per step (σ per output sample whatever the step), taken in order from the plant's
+seeded generator, which fills a block of ``NOISE_BLOCK`` samples at a time (speed; the
+block and its index are part of the snapshot).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from plant_model.bouc_wen import BoucWenCoefficients, advance_h, initial_state, loop_gain
+from plant_model.creep import creep_state_space
+from plant_model.dynamics import StageDynamics
+from plant_model.kinematics import leg_matrix
+from plant_model.parameters import StageParameters
+from plant_model.sensors import Sensors
+
+__all__ = ["StagePlant"]
+
+_CACHE_MAX = 64
+NOISE_BLOCK = 256
+
+
+class _StepPlan:
+    """Everything a step of one length needs, precomputed (sub-steps, fused matrices)."""
+
+    __slots__ = ("n", "dt", "F", "F_out", "a", "ds")
+
+    def __init__(self, n: int, dt: float, F: np.ndarray, F_out: np.ndarray, a: float, ds: tuple[float, ...]):
+        self.n, self.dt, self.F, self.F_out, self.a, self.ds = n, dt, F, F_out, a, ds
+
+
+class _Buffer:
+    """``z = [x (ns); u (6); n (6)]`` and its views (a product's output lands in [x; u])."""
+
+    __slots__ = ("z", "zs", "zx", "zu", "zn", "q")
+
+    def __init__(self, ns: int) -> None:
+        self.z = np.zeros(ns + 12)
+        self.zs = self.z[: ns + 6]
+        self.zx = self.z[:ns]
+        self.zu = self.z[ns : ns + 6]
+        self.zn = self.z[ns + 6 :]
+        self.q = self.z[:6]
+
+
+class StagePlant:
+    """The stage as a real one behaves (spec §4), seeded (INTERFACES §4).
+
+    ``step(volts, step_s) -> (q_true, q_meas)``; ``pose_true``, ``pose_measured``,
+    ``leg_elongations`` at the current time; ``snapshot()`` / ``restore()``;
+    ``reset(seed=None)``. Before the first step the outputs are home (0) and its
+    measurement at t0.
+    """
+
+    def __init__(self, params: StageParameters, seed: int = 0) -> None:
+        self.params = p = params
+        self.dynamics = StageDynamics(p, with_peas=True)
+        self.T = leg_matrix(p)
+        self.sensors = Sensors(p)
+        self.v_min, self.v_max, self.v_bias = float(p.V_min), float(p.V_max), float(p.V_bias)
+        self.hysteresis, self.creep, self.amplifier = bool(p.hysteresis), bool(p.creep), bool(p.amplifier)
+        self.bw = BoucWenCoefficients.from_params(p)
+        if self.hysteresis:
+            self.kappa = loop_gain(self.bw, self.v_min, self.v_max)
+            self.h0 = initial_state(self.bw, self.v_min, self.v_bias)
+        else:
+            self.kappa, self.h0 = 1.0, 0.0
+        self._two_pi_fc = 2.0 * math.pi * float(p.amp_cutoff_hz)
+        self._slew = tuple(float(s) for s in p.slew_rates)
+        # continuous LTI block: structure (12) + creep lags (6·n_lags), input: drive u (6)
+        A_c, B_c = self.dynamics.continuous
+        if self.creep:
+            A_cr, B_cr, S = creep_state_space(p)
+            n_s, n_c = A_c.shape[0], A_cr.shape[0]
+            A = np.zeros((n_s + n_c, n_s + n_c))
+            A[:n_s, :n_s] = A_c
+            A[:n_s, n_s:] = B_c @ S
+            A[n_s:, n_s:] = A_cr
+            self._A, self._B = A, np.vstack([B_c, B_cr])
+        else:
+            self._A, self._B = A_c, B_c
+        self.n_states = self._A.shape[0]
+        # measurement rows: (I + E) q (scaled to LSB units when quantising) and σ on the noise inputs
+        self._meas_scale = 1.0 / self.sensors.lsb if self.sensors.quantisation else np.ones(6)
+        self._lsb = self.sensors.lsb
+        self._noise = bool(p.noise)
+        self._quant = self.sensors.quantisation
+        self._code_min = np.full(6, self.sensors.code_min)
+        self._code_max = np.full(6, self.sensors.code_max)
+        self._plans: dict[float, _StepPlan] = {}
+        self.seed = int(seed)
+        self.reset(seed)
+
+    # ---------------------------------------------------------------- set-up
+    def _zoh(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        if not self.creep:
+            m = self.dynamics.discrete(dt)
+            return m.Ad, m.Bd
+        A, B = self._A, self._B
+        n, k = B.shape
+        blk = np.zeros((n + k, n + k))
+        blk[:n, :n] = A * dt
+        blk[:n, n:] = B * dt
+        E = scipy.linalg.expm(blk)
+        return E[:n, :n], E[:n, n:]
+
+    def _plan(self, step_s: float) -> _StepPlan:
+        plan = self._plans.get(step_s)
+        if plan is not None:
+            return plan
+        if not (step_s > 0 and math.isfinite(step_s)):
+            raise ValueError(f"step_s must be a finite positive number, got {step_s!r}")
+        n_sub = max(1, math.ceil(step_s / self.params.max_substep_s * (1.0 - 1e-12)))
+        dt = step_s / n_sub
+        Ad, Bd = self._zoh(dt)
+        ns = self.n_states
+        F = np.ascontiguousarray(np.hstack([Ad, Bd]))  # ns × (ns + 6)
+        scale = self._meas_scale[:, None]
+        meas = self.sensors.mis @ F[:6]  # (I + E) q at the sub-step's end
+        noise_cols = np.diag(self.sensors.sigma)
+        F_out = np.zeros((ns + 6, ns + 12))
+        F_out[:ns, : ns + 6] = F
+        F_out[ns:, : ns + 6] = scale * meas
+        F_out[ns:, ns + 6 :] = scale * noise_cols
+        a = math.exp(-self._two_pi_fc * dt)
+        ds = tuple(s * dt for s in self._slew)
+        plan = _StepPlan(n_sub, dt, F, np.ascontiguousarray(F_out), a, ds)
+        if len(self._plans) >= _CACHE_MAX:
+            self._plans.clear()
+        self._plans[step_s] = plan
+        return plan
+
+    # ---------------------------------------------------------------- state
+    def reset(self, seed: int | None = None) -> None:
+        """Back to home at t = 0 (every PEA at V_b, h = h_0, creep settled); draws the t0 sample."""
+        if seed is not None:
+            self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self._nblock = np.zeros((NOISE_BLOCK, 6))
+        self._nk = NOISE_BLOCK  # next unused row (block empty)
+        # two buffers [state; drive u; noise normals], swapped every product (np.dot(..., out=))
+        self._bufs = (_Buffer(self.n_states), _Buffer(self.n_states))
+        self._cur = 0
+        vb = self.v_bias
+        self._lp = [vb] * 6
+        self._v = [vb] * 6
+        self._h = [self.h0] * 6
+        self._u = [0.0] * 6
+        self.time = 0.0
+        y = np.zeros(6)  # (I + E) q at home
+        if self._noise:
+            y = y + self.sensors.sigma * self._next_noise()
+        self._meas = self._quantise(y * self._meas_scale)
+
+    def _next_noise(self) -> np.ndarray:
+        k = self._nk
+        if k == NOISE_BLOCK:
+            self.rng.standard_normal(out=self._nblock)
+            k = 0
+        self._nk = k + 1
+        return self._nblock[k]
+
+    def _quantise(self, y_scaled: np.ndarray) -> np.ndarray:
+        """Measurement in LSB units → rounded codes (clipped) × LSB; identity when quantisation is off."""
+        if not self._quant:
+            return np.array(y_scaled, dtype=float)
+        codes = np.rint(y_scaled)
+        np.minimum(codes, self._code_max, out=codes)
+        np.maximum(codes, self._code_min, out=codes)
+        np.multiply(codes, self._lsb, out=codes)
+        return codes
+
+    def snapshot(self) -> dict[str, Any]:
+        """Deep copy of every state (structure + creep, h, amplifier, noise stream, measurement, time)."""
+        return {
+            "n_states": self.n_states,
+            "seed": self.seed,
+            "x": self._bufs[self._cur].zx.copy(),
+            "lp": list(self._lp),
+            "v": list(self._v),
+            "h": list(self._h),
+            "u": list(self._u),
+            "time": self.time,
+            "meas": self._meas.copy(),
+            "rng": copy.deepcopy(self.rng.bit_generator.state),
+            "noise_block": self._nblock.copy(),
+            "noise_index": self._nk,
+        }
+
+    def restore(self, snap: dict[str, Any]) -> None:
+        """Restore a :meth:`snapshot` (also one taken from another instance of the same parameters)."""
+        if snap.get("n_states") != self.n_states:
+            raise ValueError(
+                f"snapshot has {snap.get('n_states')!r} linear states, this plant {self.n_states} "
+                "(different realism switches?)"
+            )
+        self.seed = int(snap["seed"])
+        for b in self._bufs:
+            b.z[:] = 0.0
+        self._cur = 0
+        self._bufs[0].zx[...] = snap["x"]
+        self._lp = [float(v) for v in snap["lp"]]
+        self._v = [float(v) for v in snap["v"]]
+        self._h = [float(v) for v in snap["h"]]
+        self._u = [float(v) for v in snap["u"]]
+        self.time = float(snap["time"])
+        self._meas = np.array(snap["meas"], dtype=float)
+        self.rng = np.random.default_rng()
+        self.rng.bit_generator.state = copy.deepcopy(snap["rng"])
+        self._nblock = np.array(snap["noise_block"], dtype=float)
+        self._nk = int(snap["noise_index"])
+
+    # ---------------------------------------------------------------- outputs
+    @property
+    def pose_true(self) -> np.ndarray:
+        """True pose q = [x, y, α, θx, θy, z] about home (the structure's states)."""
+        return self._bufs[self._cur].q.copy()
+
+    @property
+    def pose_measured(self) -> np.ndarray:
+        """The sensors' sample of the pose at the current time."""
+        return self._meas.copy()
+
+    @property
+    def leg_elongations(self) -> np.ndarray:
+        """Leg elongations δ = T q (spec §1)."""
+        return self.T @ self._bufs[self._cur].q
+
+    @property
+    def pea_voltages(self) -> np.ndarray:
+        """The amplifiers' output voltages (V) at the current time."""
+        return np.array(self._v)
+
+    @property
+    def hysteresis_state(self) -> np.ndarray:
+        """Bouc-Wen h per leg (V)."""
+        return np.array(self._h)
+
+    # ---------------------------------------------------------------- step
+    @staticmethod
+    def _check_volts(volts: list[float]) -> None:
+        if len(volts) != 6:
+            raise ValueError(f"expected 6 leg voltages, got {len(volts)}")
+        for i, v in enumerate(volts):
+            if not math.isfinite(v):
+                raise ValueError(f"leg {i + 1} voltage is not finite: {v!r}")
+
+    def step(self, volts: Sequence[float] | np.ndarray, step_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Apply ``volts`` (six, held) over [t, t + step_s); returns (q_true, q_meas) at t + step_s."""
+        cmd = volts.tolist() if isinstance(volts, np.ndarray) else [float(v) for v in volts]
+        if len(cmd) != 6:
+            self._check_volts(cmd)
+        s = cmd[0] + cmd[1] + cmd[2] + cmd[3] + cmd[4] + cmd[5]
+        if s - s != 0.0:  # NaN or ±inf somewhere (or an overflowing sum): find and name the leg
+            self._check_volts(cmd)
+        plan = self._plans.get(step_s)
+        if plan is None:
+            plan = self._plan(step_s)
+        lo, hi, vb = self.v_min, self.v_max, self.v_bias
+        hyst, kappa, h0, bw = self.hysteresis, self.kappa, self.h0, self.bw
+        lp, vv, hh, uu = self._lp, self._v, self._h, self._u
+        bufs, cur = self._bufs, self._cur
+        dot, F = np.dot, plan.F
+        if not self.amplifier:
+            # the clipped command holds over the whole step: V (and h) jump at its start
+            for i in range(6):
+                v1 = cmd[i]
+                if v1 < lo:
+                    v1 = lo
+                elif v1 > hi:
+                    v1 = hi
+                if hyst:
+                    h = advance_h(hh[i], v1 - vv[i], bw)
+                    hh[i] = h
+                    uu[i] = kappa * ((v1 - vb) - (h - h0))
+                else:
+                    uu[i] = v1 - vb
+                vv[i] = v1
+                lp[i] = v1
+            for _ in range(plan.n - 1):
+                b = bufs[cur]
+                b.zu[...] = uu
+                cur ^= 1
+                dot(F, b.zs, out=bufs[cur].zx)
+            bufs[cur].zu[...] = uu
+        else:
+            a, ds = plan.a, plan.ds
+            drive = [0.0] * 6
+            last = plan.n - 1
+            for k in range(plan.n):
+                for i in range(6):
+                    c = cmd[i]
+                    if c < lo:  # the command is clipped to the amplifier's range first
+                        c = lo
+                    elif c > hi:
+                        c = hi
+                    target = c + (lp[i] - c) * a  # low-pass, exact for the held command
+                    lp[i] = target
+                    v0 = vv[i]
+                    d = ds[i]
+                    dv = target - v0
+                    if dv > d:  # slew limit
+                        dv = d
+                    elif dv < -d:
+                        dv = -d
+                    v1 = v0 + dv
+                    if v1 < lo:  # clip (a no-op for a clipped command; kept as the spec's last stage)
+                        v1 = lo
+                    elif v1 > hi:
+                        v1 = hi
+                    vv[i] = v1
+                    if hyst:
+                        h = advance_h(hh[i], v1 - v0, bw)
+                        hh[i] = h
+                        un = kappa * ((v1 - vb) - (h - h0))
+                    else:
+                        un = v1 - vb
+                    drive[i] = 0.5 * (uu[i] + un)  # drive held over the sub-step: start/end average
+                    uu[i] = un
+                b = bufs[cur]
+                b.zu[...] = drive
+                if k < last:
+                    cur ^= 1
+                    dot(F, b.zs, out=bufs[cur].zx)
+        b = bufs[cur]
+        if self._noise:
+            k = self._nk
+            if k == NOISE_BLOCK:
+                self.rng.standard_normal(out=self._nblock)
+                k = 0
+            self._nk = k + 1
+            b.zn[...] = self._nblock[k]
+        cur ^= 1
+        nb = bufs[cur]
+        dot(plan.F_out, b.z, out=nb.zs)  # [x at t + step_s; the scaled measurement in the u slot]
+        self._cur = cur
+        if self._quant:
+            meas = np.rint(nb.zu)
+            np.minimum(meas, self._code_max, out=meas)
+            np.maximum(meas, self._code_min, out=meas)
+            np.multiply(meas, self._lsb, out=meas)
+        else:
+            meas = nb.zu.copy()
+        self._meas = meas
+        self.time += step_s
+        return nb.q.copy(), meas.copy()
