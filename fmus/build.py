@@ -29,6 +29,34 @@ _IMPORT = re.compile(r"^(\s*)from (plant_model|controller|fmus)(\b)", re.MULTILI
 _BARE_IMPORT = re.compile(r"^\s*import (plant_model|controller|fmus)\b", re.MULTILINE)
 
 
+# The FMU's slave module. Every FMU carries an identical copy of the package; the first
+# FMU loaded in a process puts it into sys.modules, and its resources folder may be gone
+# (an importer removes it with the instance) when a second FMU imports a submodule that
+# was not loaded yet. So each FMU's entry adds its own copy to the search path of every
+# already-imported package of the project (and of pythonfmu): identical code, found.
+ENTRY_TEMPLATE = '''"""{name} FMU entry point (written by fmus/build.py)."""
+import importlib
+import pathlib
+import sys
+
+
+def _share_packages(here: pathlib.Path) -> None:
+    for name, module in list(sys.modules.items()):
+        root = name.split(".")[0]
+        path = getattr(module, "__path__", None)
+        if root in ("{package}", "pythonfmu") and path is not None:
+            mine = str(here.joinpath(*name.split(".")))
+            if mine not in path:
+                path.insert(0, mine)
+    importlib.invalidate_caches()
+
+
+_share_packages(pathlib.Path(__file__).resolve().parent)
+
+from {package}.{module} import {name}  # noqa: E402,F401
+'''
+
+
 @dataclass(frozen=True)
 class FmuSpec:
     """One FMU: its model identifier, the adapter module and class, its build options."""
@@ -96,11 +124,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path, use_our_binary: bool = True) -> Path
         staging = Path(tmp)
         pkg = stage_libraries(staging / "lib")
         script = staging / "lib" / f"{PACKAGE}_{spec.name.lower()}.py"
-        script.write_text(
-            f'"""{spec.name} FMU entry point (written by fmus/build.py)."""\n'
-            f"from {PACKAGE}.{spec.module} import {spec.name}  # noqa: F401\n",
-            encoding="utf-8",
-        )
+        script.write_text(ENTRY_TEMPLATE.format(name=spec.name, package=PACKAGE, module=spec.module), encoding="utf-8")
         param_file = staging / "lib" / "stage6dof.toml"
         shutil.copy2(ROOT / "plant_model" / "data" / "stage6dof.toml", param_file)
         req = staging / "lib" / "requirements.txt"

@@ -50,17 +50,19 @@ class RunSpec:
             raise HarnessError(f"--controller {self.controller!r} is not one of dmpc, pid")
         if self.pid_tuning not in PID_TUNINGS:
             raise HarnessError(f"--pid-tuning {self.pid_tuning!r} is not one of {', '.join(PID_TUNINGS)}")
-        preview = self.preview
-        if preview is None:
-            preview = params.harness_preview_samples if self.controller == "dmpc" else 0
-        if preview < 0:
-            raise HarnessError(f"--preview {preview} must be >= 0")
-        if self.controller != "dmpc" and preview:
-            raise HarnessError(f"--preview {preview}: only the DMPC takes a preview (PID: 0)")
         if self.scenario == "reference" and self.reference_csv is None:
             raise HarnessError("scenario 'reference' needs --reference FILE.csv")
         number = 0 if self.scenario == "reference" else scenario_number(self.scenario)
-        controller = "none" if number == 2 else self.controller
+        controller = "none" if number == 2 else self.controller  # E2 is open loop (spec §6)
+        preview = self.preview
+        if preview is None:
+            preview = params.harness_preview_samples if controller == "dmpc" else 0
+        if preview < 0:
+            raise HarnessError(f"--preview {preview} must be >= 0")
+        if controller == "pid" and preview:
+            raise HarnessError(f"--preview {preview}: only the DMPC takes a preview (PID: 0)")
+        if controller == "none":
+            preview = 0
         if self.record_every < 1:
             raise HarnessError(f"--record-every {self.record_every} must be >= 1")
         if self.duration_s is not None and not self.duration_s > 0:

@@ -179,7 +179,7 @@ def check_system(desc: SystemDescription) -> CheckedSystem:
             problems.append(f"component {c.name!r}: FMU file {str(c.fmu)!r} does not exist")
             continue
         try:
-            md = read_model_description(str(c.fmu))
+            md = read_model_description(str(c.fmu), validate=False)  # our checks name the item
         except Exception as exc:  # noqa: BLE001 - fmpy raises plain exceptions for bad files
             problems.append(f"component {c.name!r}: {str(c.fmu)!r} is not a readable FMU ({exc})")
             continue

@@ -17,6 +17,7 @@ from fmus.adapters.base import AdapterSlave, FmuInputError
 from plant_model.parameters import load_parameters
 
 PARAMETER_FILE = "stage6dof.toml"
+GRID_TOLERANCE = 1e-6  # of a step: a communication point this close to t_0 + k·h is on the grid
 SCENARIOS = (
     ("csv", "reference from the CSV file reference_csv"),
     ("E1_steps", "1 µm steps X, Y, Z"),
@@ -79,14 +80,28 @@ class Trajectory(AdapterSlave):
             base, v[self.vr_amp], v[self.vr_freq], tuple(v[vr] for vr in self.vr_centre)
         )
 
-    def _emit(self, k: int, step_s: float) -> None:
-        r = self._model(self._start + sample_time_of_step(k, step_s, int(self._values[self.vr_lead])))
+    def _time_at(self, t: float) -> float:
+        """The reference time for communication point ``t``, led by L samples (INTERFACES §2).
+
+        On the constant-step grid t_k = t_0 + k·h (what our master and most importers
+        step) this is t_0 + (k + L)·h, the very expression of the direct loop
+        (:func:`sample_time_of_step`); off the grid (variable steps) t + L·h.
+        """
+        lead = int(self._values[self.vr_lead])
+        h = self._h or self._values[self.vr_ts]
+        k = round((t - self._start) / h)
+        if abs(t - (self._start + k * h)) <= GRID_TOLERANCE * h:
+            return self._start + sample_time_of_step(k, h, lead)
+        return t + lead * h
+
+    def _emit(self, t: float) -> None:
+        r = self._model(self._time_at(t))
         v = self._values
         for vr, x in zip(self.vr_ref, r, strict=True):
             v[vr] = float(x)
 
     def _publish(self) -> None:
-        self._emit(self._steps, self._h or self._values[self.vr_ts])
+        self._emit(self._start)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         self.model()
@@ -98,7 +113,7 @@ class Trajectory(AdapterSlave):
                 )
             self._h = step_size
         self._steps += 1
-        self._emit(self._steps, step_size)
+        self._emit(current_time + step_size)
         return True
 
     def reset(self) -> None:

@@ -1,0 +1,67 @@
+"""Helpers shared by the co-simulation tests: the direct loop and our master on the same run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from controller.closed_loop import LoopResult, simulate
+from controller.dmpc import DMPC
+from controller.pid import PID
+from controller.references import AXES, Reference, scenario_reference
+from controller.settings import DMPCSettings, PIDSettings
+from harness.master import Master, RunResult
+from harness.scenarios import RunSpec, build_system
+from plant_model.parameters import StageParameters, load_parameters
+from plant_model.plant import StagePlant
+
+__all__ = ["direct_run", "master_run", "split_rows", "rel_err", "make_controller"]
+
+
+def make_controller(p: StageParameters, controller: str, preview: int = 0, tuning: str = "margins"):
+    if controller == "dmpc":
+        return DMPC(p, DMPCSettings.from_parameters(p, preview_samples=preview))
+    return PID(p, PIDSettings.from_parameters(p, tuning=tuning))
+
+
+def direct_run(
+    scenario: str, controller: str, duration_s: float, preview: int = 0, tuning: str = "margins",
+    coupling: str = "gauss-seidel", seed: int = 0, reference: Reference | None = None,
+) -> LoopResult:
+    p = load_parameters()
+    ref = reference if reference is not None else scenario_reference(scenario, p)
+    return simulate(
+        StagePlant(p, seed=seed), make_controller(p, controller, preview, tuning), ref, duration_s,
+        p.sample_time, coupling=coupling, lead_samples=preview, seed=seed,
+    )  # fmt: skip
+
+
+def master_run(
+    fmu_dir: Path, scenario: str, controller: str, duration_s: float, preview: int = 0, tuning: str = "margins",
+    coupling: str = "gauss-seidel", seed: int = 0, csv: Path | None = None, **master_kwargs,
+) -> RunResult:
+    spec = RunSpec(scenario, controller, preview=preview, pid_tuning=tuning, duration_s=duration_s,
+                   coupling=coupling, seed=seed, reference_csv=csv)  # fmt: skip
+    return Master(build_system(spec, load_parameters(), fmu_dir), **master_kwargs).run()
+
+
+def split_rows(result: RunResult) -> dict[str, np.ndarray]:
+    """The master's rows by meaning: time, true/measured pose, the controller's V."""
+    rows = result.rows()
+    cols = result.columns
+    idx = {c: i for i, c in enumerate(cols)}
+    out = {
+        "t": rows[:, 0],
+        "pose_true": rows[:, [idx[f"plant.{a}"] for a in AXES]],
+        "pose_measured": rows[:, [idx[f"plant.{a}_meas"] for a in AXES]],
+    }
+    if "controller.V_1" in idx:
+        out["volts"] = rows[:, [idx[f"controller.V_{i}"] for i in range(1, 7)]]
+    return out
+
+
+def rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a − b| relative to max |b| (the 1e-12 criterion of the issues)."""
+    scale = float(np.max(np.abs(b))) or 1.0
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b)))) / scale

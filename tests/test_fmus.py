@@ -1,0 +1,253 @@
+"""The four FMUs on their own and in a loop (issue 3).
+
+validate_fmu finds nothing; each FMU gives the right numbers under fmpy.simulate_fmu;
+FMU state (get/set, serialise, into a fresh instance) and fmi2Reset are exact; bad
+input is fmi2Error with a readable log line, never a crash.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
+
+from controller.references import AXES, scenario_reference
+from harness.errors import FmuCallError
+from harness.fmu_instance import FmuInstance
+from plant_model.dynamics import StageDynamics
+from plant_model.parameters import load_parameters
+
+NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
+SWITCHES_OFF = {n: False for n in ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_validate_fmu_finds_no_problem(fmu_dir, name):
+    assert validate_fmu(str(fmu_dir / f"{name}.fmu")) == []
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_model_description_units_dependencies_state(fmu_dir, name):
+    md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    assert {u.name for u in md.unitDefinitions} >= {"m"} or name in ("PID", "DMPC")
+    for out in md.outputs:
+        assert out.dependencies == []  # dependencies="": no direct feedthrough
+    for v in md.modelVariables:
+        if v.name.startswith("V_"):
+            assert v.unit == "V"
+        if v.name in ("x", "x_meas", "x_ref", "z_ref"):
+            assert v.unit == "m"
+        if v.name.startswith("alpha"):
+            assert v.unit == "rad"
+
+
+def test_enumerations_are_named(fmu_dir):
+    traj = read_model_description(str(fmu_dir / "Trajectory.fmu"))
+    scen = next(v for v in traj.modelVariables if v.name == "scenario")
+    assert scen.type == "Enumeration"
+    items = {int(i.value): i.name for i in scen.declaredType.items}
+    assert items[0] == "csv" and items[5].startswith("E5") and items[10].startswith("E10")
+    pid = read_model_description(str(fmu_dir / "PID.fmu"))
+    tuning = next(v for v in pid.modelVariables if v.name == "tuning")
+    assert {int(i.value): i.name for i in tuning.declaredType.items} == {1: "margins", 2: "paper"}
+
+
+def test_stage_plant_alone_static_gain(fmu_dir):
+    """+10 V on leg 1, realism off: α ≈ 8.98 µrad, y ≈ 0.652 µm (spec §4), = K⁻¹Tᵀdiag(…)·10 V."""
+    dtype = [("time", float)] + [(f"V_{i}", float) for i in range(1, 7)]
+    inp = np.array([(0.0, 60, 50, 50, 50, 50, 50), (1.0, 60, 50, 50, 50, 50, 50)], dtype=dtype)
+    res = simulate_fmu(str(fmu_dir / "StagePlant.fmu"), stop_time=0.3, output_interval=1e-4, input=inp,
+                       start_values=SWITCHES_OFF, output=list(AXES))  # fmt: skip
+    static = StageDynamics(load_parameters()).static_gain[:, 0] * 10.0
+    final = np.array([res[a][-1] for a in AXES])
+    assert final[2] == pytest.approx(8.98e-6, rel=1e-3)
+    assert final[1] == pytest.approx(0.652e-6, rel=1e-3)
+    np.testing.assert_allclose(final, static, rtol=1e-6, atol=1e-15)
+
+
+def test_stage_plant_any_step(fmu_dir):
+    """1e-3 s communication steps (sub-stepped inside) reach the same static pose."""
+    dtype = [("time", float)] + [(f"V_{i}", float) for i in range(1, 7)]
+    inp = np.array([(0.0, 50, 50, 50, 62, 50, 50), (1.0, 50, 50, 50, 62, 50, 50)], dtype=dtype)
+    res = simulate_fmu(str(fmu_dir / "StagePlant.fmu"), stop_time=0.3, output_interval=1e-3, input=inp,
+                       start_values=SWITCHES_OFF, output=list(AXES))  # fmt: skip
+    static = StageDynamics(load_parameters()).static_gain[:, 3] * 12.0
+    np.testing.assert_allclose([res[a][-1] for a in AXES], static, rtol=1e-5, atol=1e-14)
+
+
+def test_trajectory_e5_is_the_circle(fmu_dir):
+    p = load_parameters()
+    res = simulate_fmu(str(fmu_dir / "Trajectory.fmu"), stop_time=1.0, output_interval=1e-4,
+                       start_values={"scenario": 5}, output=[f"{a}_ref" for a in AXES])  # fmt: skip
+    ref = scenario_reference(5, p).sample(res["time"])
+    for j, a in enumerate(AXES):  # one sample off would be 1.6e-9 m
+        np.testing.assert_allclose(res[f"{a}_ref"], ref[:, j], rtol=0, atol=1e-12 * p.circle_radius)
+    np.testing.assert_allclose(np.hypot(res["x_ref"], res["y_ref"]), p.circle_radius, rtol=1e-12)
+    assert res["x_ref"][0] == pytest.approx(p.circle_radius)
+    k = int(round(0.25 / 1e-4))
+    assert res["y_ref"][k] == pytest.approx(p.circle_radius, rel=1e-9)
+
+
+# --------------------------------------------------------------------------------------
+# a small Gauss-Seidel loop on FmuInstance, for state tests
+
+class Loop:
+    """Trajectory → controller → StagePlant on three FmuInstances (GS: controller, plant, trajectory)."""
+
+    def __init__(self, fmu_dir, controller="DMPC", trajectory=None, seed=5):
+        self.h = 1e-4
+        self.fmus = {}
+        for name in ("Trajectory", controller, "StagePlant"):
+            md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+            self.fmus[name] = (FmuInstance(name, fmu_dir / f"{name}.fmu", md), md)
+        self.ctrl = controller
+        self.params = {"StagePlant": {"seed": seed}, "Trajectory": dict(trajectory or {})}
+        self.vr = {n: {v.name: v.valueReference for v in md.modelVariables} for n, (_i, md) in self.fmus.items()}
+        self.init()
+
+    def init(self):
+        for name, (inst, _md) in self.fmus.items():
+            for k, v in self.params.get(name, {}).items():
+                inst.set_value(k, v)
+            inst.setup(0.0, None)
+            inst.enter_initialization()
+        for inst, _md in self.fmus.values():
+            inst.exit_initialization()
+        self.k = 0
+
+    def get(self, name, names):
+        inst = self.fmus[name][0]
+        return inst.get_values("Real", [self.vr[name][n] for n in names])
+
+    def set(self, name, names, values):
+        self.fmus[name][0].set_values("Real", [self.vr[name][n] for n in names], values)
+
+    def step(self):
+        c, t = self.ctrl, self.k * self.h
+        self.set(c, [f"{a}_ref" for a in AXES], self.get("Trajectory", [f"{a}_ref" for a in AXES]))
+        self.set(c, [f"{a}_meas" for a in AXES], self.get("StagePlant", [f"{a}_meas" for a in AXES]))
+        self.fmus[c][0].do_step(t, self.h)
+        volts = self.get(c, [f"V_{i}" for i in range(1, 7)])
+        self.set("StagePlant", [f"V_{i}" for i in range(1, 7)], volts)
+        self.fmus["StagePlant"][0].do_step(t, self.h)
+        self.fmus["Trajectory"][0].do_step(t, self.h)
+        self.k += 1
+        status = self.fmus[c][0].get_values("Integer", [self.vr[c]["solver_status"]])[0] if c == "DMPC" else 0
+        return self.get("StagePlant", [*AXES, *(f"{a}_meas" for a in AXES)]) + volts, status
+
+    def run(self, n):
+        rows, statuses = [], []
+        for _ in range(n):
+            r, s = self.step()
+            rows.append(r)
+            statuses.append(s)
+        return np.array(rows), statuses
+
+    def close(self):
+        for inst, _md in self.fmus.values():
+            inst.close()
+
+
+# E5 with radius 4 µm: the legs run into their voltage bounds every half turn, so OSQP
+# is active on hundreds of steps between 0.5 s and 1 s.
+SATURATING = {"scenario": 5, "amplitude_scale": 1.6}
+
+
+def _state_roundtrip(loop: Loop, fresh_factory):
+    loop.run(5000)  # to t = 0.5 s
+    names = list(loop.fmus)
+    states = {n: loop.fmus[n][0].slave.getFMUstate() for n in names}
+    blobs = {n: loop.fmus[n][0].slave.serializeFMUstate(states[n]) for n in names}
+    first, status = loop.run(5000)  # to 1 s
+    assert sum(1 for s in status if s >= 1) > 100  # OSQP really was active in this stretch
+    for n in names:
+        loop.fmus[n][0].slave.setFMUstate(states[n])
+    loop.k = 5000
+    again, _ = loop.run(5000)
+    np.testing.assert_array_equal(again, first)
+    fresh = fresh_factory()
+    fresh.run(1)  # any state at all, then overwritten
+    for n in names:
+        slave = fresh.fmus[n][0].slave
+        slave.setFMUstate(slave.deSerializeFMUstate(blobs[n]))
+    fresh.k = 5000
+    restored, _ = fresh.run(5000)
+    np.testing.assert_array_equal(restored, first)
+    fresh.close()
+
+
+def test_fmu_state_restore_bit_for_bit(fmu_dir):
+    loop = Loop(fmu_dir, trajectory=SATURATING)
+    try:
+        _state_roundtrip(loop, lambda: Loop(fmu_dir, trajectory=SATURATING))
+    finally:
+        loop.close()
+
+
+def test_fmi2_reset_reruns_bit_for_bit(fmu_dir):
+    loop = Loop(fmu_dir, controller="PID")
+    try:
+        first, _ = loop.run(1500)
+        for inst, _md in loop.fmus.values():
+            inst.slave.reset()
+        loop.init()
+        again, _ = loop.run(1500)
+        np.testing.assert_array_equal(again, first)
+    finally:
+        loop.close()
+
+
+def test_nan_input_is_fmi2error_with_log(fmu_dir):
+    md = read_model_description(str(fmu_dir / "StagePlant.fmu"))
+    inst = FmuInstance("plant", fmu_dir / "StagePlant.fmu", md)
+    try:
+        inst.setup(0.0, None)
+        inst.enter_initialization()
+        inst.exit_initialization()
+        vr = next(v.valueReference for v in md.modelVariables if v.name == "V_2")
+        with pytest.raises(FmuCallError) as info:
+            inst.set_values("Real", [vr], [math.nan])
+        assert "V_2 = nan is not a finite number" in info.value.log[-1]
+        inst.do_step(0.0, 1e-4)  # the instance is still usable, the output finite
+        out = inst.get_values("Real", [v.valueReference for v in md.modelVariables if v.causality == "output"])
+        assert all(math.isfinite(x) for x in out)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize(("fmu", "name", "value", "message"), [
+    ("DMPC", "Np", 0, "Np = 0 is below its minimum 1"),
+    ("StagePlant", "parameter_overrides", "zeta = 1.5", "'zeta' must lie in (0, 1), got 1.5"),
+    ("Trajectory", "scenario", 11, "scenario = 11 is above its maximum 10"),
+])  # fmt: skip
+def test_out_of_range_parameter_is_fmi2error(fmu_dir, fmu, name, value, message):
+    md = read_model_description(str(fmu_dir / f"{fmu}.fmu"))
+    inst = FmuInstance(fmu, fmu_dir / f"{fmu}.fmu", md)
+    try:
+        with pytest.raises(FmuCallError) as info:
+            inst.set_value(name, value)
+            inst.setup(0.0, None)
+            inst.enter_initialization()
+            inst.exit_initialization()
+        assert any(message in line for line in info.value.log), info.value.log
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("fmu", ["DMPC", "PID"])
+def test_controller_refuses_another_step(fmu_dir, fmu):
+    md = read_model_description(str(fmu_dir / f"{fmu}.fmu"))
+    inst = FmuInstance(fmu, fmu_dir / f"{fmu}.fmu", md)
+    try:
+        inst.setup(0.0, None)
+        inst.enter_initialization()
+        inst.exit_initialization()
+        with pytest.raises(FmuCallError) as info:
+            inst.do_step(0.0, 1e-3)
+        assert "communication step 0.001 s differs from sample_time = 0.0001 s" in info.value.log[-1]
+    finally:
+        inst.close()

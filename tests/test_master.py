@@ -1,0 +1,97 @@
+"""The master against the direct loop of the libraries (issue 4; INTERFACES.md §1).
+
+Gauss-Seidel equals the direct loop to 1e-12; Jacobi equals the direct loop's Jacobi
+variant (one sample of delay on u); for the DMPC (preview 0 and 10) and the PID. Every
+realism effect is on, with the sensor noise seeded.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from harness.master import Master
+from harness.run import run_scenario
+from harness.scenarios import RunSpec, build_system
+from plant_model.parameters import load_parameters
+from tests.loops import direct_run, master_run, rel_err, split_rows
+
+DURATION = 0.15
+CASES = [("dmpc", 0), ("dmpc", 10), ("pid", 0)]
+
+
+@pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize(("controller", "preview"), CASES)
+def test_master_equals_direct_loop(fmu_dir, controller, preview, coupling):
+    direct = direct_run("e5", controller, DURATION, preview=preview, coupling=coupling, seed=4)
+    cosim = split_rows(master_run(fmu_dir, "e5", controller, DURATION, preview=preview, coupling=coupling, seed=4))
+    n = direct.t.size
+    assert cosim["t"].size == n + 1
+    np.testing.assert_array_equal(cosim["t"][:n], direct.t)
+    assert rel_err(cosim["pose_true"][:n], direct.pose_true) <= 1e-12
+    assert rel_err(cosim["pose_measured"][:n], direct.pose_measured) <= 1e-12
+    # row k of the master holds the outputs at t_k: the controller's V there is u(k−1)
+    if coupling == "gauss-seidel":
+        assert rel_err(cosim["volts"][1:], direct.volts) <= 1e-12  # u(k) applied over [t_k, t_k+1)
+    else:
+        assert rel_err(cosim["volts"][:n], direct.volts) <= 1e-12  # the plant applied u(k−1)
+    assert np.ptp(direct.pose_true[:, 0]) > 1e-6  # the loop really moved
+
+
+def test_gauss_seidel_and_jacobi_differ(fmu_dir):
+    gs = split_rows(master_run(fmu_dir, "e5", "dmpc", 0.05, coupling="gauss-seidel"))
+    jac = split_rows(master_run(fmu_dir, "e5", "dmpc", 0.05, coupling="jacobi"))
+    assert rel_err(gs["pose_true"], jac["pose_true"]) > 1e-6  # one sample of delay shows
+
+
+def test_fmu_failure_mid_run_keeps_rows_and_reports(fmu_dir, tmp_path):
+    """NaN injected into the plant's input at t = 0.02 s: rows up to then, the FMU named."""
+    p = load_parameters()
+    spec = RunSpec("e2", "none", duration_s=0.05)
+    system = build_system(spec, p, fmu_dir)
+    k_fail = 200
+
+    def v1(t: float) -> float:
+        return float("nan") if t >= k_fail * p.sample_time - 1e-12 else p.V_bias + 5.0
+
+    inputs = {f"plant.V_{i}": (lambda t: p.V_bias) for i in range(2, 7)} | {"plant.V_1": v1}
+    csv = tmp_path / "timeseries.csv"
+    result = Master(system, out_csv=csv, inputs=inputs).run()
+    assert result.status == "error"
+    assert result.failed_component == "plant" and result.failed_call == "fmi2SetReal"
+    assert "V_1" in result.error and "nan" in result.error.lower()
+    assert result.steps == k_fail
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert rows.shape[0] == k_fail + 1  # t_0 … t_k_fail, every step up to the failure
+    assert rows[-1, 0] == pytest.approx(k_fail * p.sample_time)
+
+
+def test_run_scenario_error_writes_metrics(fmu_dir, tmp_path, monkeypatch):
+    """A run that fails mid-way: timeseries.csv up to the failure, metrics.json status error."""
+    import harness.run as run_mod
+
+    p = load_parameters()
+    real = run_mod.input_functions
+
+    def failing_inputs(spec, params):
+        funcs = real(spec, params)
+        funcs["plant.V_3"] = lambda t: float("inf") if t >= 0.03 else p.V_bias
+        return funcs
+
+    monkeypatch.setattr(run_mod, "input_functions", failing_inputs)
+    out = tmp_path / "run"
+    metrics = run_scenario(RunSpec("e2", duration_s=0.1), out, fmu_dir=fmu_dir, plots=False)
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["status"] == metrics["status"] == "error"
+    assert "plant" in saved["error"] and "V_3" in saved["error"]
+    rows = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    assert rows[-1, 0] == pytest.approx(0.03)
+    assert saved["steps"] == 300
+
+
+def test_record_every_thins_rows(fmu_dir):
+    full = master_run(fmu_dir, "e5", "pid", 0.02)
+    thin = master_run(fmu_dir, "e5", "pid", 0.02, record_every=10)
+    np.testing.assert_array_equal(thin.rows(), full.rows()[::10])
