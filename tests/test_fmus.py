@@ -45,15 +45,16 @@ def test_model_description_units_dependencies_state(fmu_dir, name):
             assert v.unit == "rad"
 
 
-def test_enumerations_are_named(fmu_dir):
+def test_enumerated_parameters_are_integers_with_named_items(fmu_dir):
+    """Integer, not Enumeration: libcosim ignores FMI 2.0 Enumerations, fmpy's SSP cannot pass Strings."""
     traj = read_model_description(str(fmu_dir / "Trajectory.fmu"))
     scen = next(v for v in traj.modelVariables if v.name == "scenario")
-    assert scen.type == "Enumeration"
-    items = {int(i.value): i.name for i in scen.declaredType.items}
-    assert items[0] == "csv" and items[5].startswith("E5") and items[10].startswith("E10")
+    assert scen.type == "Integer" and scen.causality == "parameter"
+    assert "0 = csv" in scen.description and "5 = E5_xy_circle" in scen.description
+    assert "10 = E10_helix" in scen.description
     pid = read_model_description(str(fmu_dir / "PID.fmu"))
     tuning = next(v for v in pid.modelVariables if v.name == "tuning")
-    assert {int(i.value): i.name for i in tuning.declaredType.items} == {1: "margins", 2: "paper"}
+    assert tuning.type == "Integer" and "1 = margins" in tuning.description and "2 = paper" in tuning.description
 
 
 def test_stage_plant_alone_static_gain(fmu_dir):

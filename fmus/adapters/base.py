@@ -2,7 +2,7 @@
 
 What pythonfmu 0.7 leaves out and every FMU of ours needs:
 
-- units and ``UnitDefinitions``, Enumeration types with named items, ``min``/``max``;
+- units and ``UnitDefinitions``, ``min``/``max``;
 - ``dependencies=""`` on every output (all our FMUs act inside ``doStep``: no direct
   feedthrough, so importers see no algebraic loop);
 - a value table indexed by value reference, so ``get_real``/``set_real`` are one list
@@ -18,7 +18,7 @@ import math
 import pickle
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
@@ -52,7 +52,6 @@ class _VarInfo:
     kind: str  # "real" | "integer" | "boolean" | "string"
     causality: Fmi2Causality
     unit: str | None
-    enumeration: str | None
     minimum: float | None
     maximum: float | None
 
@@ -68,8 +67,6 @@ class AdapterSlave(Fmi2Slave):
     author = "stage6dof"
     license = "MIT"
     version = "0.1.0"
-    #: name → (description, [(item name, item description), ...]); item k has value k + first
-    ENUMERATIONS: ClassVar[dict[str, tuple[str, int, tuple[tuple[str, str], ...]]]] = {}
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -95,7 +92,6 @@ class AdapterSlave(Fmi2Slave):
         description: str | None = None,
         minimum: float | None = None,
         maximum: float | None = None,
-        enumeration: str | None = None,
         variability: Fmi2Variability | None = None,
     ) -> int:
         """Register one scalar variable with its start value; returns its value reference."""
@@ -130,7 +126,7 @@ class AdapterSlave(Fmi2Slave):
         self.register_variable(var)
         if causality == Fmi2Causality.parameter:
             self._param_vrs.append(vr)
-        self._info.append(_VarInfo(name, kind, causality, unit, enumeration, minimum, maximum))
+        self._info.append(_VarInfo(name, kind, causality, unit, minimum, maximum))
         self._checks.append(self._make_check(kind, name, causality, minimum, maximum))
         return vr
 
@@ -273,21 +269,9 @@ class AdapterSlave(Fmi2Slave):
                 exps = UNIT_DEFINITIONS.get(u, {})
                 SubElement(unit_el, "BaseUnit", {k: str(v) for k, v in exps.items()})
             root.insert(insert_at, units)
-            insert_at += 1
-        if self.ENUMERATIONS:
-            types = Element("TypeDefinitions")
-            for type_name, (desc, first, items) in self.ENUMERATIONS.items():
-                simple = SubElement(types, "SimpleType", {"name": type_name, "description": desc})
-                enum = SubElement(simple, "Enumeration")
-                for k, (item, item_desc) in enumerate(items):
-                    SubElement(enum, "Item", {"name": item, "value": str(first + k), "description": item_desc})
-            root.insert(insert_at, types)
         variables = root.find("ModelVariables")
         for sv, info in zip(variables, self._info, strict=True):
             child = sv[0]
-            if info.enumeration:
-                child.tag = "Enumeration"
-                child.set("declaredType", info.enumeration)
             if info.unit:
                 child.set("unit", info.unit)
             if info.minimum is not None:

@@ -148,16 +148,14 @@ class PID(_ControllerSlave):
     """FMI 2.0 shell over :class:`controller.pid.PID` (spec §5, PID baseline)."""
 
     description = "Six leg-space integral loops, margins (default) or paper tuning"
-    ENUMERATIONS = {
-        "Tuning": ("PID tuning rule", 1, (("margins", "highest gains with >= 45 deg / 6 dB"), ("paper", "25 Hz"))),
-    }
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._u = None
         P = Fmi2Causality.parameter
         self.vr_tuning = self.add(
-            "integer", "tuning", P, 1, minimum=1, maximum=2, enumeration="Tuning", description="1 margins, 2 paper"
+            "integer", "tuning", P, 1, minimum=1, maximum=2,
+            description="tuning rule: 1 = margins (highest gains with >= 45 deg, >= 6 dB), 2 = paper (25 Hz)",
         )
         default = _PID(self.nominal, PIDSettings.from_parameters(self.nominal))
         self._rule_gains = tuple(float(k) for k in default.k_i)

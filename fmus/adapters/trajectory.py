@@ -37,7 +37,6 @@ class Trajectory(AdapterSlave):
     """FMI 2.0 shell over :mod:`controller.references`."""
 
     description = "Reference source for the 6-DOF stage: the paper's experiments or a CSV file"
-    ENUMERATIONS = {"Scenario": ("experiment of spec §6 (0: CSV)", 0, SCENARIOS)}
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -45,8 +44,8 @@ class Trajectory(AdapterSlave):
         self.nominal = load_parameters(self._file)
         P, O = Fmi2Causality.parameter, Fmi2Causality.output
         self.vr_scenario = self.add(
-            "integer", "scenario", P, 5, minimum=0, maximum=len(SCENARIOS) - 1, enumeration="Scenario",
-            description="k = experiment Ek of spec §6, 0 = CSV",
+            "integer", "scenario", P, 5, minimum=0, maximum=len(SCENARIOS) - 1,
+            description="; ".join(f"{k} = {name}" for k, (name, _d) in enumerate(SCENARIOS)),
         )
         self.vr_csv = self.add("string", "reference_csv", P, "", description="CSV file: time, x, y, alpha, …, z (SI)")
         self.vr_amp = self.add("real", "amplitude_scale", P, 1.0, description="scales the reference about its centre")
