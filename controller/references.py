@@ -530,8 +530,8 @@ def load_reference_csv(path: str | Path, params: StageParameters | None = None) 
 def sample_time_of_step(k: int, step_s: float, lead_samples: int = 0) -> float:
     """The time the reference is read at, at step k with lead L: (k + L)·h (INTERFACES §2).
 
-    One expression for the direct loop (:class:`LeadingReference`) and the Trajectory
-    FMU, so both evaluate r at bit-identical times.
+    The direct loop (vectorised, ``(k + L) * h`` over all k) and the Trajectory FMU use
+    this same expression, so both evaluate r at bit-identical times.
     """
     return (k + lead_samples) * step_s
 

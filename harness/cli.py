@@ -166,7 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="all experiments, every controller, and the report",
                        description="Run E1-E10 with the four controllers of spec §6 and write the report.")
     p.add_argument("--out", default="results")
-    p.add_argument("--duration", type=float, default=None, help="cap each run's simulated time, s")
+    p.add_argument("--duration", type=float, default=None,
+                   help="scored seconds after the first period for tracking runs (default: the full runs)")
     p.add_argument("--experiments", nargs="*", default=None, help="subset, e.g. e4 e5")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))

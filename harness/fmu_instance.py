@@ -59,6 +59,8 @@ class FmuInstance:
             self._do_step = _fn(dll, "fmi2DoStep", [c_void_p, c_double, c_double, c_int])
             self._set_real = _fn(dll, "fmi2SetReal", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)])
             self._get_real = _fn(dll, "fmi2GetReal", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)])
+            self._get_integer = _fn(dll, "fmi2GetInteger", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)])
+            self._get_boolean = _fn(dll, "fmi2GetBoolean", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)])
         except BaseException:
             self.close()
             raise
@@ -118,9 +120,9 @@ class FmuInstance:
 
     # --- hot path ------------------------------------------------------------------------
     @staticmethod
-    def arrays(vrs: Sequence[int]) -> tuple[ctypes.Array, ctypes.Array]:
-        """A value-reference array and a value buffer for the hot path."""
-        return (c_uint * len(vrs))(*vrs), (c_double * len(vrs))()
+    def arrays(vrs: Sequence[int], ctype: Any = c_double) -> tuple[ctypes.Array, ctypes.Array]:
+        """A value-reference array and a value buffer (c_double, or c_int) for the hot path."""
+        return (c_uint * len(vrs))(*vrs), (ctype * len(vrs))()
 
     def set_real(self, vr_array: ctypes.Array, values: ctypes.Array) -> None:
         st = self._set_real(self._c, vr_array, len(vr_array), values)
@@ -131,6 +133,13 @@ class FmuInstance:
         st = self._get_real(self._c, vr_array, len(vr_array), values)
         if st > 1:
             raise self._fail("fmi2GetReal", STATUS_NAMES[st] if st < 6 else st)
+
+    def get_int(self, kind: str, vr_array: ctypes.Array, values: ctypes.Array) -> None:
+        """fmi2GetInteger (Integer, Enumeration) or fmi2GetBoolean into a c_int array."""
+        boolean = kind == "Boolean"
+        st = (self._get_boolean if boolean else self._get_integer)(self._c, vr_array, len(vr_array), values)
+        if st > 1:
+            raise self._fail("fmi2GetBoolean" if boolean else "fmi2GetInteger", STATUS_NAMES[st] if st < 6 else st)
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t

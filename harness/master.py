@@ -243,14 +243,31 @@ class Master:
 
     @staticmethod
     def _sampler(wired: dict[str, _Wired], plan: list) -> Callable[[], list[float]]:
-        getters: list[Callable[[], float]] = []
+        """One recorded row: Reals from the output buffers; Integers/Booleans in one call per FMU."""
+        discrete: dict[tuple[str, str], list[int]] = {}
+        for kind, comp, vr in plan:
+            if kind != "real":
+                discrete.setdefault((comp, "Boolean" if kind == "Boolean" else "Integer"), []).append(vr)
+        fetchers = []
+        buffers: dict[tuple[str, str], tuple[ctypes.Array, list[int]]] = {}
+        for (comp, kind), vrs in discrete.items():
+            vr_arr, buf = FmuInstance.arrays(vrs, ctypes.c_int)
+            buffers[(comp, kind)] = (buf, vrs)
+            fetchers.append((wired[comp].inst.get_int, kind, vr_arr, buf))
+        sources: list[tuple[ctypes.Array, int]] = []
         for kind, comp, idx in plan:
-            w = wired[comp]
             if kind == "real":
-                getters.append(lambda buf=w.out_buf, i=idx: buf[i])
+                sources.append((wired[comp].out_buf, idx))
             else:
-                getters.append(lambda w=w, k=kind, vr=idx: float(w.inst.get_values(k, [vr])[0]))
-        return lambda: [g() for g in getters]
+                buf, vrs = buffers[(comp, "Boolean" if kind == "Boolean" else "Integer")]
+                sources.append((buf, vrs.index(idx)))
+
+        def sample() -> list[float]:
+            for get, kind, vr_arr, buf in fetchers:
+                get(kind, vr_arr, buf)
+            return [buf[i] for buf, i in sources]
+
+        return sample
 
     def _loop(
         self, desc: SystemDescription, wired: dict[str, _Wired], recorder: CsvRecorder,

@@ -37,14 +37,29 @@ CONTROLLER_TITLES = {
 }
 
 
-def _jobs(experiments: list[str], duration_s: float | None, seed: int) -> list[RunSpec]:
+def run_duration(exp: str, scored_s: float | None) -> float | None:
+    """A tracking run's duration for ``--duration S``: its first period plus S scored seconds.
+
+    E1-E3 (scored their own way) and E6 (one segment per axis) keep their full length,
+    so every experiment still scores every axis it scores; None keeps every length.
+    """
+    from controller.references import scenario_reference
+
+    ref = scenario_reference(exp)
+    if scored_s is None or ref.kind != "tracking" or ref.period_s is None:
+        return None
+    return min(ref.duration_s, ref.period_s + scored_s)
+
+
+def _jobs(experiments: list[str], scored_s: float | None, seed: int) -> list[RunSpec]:
     jobs = []
     for exp in experiments:
+        duration = run_duration(exp, scored_s)
         if scenario_number(exp) == 2:
-            jobs.append(RunSpec(exp, "none", label="open-loop", duration_s=duration_s, seed=seed))
+            jobs.append(RunSpec(exp, "none", label="open-loop", duration_s=duration, seed=seed))
             continue
         for c in REPORT_CONTROLLERS:
-            jobs.append(replace(c, scenario=exp, duration_s=duration_s, seed=seed))
+            jobs.append(replace(c, scenario=exp, duration_s=duration, seed=seed))
     return jobs
 
 

@@ -261,6 +261,11 @@ class StagePlant:
         """Leg elongations δ = T q (spec §1)."""
         return self.T @ self._bufs[self._cur].q
 
+    def outputs(self) -> list[float]:
+        """Measured pose, true pose and leg elongations as 18 Python floats (the FMU's outputs)."""
+        q = self._bufs[self._cur].q
+        return np.concatenate((self._meas, q, self.T @ q)).tolist()
+
     @property
     def pea_voltages(self) -> np.ndarray:
         """The amplifiers' output voltages (V) at the current time."""

@@ -77,6 +77,7 @@ class AdapterSlave(Fmi2Slave):
         self._model: Any = None
         self._model_key: tuple[Any, ...] | None = None
         self._param_vrs: list[int] = []
+        self._real_inputs: list[bool] = []  # per value reference: a Real input (the hot path of set_real)
         self._steps = 0
         self._initialized = False
 
@@ -128,6 +129,7 @@ class AdapterSlave(Fmi2Slave):
             self._param_vrs.append(vr)
         self._info.append(_VarInfo(name, kind, causality, unit, minimum, maximum))
         self._checks.append(self._make_check(kind, name, causality, minimum, maximum))
+        self._real_inputs.append(kind == "real" and causality == Fmi2Causality.input)
         return vr
 
     def add_pose(self, suffix: str, causality: Fmi2Causality, description: str) -> list[int]:
@@ -180,11 +182,11 @@ class AdapterSlave(Fmi2Slave):
     get_string = get_real
 
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        v, info = self._values, self._info
+        v, fast = self._values, self._real_inputs
         for vr, x in zip(vrs, values, strict=True):
-            if info[vr].causality == Fmi2Causality.input and info[vr].kind == "real":
+            if fast[vr]:
                 if x - x != 0.0:  # NaN or ±inf, without a function call on the hot path
-                    raise FmuInputError(f"input {info[vr].name} = {x!r} is not a finite number")
+                    raise FmuInputError(f"input {self._info[vr].name} = {x!r} is not a finite number")
                 v[vr] = x
             else:
                 self._store(vr, x)
@@ -204,7 +206,12 @@ class AdapterSlave(Fmi2Slave):
         """Write the model's current outputs into the value table (subclass hook)."""
 
     def model(self) -> Any:
-        """The library object, (re)built when the parameter values differ from its own."""
+        """The library object, (re)built when the parameter values differ from its own.
+
+        After initialisation the parameters are fixed, so the model is returned as is.
+        """
+        if self._initialized and self._model is not None:
+            return self._model
         key = tuple(self._values[vr] for vr in self._param_vrs)
         if self._model is None or key != self._model_key:
             self._model = self._build()

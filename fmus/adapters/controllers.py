@@ -49,7 +49,10 @@ class _ControllerSlave(AdapterSlave):
             self.add("real", f"V_{i}", O, self.nominal.V_bias, unit="V", description=f"voltage command, PEA {i}")
             for i in range(1, 7)
         ]
-        self._in_vrs = self.vr_ref + self.vr_meas
+        # registration order keeps each group's value references consecutive: slices
+        self._refs = slice(self.vr_ref[0], self.vr_ref[-1] + 1)
+        self._meas = slice(self.vr_meas[0], self.vr_meas[-1] + 1)
+        self._volts = slice(self.vr_volts[0], self.vr_volts[-1] + 1)
 
     def _check_step(self, step_size: float) -> None:
         ts = self._values[self.vr_ts]
@@ -61,16 +64,14 @@ class _ControllerSlave(AdapterSlave):
 
     def _publish(self) -> None:
         out = self._model.initial_output if self._steps == 0 else self._u
-        v = self._values
-        for vr, x in zip(self.vr_volts, out, strict=True):
-            v[vr] = float(x)
+        self._values[self._volts] = [float(x) for x in out]
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         ctrl = self.model()
         if self._steps == 0:
             self._check_step(step_size)
         v = self._values
-        self._u = ctrl.step([v[i] for i in self.vr_ref], [v[i] for i in self.vr_meas])
+        self._u = ctrl.step(v[self._refs], v[self._meas])
         self._steps += 1
         self._publish()
         return True

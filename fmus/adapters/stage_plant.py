@@ -44,13 +44,17 @@ class StagePlant(AdapterSlave):
             self.add("real", f"V_{i}", I, nominal.V_bias, unit="V", description=f"commanded voltage, PEA {i}")
             for i in range(1, 7)
         ]
+        self._volts = slice(self.vr_volts[0], self.vr_volts[-1] + 1)
         self.vr_meas = self.add_pose("_meas", O, "measured pose")
         self.vr_true = self.add_pose("", O, "true pose")
         self.vr_legs = [
             self.add("real", f"delta_{i}", O, 0.0, unit="m", description=f"elongation of leg {i}")
             for i in range(1, 7)
         ]
-        self._out_vrs = self.vr_meas + self.vr_true + self.vr_legs
+        out_vrs = self.vr_meas + self.vr_true + self.vr_legs
+        if out_vrs != list(range(out_vrs[0], out_vrs[0] + 18)):  # registration order keeps them contiguous
+            raise AssertionError("StagePlant outputs must have consecutive value references")
+        self._outs = slice(out_vrs[0], out_vrs[0] + 18)
 
     def _build(self) -> _Plant:
         v = self._values
@@ -59,16 +63,11 @@ class StagePlant(AdapterSlave):
         return _Plant(params, seed=int(v[self.vr_seed]))
 
     def _publish(self) -> None:
-        plant = self._model
-        outs = list(plant.pose_measured) + list(plant.pose_true) + list(plant.leg_elongations)
-        v = self._values
-        for vr, x in zip(self._out_vrs, outs, strict=True):
-            v[vr] = float(x)
+        self._values[self._outs] = self._model.outputs()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         plant = self.model()
-        v = self._values
-        plant.step([v[vr] for vr in self.vr_volts], step_size)
+        plant.step(self._values[self._volts], step_size)
         self._publish()
         self._steps += 1
         return True

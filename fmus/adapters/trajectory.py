@@ -10,14 +10,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pythonfmu import Fmi2Causality
 
-from controller.references import load_reference_csv, sample_time_of_step, scenario_reference, transformed
+from controller.references import load_reference_csv, scenario_reference, transformed
 from fmus.adapters.base import AdapterSlave, FmuInputError
 from plant_model.parameters import load_parameters
 
 PARAMETER_FILE = "stage6dof.toml"
 GRID_TOLERANCE = 1e-6  # of a step: a communication point this close to t_0 + k·h is on the grid
+BLOCK_STEPS = 1000  # reference samples computed per vectorised call
 SCENARIOS = (
     ("csv", "reference from the CSV file reference_csv"),
     ("E1_steps", "1 µm steps X, Y, Z"),
@@ -60,13 +62,17 @@ class Trajectory(AdapterSlave):
             description="the sample the lead counts in; the communication step must equal it when lead_samples > 0",
         )
         self.vr_ref = self.add_pose("_ref", O, "task-space reference")
+        self._refs = slice(self.vr_ref[0], self.vr_ref[-1] + 1)
         self._start = 0.0
         self._h: float | None = None
+        self._block: list[list[float]] = []
+        self._block_k0 = 0
 
     def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None:
         self._start = float(start_time)
 
     def _build(self) -> Any:
+        self._block = []  # samples of the previous reference
         v = self._values
         k = int(v[self.vr_scenario])
         if k == 0:
@@ -79,25 +85,27 @@ class Trajectory(AdapterSlave):
             base, v[self.vr_amp], v[self.vr_freq], tuple(v[vr] for vr in self.vr_centre)
         )
 
-    def _time_at(self, t: float) -> float:
-        """The reference time for communication point ``t``, led by L samples (INTERFACES §2).
+    def _emit(self, t: float) -> None:
+        """Outputs for communication point ``t``, led by L samples (INTERFACES §2).
 
         On the constant-step grid t_k = t_0 + k·h (what our master and most importers
-        step) this is t_0 + (k + L)·h, the very expression of the direct loop
-        (:func:`sample_time_of_step`); off the grid (variable steps) t + L·h.
+        step) the reference is read at t_0 + (k + L)·h — the direct loop's expression
+        (:func:`sample_time_of_step`) — and sampled a block of steps at a time (one
+        vectorised call instead of one per step); off the grid (variable steps) at t + L·h.
         """
         lead = int(self._values[self.vr_lead])
         h = self._h or self._values[self.vr_ts]
         k = round((t - self._start) / h)
         if abs(t - (self._start + k * h)) <= GRID_TOLERANCE * h:
-            return self._start + sample_time_of_step(k, h, lead)
-        return t + lead * h
-
-    def _emit(self, t: float) -> None:
-        r = self._model(self._time_at(t))
-        v = self._values
-        for vr, x in zip(self.vr_ref, r, strict=True):
-            v[vr] = float(x)
+            i = k - self._block_k0
+            if not 0 <= i < len(self._block):
+                steps = np.arange(k, k + BLOCK_STEPS, dtype=np.int64) + lead
+                self._block = self._model.sample(self._start + steps * h).tolist()
+                self._block_k0, i = k, 0
+            r = self._block[i]
+        else:
+            r = self._model(t + lead * h).tolist()
+        self._values[self._refs] = r
 
     def _publish(self) -> None:
         self._emit(self._start)
@@ -118,6 +126,7 @@ class Trajectory(AdapterSlave):
     def reset(self) -> None:
         super().reset()
         self._h = None
+        self._block = []
 
     def _model_snapshot(self) -> Any:
         return None if self._model is None else ()  # a reference has no state beyond the step count

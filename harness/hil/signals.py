@@ -1,0 +1,118 @@
+"""Signal lists of the HIL bridge and which side an FMU is (INTERFACES.md §7).
+
+A signal list is a TOML file with ``receive = [...]`` and ``send = [...]``: the FMU's
+Real inputs set from the peer's values and the FMU's Real outputs sent to the peer, in
+datagram order. Defaults: the controller side receives ``x_meas … z_meas`` and sends
+``V_1 … V_6``; the plant side the reverse.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from fmpy.model_description import ModelDescription
+
+from controller.references import AXES
+from harness.errors import HarnessError
+
+__all__ = ["CONTROLLER", "PLANT", "SignalLists", "POSE_MEAS", "POSE_REF", "VOLTAGES", "detect_side",
+           "default_signals", "load_signals"]  # fmt: skip
+
+CONTROLLER, PLANT = "controller", "plant"
+POSE_MEAS: tuple[str, ...] = tuple(f"{a}_meas" for a in AXES)
+POSE_REF: tuple[str, ...] = tuple(f"{a}_ref" for a in AXES)
+VOLTAGES: tuple[str, ...] = tuple(f"V_{i}" for i in range(1, 7))
+
+
+@dataclass(frozen=True)
+class SignalLists:
+    """What the bridge receives (FMU inputs) and sends (FMU outputs), in datagram order."""
+
+    receive: tuple[str, ...]
+    send: tuple[str, ...]
+
+
+def _io(model: ModelDescription) -> tuple[dict[str, object], dict[str, object]]:
+    ins = {v.name: v for v in model.modelVariables if v.causality == "input"}
+    outs = {v.name: v for v in model.modelVariables if v.causality == "output"}
+    return ins, outs
+
+
+def detect_side(model: ModelDescription, fmu: str | Path = "<fmu>") -> str:
+    """``controller`` (inputs x_ref…, x_meas…; outputs V_1…) or ``plant`` (inputs V_1…; outputs x_meas…)."""
+    ins, outs = _io(model)
+    if all(n in ins for n in POSE_REF + POSE_MEAS) and all(n in outs for n in VOLTAGES):
+        return CONTROLLER
+    if all(n in ins for n in VOLTAGES) and all(n in outs for n in POSE_MEAS):
+        return PLANT
+    raise HarnessError(
+        f"cannot tell which side {fmu} is: a controller has inputs {', '.join(POSE_REF + POSE_MEAS)} and outputs "
+        f"{', '.join(VOLTAGES)}; a plant has inputs {', '.join(VOLTAGES)} and outputs {', '.join(POSE_MEAS)} "
+        f"(this FMU: inputs {sorted(ins)}, outputs {sorted(outs)})"
+    )
+
+
+def default_signals(side: str) -> SignalLists:
+    if side == CONTROLLER:
+        return SignalLists(POSE_MEAS, VOLTAGES)
+    if side == PLANT:
+        return SignalLists(VOLTAGES, POSE_MEAS)
+    raise HarnessError(f"side {side!r} is not one of {CONTROLLER}, {PLANT}")
+
+
+def load_signals(path: str | Path | None, side: str, model: ModelDescription, fmu: str | Path = "<fmu>") -> SignalLists:
+    """The signal lists of ``path`` (or the side's defaults), checked against the FMU's variables.
+
+    Every ``receive`` name must be a Real input (on the controller side not one of the
+    reference inputs, which the bridge sets itself), every ``send`` name a Real output;
+    no name twice. Errors name the file, the list and the signal.
+    """
+    if path is None:
+        lists = default_signals(side)
+        origin = "default signal list"
+    else:
+        file = Path(path)
+        origin = str(file)
+        try:
+            data = tomllib.loads(file.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise HarnessError(f"{origin}: cannot read signal list: {exc.strerror}") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise HarnessError(f"{origin}: not valid TOML: {exc}") from exc
+        unknown = sorted(set(data) - {"receive", "send"})
+        if unknown:
+            raise HarnessError(f"{origin}: unknown key(s) {unknown}; a signal list has 'receive' and 'send'")
+        defaults = default_signals(side)
+        lists = SignalLists(
+            _names(data.get("receive", list(defaults.receive)), origin, "receive"),
+            _names(data.get("send", list(defaults.send)), origin, "send"),
+        )
+    ins, outs = _io(model)
+    for name in lists.receive:
+        v = ins.get(name)
+        if v is None or v.type != "Real":
+            raise HarnessError(
+                f"{origin}: receive signal {name!r} is not a Real input of {fmu} (inputs: {sorted(ins)})"
+            )
+        if side == CONTROLLER and name in POSE_REF:
+            raise HarnessError(f"{origin}: receive signal {name!r}: the controller side sets the reference itself")
+    for name in lists.send:
+        v = outs.get(name)
+        if v is None or v.type != "Real":
+            raise HarnessError(
+                f"{origin}: send signal {name!r} is not a Real output of {fmu} (outputs: {sorted(outs)})"
+            )
+    return lists
+
+
+def _names(value: object, origin: str, key: str) -> tuple[str, ...]:
+    if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
+        raise HarnessError(f"{origin}: {key!r} must be a list of signal names, got {value!r}")
+    if not value:
+        raise HarnessError(f"{origin}: {key!r} is empty; a datagram carries at least one value")
+    dup = sorted({x for x in value if value.count(x) > 1})
+    if dup:
+        raise HarnessError(f"{origin}: {key!r} names {dup} more than once")
+    return tuple(value)

@@ -1,0 +1,536 @@
+"""The sweep file: parsing, validation of every run before anything runs, expansion into runs.
+
+A sweep file (TOML)::
+
+    [sweep]
+    name = "robustness"          # default: the file's stem
+    scenarios = ["e5"]           # or scenario = "e5"; E1, E4 … E10, or "reference" + reference_csv
+    duration_s = 2.0             # default: the scenario's own length
+    window_start_s = 1.0         # default: the scenario's first period (INTERFACES.md §6)
+    coupling = "gauss-seidel"    # or "jacobi"
+    seed = 0                     # noise seed when neither [grid] nor [monte_carlo] varies it
+
+    [[controllers]]
+    label = "dmpc"               # names the rows (default: from type, preview, tuning)
+    type = "dmpc"                # dmpc | pid
+    preview = 10                 # DMPC preview samples (default: the parameter file's)
+    settings = { Nc = 4 }        # fixed FMU parameters of this controller
+    grid = { r_w = [0.3, 1.0, 3.0], Np = [20, 40] }     # varied FMU parameters (product)
+
+    [[controllers]]
+    type = "pid"
+    tuning = "margins"           # margins | paper
+
+    [plant]                      # fixed plant entries for every run (parameter-file names)
+    creep = false
+
+    [grid]                       # shared by every controller: plant entries and the noise seed
+    plant.zeta = [0.02, 0.03]
+    seed = [0, 1]
+
+    [monte_carlo]
+    samples = 4
+    master_seed = 2024
+    plant.k_t = "±10 %"          # see harness.sweep.draws for the distributions
+    seed = { dist = "integers", low = 0, high = 1000000 }
+
+Runs: every scenario × draw × plant/seed grid point × controller × controller grid
+point. The plant varies through its ``parameter_overrides`` (realism switches through
+its Boolean parameters); the controllers keep their nominal design model. Every value
+— fixed, grid point and Monte Carlo draw — is validated with
+:mod:`plant_model.parameters` (and the controllers' FMU parameters against their model
+descriptions) before any run starts; an error names the entry, the draw and the value.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from controller.references import ReferenceError, load_reference_csv, scenario_number, scenario_reference
+from harness.errors import HarnessError
+from harness.scenarios import DEFAULT_FMU_DIR, PID_TUNINGS
+from harness.sweep.draws import Distribution, DistributionError, draw_rng, parse_distribution
+from plant_model.parameters import ParameterError, StageParameters, load_parameters
+
+__all__ = [
+    "SweepError",
+    "ControllerSpec",
+    "RunInputs",
+    "SweepSpec",
+    "load_sweep",
+    "parse_sweep",
+    "PLANT_SECTIONS",
+    "PLANT_SWITCHES",
+]
+
+PLANT_SECTIONS = ("geometry", "inertia", "stiffness", "actuator", "hysteresis", "creep", "amplifier", "sensor",
+                  "realism")  # fmt: skip
+PLANT_SWITCHES = ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")
+CONTROLLER_FMUS = {"dmpc": "DMPC.fmu", "pid": "PID.fmu"}
+RESERVED = {
+    "sample_time": "the communication step sets it",
+    "preview_samples": "use the controller's 'preview' key",
+    "tuning": "use the controller's 'tuning' key",
+}
+SCORED_SCENARIOS = (1, 4, 5, 6, 7, 8, 9, 10)  # E2 is open loop, E3 a staircase: no max error to sweep
+ID_VERSION = 1
+
+
+class SweepError(HarnessError):
+    """A sweep file that cannot run (the message names the entry and the value)."""
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One ``[[controllers]]`` entry."""
+
+    label: str
+    type: str
+    preview: int
+    tuning: str | None
+    settings: tuple[tuple[str, Any], ...] = ()
+    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+
+
+@dataclass(frozen=True)
+class RunInputs:
+    """Everything that defines one run (picklable: sent to the worker processes)."""
+
+    index: int
+    run_id: str
+    scenario: str
+    reference_csv: str | None
+    duration_s: float
+    window_start_s: float
+    coupling: str
+    controller: str
+    controller_type: str
+    preview: int
+    tuning: str | None
+    controller_params: tuple[tuple[str, Any], ...]
+    plant: tuple[tuple[str, Any], ...]
+    seed: int
+    draw: int | None
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A validated sweep: its settings and the expanded list of runs."""
+
+    name: str
+    source: str
+    fmu_dir: Path
+    scenarios: tuple[str, ...]
+    controllers: tuple[ControllerSpec, ...]
+    plant_grid: tuple[str, ...]
+    samples: int
+    master_seed: int
+    distributions: tuple[Distribution, ...]
+    runs: tuple[RunInputs, ...] = field(repr=False)
+    controller_columns: tuple[str, ...] = ()
+    plant_columns: tuple[str, ...] = ()
+
+
+# --- helpers ---------------------------------------------------------------------------
+def _fail(msg: str) -> SweepError:
+    return SweepError(msg)
+
+
+def _check_keys(where: str, table: Mapping[str, Any], allowed: set[str]) -> None:
+    for k in table:
+        if k not in allowed:
+            hint = difflib.get_close_matches(k, sorted(allowed), n=1)
+            raise _fail(f"{where}: unknown key {k!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                        + f"; allowed: {', '.join(sorted(allowed))}")  # fmt: skip
+
+
+def _int(where: str, v: Any, minimum: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise _fail(f"{where} = {v!r} must be an integer")
+    if minimum is not None and v < minimum:
+        raise _fail(f"{where} = {v!r} must be >= {minimum}")
+    return v
+
+
+def _float(where: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise _fail(f"{where} = {v!r} must be a finite number")
+    return float(v)
+
+
+def _canonical(v: Any) -> Any:
+    if isinstance(v, tuple | list):
+        return [_canonical(x) for x in v]
+    return v
+
+
+def run_id_of(identity: Mapping[str, Any]) -> str:
+    """A run's id: the first 16 hex digits of the SHA-256 of its inputs as canonical JSON."""
+    text = json.dumps({k: _canonical(v) for k, v in identity.items()}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@lru_cache(maxsize=8)
+def _fmu_parameters(fmu: str) -> dict[str, tuple[str, float | None, float | None]]:
+    """name → (type, min, max) of an FMU's parameters (from its model description)."""
+    from fmpy import read_model_description
+
+    md = read_model_description(fmu, validate=False)
+    out = {}
+    for v in md.modelVariables:
+        if v.causality == "parameter":
+            lo = float(v.min) if v.min not in (None, "") else None
+            hi = float(v.max) if v.max not in (None, "") else None
+            out[v.name] = ("Integer" if v.type == "Enumeration" else v.type, lo, hi)
+    return out
+
+
+# --- plant entries ---------------------------------------------------------------------
+def _plant_name(where: str, name: str, nominal: StageParameters) -> None:
+    values = nominal.value_dict()
+    if name not in values:
+        hint = difflib.get_close_matches(name, sorted(values), n=1)
+        raise _fail(f"{where}: unknown parameter {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+    section = nominal.sections.get(name, "")
+    if section not in PLANT_SECTIONS:
+        raise _fail(f"{where}: {name!r} (section [{section}]) is not a plant entry; the plant FMU ignores it "
+                    "(vary a controller through its [[controllers]] settings/grid)")  # fmt: skip
+
+
+def _plant_value(where: str, name: str, value: Any, nominal: StageParameters) -> Any:
+    """One plant value validated like the parameter file (returns the coerced value)."""
+    if isinstance(value, list):
+        value = tuple(value)
+    try:
+        return getattr(nominal.with_values(**{name: value}), name)
+    except ParameterError as exc:
+        raise _fail(f"{where}: {exc}") from exc
+
+
+def _plant_combination(where: str, plant: Mapping[str, Any], nominal: StageParameters) -> None:
+    try:
+        nominal.with_values(**plant)
+    except ParameterError as exc:
+        raise _fail(f"{where}: {exc} (with {_fmt(plant)})") from exc
+
+
+def _fmt(values: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k} = {v!r}" for k, v in values.items()) or "nominal values"
+
+
+# --- controller parameters -------------------------------------------------------------
+def _controller_value(where: str, name: str, value: Any, meta: dict) -> Any:
+    if name in RESERVED:
+        raise _fail(f"{where}: {name!r} cannot be set here ({RESERVED[name]})")
+    if name not in meta:
+        hint = difflib.get_close_matches(name, sorted(meta), n=1)
+        raise _fail(f"{where}: the controller has no parameter {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint
+                    else f"; its parameters: {', '.join(n for n in meta if n not in RESERVED)}"))  # fmt: skip
+    kind, lo, hi = meta[name]
+    if kind == "Real":
+        value = _float(f"{where} {name}", value)
+    elif kind == "Integer":
+        value = _int(f"{where} {name}", value)
+    elif kind == "Boolean":
+        if not isinstance(value, bool):
+            raise _fail(f"{where} {name} = {value!r} must be true or false")
+    else:
+        raise _fail(f"{where}: {name!r} is a {kind} parameter, which a sweep cannot vary")
+    if lo is not None and value < lo:
+        raise _fail(f"{where} {name} = {value!r} is below its minimum {lo:g}")
+    if hi is not None and value > hi:
+        raise _fail(f"{where} {name} = {value!r} is above its maximum {hi:g}")
+    return value
+
+
+def _controller_combination(where: str, params: Mapping[str, Any], nominal: StageParameters) -> None:
+    """Cross checks the controller FMU does at initialisation (Nc ≤ Np, u_min < u_max …)."""
+    shared = {k: v for k, v in params.items() if k in nominal.value_dict()}
+    try:
+        nominal.with_values(**shared)
+    except ParameterError as exc:
+        raise _fail(f"{where}: {exc}") from exc
+    lo, hi = params.get("u_min", nominal.V_min), params.get("u_max", nominal.V_max)
+    if not lo < hi:
+        raise _fail(f"{where}: u_min = {lo!r} must be below u_max = {hi!r}")
+
+
+def _parse_controller(i: int, entry: Any, nominal: StageParameters, fmu_dir: Path) -> tuple[ControllerSpec, dict]:
+    where = f"[[controllers]] #{i + 1}"
+    if not isinstance(entry, Mapping):
+        raise _fail(f"{where} must be a table, got {entry!r}")
+    _check_keys(where, entry, {"label", "type", "preview", "tuning", "settings", "grid"})
+    kind = entry.get("type")
+    if kind not in CONTROLLER_FMUS:
+        raise _fail(f"{where}: type = {kind!r} is not one of {', '.join(CONTROLLER_FMUS)}")
+    fmu = Path(fmu_dir) / CONTROLLER_FMUS[kind]
+    if not fmu.is_file():
+        raise _fail(f"{where}: {fmu} does not exist (build the FMUs: python -m fmus.build)")
+    meta = _fmu_parameters(str(fmu))
+    if kind == "dmpc":
+        if "tuning" in entry:
+            raise _fail(f"{where}: 'tuning' is a PID key (type = 'dmpc')")
+        preview = _int(f"{where} preview", entry.get("preview", nominal.harness_preview_samples), 0)
+        if preview > 400:
+            raise _fail(f"{where} preview = {preview} is above the DMPC's maximum 400")
+        tuning = None
+    else:
+        if entry.get("preview", 0) != 0:
+            raise _fail(f"{where}: preview = {entry['preview']!r}: only the DMPC takes a preview (PID: 0)")
+        preview = 0
+        tuning = entry.get("tuning", "margins")
+        if tuning not in PID_TUNINGS:
+            raise _fail(f"{where}: tuning = {tuning!r} is not one of {', '.join(PID_TUNINGS)}")
+    settings = entry.get("settings", {})
+    grid = entry.get("grid", {})
+    for key, table in (("settings", settings), ("grid", grid)):
+        if not isinstance(table, Mapping):
+            raise _fail(f"{where}: {key} must be a table, got {table!r}")
+    fixed = {k: _controller_value(f"{where} settings", k, v, meta) for k, v in settings.items()}
+    axes: list[tuple[str, tuple[Any, ...]]] = []
+    for k, values in grid.items():
+        if k in fixed:
+            raise _fail(f"{where}: {k!r} is both in settings and in grid")
+        if not isinstance(values, list) or not values:
+            raise _fail(f"{where} grid {k} = {values!r} must be a non-empty list of values")
+        axes.append((k, tuple(_controller_value(f"{where} grid", k, v, meta) for v in values)))
+    default = f"dmpc-preview{preview}" if kind == "dmpc" else f"pid-{tuning}"
+    label = entry.get("label", default)
+    if not isinstance(label, str) or not label.strip() or "," in label or "\n" in label:
+        raise _fail(f"{where}: label = {label!r} must be a non-empty name without commas")
+    spec = ControllerSpec(label, kind, preview, tuning, tuple(fixed.items()), tuple(axes))
+    return spec, meta
+
+
+# --- the whole file --------------------------------------------------------------------
+def load_sweep(path: str | Path, fmu_dir: str | Path = DEFAULT_FMU_DIR) -> SweepSpec:
+    """Read and validate a sweep file (see the module docstring); raises :class:`SweepError`."""
+    file = Path(path)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise _fail(f"cannot read sweep file {str(file)!r}: {exc.strerror}") from exc
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _fail(f"{file}: not valid TOML: {exc}") from exc
+    return parse_sweep(doc, origin=str(file), base_dir=file.parent, default_name=file.stem, fmu_dir=fmu_dir)
+
+
+def parse_sweep(
+    doc: Mapping[str, Any],
+    origin: str = "<sweep>",
+    base_dir: Path | None = None,
+    default_name: str = "sweep",
+    fmu_dir: str | Path = DEFAULT_FMU_DIR,
+    nominal: StageParameters | None = None,
+) -> SweepSpec:
+    """Validate a parsed sweep document and expand it into runs."""
+    try:
+        return _parse(doc, origin, base_dir or Path.cwd(), default_name, Path(fmu_dir), nominal or load_parameters())
+    except SweepError as exc:
+        raise SweepError(f"{origin}: {exc}") from None
+
+
+def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, fmu_dir: Path,
+           nominal: StageParameters) -> SweepSpec:  # fmt: skip
+    _check_keys("sweep file", doc, {"sweep", "controllers", "plant", "grid", "monte_carlo"})
+    sw = doc.get("sweep", {})
+    if not isinstance(sw, Mapping):
+        raise _fail(f"[sweep] must be a table, got {sw!r}")
+    _check_keys("[sweep]", sw, {"name", "scenario", "scenarios", "duration_s", "window_start_s", "coupling", "seed",
+                                "reference_csv"})  # fmt: skip
+    name = sw.get("name", default_name)
+    if not isinstance(name, str) or not name:
+        raise _fail(f"[sweep] name = {name!r} must be a non-empty string")
+    if "scenario" in sw and "scenarios" in sw:
+        raise _fail("[sweep]: give 'scenario' or 'scenarios', not both")
+    scen = sw.get("scenarios", [sw["scenario"]] if "scenario" in sw else None)
+    if not isinstance(scen, list) or not scen:
+        raise _fail("[sweep]: scenarios = [...] (or scenario = 'e5') is required")
+    scenarios: list[tuple[str, Any]] = []  # (canonical name, reference)
+    ref_csv = None
+    for s in scen:
+        if s == "reference":
+            if "reference_csv" not in sw:
+                raise _fail("[sweep]: scenario 'reference' needs reference_csv = 'file.csv'")
+            ref_csv = str((base / sw["reference_csv"]).resolve())
+            try:
+                scenarios.append(("reference", load_reference_csv(ref_csv, nominal)))
+            except (ReferenceError, OSError) as exc:
+                raise _fail(f"[sweep] reference_csv: {exc}") from exc
+            continue
+        try:
+            n = scenario_number(s)
+        except ReferenceError as exc:
+            raise _fail(f"[sweep] scenarios: {exc}") from exc
+        if n not in SCORED_SCENARIOS:
+            raise _fail(f"[sweep] scenarios: {s!r} (E{n}) has no tracking error to sweep; use E1 or E4 … E10")
+        scenarios.append((f"e{n}", scenario_reference(n, nominal)))
+    if len({c for c, _ in scenarios}) != len(scenarios):
+        raise _fail(f"[sweep] scenarios = {scen!r} names a scenario twice")
+    duration = _float("[sweep] duration_s", sw["duration_s"]) if "duration_s" in sw else None
+    if duration is not None and duration <= 0:
+        raise _fail(f"[sweep] duration_s = {duration!r} must be > 0")
+    window = _float("[sweep] window_start_s", sw["window_start_s"]) if "window_start_s" in sw else None
+    if window is not None and window < 0:
+        raise _fail(f"[sweep] window_start_s = {window!r} must be >= 0")
+    coupling = sw.get("coupling", "gauss-seidel")
+    if coupling not in ("gauss-seidel", "jacobi"):
+        raise _fail(f"[sweep] coupling = {coupling!r} is not one of gauss-seidel, jacobi")
+    base_seed = _int("[sweep] seed", sw.get("seed", 0), 0)
+
+    # controllers
+    entries = doc.get("controllers")
+    if not isinstance(entries, list) or not entries:
+        raise _fail("at least one [[controllers]] entry is required")
+    controllers = [_parse_controller(i, e, nominal, fmu_dir) for i, e in enumerate(entries)]
+    labels = [c.label for c, _ in controllers]
+    if dup := sorted({x for x in labels if labels.count(x) > 1}):
+        raise _fail(f"[[controllers]]: label {dup[0]!r} is used twice (give each a distinct 'label')")
+
+    # plant: fixed, grid, Monte Carlo
+    fixed_raw = doc.get("plant", {})
+    if not isinstance(fixed_raw, Mapping):
+        raise _fail(f"[plant] must be a table, got {fixed_raw!r}")
+    plant_fixed: dict[str, Any] = {}
+    for k, v in fixed_raw.items():
+        _plant_name("[plant]", k, nominal)
+        plant_fixed[k] = _plant_value(f"[plant] {k}", k, v, nominal)
+    grid = doc.get("grid", {})
+    if not isinstance(grid, Mapping):
+        raise _fail(f"[grid] must be a table, got {grid!r}")
+    _check_keys("[grid]", grid, {"plant", "seed"})
+    plant_axes: list[tuple[str, tuple[Any, ...]]] = []
+    for k, values in dict(grid.get("plant", {})).items():
+        _plant_name("[grid] plant", k, nominal)
+        if k in plant_fixed:
+            raise _fail(f"[grid] plant.{k}: {k!r} is also fixed in [plant]")
+        if not isinstance(values, list) or not values:
+            raise _fail(f"[grid] plant.{k} = {values!r} must be a non-empty list of values")
+        plant_axes.append((k, tuple(_plant_value(f"[grid] plant.{k}", k, v, nominal) for v in values)))
+    seed_grid: tuple[int, ...] | None = None
+    if "seed" in grid:
+        if not isinstance(grid["seed"], list) or not grid["seed"]:
+            raise _fail(f"[grid] seed = {grid['seed']!r} must be a non-empty list of integers")
+        seed_grid = tuple(_int("[grid] seed", s, 0) for s in grid["seed"])
+
+    mc = doc.get("monte_carlo", {})
+    if not isinstance(mc, Mapping):
+        raise _fail(f"[monte_carlo] must be a table, got {mc!r}")
+    _check_keys("[monte_carlo]", mc, {"samples", "master_seed", "plant", "seed"})
+    samples = _int("[monte_carlo] samples", mc.get("samples", 0), 0)
+    master_seed = _int("[monte_carlo] master_seed", mc.get("master_seed", 0), 0)
+    dists: list[Distribution] = []
+    nominal_values = nominal.value_dict()
+    try:
+        for k, entry in dict(mc.get("plant", {})).items():
+            _plant_name("[monte_carlo] plant", k, nominal)
+            if k in plant_fixed or k in dict(plant_axes):
+                raise _fail(f"[monte_carlo] plant.{k}: {k!r} is also set in [plant] or [grid]")
+            dists.append(parse_distribution(f"plant.{k}", entry, nominal_values[k]))
+        if "seed" in mc:
+            if seed_grid is not None:
+                raise _fail("[monte_carlo] seed: the noise seed is also varied in [grid]")
+            dists.append(parse_distribution("seed", mc["seed"], None))
+    except DistributionError as exc:
+        raise _fail(str(exc)) from exc
+    if dists and samples == 0:
+        raise _fail("[monte_carlo]: distributions are given but samples = 0")
+    if samples and not dists:
+        raise _fail(f"[monte_carlo] samples = {samples}: no distribution to draw from (plant.NAME = ... or seed)")
+
+    # draws, each validated with the parameter file
+    draw_values: list[tuple[int | None, dict[str, Any], int | None]] = []  # (draw, plant values, seed)
+    for d in range(samples) if samples else [None]:
+        plant_d: dict[str, Any] = {}
+        seed_d = None
+        for dist in dists:
+            value = dist.sample(draw_rng(master_seed, d, dist.target)) if d is not None else None
+            if dist.target == "seed":
+                if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                    raise _fail(f"[monte_carlo] seed, draw {d}: {value!r} is not a non-negative integer seed")
+                seed_d = value
+            else:
+                pname = dist.target.split(".", 1)[1]
+                plant_d[pname] = _plant_value(f"[monte_carlo] {dist.target} ({dist.kind}), draw {d}", pname, value,
+                                              nominal)  # fmt: skip
+        draw_values.append((d, plant_d, seed_d))
+
+    # expansion
+    runs: list[RunInputs] = []
+    seen: dict[str, int] = {}
+    plant_points = [dict(zip([k for k, _ in plant_axes], p, strict=True))
+                    for p in itertools.product(*[v for _, v in plant_axes])]  # fmt: skip
+    seeds = list(seed_grid) if seed_grid is not None else [None]
+    checked_plants: set[str] = set()
+    ctrl_points: list[tuple[ControllerSpec, dict[str, Any]]] = []
+    for ctrl, _meta in controllers:
+        c_axes = [k for k, _ in ctrl.grid]
+        for values in itertools.product(*[v for _, v in ctrl.grid]):
+            params = {**dict(ctrl.settings), **dict(zip(c_axes, values, strict=True))}
+            _controller_combination(f"[[controllers]] {ctrl.label!r} ({_fmt(params)})", params, nominal)
+            ctrl_points.append((ctrl, params))
+    for scen_name, reference in scenarios:
+        dur = duration if duration is not None else float(reference.duration_s)
+        win = window if window is not None else float(reference.period_s or 0.0)
+        if win >= dur:
+            raise _fail(f"[sweep] window_start_s = {win:g} s leaves no error window in a {dur:g} s run of {scen_name}")
+        for d, plant_d, seed_d in draw_values:
+            for point in plant_points:
+                plant = {**plant_fixed, **point, **plant_d}
+                key = json.dumps({k: _canonical(v) for k, v in plant.items()}, sort_keys=True)
+                if key not in checked_plants:
+                    where = "plant" + (f", draw {d}" if d is not None else "")
+                    where += f", grid {_fmt(point)}" if point else ""
+                    _plant_combination(where, plant, nominal)
+                    checked_plants.add(key)
+                for s in seeds:
+                    seed = seed_d if seed_d is not None else (s if s is not None else base_seed)
+                    for ctrl, params in ctrl_points:
+                        identity = {
+                            "v": ID_VERSION, "scenario": scen_name,
+                            "reference_csv": _file_hash(ref_csv) if scen_name == "reference" else None,
+                            "duration_s": dur, "window_start_s": win, "coupling": coupling,
+                            "controller": ctrl.type, "preview": ctrl.preview, "tuning": ctrl.tuning,
+                            "controller_params": dict(sorted(params.items())),
+                            "plant": dict(sorted(plant.items())), "seed": seed,
+                        }  # fmt: skip
+                        rid = run_id_of(identity)
+                        if rid in seen:
+                            raise _fail(
+                                f"run {len(runs)} ({ctrl.label}, {_fmt(plant)}, seed {seed}) is the same run as "
+                                f"run {seen[rid]}: every run must differ (vary the seed or the draws)"
+                            )
+                        seen[rid] = len(runs)
+                        runs.append(RunInputs(
+                            len(runs), rid, scen_name, ref_csv if scen_name == "reference" else None, dur, win,
+                            coupling, ctrl.label, ctrl.type, ctrl.preview, ctrl.tuning,
+                            tuple(sorted(params.items())), tuple(sorted(plant.items())), int(seed), d,
+                        ))  # fmt: skip
+    ctrl_cols: list[str] = []
+    for ctrl, _ in controllers:
+        for k in [k for k, _ in ctrl.settings] + [k for k, _ in ctrl.grid]:
+            if k not in ctrl_cols:
+                ctrl_cols.append(k)
+    plant_cols = list(plant_fixed) + [k for k, _ in plant_axes] + [d.target.split(".", 1)[1] for d in dists
+                                                                   if d.target != "seed"]  # fmt: skip
+    return SweepSpec(
+        name, origin, fmu_dir, tuple(c for c, _ in scenarios), tuple(c for c, _ in controllers),
+        tuple(k for k, _ in plant_axes), samples, master_seed, tuple(dists), tuple(runs),
+        tuple(ctrl_cols), tuple(plant_cols),
+    )  # fmt: skip
+
+
+def _file_hash(path: str | None) -> str | None:
+    return None if path is None else hashlib.sha256(Path(path).read_bytes()).hexdigest()
