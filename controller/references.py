@@ -124,6 +124,7 @@ class Reference:
     volts: PoseFunction | None = field(default=None, repr=False)
     strokes: tuple[float, ...] | None = None
     settle_band: float | None = None
+    settle_guard_s: float = 0.0
     stair_window_s: float | None = None
     stair_sigma_factor: float | None = None
 
@@ -254,7 +255,7 @@ def _e1(p: StageParameters) -> Reference:
 
     return Reference(
         "E1 steps X, Y, Z", len(steps) * p.e1_axis_s, None, E1_AXES, f, "steps", 1,
-        steps=steps, settle_band=p.e1_settle_band,
+        steps=steps, settle_band=p.e1_settle_band, settle_guard_s=p.e1_settle_guard_s,
     )  # fmt: skip
 
 

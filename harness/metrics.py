@@ -17,7 +17,8 @@ peak-to-peak over the whole recorded run on that axis and ``max_error_pct`` is
   (``reason`` says why), or ``max_error_pct`` on an axis whose reference does not move.
 - E1: ``settling_time_s`` per stepped axis — true pose, last exit from the band
   ±``band``·|step| about the new level, linearly interpolated between the two samples
-  around it, measured from the step instant; None (with a reason) when the run ends
+  around it, measured from the step instant, up to ``settle_guard_s`` before the
+  reference moves again (a previewing controller starts that move early); None (with a reason) when the run ends
   outside the band or has no sample after the step.
 - E3: ``steps_distinguishable`` per axis — step j counts when the mean of the measured
   pose over the last ``e3_window_s`` of its hold differs from step j−1's by more than
@@ -177,7 +178,8 @@ def score(scenario_reference: Reference, result_arrays: Any, window_start: float
         for s in ref.steps:
             before = r[t < s.time_s, s.axis]
             level = (before[-1] if before.size else 0.0) + s.size
-            value, reason = settling_time(t, yt[:, s.axis], s.time_s, s.end_s, level, s.size, ref.settle_band)
+            end = s.end_s - ref.settle_guard_s  # not the anticipation of the next move (preview)
+            value, reason = settling_time(t, yt[:, s.axis], s.time_s, end, level, s.size, ref.settle_band)
             settle[AXES[s.axis]] = value
             if reason:
                 why[AXES[s.axis]] = reason

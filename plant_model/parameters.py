@@ -162,6 +162,7 @@ class StageParameters:
     e10_duration_s: float = _spec("float", _positive)
     tracking_periods: int = _spec("int", _positive)
     e1_settle_band: float = _spec("float", _open_unit)
+    e1_settle_guard_s: float = _spec("float", _nonneg)
     e2_hold_s: float = _spec("float", _positive)
     e3_window_s: float = _spec("float", _positive)
     e3_sigma_factor: float = _spec("float", _positive)
