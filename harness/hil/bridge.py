@@ -350,7 +350,7 @@ class Bridge:
             nonlocal seq
             d = pack(seq, link.newest_seq, sch.seconds(pc()), status, send_buf)
             if isend is not None:
-                isend(d, k)
+                isend(d, k, seq)
             else:
                 lsend(d)
             seq += 1
@@ -446,7 +446,7 @@ class Bridge:
                     running_rec[j] = status == RUNNING
                 d = pack(seq, link.newest_seq, (pc() - sch.epoch_ns) * 1e-9, status, send_buf)
                 if isend is not None:
-                    isend(d, k)
+                    isend(d, k, seq)
                 else:
                     lsend(d)
                 seq += 1

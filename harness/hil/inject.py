@@ -18,12 +18,15 @@ Everything queued or held goes out when the bridge stops (:meth:`Injector.flush`
 from __future__ import annotations
 
 import random
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from harness.errors import HarnessError
 
-__all__ = ["InjectSpec", "Injector", "parse_inject"]
+__all__ = ["InjectSpec", "Injector", "parse_inject", "LOG_LIMIT"]
+
+LOG_LIMIT = 200_000
 
 
 @dataclass(frozen=True)
@@ -93,26 +96,30 @@ class Injector:
         self._queue: list[bytes] = []
         self._stall_until = -1
         self.offered = 0
+        self._log: dict[str, array] = {k: array("q") for k in ("dropped", "duplicated", "reordered")}
         self.dropped = self.duplicated = self.reordered = self.spikes = self.delayed = 0
         self._p_drop = spec.drop
         self._p_dup = spec.drop + spec.duplicate
         self._p_reorder = spec.drop + spec.duplicate + spec.reorder
 
-    def send(self, data: bytes | memoryview, period: int) -> None:
-        """Offer our datagram of ``period`` (copied: the bridge reuses its buffer)."""
+    def send(self, data: bytes | memoryview, period: int, seq: int = -1) -> None:
+        """Offer our datagram ``seq`` of ``period`` (copied: the bridge reuses its buffer)."""
         self.offered += 1
         if self._queue and period >= self._stall_until:
             self._release()
         u = self._rng.random()
         if u < self._p_drop:
             self.dropped += 1
+            self._log["dropped"].append(seq)
             return
         b = bytes(data)
         if u < self._p_dup:
             self.duplicated += 1
+            self._log["duplicated"].append(seq)
             items = [b, b]
         elif u < self._p_reorder and self._held is None:
             self.reordered += 1
+            self._log["reordered"].append(seq)
             self._held = b
             items = []
         else:
@@ -144,6 +151,8 @@ class Injector:
             self._send(held)
 
     def counts(self) -> dict:
+        """What was injected, with the sequence numbers each fault hit (``seqs``, at most
+        :data:`LOG_LIMIT` each) so a receiver's counts can be compared over the range it saw."""
         return {"seed": self.seed, **self.spec.as_dict(), "offered": self.offered, "dropped": self.dropped,
                 "duplicated": self.duplicated, "reordered": self.reordered, "spikes": self.spikes,
-                "delayed": self.delayed}  # fmt: skip
+                "delayed": self.delayed, "seqs": {k: v[:LOG_LIMIT].tolist() for k, v in self._log.items()}}  # fmt: skip
