@@ -3,6 +3,9 @@ PY_BOOT ?= python3
 VENV    := .venv
 PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
+FMU_DIR := build/fmus
+FMU_STAMP := $(FMU_DIR)/.built
+FMU_SOURCES := $(shell find plant_model controller fmus -type f \( -name '*.py' -o -name '*.toml' -o -name '*.c' -o -name '*.h' \) 2>/dev/null)
 
 .PHONY: run test test-slow fmus bench lint clean venv
 
@@ -14,20 +17,23 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev,sweep]'
 	touch $(STAMP)
 
-fmus: $(STAMP)
-	$(PY) -m fmus.build
+$(FMU_STAMP): $(STAMP) $(FMU_SOURCES)
+	$(PY) -m fmus.build --out $(FMU_DIR)
+	touch $(FMU_STAMP)
 
-run: fmus
+fmus: $(FMU_STAMP)
+
+run: $(FMU_STAMP)
 	$(PY) -m harness reproduce --out results
 
-test: $(STAMP)
+test: $(FMU_STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q
 
-test-slow: $(STAMP)
+test-slow: $(FMU_STAMP)
 	$(PY) -m pytest -q -m slow
 
-bench: $(STAMP)
+bench: $(FMU_STAMP)
 	$(PY) -m bench
 
 lint: $(STAMP)
