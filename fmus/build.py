@@ -10,6 +10,7 @@ pythonfmu's ``binaries/linux64/<id>.so`` (fmus/c/pyfmi2.c; TOOLCHAIN.md says why
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import shutil
 import sys
@@ -115,6 +116,24 @@ def requirements_text() -> str:
     return "# Python packages the FMU's host interpreter must provide\n" + "\n".join(lines) + "\n"
 
 
+def pid_gains_file(folder: Path) -> Path:
+    """The margins-rule PID gains of the nominal loop (delay 0), computed once at build time."""
+    from controller.pid import PID
+    from controller.settings import PIDSettings
+    from fmus.adapters.controllers import PID_GAINS_FILE
+    from plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
+
+    params = load_parameters()
+    pid = PID(params, PIDSettings.from_parameters(params))
+    path = folder / PID_GAINS_FILE
+    path.write_text(json.dumps({
+        "parameter_file_sha256": file_sha256(DEFAULT_PARAMETER_FILE),
+        "sample_time": params.sample_time, "loop_delay_samples": 0, "tuning": "margins",
+        "k_i": [float(k) for k in pid.k_i],
+    }, indent=2) + "\n", encoding="utf-8")  # fmt: skip
+    return path
+
+
 def build_fmu(spec: FmuSpec, out_dir: Path, use_our_binary: bool = True) -> Path:
     """Build one FMU into ``out_dir``; returns the ``.fmu`` path."""
     from pythonfmu.builder import FmuBuilder
@@ -129,10 +148,11 @@ def build_fmu(spec: FmuSpec, out_dir: Path, use_our_binary: bool = True) -> Path
         shutil.copy2(ROOT / "plant_model" / "data" / "stage6dof.toml", param_file)
         req = staging / "lib" / "requirements.txt"
         req.write_text(requirements_text(), encoding="utf-8")
+        extra = [pid_gains_file(staging / "lib")] if spec.name == "PID" else []
         fmu = FmuBuilder.build_FMU(
             script,
             dest=out_dir / f"{spec.name}.fmu",
-            project_files=[pkg, param_file, req],
+            project_files=[pkg, param_file, req, *extra],
             canGetAndSetFMUstate=True,
             canSerializeFMUstate=True,
             canHandleVariableCommunicationStepSize=spec.variable_step,

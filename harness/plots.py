@@ -15,7 +15,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from controller.references import AXES, Reference  # noqa: E402
-from harness.recorder import read_timeseries  # noqa: E402
 from harness.scoring import pose_columns  # noqa: E402
 
 __all__ = ["run_plots", "AXIS_SCALE", "AXIS_UNIT"]
@@ -26,9 +25,16 @@ MAX_POINTS = 20_000
 
 
 def _load(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    cols, rows = read_timeseries(out / "timeseries.csv")
-    stride = max(1, rows.shape[0] // MAX_POINTS)
-    rows = rows[::stride]
+    """Every n-th row of timeseries.csv (at most ~MAX_POINTS), read line by line: flat memory."""
+    path = out / "timeseries.csv"
+    with path.open(encoding="utf-8") as f:
+        cols = f.readline().strip().split(",")
+        n_rows = sum(1 for _ in f)
+    stride = max(1, n_rows // MAX_POINTS)
+    with path.open(encoding="utf-8") as f:
+        f.readline()
+        kept = [line for i, line in enumerate(f) if i % stride == 0]
+    rows = np.loadtxt(kept, delimiter=",", ndmin=2).reshape(-1, len(cols))
     meas, true = pose_columns(cols)
     return rows[:, 0], rows[:, meas], rows[:, true]
 

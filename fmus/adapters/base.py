@@ -77,7 +77,10 @@ class AdapterSlave(Fmi2Slave):
         self._model: Any = None
         self._model_key: tuple[Any, ...] | None = None
         self._param_vrs: list[int] = []
-        self._real_inputs: list[bool] = []  # per value reference: a Real input (the hot path of set_real)
+        # per value reference: a Real variable / a Real input (the hot paths of get_real/set_real,
+        # and of our C layer, which reads and writes ``_values`` directly for these)
+        self._real_vars: list[bool] = []
+        self._real_inputs: list[bool] = []
         self._steps = 0
         self._initialized = False
 
@@ -129,6 +132,7 @@ class AdapterSlave(Fmi2Slave):
             self._param_vrs.append(vr)
         self._info.append(_VarInfo(name, kind, causality, unit, minimum, maximum))
         self._checks.append(self._make_check(kind, name, causality, minimum, maximum))
+        self._real_vars.append(kind == "real")
         self._real_inputs.append(kind == "real" and causality == Fmi2Causality.input)
         return vr
 

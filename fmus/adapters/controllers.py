@@ -8,6 +8,7 @@ the first ``doStep`` (INTERFACES.md §1).
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -17,11 +18,23 @@ from controller.dmpc import DMPC as _DMPC
 from controller.pid import PID as _PID
 from controller.settings import DMPCSettings, PIDSettings
 from fmus.adapters.base import AdapterSlave, FmuInputError
-from plant_model.parameters import load_parameters
+from plant_model.parameters import file_sha256, load_parameters
 
 PARAMETER_FILE = "stage6dof.toml"
+PID_GAINS_FILE = "pid_margins_gains.json"  # written by fmus/build.py
 STEP_TOLERANCE = 1e-9  # relative, INTERFACES.md §1
 TUNINGS = ("margins", "paper")
+
+
+def _shipped_gains(resources: Path, parameter_file: Path) -> tuple[float, ...] | None:
+    """The margins-rule gains the build computed for the nominal loop, if they fit this parameter file."""
+    path = resources / PID_GAINS_FILE
+    if not path.is_file():
+        return None
+    data = json.loads(path.read_text(encoding="utf-8"))
+    if data.get("parameter_file_sha256") != file_sha256(parameter_file):
+        return None
+    return tuple(float(k) for k in data["k_i"])
 
 
 class _ControllerSlave(AdapterSlave):
@@ -158,8 +171,11 @@ class PID(_ControllerSlave):
             "integer", "tuning", P, 1, minimum=1, maximum=2,
             description="tuning rule: 1 = margins (highest gains with >= 45 deg, >= 6 dB), 2 = paper (25 Hz)",
         )
-        default = _PID(self.nominal, PIDSettings.from_parameters(self.nominal))
-        self._rule_gains = tuple(float(k) for k in default.k_i)
+        # The margins search takes seconds; the build ships its result for the nominal loop.
+        self._rule_gains = _shipped_gains(Path(self.resources or "."), self._file)
+        if self._rule_gains is None:
+            default = _PID(self.nominal, PIDSettings.from_parameters(self.nominal))
+            self._rule_gains = tuple(float(k) for k in default.k_i)
         self.vr_ki = [
             self.add(
                 "real", f"k_i_{i}", P, self._rule_gains[i - 1], unit="V/(m.s)", minimum=0.0,
@@ -174,10 +190,11 @@ class PID(_ControllerSlave):
         tuning = TUNINGS[int(v[self.vr_tuning]) - 1]
         gains = tuple(float(v[vr]) for vr in self.vr_ki)
         explicit = gains != self._rule_gains  # user-set gains win over the tuning rule
+        nominal_loop = (tuning == "margins" and v[self.vr_delay] == 0 and v[self.vr_ts] == self.nominal.sample_time)
         settings = PIDSettings.from_parameters(
             self.nominal,
             sample_time=v[self.vr_ts], tuning=tuning, loop_delay_samples=v[self.vr_delay],
-            **({"k_i": gains} if explicit else {}),
+            **({"k_i": gains} if explicit or nominal_loop else {}),
         )
         return _PID(self.nominal, settings)
 

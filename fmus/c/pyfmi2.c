@@ -32,6 +32,7 @@
 #include <Python.h>
 
 #include <pthread.h>
+#include <math.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -71,6 +72,15 @@ typedef struct {
     unsigned char *resolved;       /* 0 unknown, 1 fast, 2 no fast path */
     size_t ncache;
     PyObject *str_results; /* keeps fmi2GetString results alive */
+    /* The value-table protocol of our adapters (fmus/adapters/base.py): the slave's
+     * `_values` list indexed by value reference, and per value reference the flags
+     * TABLE_REAL (a Real variable) and TABLE_REAL_INPUT (a Real input, settable in
+     * any mode).  Real get/set then read and write the list directly, without a
+     * Python call; anything else (a parameter, a non-finite value) goes to the slave's
+     * own set_real/get_real, which checks and names the variable. */
+    PyObject *table;
+    unsigned char *table_flags;
+    size_t ntable;
     double last_successful_time;
     int wants_terminate;
 } Comp;
@@ -486,6 +496,10 @@ static void clear_var_cache(Comp *c)
 static void release_slave(Comp *c)
 {
     clear_var_cache(c);
+    Py_CLEAR(c->table);
+    free(c->table_flags);
+    c->table_flags = NULL;
+    c->ntable = 0;
     Py_CLEAR(c->m_do_step);
     Py_CLEAR(c->m_get_real);
     Py_CLEAR(c->m_set_real);
@@ -503,6 +517,53 @@ static int not_overridden(PyObject *slave, const char *name, PyObject *base_fn)
     Py_XDECREF(fn);
     PyErr_Clear();
     return same;
+}
+
+#define TABLE_REAL 1u
+#define TABLE_REAL_INPUT 2u
+
+/* Binds the slave's value table when it offers one (`_values`, `_real_vars`,
+ * `_real_inputs`: lists of equal length).  GIL held; never raises. */
+static void bind_value_table(Comp *c)
+{
+    PyObject *values = PyObject_GetAttrString(c->slave, "_values");
+    PyObject *reals = values ? PyObject_GetAttrString(c->slave, "_real_vars") : NULL;
+    PyObject *inputs = reals ? PyObject_GetAttrString(c->slave, "_real_inputs") : NULL;
+    PyErr_Clear();
+    if (inputs != NULL && PyList_CheckExact(values) && PyList_CheckExact(reals) && PyList_CheckExact(inputs)
+        && PyList_GET_SIZE(values) == PyList_GET_SIZE(reals) && PyList_GET_SIZE(values) == PyList_GET_SIZE(inputs)) {
+        size_t n = (size_t)PyList_GET_SIZE(values);
+        unsigned char *flags = calloc(n ? n : 1, 1);
+        if (flags != NULL) {
+            for (size_t i = 0; i < n; ++i) {
+                flags[i] = (unsigned char)((PyObject_IsTrue(PyList_GET_ITEM(reals, (Py_ssize_t)i)) == 1 ? TABLE_REAL : 0)
+                                           | (PyObject_IsTrue(PyList_GET_ITEM(inputs, (Py_ssize_t)i)) == 1
+                                                  ? TABLE_REAL_INPUT : 0));
+            }
+            PyErr_Clear();
+            c->table = values;
+            c->table_flags = flags;
+            c->ntable = n;
+            values = NULL; /* reference kept in c->table */
+        }
+    }
+    Py_XDECREF(values);
+    Py_XDECREF(reals);
+    Py_XDECREF(inputs);
+}
+
+/* 1 when every vr is in the value table with all of `flags` (and the table still has its size). */
+static int table_covers(const Comp *c, const fmi2ValueReference vr[], size_t nvr, unsigned char flags)
+{
+    if (c->table == NULL || (size_t)PyList_GET_SIZE(c->table) != c->ntable) {
+        return 0;
+    }
+    for (size_t i = 0; i < nvr; ++i) {
+        if (vr[i] >= c->ntable || (c->table_flags[vr[i]] & flags) != flags) {
+            return 0;
+        }
+    }
+    return 1;
 }
 
 /* Creates the slave object and binds the hot methods.  GIL held.  0 ok, -1 exception. */
@@ -540,6 +601,7 @@ static int create_slave(Comp *c)
     }
     c->fast_get = c->vars != NULL && g_real_cls != NULL && not_overridden(slave, "get_real", g_base_get_real);
     c->fast_set = c->vars != NULL && g_real_cls != NULL && not_overridden(slave, "set_real", g_base_set_real);
+    bind_value_table(c);
     return 0;
 }
 
@@ -963,6 +1025,19 @@ fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
     }
     PyGILState_STATE gil = PyGILState_Ensure();
     fmi2Status st = fmi2OK;
+    if (table_covers(c, vr, nvr, TABLE_REAL)) {
+        for (size_t i = 0; i < nvr; ++i) {
+            PyObject *o = PyList_GET_ITEM(c->table, (Py_ssize_t)vr[i]);
+            double d = PyFloat_CheckExact(o) ? PyFloat_AS_DOUBLE(o) : PyFloat_AsDouble(o);
+            if (d == -1.0 && PyErr_Occurred()) {
+                st = py_error(c, "fmi2GetReal");
+                break;
+            }
+            value[i] = d;
+        }
+        PyGILState_Release(gil);
+        return st;
+    }
     int fast = c->fast_get;
     for (size_t i = 0; fast && i < nvr; ++i) {
         fast = resolve_real(c, vr[i]);
@@ -1017,6 +1092,21 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
     }
     PyGILState_STATE gil = PyGILState_Ensure();
     fmi2Status st = fmi2OK;
+    int table = table_covers(c, vr, nvr, TABLE_REAL | TABLE_REAL_INPUT);
+    for (size_t i = 0; table && i < nvr; ++i) {
+        table = isfinite(value[i]); /* a NaN/inf goes to the slave, which refuses it by name */
+    }
+    if (table) {
+        for (size_t i = 0; i < nvr; ++i) {
+            PyObject *v = PyFloat_FromDouble(value[i]);
+            if (v == NULL || PyList_SetItem(c->table, (Py_ssize_t)vr[i], v) < 0) { /* steals v */
+                st = py_error(c, "fmi2SetReal");
+                break;
+            }
+        }
+        PyGILState_Release(gil);
+        return st;
+    }
     int fast = c->fast_set;
     for (size_t i = 0; fast && i < nvr; ++i) {
         fast = resolve_real(c, vr[i]);
