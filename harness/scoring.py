@@ -19,7 +19,7 @@ from harness.metrics import score
 
 __all__ = ["score_rows", "score_csv", "pose_columns"]
 
-CHUNK_ROWS = 50_000
+CHUNK_ROWS = 10_000
 
 
 def pose_columns(columns: list[str], plant: str = "plant") -> tuple[list[int], list[int]]:

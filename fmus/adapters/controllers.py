@@ -76,15 +76,14 @@ class _ControllerSlave(AdapterSlave):
             )
 
     def _publish(self) -> None:
-        out = self._model.initial_output if self._steps == 0 else self._u
-        self._values[self._volts] = [float(x) for x in out]
+        self._values[self._volts] = self._model.initial_output.tolist() if self._steps == 0 else self._u
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         ctrl = self.model()
         if self._steps == 0:
             self._check_step(step_size)
         v = self._values
-        self._u = ctrl.step(v[self._refs], v[self._meas])
+        self._u = ctrl.step(v[self._refs], v[self._meas]).tolist()
         self._steps += 1
         self._publish()
         return True
@@ -142,15 +141,14 @@ class DMPC(_ControllerSlave):
 
     def _publish(self) -> None:
         super()._publish()
-        st = self._model.status
-        v = self._values
-        v[self.vr_status] = int(st.solver_status)
-        v[self.vr_iters] = int(st.qp_iterations)
-        v[self.vr_bound] = bool(st.bound_active)
+        m, v = self._model, self._values
+        v[self.vr_status] = int(m.solver_status)
+        v[self.vr_iters] = int(m.qp_iterations)
+        v[self.vr_bound] = bool(m.bound_active)
 
     def _model_snapshot(self) -> Any:
         snap = super()._model_snapshot()
-        return None if snap is None else (snap, None if self._u is None else list(self._u))
+        return None if snap is None else (snap, self._u)
 
     def _model_restore(self, snap: Any) -> None:
         model_snap, u = snap

@@ -342,10 +342,20 @@ def parse_sweep(
         raise SweepError(f"{origin}: {exc}") from None
 
 
-def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, fmu_dir: Path,
-           nominal: StageParameters) -> SweepSpec:  # fmt: skip
-    _check_keys("sweep file", doc, {"sweep", "controllers", "plant", "grid", "monte_carlo"})
-    sw = doc.get("sweep", {})
+@dataclass(frozen=True)
+class _Header:
+    """The ``[sweep]`` table, checked."""
+
+    name: str
+    scenarios: tuple[tuple[str, Any], ...]  # (canonical name, reference)
+    reference_csv: str | None
+    duration_s: float | None
+    window_start_s: float | None
+    coupling: str
+    seed: int
+
+
+def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParameters) -> _Header:
     if not isinstance(sw, Mapping):
         raise _fail(f"[sweep] must be a table, got {sw!r}")
     _check_keys("[sweep]", sw, {"name", "scenario", "scenarios", "duration_s", "window_start_s", "coupling", "seed",
@@ -358,7 +368,7 @@ def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, f
     scen = sw.get("scenarios", [sw["scenario"]] if "scenario" in sw else None)
     if not isinstance(scen, list) or not scen:
         raise _fail("[sweep]: scenarios = [...] (or scenario = 'e5') is required")
-    scenarios: list[tuple[str, Any]] = []  # (canonical name, reference)
+    scenarios: list[tuple[str, Any]] = []
     ref_csv = None
     for s in scen:
         if s == "reference":
@@ -388,44 +398,51 @@ def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, f
     coupling = sw.get("coupling", "gauss-seidel")
     if coupling not in ("gauss-seidel", "jacobi"):
         raise _fail(f"[sweep] coupling = {coupling!r} is not one of gauss-seidel, jacobi")
-    base_seed = _int("[sweep] seed", sw.get("seed", 0), 0)
+    seed = _int("[sweep] seed", sw.get("seed", 0), 0)
+    return _Header(name, tuple(scenarios), ref_csv, duration, window, coupling, seed)
 
-    # controllers
-    entries = doc.get("controllers")
+
+def _parse_controllers(entries: Any, nominal: StageParameters, fmu_dir: Path) -> list[ControllerSpec]:
     if not isinstance(entries, list) or not entries:
         raise _fail("at least one [[controllers]] entry is required")
-    controllers = [_parse_controller(i, e, nominal, fmu_dir) for i, e in enumerate(entries)]
-    labels = [c.label for c, _ in controllers]
+    controllers = [_parse_controller(i, e, nominal, fmu_dir)[0] for i, e in enumerate(entries)]
+    labels = [c.label for c in controllers]
     if dup := sorted({x for x in labels if labels.count(x) > 1}):
         raise _fail(f"[[controllers]]: label {dup[0]!r} is used twice (give each a distinct 'label')")
+    return controllers
 
-    # plant: fixed, grid, Monte Carlo
+
+def _parse_plant_grid(doc: Mapping[str, Any], nominal: StageParameters) -> tuple[dict, list, tuple[int, ...] | None]:
+    """``[plant]`` (fixed values), ``[grid]`` plant axes and seeds."""
     fixed_raw = doc.get("plant", {})
     if not isinstance(fixed_raw, Mapping):
         raise _fail(f"[plant] must be a table, got {fixed_raw!r}")
-    plant_fixed: dict[str, Any] = {}
+    fixed: dict[str, Any] = {}
     for k, v in fixed_raw.items():
         _plant_name("[plant]", k, nominal)
-        plant_fixed[k] = _plant_value(f"[plant] {k}", k, v, nominal)
+        fixed[k] = _plant_value(f"[plant] {k}", k, v, nominal)
     grid = doc.get("grid", {})
     if not isinstance(grid, Mapping):
         raise _fail(f"[grid] must be a table, got {grid!r}")
     _check_keys("[grid]", grid, {"plant", "seed"})
-    plant_axes: list[tuple[str, tuple[Any, ...]]] = []
+    axes: list[tuple[str, tuple[Any, ...]]] = []
     for k, values in dict(grid.get("plant", {})).items():
         _plant_name("[grid] plant", k, nominal)
-        if k in plant_fixed:
+        if k in fixed:
             raise _fail(f"[grid] plant.{k}: {k!r} is also fixed in [plant]")
         if not isinstance(values, list) or not values:
             raise _fail(f"[grid] plant.{k} = {values!r} must be a non-empty list of values")
-        plant_axes.append((k, tuple(_plant_value(f"[grid] plant.{k}", k, v, nominal) for v in values)))
-    seed_grid: tuple[int, ...] | None = None
+        axes.append((k, tuple(_plant_value(f"[grid] plant.{k}", k, v, nominal) for v in values)))
+    seeds: tuple[int, ...] | None = None
     if "seed" in grid:
         if not isinstance(grid["seed"], list) or not grid["seed"]:
             raise _fail(f"[grid] seed = {grid['seed']!r} must be a non-empty list of integers")
-        seed_grid = tuple(_int("[grid] seed", s, 0) for s in grid["seed"])
+        seeds = tuple(_int("[grid] seed", s, 0) for s in grid["seed"])
+    return fixed, axes, seeds
 
-    mc = doc.get("monte_carlo", {})
+
+def _parse_monte_carlo(mc: Any, taken: set[str], seed_grid: bool,
+                       nominal: StageParameters) -> tuple[int, int, list[Distribution]]:  # fmt: skip
     if not isinstance(mc, Mapping):
         raise _fail(f"[monte_carlo] must be a table, got {mc!r}")
     _check_keys("[monte_carlo]", mc, {"samples", "master_seed", "plant", "seed"})
@@ -436,11 +453,11 @@ def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, f
     try:
         for k, entry in dict(mc.get("plant", {})).items():
             _plant_name("[monte_carlo] plant", k, nominal)
-            if k in plant_fixed or k in dict(plant_axes):
+            if k in taken:
                 raise _fail(f"[monte_carlo] plant.{k}: {k!r} is also set in [plant] or [grid]")
             dists.append(parse_distribution(f"plant.{k}", entry, nominal_values[k]))
         if "seed" in mc:
-            if seed_grid is not None:
+            if seed_grid:
                 raise _fail("[monte_carlo] seed: the noise seed is also varied in [grid]")
             dists.append(parse_distribution("seed", mc["seed"], None))
     except DistributionError as exc:
@@ -449,44 +466,68 @@ def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, f
         raise _fail("[monte_carlo]: distributions are given but samples = 0")
     if samples and not dists:
         raise _fail(f"[monte_carlo] samples = {samples}: no distribution to draw from (plant.NAME = ... or seed)")
+    return samples, master_seed, dists
 
-    # draws, each validated with the parameter file
-    draw_values: list[tuple[int | None, dict[str, Any], int | None]] = []  # (draw, plant values, seed)
-    for d in range(samples) if samples else [None]:
-        plant_d: dict[str, Any] = {}
-        seed_d = None
+
+def _draws(samples: int, master_seed: int, dists: list[Distribution],
+           nominal: StageParameters) -> list[tuple[int | None, dict[str, Any], int | None]]:  # fmt: skip
+    """(draw, plant values, seed) per draw, every value validated with the parameter file."""
+    if not samples:
+        return [(None, {}, None)]
+    out = []
+    for d in range(samples):
+        plant: dict[str, Any] = {}
+        seed = None
         for dist in dists:
-            value = dist.sample(draw_rng(master_seed, d, dist.target)) if d is not None else None
+            value = dist.sample(draw_rng(master_seed, d, dist.target))
             if dist.target == "seed":
                 if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                     raise _fail(f"[monte_carlo] seed, draw {d}: {value!r} is not a non-negative integer seed")
-                seed_d = value
+                seed = value
             else:
-                pname = dist.target.split(".", 1)[1]
-                plant_d[pname] = _plant_value(f"[monte_carlo] {dist.target} ({dist.kind}), draw {d}", pname, value,
-                                              nominal)  # fmt: skip
-        draw_values.append((d, plant_d, seed_d))
+                name = dist.target.split(".", 1)[1]
+                plant[name] = _plant_value(f"[monte_carlo] {dist.target} ({dist.kind}), draw {d}", name, value, nominal)
+        out.append((d, plant, seed))
+    return out
 
-    # expansion
-    runs: list[RunInputs] = []
-    seen: dict[str, int] = {}
+
+def _controller_points(controllers: list[ControllerSpec], nominal: StageParameters) -> list[tuple[Any, dict]]:
+    points = []
+    for ctrl in controllers:
+        names = [k for k, _ in ctrl.grid]
+        for values in itertools.product(*[v for _, v in ctrl.grid]):
+            params = {**dict(ctrl.settings), **dict(zip(names, values, strict=True))}
+            _controller_combination(f"[[controllers]] {ctrl.label!r} ({_fmt(params)})", params, nominal)
+            points.append((ctrl, params))
+    return points
+
+
+def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, fmu_dir: Path,
+           nominal: StageParameters) -> SweepSpec:  # fmt: skip
+    _check_keys("sweep file", doc, {"sweep", "controllers", "plant", "grid", "monte_carlo"})
+    head = _parse_header(doc.get("sweep", {}), base, default_name, nominal)
+    controllers = _parse_controllers(doc.get("controllers"), nominal, fmu_dir)
+    plant_fixed, plant_axes, seed_grid = _parse_plant_grid(doc, nominal)
+    samples, master_seed, dists = _parse_monte_carlo(
+        doc.get("monte_carlo", {}), set(plant_fixed) | {k for k, _ in plant_axes}, seed_grid is not None, nominal
+    )
+    draws = _draws(samples, master_seed, dists, nominal)
+    ctrl_points = _controller_points(controllers, nominal)
     plant_points = [dict(zip([k for k, _ in plant_axes], p, strict=True))
                     for p in itertools.product(*[v for _, v in plant_axes])]  # fmt: skip
-    seeds = list(seed_grid) if seed_grid is not None else [None]
+    seeds: list[int | None] = list(seed_grid) if seed_grid is not None else [None]
+    ref_hash = _file_hash(head.reference_csv)
+
+    runs: list[RunInputs] = []
+    seen: dict[str, int] = {}
     checked_plants: set[str] = set()
-    ctrl_points: list[tuple[ControllerSpec, dict[str, Any]]] = []
-    for ctrl, _meta in controllers:
-        c_axes = [k for k, _ in ctrl.grid]
-        for values in itertools.product(*[v for _, v in ctrl.grid]):
-            params = {**dict(ctrl.settings), **dict(zip(c_axes, values, strict=True))}
-            _controller_combination(f"[[controllers]] {ctrl.label!r} ({_fmt(params)})", params, nominal)
-            ctrl_points.append((ctrl, params))
-    for scen_name, reference in scenarios:
-        dur = duration if duration is not None else float(reference.duration_s)
-        win = window if window is not None else float(reference.period_s or 0.0)
+    for scen_name, reference in head.scenarios:
+        dur = head.duration_s if head.duration_s is not None else float(reference.duration_s)
+        win = head.window_start_s if head.window_start_s is not None else float(reference.period_s or 0.0)
         if win >= dur:
             raise _fail(f"[sweep] window_start_s = {win:g} s leaves no error window in a {dur:g} s run of {scen_name}")
-        for d, plant_d, seed_d in draw_values:
+        csv = head.reference_csv if scen_name == "reference" else None
+        for d, plant_d, seed_d in draws:
             for point in plant_points:
                 plant = {**plant_fixed, **point, **plant_d}
                 key = json.dumps({k: _canonical(v) for k, v in plant.items()}, sort_keys=True)
@@ -496,12 +537,11 @@ def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, f
                     _plant_combination(where, plant, nominal)
                     checked_plants.add(key)
                 for s in seeds:
-                    seed = seed_d if seed_d is not None else (s if s is not None else base_seed)
+                    seed = seed_d if seed_d is not None else (s if s is not None else head.seed)
                     for ctrl, params in ctrl_points:
                         identity = {
-                            "v": ID_VERSION, "scenario": scen_name,
-                            "reference_csv": _file_hash(ref_csv) if scen_name == "reference" else None,
-                            "duration_s": dur, "window_start_s": win, "coupling": coupling,
+                            "v": ID_VERSION, "scenario": scen_name, "reference_csv": ref_hash if csv else None,
+                            "duration_s": dur, "window_start_s": win, "coupling": head.coupling,
                             "controller": ctrl.type, "preview": ctrl.preview, "tuning": ctrl.tuning,
                             "controller_params": dict(sorted(params.items())),
                             "plant": dict(sorted(plant.items())), "seed": seed,
@@ -514,19 +554,18 @@ def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, f
                             )
                         seen[rid] = len(runs)
                         runs.append(RunInputs(
-                            len(runs), rid, scen_name, ref_csv if scen_name == "reference" else None, dur, win,
-                            coupling, ctrl.label, ctrl.type, ctrl.preview, ctrl.tuning,
-                            tuple(sorted(params.items())), tuple(sorted(plant.items())), int(seed), d,
+                            len(runs), rid, scen_name, csv, dur, win, head.coupling, ctrl.label, ctrl.type,
+                            ctrl.preview, ctrl.tuning, tuple(sorted(params.items())), tuple(sorted(plant.items())),
+                            int(seed), d,
                         ))  # fmt: skip
     ctrl_cols: list[str] = []
-    for ctrl, _ in controllers:
+    for ctrl in controllers:
         for k in [k for k, _ in ctrl.settings] + [k for k, _ in ctrl.grid]:
             if k not in ctrl_cols:
                 ctrl_cols.append(k)
-    plant_cols = list(plant_fixed) + [k for k, _ in plant_axes] + [d.target.split(".", 1)[1] for d in dists
-                                                                   if d.target != "seed"]  # fmt: skip
+    plant_cols = [*plant_fixed, *(k for k, _ in plant_axes), *(d.target[6:] for d in dists if d.target != "seed")]
     return SweepSpec(
-        name, origin, fmu_dir, tuple(c for c, _ in scenarios), tuple(c for c, _ in controllers),
+        head.name, origin, fmu_dir, tuple(c for c, _ in head.scenarios), tuple(controllers),
         tuple(k for k, _ in plant_axes), samples, master_seed, tuple(dists), tuple(runs),
         tuple(ctrl_cols), tuple(plant_cols),
     )  # fmt: skip
