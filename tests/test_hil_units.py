@@ -7,6 +7,7 @@ import socket
 import struct
 import time
 
+import numpy as np
 import pytest
 
 from harness.errors import HarnessError
@@ -234,3 +235,20 @@ def test_default_signal_lists() -> None:
     c, p = default_signals(CONTROLLER), default_signals(PLANT)
     assert c.receive == p.send == ("x_meas", "y_meas", "alpha_meas", "theta_x_meas", "theta_y_meas", "z_meas")
     assert c.send == p.receive == tuple(f"V_{i}" for i in range(1, 7))
+
+
+def test_pose_times_score_each_plant_sample_at_its_own_time():
+    from harness.hil.stats import pose_times
+
+    h = 1e-4
+    # the usual case: period j holds the plant's datagram 100 + j (offset 100) ...
+    seq = np.arange(20) + 100
+    # ... then a 5-period stall of the link: the same datagram held, then the backlog's newest
+    seq[10:15] = seq[9]
+    running = np.ones(20, dtype=bool)
+    t = pose_times(seq, running, h)
+    np.testing.assert_allclose(t[:10], np.arange(10) * h)
+    assert np.isnan(t[10:15]).all()  # a held datagram is not scored again
+    np.testing.assert_allclose(t[15:], np.arange(15, 20) * h)
+    running[3] = False
+    assert np.isnan(pose_times(seq, running, h)[3])

@@ -59,7 +59,7 @@ from harness.hil.inject import Injector, InjectSpec
 from harness.hil.link import Link
 from harness.hil.pacing import Schedule, percentiles
 from harness.hil.signals import CONTROLLER, PLANT, POSE_MEAS, POSE_REF, VOLTAGES, detect_side, load_signals
-from harness.hil.stats import tracking_errors, write_json, write_trace
+from harness.hil.stats import pose_times, tracking_errors, write_json, write_trace
 from harness.hil.watchdog import Ramp, Watchdog
 from plant_model.parameters import load_parameters
 
@@ -314,6 +314,7 @@ class Bridge:
         rec_rows = n_steps if (controller and n_steps is not None) else 0
         recv_rec = np.zeros((rec_rows, n_recv))
         running_rec = np.zeros(rec_rows, dtype=bool)
+        peer_seq_rec = np.full(rec_rows, -1, dtype=np.int64)  # the newest peer datagram each period
         rb = 8 * n_recv
         recv_rec_ptr = recv_rec.ctypes.data
         ref_ptr = ref_rows.ctypes.data if ref_rows is not None else 0
@@ -444,6 +445,7 @@ class Bridge:
                 if j < rec_rows:
                     memmove(recv_rec_ptr + j * rb, recv_buf, rb)
                     running_rec[j] = status == RUNNING
+                    peer_seq_rec[j] = link.newest_seq
                 d = pack(seq, link.newest_seq, (pc() - sch.epoch_ns) * 1e-9, status, send_buf)
                 if isend is not None:
                     isend(d, k, seq)
@@ -508,7 +510,7 @@ class Bridge:
                 if pose_cols is None:
                     stats["tracking"] = {"axes": None, "reason": "the receive list lacks x_meas … z_meas"}
                 else:
-                    t = np.arange(n) * h
+                    t = pose_times(peer_seq_rec[:n], running_rec[:n], h)
                     stats["tracking"] = tracking_errors(reference, t, recv_rec[:n][:, pose_cols], running_rec[:n])
             if trace is not None:
                 cols = ["period", "step", "status", "peer_seq"] + [f"recv.{s}" for s in signals.receive] + \

@@ -22,7 +22,32 @@ import numpy as np
 
 from controller.references import AXES, Reference
 
-__all__ = ["tracking_errors", "write_json", "write_trace"]
+__all__ = ["pose_times", "tracking_errors", "write_json", "write_trace"]
+
+
+def pose_times(peer_seq: np.ndarray, running: np.ndarray, step_s: float) -> np.ndarray:
+    """The simulated time of the pose held at each period (NaN where it is not a new sample).
+
+    The plant sends one datagram per step, so its sequence number counts its steps: the
+    pose in datagram ``s`` is the pose at t = (s − offset)·h, with ``offset`` the usual
+    distance between the peer's sequence and our period (one sample of delay when the
+    link keeps time; the most frequent value of ``peer_seq − period``). A period that
+    holds the same datagram as the one before, or none, gets NaN: each plant sample is
+    scored once, against r at its own time, so a stall of the link (stale datagrams)
+    shows as missing samples, not as a tracking error.
+    """
+    seq = np.asarray(peer_seq, dtype=np.int64)
+    ok = np.asarray(running, dtype=bool) & (seq >= 0)
+    t = np.full(seq.size, np.nan)
+    if not ok.any():
+        return t
+    j = np.arange(seq.size)
+    values, counts = np.unique(seq[ok] - j[ok], return_counts=True)
+    offset = int(values[np.argmax(counts)])  # in the usual case period j holds the pose at t_j
+    new = ok.copy()
+    new[1:] &= seq[1:] != seq[:-1]
+    t[new] = (seq[new] - offset) * step_s
+    return t
 
 
 def tracking_errors(reference: Reference, times: np.ndarray, poses: np.ndarray, running: np.ndarray,
@@ -33,8 +58,9 @@ def tracking_errors(reference: Reference, times: np.ndarray, poses: np.ndarray, 
         return {"window_start_s": None, "samples": 0, "axes": None, "reason": "no step ran"}
     if window_start_s is None:
         period = reference.period_s
-        window_start_s = float(period) if period is not None and t[-1] > period else 0.0
-    mask = np.asarray(running, dtype=bool) & (t >= window_start_s)
+        last = np.nanmax(t) if np.isfinite(t).any() else 0.0
+        window_start_s = float(period) if period is not None and last > period else 0.0
+    mask = np.asarray(running, dtype=bool) & np.isfinite(t) & (t >= window_start_s)
     if not mask.any():
         return {"window_start_s": window_start_s, "samples": 0, "axes": None,
                 "reason": f"no running step at t >= {window_start_s:g} s"}  # fmt: skip
