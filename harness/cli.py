@@ -74,8 +74,8 @@ def _summary(metrics: dict, out: Path) -> str:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from harness.jsonio import write_json
     from harness.master import Master
-    from harness.run import write_json
     from harness.system import load_system
 
     desc = load_system(args.system)

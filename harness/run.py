@@ -7,36 +7,20 @@ both files: the rows up to the failure and ``status: "error"`` with the reason.
 
 from __future__ import annotations
 
-import json
-import math
 import time
 from pathlib import Path
 from typing import Any
 
 from controller.references import ReferenceError
 from harness.errors import HarnessError
+from harness.jsonio import write_json
 from harness.master import Master
 from harness.provenance import provenance
 from harness.scenarios import DEFAULT_FMU_DIR, RunSpec, build_system, input_functions, reference_for
 from harness.scoring import score_csv
 from plant_model.parameters import ParameterError, StageParameters, load_parameters
 
-__all__ = ["run_scenario", "write_json"]
-
-
-def _clean(x: Any) -> Any:
-    """NaN/inf → None (NaN is not JSON, INTERFACES.md §6)."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    return x
-
-
-def write_json(path: Path, data: dict) -> None:
-    path.write_text(json.dumps(_clean(data), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+__all__ = ["run_scenario"]
 
 
 def run_scenario(

@@ -29,6 +29,7 @@ from fmus import binary
 from plant_model.parameters import load_parameters
 from plant_model.plant import StagePlant
 from tests.loops import direct_run, master_run, rel_err, split_rows
+from tests.test_c_layer import _frames_in
 
 ROOT = Path(__file__).resolve().parents[1]
 HOST_SRC = ROOT / "tests" / "c_host" / "fmi_host.c"
@@ -187,14 +188,6 @@ def test_c_host_nan_input_is_fmi2error_not_a_crash(host):
     assert "fmi_host: plant: fmi2SetReal returned ERROR" in proc.stderr
     rows = parse_host(proc.stdout)[0]
     assert rows.shape == (3, 12) and np.all(np.isfinite(rows))  # three good steps, then the stop
-
-
-def _frames_in(block: str, objects: list[str]) -> bool:
-    """True if the top frame ("at ...") of a valgrind error block is in one of ``objects``."""
-    for line in block.splitlines():
-        if " at 0x" in line:
-            return any(o in line for o in objects)
-    return False
 
 
 @pytest.mark.slow
