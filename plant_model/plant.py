@@ -91,6 +91,8 @@ class StagePlant:
         self.params = p = params
         self.dynamics = StageDynamics(p, with_peas=True)
         self.T = leg_matrix(p)
+        self._pose_legs = np.vstack([np.eye(6), self.T])  # [q; T q] in one product (outputs())
+        self._out_buf = np.empty(18)
         self.sensors = Sensors(p)
         self.v_min, self.v_max, self.v_bias = float(p.V_min), float(p.V_max), float(p.V_bias)
         self.hysteresis, self.creep, self.amplifier = bool(p.hysteresis), bool(p.creep), bool(p.amplifier)
@@ -259,12 +261,14 @@ class StagePlant:
     @property
     def leg_elongations(self) -> np.ndarray:
         """Leg elongations δ = T q (spec §1)."""
-        return self.T @ self._bufs[self._cur].q
+        return np.dot(self._pose_legs, self._bufs[self._cur].q)[6:]  # the product outputs() uses
 
     def outputs(self) -> list[float]:
         """Measured pose, true pose and leg elongations as 18 Python floats (the FMU's outputs)."""
-        q = self._bufs[self._cur].q
-        return np.concatenate((self._meas, q, self.T @ q)).tolist()
+        out = self._out_buf
+        out[:6] = self._meas
+        np.dot(self._pose_legs, self._bufs[self._cur].q, out=out[6:])  # [q; T q]
+        return out.tolist()
 
     @property
     def pea_voltages(self) -> np.ndarray:
@@ -287,7 +291,10 @@ class StagePlant:
 
     def step(self, volts: Sequence[float] | np.ndarray, step_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Apply ``volts`` (six, held) over [t, t + step_s); returns (q_true, q_meas) at t + step_s."""
-        cmd = volts.tolist() if isinstance(volts, np.ndarray) else [float(v) for v in volts]
+        if type(volts) is list:  # noqa: E721 - the FMU's hot path hands a list of floats: read it as is
+            cmd = volts
+        else:
+            cmd = volts.tolist() if isinstance(volts, np.ndarray) else [float(v) for v in volts]
         if len(cmd) != 6:
             self._check_volts(cmd)
         s = cmd[0] + cmd[1] + cmd[2] + cmd[3] + cmd[4] + cmd[5]
