@@ -223,6 +223,8 @@ def test_nan_input_is_fmi2error_with_log(fmu_dir):
 @pytest.mark.parametrize(("fmu", "name", "value", "message"), [
     ("DMPC", "Np", 0, "Np = 0 is below its minimum 1"),
     ("StagePlant", "parameter_overrides", "zeta = 1.5", "'zeta' must lie in (0, 1), got 1.5"),
+    ("DMPC", "parameter_overrides", "m_p = -1.0", "'m_p' must be > 0, got -1.0"),
+    ("PID", "parameter_overrides", "k_t = 'stiff'", "'k_t' must be a number, got 'stiff'"),
     ("Trajectory", "scenario", 11, "scenario = 11 is above its maximum 10"),
 ])  # fmt: skip
 def test_out_of_range_parameter_is_fmi2error(fmu_dir, fmu, name, value, message):
@@ -252,3 +254,16 @@ def test_controller_refuses_another_step(fmu_dir, fmu):
         assert "communication step 0.001 s differs from sample_time = 0.0001 s" in info.value.log[-1]
     finally:
         inst.close()
+
+
+def test_controller_design_model_takes_parameter_overrides(fmu_dir):
+    """A sweep varies the DMPC's design model through parameter_overrides; the plant stays nominal."""
+    from harness.master import Master
+    from harness.scenarios import RunSpec, build_system
+
+    base = build_system(RunSpec("e5", "dmpc", preview=0, duration_s=0.02), load_parameters(), fmu_dir)
+    nominal = Master(base).run().rows()
+    heavier = Master(base.with_parameters("controller", parameter_overrides="m_p = 0.3")).run().rows()
+    same = Master(base.with_parameters("controller", parameter_overrides="")).run().rows()
+    np.testing.assert_array_equal(same, nominal)
+    assert np.max(np.abs(heavier - nominal)) > 1e-9  # another design model, another loop

@@ -18,7 +18,7 @@ from controller.dmpc import DMPC as _DMPC
 from controller.pid import PID as _PID
 from controller.settings import DMPCSettings, PIDSettings
 from fmus.adapters.base import AdapterSlave, FmuInputError
-from plant_model.parameters import file_sha256, load_parameters
+from plant_model.parameters import StageParameters, file_sha256, load_parameters
 
 PARAMETER_FILE = "stage6dof.toml"
 PID_GAINS_FILE = "pid_margins_gains.json"  # written by fmus/build.py
@@ -53,6 +53,10 @@ class _ControllerSlave(AdapterSlave):
             "integer", "loop_delay_samples", P, 0, minimum=0, maximum=10,
             description="extra loop delay put into the design (0: Gauss-Seidel timing)",
         )
+        self.vr_overrides = self.add(
+            "string", "parameter_overrides", P, "",
+            description="inline TOML overriding parameter-file entries of the design model (default: nominal)",
+        )
 
     def _add_signals(self) -> None:
         I, O = Fmi2Causality.input, Fmi2Causality.output
@@ -66,6 +70,11 @@ class _ControllerSlave(AdapterSlave):
         self._refs = slice(self.vr_ref[0], self.vr_ref[-1] + 1)
         self._meas = slice(self.vr_meas[0], self.vr_meas[-1] + 1)
         self._volts = slice(self.vr_volts[0], self.vr_volts[-1] + 1)
+
+    def _design(self) -> StageParameters:
+        """The design model's parameters: the nominal file, with ``parameter_overrides`` if any."""
+        text = self._values[self.vr_overrides]
+        return load_parameters(self._file, text) if text else self.nominal
 
     def _check_step(self, step_size: float) -> None:
         ts = self._values[self.vr_ts]
@@ -131,13 +140,14 @@ class DMPC(_ControllerSlave):
         if v[self.vr_umin] >= v[self.vr_umax]:
             raise FmuInputError(f"u_min = {v[self.vr_umin]!r} must be below u_max = {v[self.vr_umax]!r}")
         du = (v[self.vr_du_in],) * 3 + (v[self.vr_du_out],) * 3
+        design = self._design()
         settings = DMPCSettings.from_parameters(
-            self.nominal,
+            design,
             sample_time=v[self.vr_ts], Np=v[self.vr_np], Nc=v[self.vr_nc], r_w=v[self.vr_rw],
             u_min=v[self.vr_umin], u_max=v[self.vr_umax], du_max=du,
             preview_samples=v[self.vr_preview], loop_delay_samples=v[self.vr_delay],
         )
-        return _DMPC(self.nominal, settings)
+        return _DMPC(design, settings)
 
     def _publish(self) -> None:
         super()._publish()
@@ -188,13 +198,15 @@ class PID(_ControllerSlave):
         tuning = TUNINGS[int(v[self.vr_tuning]) - 1]
         gains = tuple(float(v[vr]) for vr in self.vr_ki)
         explicit = gains != self._rule_gains  # user-set gains win over the tuning rule
-        nominal_loop = (tuning == "margins" and v[self.vr_delay] == 0 and v[self.vr_ts] == self.nominal.sample_time)
+        design = self._design()
+        nominal_loop = (tuning == "margins" and v[self.vr_delay] == 0 and v[self.vr_ts] == self.nominal.sample_time
+                        and design is self.nominal)  # fmt: skip
         settings = PIDSettings.from_parameters(
-            self.nominal,
+            design,
             sample_time=v[self.vr_ts], tuning=tuning, loop_delay_samples=v[self.vr_delay],
             **({"k_i": gains} if explicit or nominal_loop else {}),
         )
-        return _PID(self.nominal, settings)
+        return _PID(design, settings)
 
     _model_snapshot = DMPC._model_snapshot
     _model_restore = DMPC._model_restore
