@@ -79,6 +79,10 @@ CONTROLLER_ERRORS = [
     ('[[controllers]]\ntype = "lqr"\n', "type = 'lqr' is not one of dmpc, pid"),
     ('[[controllers]]\ntype = "dmpc"\npreview = 0\n', "label 'dmpc-preview0' is used twice"),
     ('[[controllers]]\ntype = "dmpc"\nlabel = "b"\nsettings = { preview_samples = 3 }\n', "use the controller's"),
+    ('[[controllers]]\ntype = "dmpc"\nlabel = "b"\nsettings = { parameter_overrides = "m_p = -0.2" }\n',
+     "parameter_overrides: parameter 'm_p' must be > 0, got -0.2"),
+    ('[[controllers]]\ntype = "pid"\nlabel = "b"\nsettings = { parameter_overrides = "k_tt = 1e6" }\n',
+     "parameter_overrides: parameter_overrides: unknown parameter 'k_tt'"),
 ]
 
 
@@ -178,3 +182,10 @@ def test_parse_sweep_from_a_mapping(fmu_dir):
                         "grid": {"seed": [0, 1], "plant": {"hysteresis": [True, False]}}}, fmu_dir=fmu_dir)  # fmt: skip
     assert len(spec.runs) == 4
     assert {dict(r.plant)["hysteresis"] for r in spec.runs} == {True, False}
+
+
+def test_controller_design_model_override_is_accepted(fmu_dir, tmp_path):
+    extra = '[[controllers]]\ntype = "dmpc"\nlabel = "b"\nsettings = { parameter_overrides = "m_p = 0.2" }\n'
+    sweep = _parse(BASE + extra, fmu_dir, tmp_path)
+    params = [dict(r.controller_params) for r in sweep.runs if r.controller == "b"]
+    assert params and all(p.get("parameter_overrides") == "m_p = 0.2" for p in params)

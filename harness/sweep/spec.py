@@ -244,6 +244,13 @@ def _controller_value(where: str, name: str, value: Any, meta: dict) -> Any:
     elif kind == "Boolean":
         if not isinstance(value, bool):
             raise _fail(f"{where} {name} = {value!r} must be true or false")
+    elif kind == "String" and name == "parameter_overrides":  # the controller's design model
+        if not isinstance(value, str):
+            raise _fail(f"{where} parameter_overrides = {value!r} must be inline TOML text")
+        try:
+            load_parameters(overrides=value)  # checked as the FMU will check it at initialisation
+        except ParameterError as exc:
+            raise _fail(f"{where} parameter_overrides: {exc}") from None
     else:
         raise _fail(f"{where}: {name!r} is a {kind} parameter, which a sweep cannot vary")
     if lo is not None and value < lo:
