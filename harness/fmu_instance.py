@@ -156,6 +156,12 @@ class FmuInstance:
     def terminate(self) -> None:
         self._guarded("fmi2Terminate", self._slave.terminate)
 
+    def reset(self) -> None:
+        """fmi2Reset: back to the state after instantiation (the instance can run again)."""
+        self._guarded("fmi2Reset", self._slave.reset)
+        self.log.clear()
+        self.time = 0.0
+
     def close(self) -> None:
         """Free the instance (if any) and remove the extracted folder; safe to call twice."""
         slave, self._slave = self._slave, None

@@ -28,7 +28,37 @@ from harness.fmu_instance import FmuInstance
 from harness.recorder import CsvRecorder
 from harness.system import CheckedSystem, SystemDescription, check_system
 
-__all__ = ["RunResult", "Master", "run_system"]
+__all__ = ["RunResult", "Master", "InstancePool", "run_system"]
+
+
+class InstancePool:
+    """FMU instances kept between runs and reused through fmi2Reset (sweeps: one pool per worker).
+
+    A run takes an instance per (component name, FMU file) if one is free, else makes one;
+    after a run that ended well the instance is reset and returned; after a failure it is
+    freed instead (its state is not to be trusted). :meth:`close` frees them all.
+    """
+
+    def __init__(self) -> None:
+        self._free: dict[tuple[str, str], list[FmuInstance]] = {}
+
+    def take(self, name: str, fmu: Path, model: Any) -> FmuInstance:
+        free = self._free.get((name, str(fmu)))
+        return free.pop() if free else FmuInstance(name, fmu, model)
+
+    def give_back(self, name: str, fmu: Path, inst: FmuInstance) -> None:
+        try:
+            inst.reset()
+        except FmuCallError:
+            inst.close()
+            return
+        self._free.setdefault((name, str(fmu)), []).append(inst)
+
+    def close(self) -> None:
+        for insts in self._free.values():
+            for inst in insts:
+                inst.close()
+        self._free.clear()
 
 
 @dataclass
@@ -98,6 +128,7 @@ class Master:
         on_step: Callable[[int, float], bool | None] | None = None,
         inputs: dict[str, Callable[[float], float]] | None = None,
         start_inputs: str = "copy",
+        pool: InstancePool | None = None,
     ) -> None:
         self.checked = system if isinstance(system, CheckedSystem) else check_system(system)
         if record_every < 1:
@@ -114,6 +145,7 @@ class Master:
         if start_inputs not in ("copy", "zero"):
             raise HarnessError(f"start_inputs must be 'copy' or 'zero', got {start_inputs!r}")
         self.start_inputs = start_inputs
+        self.pool = pool
 
     # --- what is recorded ------------------------------------------------------------------
     def _default_record(self) -> list[str]:
@@ -149,12 +181,15 @@ class Master:
         steps_done = 0
         wall = 0.0
         setup_s: float | None = None
+        status = "error"  # until the run ends well (an unexpected exception frees, never pools)
         t0 = 0.0
         h = desc.step_s
         n_steps = int(round(desc.stop_s / h))
         try:
             for c in desc.components:
-                instances[c.name] = FmuInstance(c.name, c.fmu, self.checked.models[c.name])
+                model = self.checked.models[c.name]
+                instances[c.name] = (self.pool.take(c.name, c.fmu, model) if self.pool is not None
+                                     else FmuInstance(c.name, c.fmu, model))  # fmt: skip
             for c in desc.components:
                 inst = instances[c.name]
                 for name, value in c.parameters.items():
@@ -193,8 +228,13 @@ class Master:
         finally:
             if recorder is not None:
                 recorder.close()
-            for inst in instances.values():
-                inst.close()
+            reuse = self.pool is not None and status == "ok"
+            for c in desc.components:
+                inst = instances.get(c.name)
+                if inst is not None and reuse:
+                    self.pool.give_back(c.name, c.fmu, inst)
+                elif inst is not None:
+                    inst.close()
         guids = {name: m.guid for name, m in self.checked.models.items()}
         return RunResult(
             status, error, steps_done, steps_done * h, wall, setup_s,

@@ -95,3 +95,24 @@ def test_record_every_thins_rows(fmu_dir):
     full = master_run(fmu_dir, "e5", "pid", 0.02)
     thin = master_run(fmu_dir, "e5", "pid", 0.02, record_every=10)
     np.testing.assert_array_equal(thin.rows(), full.rows()[::10])
+
+
+def test_pooled_instances_rerun_bit_for_bit(fmu_dir):
+    """fmi2Reset reuse (sweeps): a second run on the same instances equals a fresh one, bit for bit."""
+    from harness.master import InstancePool
+
+    p = load_parameters()
+    system = build_system(RunSpec("e5", "dmpc", preview=10, duration_s=0.05, seed=3), p, fmu_dir)
+    fresh = Master(system).run().rows()
+    pool = InstancePool()
+    try:
+        first = Master(system, pool=pool).run().rows()
+        taken = {k: list(v) for k, v in pool._free.items()}
+        other = Master(system.with_parameters("plant", seed=4), pool=pool).run().rows()
+        again = Master(system, pool=pool).run().rows()
+        assert {k: list(v) for k, v in pool._free.items()} == taken  # the same three instances throughout
+    finally:
+        pool.close()
+    np.testing.assert_array_equal(first, fresh)
+    np.testing.assert_array_equal(again, fresh)
+    assert np.max(np.abs(other - fresh)) > 0  # another seed, another run: the pool passed it on

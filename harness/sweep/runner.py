@@ -88,6 +88,19 @@ def _metrics(scores: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+_POOL: Any = None
+
+
+def _pool() -> Any:
+    """This worker process's FMU instances, reused from run to run through fmi2Reset."""
+    global _POOL
+    if _POOL is None:
+        from harness.master import InstancePool
+
+        _POOL = InstancePool()
+    return _POOL
+
+
 def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
     """Run one sweep run; returns its row (inputs are added by the caller)."""
     t0 = time.perf_counter()
@@ -115,7 +128,7 @@ def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
             system = system.with_parameters("plant", **plant_params)
         if task.controller_params:
             system = system.with_parameters("controller", **dict(task.controller_params))
-        result = Master(system, record=RECORD, out_csv=None).run()
+        result = Master(system, record=RECORD, out_csv=None, pool=_pool()).run()
         row.update(status=result.status, error=result.error, steps=result.steps, sim_time_s=result.sim_time_s,
                    setup_s=result.setup_s, sim_wall_s=result.wall_s)  # fmt: skip
         if result.status == "ok":
