@@ -9,6 +9,10 @@ step is in the OSP annotation and in ``DefaultExperiment`` (libcosim, TOOLCHAIN.
 
 from __future__ import annotations
 
+import atexit
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -16,11 +20,12 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmpy import read_model_description
 
+from harness.errors import SystemError_
 from harness.scenarios import DEFAULT_FMU_DIR, RunSpec, build_system
-from harness.system import SystemDescription, check_system
+from harness.system import Component, Connection, SystemDescription, check_system
 from plant_model.parameters import load_parameters
 
-__all__ = ["export_ssp", "system_to_ssd", "parameter_set"]
+__all__ = ["export_ssp", "system_to_ssd", "parameter_set", "load_ssp"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -119,3 +124,77 @@ def parameter_set(desc: SystemDescription) -> Any:
             p.name, p.type, p.value = f"{comp.name}.{name}", _TYPE[types[name]], value
             pset.parameters.append(p)
     return pset
+
+
+def _value(parent: Element, where: str) -> Any:
+    for child in parent:
+        tag = child.tag.split("}")[-1]
+        raw = child.get("value")
+        if raw is None:
+            continue
+        if tag == "Real":
+            return float(raw)
+        if tag in ("Integer", "Enumeration"):
+            return int(raw)
+        if tag == "Boolean":
+            return raw.strip().lower() in ("true", "1")
+        if tag == "String":
+            return raw
+    raise SystemError_(f"{where}: no value")
+
+
+def load_ssp(path: Path) -> SystemDescription:
+    """A system description from an SSP 1.0 ``.ssp`` (extracted next to it) or ``.ssd``.
+
+    Components (their ``source`` FMUs), parameter bindings (inline parameter sets),
+    connections; the step from the OSP annotation or ``DefaultExperiment/@stepSize``, the
+    stop time from ``DefaultExperiment``. SSP names no stepping order, so the coupling is
+    Jacobi, as in the SSP tools (libcosim, fmpy's SSP simulator).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SystemError_(f"SSP file {str(path)!r} does not exist")
+    if path.suffix.lower() == ".ssp":
+        folder = Path(tempfile.mkdtemp(prefix="stage6dof_ssp_"))
+        atexit.register(shutil.rmtree, folder, True)  # the FMUs are used until the process ends
+        with zipfile.ZipFile(path) as z:
+            z.extractall(folder)
+        ssd = folder / "SystemStructure.ssd"
+    else:
+        ssd, folder = path, path.parent
+    try:
+        root = ET.parse(ssd).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise SystemError_(f"{ssd}: not a readable SSP system structure ({exc})") from exc
+
+    def local(el: Element) -> str:
+        return el.tag.split("}")[-1]
+
+    system = next((el for el in root if local(el) == "System"), None)
+    if system is None:
+        raise SystemError_(f"{ssd}: no System element")
+    comps, conns = [], []
+    for el in system.iter():
+        if local(el) == "Component":
+            name, source = el.get("name"), el.get("source")
+            if not name or not source:
+                raise SystemError_(f"{ssd}: a Component needs a name and a source")
+            params: dict[str, Any] = {}
+            for p in el.iter():
+                if local(p) == "Parameter" and p.get("name"):
+                    params[p.get("name")] = _value(p, f"{ssd}: {name}.{p.get('name')}")
+            comps.append(Component(name, folder / source, params))
+        elif local(el) == "Connection":
+            conns.append(Connection(f"{el.get('startElement')}.{el.get('startConnector')}",
+                                    f"{el.get('endElement')}.{el.get('endConnector')}"))  # fmt: skip
+    step = stop = None
+    for el in root.iter():
+        if local(el) == "FixedStepMaster" and el.get("stepSize"):
+            step = float(el.get("stepSize"))
+        if local(el) == "DefaultExperiment":
+            stop = float(el.get("stopTime")) if el.get("stopTime") else stop
+            step = step if step is not None or not el.get("stepSize") else float(el.get("stepSize"))
+    if step is None:
+        raise SystemError_(f"{ssd}: no step size (OSP FixedStepMaster or DefaultExperiment stepSize)")
+    return SystemDescription(tuple(comps), tuple(conns), step_s=step, stop_s=stop if stop is not None else 1.0,
+                             coupling="jacobi")  # fmt: skip

@@ -107,8 +107,15 @@ class SystemDescription:
 
 
 def load_system(path: str | Path) -> SystemDescription:
-    """Read a TOML system description; FMU paths are relative to the file."""
+    """Read a system description: TOML (below), or SSP (``.ssp`` archive or ``.ssd``).
+
+    FMU paths are relative to the file.
+    """
     file = Path(path)
+    if file.suffix.lower() in (".ssp", ".ssd"):
+        from harness.ssp import load_ssp
+
+        return load_ssp(file)
     try:
         doc = tomllib.loads(file.read_text(encoding="utf-8"))
     except OSError as exc:

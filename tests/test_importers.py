@@ -116,3 +116,17 @@ def test_ssp_runs_in_fmpy_and_equals_master_jacobi_started_at_zero(fmu_dir, ssp_
     # the zero start matters (0 V, not the 50 V bias, for one step): the copied start differs
     copied = split_rows(Master(desc, start_inputs="copy").run())
     assert rel_err(copied["pose_true"][1:n + 1], ours["pose_true"][1:n + 1]) > 1e-6
+
+
+def test_master_runs_an_ssp_file_as_its_system_description(fmu_dir, ssp_file):
+    """``stage6dof simulate loop.ssp``: the master reads the .ssp (Jacobi, as SSP tools do)."""
+    from harness.system import load_system
+
+    desc = load_system(ssp_file)
+    assert desc.coupling == "jacobi" and desc.step_s == pytest.approx(1e-4)
+    assert {c.name for c in desc.components} == {"controller", "plant", "trajectory"}
+    assert dict(desc.component("plant").parameters)["seed"] == SEED
+    ours = split_rows(Master(desc).run())
+    built = split_rows(master_run(fmu_dir, "e5", "dmpc", DURATION, preview=0, coupling="jacobi", seed=SEED))
+    np.testing.assert_array_equal(ours["pose_true"], built["pose_true"])
+    np.testing.assert_array_equal(ours["volts"], built["volts"])
