@@ -26,6 +26,7 @@ __all__ = [
     "parse_overrides",
     "file_sha256",
     "write_parameter_file",
+    "toml_value",
 ]
 
 SOURCES = ("paper", "datasheet", "assumed", "fitted", "compromise")
@@ -349,11 +350,12 @@ def file_sha256(path: str | Path | None = None) -> str:
     return hashlib.sha256(file.read_bytes()).hexdigest()
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """A parameter value as TOML text (booleans, numbers, lists of numbers)."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, tuple | list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, float):
         return repr(v)
     return str(v)
@@ -367,7 +369,7 @@ def write_parameter_file(params: StageParameters, path: str | Path) -> Path:
         section = params.sections.get(name, "misc")
         note = params.notes.get(name, "").replace('"', "'")
         line = (
-            f'{name} = {{ value = {_toml_value(getattr(params, name))}, unit = "{params.units.get(name, "")}", '
+            f'{name} = {{ value = {toml_value(getattr(params, name))}, unit = "{params.units.get(name, "")}", '
             f'source = "{params.sources.get(name, "assumed")}", note = "{note}" }}'
         )
         by_section.setdefault(section, []).append(line)

@@ -24,6 +24,7 @@ from typing import Any
 
 from controller.references import AXES
 from harness.sweep.spec import PLANT_SWITCHES, RunInputs
+from plant_model.parameters import toml_value
 
 __all__ = ["execute", "overrides_toml", "worker_init", "METRICS", "RECORD"]
 
@@ -31,19 +32,10 @@ RECORD = [f"plant.{a}_meas" for a in AXES] + [f"plant.{a}" for a in AXES]
 METRICS = ("max_error_pct", "max_error_true_pct", "max_error", "max_error_true", "rms_error", "rms_error_true")
 
 
-def _toml(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, tuple | list):
-        return "[" + ", ".join(_toml(x) for x in v) + "]"
-    if isinstance(v, float):
-        return repr(v)
-    return str(int(v))
-
 
 def overrides_toml(plant: dict[str, Any]) -> str:
     """The plant's ``parameter_overrides`` text (switches excluded: they are FMU parameters)."""
-    return "\n".join(f"{k} = {_toml(v)}" for k, v in plant.items() if k not in PLANT_SWITCHES)
+    return "\n".join(f"{k} = {toml_value(v)}" for k, v in plant.items() if k not in PLANT_SWITCHES)
 
 
 def worker_init() -> None:
