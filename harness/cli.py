@@ -155,9 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("simulate", help="co-simulate a system description (TOML)",
+    p = sub.add_parser("simulate", help="co-simulate a system description (TOML or SSP)",
                        description="Run any system of FMI 2.0 co-simulation FMUs described in a TOML file.")
-    p.add_argument("system", help="system description (see harness/system.py)")
+    p.add_argument("system", help="system description: TOML (see harness/system.py), .ssp or .ssd")
     p.add_argument("--out", default="results/simulate")
     p.add_argument("--record-every", type=int, default=1)
     p.add_argument("--quiet", action="store_true")
