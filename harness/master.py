@@ -203,7 +203,7 @@ class Master:
                 w.fetch()
             recorder = CsvRecorder(self.out_csv, self.record)
             sample = self._sampler(wired, record_plan)
-            recorder.append([t0, *sample()])
+            recorder.append(sample(t0))
             if self.start_inputs == "zero":  # fmpy's SSP simulator: every connected input 0 at the first step
                 for w in wired.values():
                     for i in range(len(w.out_buf)):
@@ -247,6 +247,12 @@ class Master:
         real_in: dict[str, list] = {c: [] for c in instances}
         real_out: dict[str, list[int]] = {c: [] for c in instances}
         slow: list = []
+        # recorded Real outputs first, in record order: a row is then a few buffer slices
+        for ref in self.record:
+            comp, _, var = ref.partition(".")
+            v = chk.variables[comp][var]
+            if v.type == "Real" and v.causality == "output" and v.valueReference not in real_out[comp]:
+                real_out[comp].append(v.valueReference)
         for sc, s, tc, t in chk.connections:
             if s.type == "Real":
                 if s.valueReference not in real_out[sc]:
@@ -282,8 +288,8 @@ class Master:
         return wired, record_plan
 
     @staticmethod
-    def _sampler(wired: dict[str, _Wired], plan: list) -> Callable[[], list[float]]:
-        """One recorded row: Reals from the output buffers; Integers/Booleans in one call per FMU."""
+    def _sampler(wired: dict[str, _Wired], plan: list) -> Callable[[float], list[float]]:
+        """One recorded row (time first): Reals from the output buffers; Integers/Booleans in one call per FMU."""
         discrete: dict[tuple[str, str], list[int]] = {}
         for kind, comp, vr in plan:
             if kind != "real":
@@ -301,17 +307,27 @@ class Master:
             else:
                 buf, vrs = buffers[(comp, "Boolean" if kind == "Boolean" else "Integer")]
                 sources.append((buf, vrs.index(idx)))
+        # consecutive entries of one buffer → one slice (ctypes slices are lists, made in C)
+        segments: list[tuple[ctypes.Array, int, int]] = []
+        for buf, i in sources:
+            if segments and segments[-1][0] is buf and segments[-1][2] == i:
+                segments[-1] = (buf, segments[-1][1], i + 1)
+            else:
+                segments.append((buf, i, i + 1))
 
-        def sample() -> list[float]:
+        def sample(t: float) -> list[float]:
             for get, kind, vr_arr, buf in fetchers:
                 get(kind, vr_arr, buf)
-            return [buf[i] for buf, i in sources]
+            row = [t]
+            for buf, a, b in segments:
+                row += buf[a:b]
+            return row
 
         return sample
 
     def _loop(
         self, desc: SystemDescription, wired: dict[str, _Wired], recorder: CsvRecorder,
-        sample: Callable[[], list[float]], n_steps: int, t0: float, h: float,
+        sample: Callable[[float], list[float]], n_steps: int, t0: float, h: float,
     ) -> tuple[int, float]:
         order = [wired[name] for name in self.checked.order]
         jacobi = desc.coupling == "jacobi"
@@ -338,7 +354,7 @@ class Master:
                         w.inst.do_step(t, h)
                         w.fetch()
                 if (k + 1) % every == 0:
-                    recorder.append([t0 + (k + 1) * h, *sample()])
+                    recorder.append(sample(t0 + (k + 1) * h))
                 if bar is not None and k % 1000 == 999:
                     bar.update(1000)
                 if on_step is not None and on_step(k, t + h) is False:
