@@ -46,6 +46,14 @@ def test_gauss_seidel_and_jacobi_differ(fmu_dir):
     assert rel_err(gs["pose_true"], jac["pose_true"]) > 1e-6  # one sample of delay shows
 
 
+def _extracted_fmus() -> set[str]:
+    """Folders in the temp directory that hold an extracted FMU."""
+    import tempfile
+    from pathlib import Path
+
+    return {str(d) for d in Path(tempfile.gettempdir()).iterdir() if (d / "modelDescription.xml").exists()}
+
+
 def test_fmu_failure_mid_run_keeps_rows_and_reports(fmu_dir, tmp_path):
     """NaN injected into the plant's input at t = 0.02 s: rows up to then, the FMU named."""
     p = load_parameters()
@@ -58,7 +66,9 @@ def test_fmu_failure_mid_run_keeps_rows_and_reports(fmu_dir, tmp_path):
 
     inputs = {f"plant.V_{i}": (lambda t: p.V_bias) for i in range(2, 7)} | {"plant.V_1": v1}
     csv = tmp_path / "timeseries.csv"
+    before = _extracted_fmus()
     result = Master(system, out_csv=csv, inputs=inputs).run()
+    assert _extracted_fmus() == before  # the FMU's folder is removed, also on error
     assert result.status == "error"
     assert result.failed_component == "plant" and result.failed_call == "fmi2SetReal"
     assert "V_1" in result.error and "nan" in result.error.lower()
