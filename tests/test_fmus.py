@@ -267,3 +267,35 @@ def test_controller_design_model_takes_parameter_overrides(fmu_dir):
     same = Master(base.with_parameters("controller", parameter_overrides="")).run().rows()
     np.testing.assert_array_equal(same, nominal)
     assert np.max(np.abs(heavier - nominal)) > 1e-9  # another design model, another loop
+
+
+def _controller_input(x_ref: float) -> np.ndarray:
+    names = [f"{a}_ref" for a in AXES] + [f"{a}_meas" for a in AXES]
+    dtype = [("time", float)] + [(n, float) for n in names]
+    row = (x_ref, 0, 0, 0, 0, 0) + (0,) * 6
+    return np.array([(0.0, *row), (1.0, *row)], dtype=dtype)
+
+
+def test_pid_alone_integrates_the_leg_error(fmu_dir):
+    """A constant 1 nm X error: V_2 ramps at k_i,2 · (√3/2 · 1 nm) per second, V_3 the other way."""
+    from fmpy import read_model_description as rmd
+
+    start = {v.name: float(v.start) for v in rmd(str(fmu_dir / "PID.fmu")).modelVariables if v.name.startswith("k_i_")}
+    res = simulate_fmu(str(fmu_dir / "PID.fmu"), stop_time=0.01, output_interval=1e-4, input=_controller_input(1e-9),
+                       output=["V_1", "V_2", "V_3"])  # fmt: skip
+    n = res["time"].size - 1  # steps done
+    slope = start["k_i_2"] * (np.sqrt(3) / 2 * 1e-9) * 1e-4  # V per step
+    assert res["V_2"][-1] - 50.0 == pytest.approx(n * slope, rel=1e-9)
+    assert res["V_3"][-1] - 50.0 == pytest.approx(-n * slope, rel=1e-9)
+    assert res["V_1"][-1] == pytest.approx(50.0, abs=1e-9)
+
+
+def test_dmpc_alone_moves_the_legs_within_bounds(fmu_dir):
+    p = load_parameters()
+    res = simulate_fmu(str(fmu_dir / "DMPC.fmu"), stop_time=0.01, output_interval=1e-4, input=_controller_input(1e-6),
+                       output=[f"V_{i}" for i in range(1, 7)] + ["solver_status"])  # fmt: skip
+    v = np.array([res[f"V_{i}"] for i in range(1, 7)]).T
+    assert v[-1, 1] > p.V_bias + 1.0 and v[-1, 2] < p.V_bias - 1.0  # +x: leg 2 out, leg 3 in
+    du = np.abs(np.diff(v, axis=0))
+    assert np.all(du <= np.array(p.du_max) + 1e-9)
+    assert np.all((v >= p.V_min) & (v <= p.V_max))
