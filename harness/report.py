@@ -190,8 +190,8 @@ DIFFERENCES = [
     "at the highest gains with ≥ 45° and ≥ 6 dB margins, which is much faster than the paper's PID.",
     "E3 (resolution): the fast loops (margins PI, DMPC) feed the sensor noise back into the motion, so the "
     "measured pose jitters by several nrad within a hold; the smallest steps (20 nrad θx, 25 nrad θy) then fail the "
-    "3σ criterion that the slow paper-tuned PID passes. The paper's 'each step distinguishable' holds for the "
-    "translations and θz with every controller.",
+    "3σ criterion that the slow paper-tuned PID passes. The previewing DMPC starts each next step about 1 ms "
+    "early, inside the 10 ms window that is scored, and loses one step per axis that way.",
     "Reference amplitudes and frequencies marked 'assumed' in spec §6 (E1 step height, E4/E5/E6 amplitudes and "
     "1 Hz, E9's 5 s lap) are our choices where the paper gives none.",
 ]
