@@ -155,10 +155,30 @@ def test_bad_toml_and_bad_coupling(tmp_path, fmu_dir):
     assert "coupling 'newton' is not one of gauss-seidel, jacobi" in refused(path)
 
 
-def test_cli_refuses_bad_system_with_one_line(tmp_path, fmu_dir):
-    path = write(tmp_path, fmu_dir, extra='[[connections]]\nfrom = "plant.nope"\nto = "controller.x_meas"')
+CLI_CASES = [  # (how the good file is changed, what stderr must say)
+    ({"extra": '[[connections]]\nfrom = "plant.nope"\nto = "controller.x_meas"'}, "'plant' has no variable 'nope'"),
+    ({"replace": ("StagePlant.fmu", "Missing.fmu")}, "Missing.fmu' does not exist"),
+    ({"by_name": "false", "extra": '[[connections]]\nfrom = "controller.x_ref"\nto = "plant.V_1"'},
+     "source is an input, not an output"),
+    ({"by_name": "false", "extra": '[[connections]]\nfrom = "controller.solver_status"\nto = "plant.V_1"'},
+     "type Integer does not match Real"),
+    ({"by_name": "false", "extra": '[[connections]]\nfrom = "plant.x_meas"\nto = "controller.y_meas"\n'
+      '[[connections]]\nfrom = "plant.y_meas"\nto = "controller.y_meas"'}, "is connected twice"),
+    ({"step": "1e-3"}, "refuses the step 0.001 s"),
+    ({"order": ""}, "cycle"),
+    ({"preview": 10, "lead": 5}, "differs from trajectory.lead_samples = 5"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("change", "message"), CLI_CASES, ids=[m for _c, m in CLI_CASES])
+def test_cli_refuses_bad_system_with_one_line(tmp_path, fmu_dir, change, message):
+    change = dict(change)
+    replace = change.pop("replace", None)
+    path = write(tmp_path, fmu_dir, **change)
+    if replace:
+        path.write_text(path.read_text().replace(*replace))
     proc = subprocess.run([sys.executable, "-m", "harness", "simulate", str(path), "--out", str(tmp_path / "o")],
                           capture_output=True, text=True, cwd=ROOT, timeout=120)  # fmt: skip
     assert proc.returncode != 0
-    assert "'plant' has no variable 'nope'" in proc.stderr
+    assert message in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
