@@ -137,7 +137,7 @@ def offline(fmu_dir: Path) -> dict[str, dict[str, float]]:
 
 # A tracking comparison with the offline run only means something if the loop ran in real
 # time: on a machine loaded by other work, a bridge descheduled for tens of ms runs its peer
-# on stale data (as real hardware would). Such a run is retried once, then skipped, naming
+# on stale data (as real hardware would). Such a run is retried twice, then skipped, naming
 # its deadline misses; a run that WAS real time and tracks badly fails.
 # A single stall longer than a few ms (the VM pausing a process) makes the other side
 # hold or run on stale values that long: a real tracking error of the loop as it ran,
@@ -169,7 +169,7 @@ def _tracking_failures(ctrl: dict, offline: dict, factor: float) -> list[str]:
 def _closed_loop(fmu_dir: Path, tmp: Path, offline: dict, factor: float, check, **kw) -> None:
     """Run the pair, check counts/safety (``check``) every time, tracking when the run was real time."""
     notes = []
-    for attempt in range(2):
+    for attempt in range(3):
         d = tmp / f"run{attempt}"
         d.mkdir()
         ctrl, plant = _pair(fmu_dir, d, **kw)
