@@ -126,3 +126,21 @@ def test_pooled_instances_rerun_bit_for_bit(fmu_dir):
     np.testing.assert_array_equal(first, fresh)
     np.testing.assert_array_equal(again, fresh)
     assert np.max(np.abs(other - fresh)) > 0  # another seed, another run: the pool passed it on
+
+
+def test_controller_first_output_reflects_the_pose_at_t0(fmu_dir):
+    """INTERFACES §1: u(0), applied over [t_0, t_1), is computed from r(t_0) and the pose measured at t_0."""
+    from fmpy import read_model_description
+
+    from controller.references import scenario_reference
+    from plant_model.kinematics import leg_matrix
+
+    p = load_parameters()
+    res = master_run(fmu_dir, "e5", "pid", 0.001, seed=6)
+    rows = split_rows(res)
+    k_i = np.array([float(v.start) for v in read_model_description(str(fmu_dir / "PID.fmu")).modelVariables
+                    if v.name.startswith("k_i_")])  # fmt: skip
+    r0 = scenario_reference("e5", p)(0.0)
+    expected = p.V_bias + k_i * p.sample_time * (leg_matrix(p) @ (r0 - rows["pose_measured"][0]))
+    np.testing.assert_allclose(rows["volts"][1], expected, rtol=1e-12)
+    assert np.any(rows["pose_measured"][0] != 0)  # the t_0 sample carries noise: it really was read
