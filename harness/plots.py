@@ -17,11 +17,12 @@ import numpy as np  # noqa: E402
 from controller.references import AXES, Reference  # noqa: E402
 from harness.scoring import pose_columns  # noqa: E402
 
-__all__ = ["run_plots", "AXIS_SCALE", "AXIS_UNIT"]
+__all__ = ["run_plots", "comparison_plot", "AXIS_SCALE", "AXIS_UNIT"]
 
 AXIS_SCALE = {"x": 1e6, "y": 1e6, "z": 1e6, "alpha": 1e6, "theta_x": 1e6, "theta_y": 1e6}
 AXIS_UNIT = {"x": "µm", "y": "µm", "z": "µm", "alpha": "µrad", "theta_x": "µrad", "theta_y": "µrad"}
 MAX_POINTS = 20_000
+ENVELOPE_S = 0.005  # comparison plots: the largest |error| per 5 ms
 
 
 def _load(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -120,3 +121,32 @@ def run_plots(out: Path, reference: Reference, spec: object) -> list[Path]:
         fig.savefig(files[-1], dpi=110)
         plt.close(fig)
     return files
+
+
+def comparison_plot(path: Path, reference: Reference, runs: dict[str, Path]) -> Path | None:
+    """|r − y| over time (measured pose) of several controllers, one panel per moving axis.
+
+    Each curve is the largest |error| over consecutive blocks of ``ENVELOPE_S`` (the
+    noise would hide the curves otherwise).
+    """
+    axes = list(reference.moving_axes)
+    loaded = {label: _load(d) for label, d in runs.items() if (d / "timeseries.csv").exists()}
+    if not axes or not loaded:
+        return None
+    fig, ax = plt.subplots(len(axes), 1, figsize=(9, 2.2 * len(axes)), squeeze=False, sharex=True)
+    for label, (t, ym, _yt) in loaded.items():
+        r = reference.sample(t)
+        n = max(1, int(round(ENVELOPE_S / max(float(np.median(np.diff(t))), 1e-12)))) if t.size > 1 else 1
+        m = (t.size // n) * n
+        for row, j in enumerate(axes):
+            a = AXES[j]
+            e = np.abs(r[:m, j] - ym[:m, j]).reshape(-1, n).max(axis=1) * AXIS_SCALE[a]
+            ax[row, 0].semilogy(t[:m:n], e, lw=0.9, label=label)
+            ax[row, 0].set_ylabel(f"max |e_{a}| [{AXIS_UNIT[a]}]")
+    ax[0, 0].legend(fontsize=7, ncol=len(loaded))
+    ax[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(f"{reference.name}: tracking error (measured pose, largest per {ENVELOPE_S * 1e3:g} ms)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

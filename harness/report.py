@@ -18,9 +18,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from controller.references import AXES, scenario_number
+from controller.references import AXES, scenario_number, scenario_reference
 from harness.paper import PAPER
-from harness.plots import AXIS_SCALE, AXIS_UNIT
+from harness.plots import AXIS_SCALE, AXIS_UNIT, comparison_plot
 from harness.provenance import git_commit
 from harness.scenarios import DEFAULT_FMU_DIR, REPORT_CONTROLLERS, RunSpec
 from plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
@@ -43,8 +43,6 @@ def run_duration(exp: str, scored_s: float | None) -> float | None:
     E1-E3 (scored their own way) and E6 (one segment per axis) keep their full length,
     so every experiment still scores every axis it scores; None keeps every length.
     """
-    from controller.references import scenario_reference
-
     ref = scenario_reference(exp)
     if scored_s is None or ref.kind != "tracking" or ref.period_s is None:
         return None
@@ -108,8 +106,6 @@ def _fmt(x: float | None, digits: int = 2) -> str:
 
 
 def _scored_axes(exp: str) -> list[str]:
-    from controller.references import scenario_reference
-
     ref = scenario_reference(exp)
     return [AXES[j] for j in ref.moving_axes]
 
@@ -248,8 +244,6 @@ def write_report(out: Path, results: dict, experiments: list[str]) -> Path:
                         "for the measured pose (what the controller sees) and the true pose (spec §6). The paper's "
                         "column is what it reports (DMPC, or PID where it gives one)."))
     titles = {}
-    from controller.references import scenario_reference
-
     for e in experiments:
         titles[e] = scenario_reference(e).name
     for e in experiments:
@@ -262,6 +256,11 @@ def write_report(out: Path, results: dict, experiments: list[str]) -> Path:
             blocks.append(("table", _e3_table(results)))
         else:
             blocks.append(("table", _tracking_table(e, results)))
+        if e not in ("e1", "e2", "e3"):
+            runs = {c.label: out / "runs" / e / c.label for c in REPORT_CONTROLLERS}
+            png = comparison_plot(out / f"compare_{e}.png", scenario_reference(e), runs)
+            if png is not None:
+                blocks.append(("img", (png.name, f"{titles[e]} — tracking error of the four controllers")))
         for c in ("dmpc-preview", "pi-margins", "open-loop"):
             run_dir = out / "runs" / e / c
             for png in ("response.png", "path.png", "steps.png", "staircase.png"):

@@ -29,7 +29,8 @@ def report_dir(fmu_dir, tmp_path_factory) -> Path:
 
 
 def test_report_files_exist(report_dir):
-    for name in ("report.md", "report.html", "summary.json", "bode_legs.png"):
+    comparisons = [f"compare_{e}.png" for e in EXPERIMENTS if e not in ("e1", "e2", "e3")]
+    for name in ("report.md", "report.html", "summary.json", "bode_legs.png", *comparisons):
         assert (report_dir / name).stat().st_size > 0, name
     html = (report_dir / "report.html").read_text()
     assert html.startswith("<!doctype html>") and "<table>" in html
