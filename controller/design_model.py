@@ -20,9 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
-from plant_model.dynamics import StageDynamics
+from plant_model.dynamics import StageDynamics, zoh
 from plant_model.parameters import StageParameters
 
 __all__ = ["DesignModel", "design_model", "zoh"]
@@ -44,16 +43,6 @@ class DesignModel:
     @property
     def n(self) -> int:
         return self.A.shape[0]
-
-
-def zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation via the block matrix exponential."""
-    n, m = B.shape
-    blk = np.zeros((n + m, n + m))
-    blk[:n, :n] = A * Ts
-    blk[:n, n:] = B * Ts
-    E = scipy.linalg.expm(blk)
-    return E[:n, :n].copy(), E[:n, n:].copy()
 
 
 def design_model(

@@ -16,7 +16,7 @@ import scipy.linalg
 from plant_model.kinematics import leg_matrix, radial_matrix
 from plant_model.parameters import StageParameters
 
-__all__ = ["StageDynamics", "DiscreteModel", "modes"]
+__all__ = ["StageDynamics", "DiscreteModel", "modes", "zoh"]
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,16 @@ class DiscreteModel:
     step_s: float
     Ad: np.ndarray
     Bd: np.ndarray
+
+
+def zoh(A: np.ndarray, B: np.ndarray, step_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order hold of ``x' = A x + B u`` over ``step_s``: the block matrix exponential (spec §2)."""
+    n, m = B.shape
+    blk = np.zeros((n + m, n + m))
+    blk[:n, :n] = A * step_s
+    blk[:n, n:] = B * step_s
+    E = scipy.linalg.expm(blk)
+    return E[:n, :n].copy(), E[:n, n:].copy()
 
 
 def modes(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -113,13 +123,7 @@ class StageDynamics:
             raise ValueError(f"step_s must be > 0, got {step_s!r}")
         model = self._zoh_cache.get(step_s)
         if model is None:
-            A, B = self.continuous
-            n, m = B.shape
-            blk = np.zeros((n + m, n + m))
-            blk[:n, :n] = A * step_s
-            blk[:n, n:] = B * step_s
-            E = scipy.linalg.expm(blk)
-            model = DiscreteModel(step_s, E[:n, :n].copy(), E[:n, n:].copy())
+            model = DiscreteModel(step_s, *zoh(*self.continuous, step_s))
             self._zoh_cache[step_s] = model
         return model
 

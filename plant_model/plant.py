@@ -40,11 +40,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from plant_model.bouc_wen import BoucWenCoefficients, advance_h, initial_state, loop_gain
 from plant_model.creep import creep_state_space
-from plant_model.dynamics import StageDynamics
+from plant_model.dynamics import StageDynamics, zoh
 from plant_model.kinematics import leg_matrix
 from plant_model.parameters import StageParameters
 from plant_model.sensors import Sensors
@@ -133,13 +132,7 @@ class StagePlant:
         if not self.creep:
             m = self.dynamics.discrete(dt)
             return m.Ad, m.Bd
-        A, B = self._A, self._B
-        n, k = B.shape
-        blk = np.zeros((n + k, n + k))
-        blk[:n, :n] = A * dt
-        blk[:n, n:] = B * dt
-        E = scipy.linalg.expm(blk)
-        return E[:n, :n], E[:n, n:]
+        return zoh(self._A, self._B, dt)
 
     def _plan(self, step_s: float) -> _StepPlan:
         plan = self._plans.get(step_s)
