@@ -1,0 +1,29 @@
+/* stage6dof C algorithms: conventions shared by every C source of the project.
+ *
+ * - C99 and the C standard library (libm) only; compiled with -std=c99 -Wall -Wextra
+ *   -Werror -ffp-contract=off (a fused multiply-add changes results: TOOLCHAIN.md).
+ * - No global mutable state: every algorithm keeps its data in a struct the caller owns.
+ * - No allocation in a step function: memory is the caller's, sized at instantiation.
+ * - Every function that is not static is declared with S6D_API and named s6d_<module>_…,
+ *   so that an FMU can compile every source into one translation unit with
+ *   -DS6D_API=static (several source FMUs then link into one application without clashes).
+ * - Errors: functions return S6D_OK (0) or S6D_ERROR and write one line naming the bad
+ *   quantity and value into a caller-provided buffer (s6d_error).
+ */
+#ifndef S6D_COMMON_H
+#define S6D_COMMON_H
+
+#include <stddef.h>
+
+#ifndef S6D_API
+#define S6D_API
+#endif
+
+enum { S6D_OK = 0, S6D_ERROR = 1 };
+
+/* A caller-provided message buffer; s6d_fail() writes into it (printf-style). */
+typedef struct {
+    char msg[512];
+} s6d_error;
+
+#endif /* S6D_COMMON_H */
