@@ -26,4 +26,17 @@ typedef struct {
     char msg[512];
 } s6d_error;
 
+/* One named piece of an algorithm's mutable state (what an FMU state must carry):
+ * `count` elements of `type` at `data`. A model lists its fields in a fixed order; the
+ * FMI glue serialises and restores them (INTERFACES.md §5). Constants derived from the
+ * parameters at initialisation are not state: they are rebuilt from the parameters. */
+typedef enum { S6D_F64 = 1, S6D_I64 = 2, S6D_U64 = 3, S6D_U8 = 4 } s6d_type;
+
+typedef struct {
+    const char *name;
+    s6d_type type;
+    size_t count;
+    void *data;
+} s6d_field;
+
 #endif /* S6D_COMMON_H */
