@@ -87,7 +87,7 @@ def machine() -> dict[str, Any]:
 
 def _stage6dof() -> list[str]:
     exe = Path(sys.executable).parent / "stage6dof"
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "harness"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "stage6dof.harness"]
 
 
 _RSS_WRAPPER = (
@@ -102,13 +102,18 @@ def peak_rss(duration_s: float) -> dict[str, Any]:
     """Peak RSS (MiB) of ``stage6dof run e5 --duration D --quiet`` in a process of its own."""
     with tempfile.TemporaryDirectory(prefix="bench_rss_") as tmp:
         cmd = [*_stage6dof(), "run", "e5", "--duration", repr(duration_s), "--quiet", "--out", str(Path(tmp) / "run")]
-        proc = subprocess.run([sys.executable, "-c", _RSS_WRAPPER, *cmd], capture_output=True, text=True,
-                              cwd=ROOT, check=False)  # fmt: skip
+        proc = subprocess.run(
+            [sys.executable, "-c", _RSS_WRAPPER, *cmd], capture_output=True, text=True, cwd=ROOT, check=False
+        )
     for line in proc.stdout.splitlines():
         if line.startswith("RSS "):
             _, kib, rc, wall = line.split()
-            return {"duration_s": duration_s, "peak_rss_mib": int(kib) / 1024.0, "exit_code": int(rc),
-                    "wall_s": float(wall)}  # fmt: skip
+            return {
+                "duration_s": duration_s,
+                "peak_rss_mib": int(kib) / 1024.0,
+                "exit_code": int(rc),
+                "wall_s": float(wall),
+            }
     raise RuntimeError(f"peak-RSS wrapper failed:\n{proc.stderr[-3000:]}")
 
 
@@ -126,9 +131,14 @@ Row = dict[str, Any]
 def _row(section: str, label: str, s: dict | None = None, mean: float | None = None, note: str = "") -> Row:
     s = s or {}
     return {
-        "section": section, "what": label, "mean_us": s.get("mean_us", mean), "median_us": s.get("median_us"),
-        "p99_us": s.get("p99_us"), "max_us": s.get("max_us"), "note": note,
-    }  # fmt: skip
+        "section": section,
+        "what": label,
+        "mean_us": s.get("mean_us", mean),
+        "median_us": s.get("median_us"),
+        "p99_us": s.get("p99_us"),
+        "max_us": s.get("max_us"),
+        "note": note,
+    }
 
 
 def _dmpc_rows(res: dict) -> list[Row]:
@@ -164,12 +174,25 @@ def _fmu_rows(res: dict) -> list[Row]:
     rows = []
     for name, r in res["fmus"].items():
         rows.append(_row("5 FMUs", f"{name}: fmpy, our binary", r["fmpy_ours"]))
-        rows.append(_row("5 FMUs", f"{name}: fmpy, pythonfmu's", r["fmpy_orig"],
-                         note=f"exit {r['fmpy_orig']['exit_codes']}"))  # fmt: skip
-        rows.append(_row("5 FMUs", f"{name}: C host, our binary", mean=r["c_host_ours"]["mean_us"],
-                         note=f"loop mean; exit {r['c_host_ours']['exit_codes']}"))  # fmt: skip
-        rows.append(_row("5 FMUs", f"{name}: C host, pythonfmu's", mean=r["c_host_orig"]["mean_us"],
-                         note=f"loop mean; exit {r['c_host_orig']['exit_codes']}"))  # fmt: skip
+        rows.append(
+            _row("5 FMUs", f"{name}: fmpy, pythonfmu's", r["fmpy_orig"], note=f"exit {r['fmpy_orig']['exit_codes']}")
+        )
+        rows.append(
+            _row(
+                "5 FMUs",
+                f"{name}: C host, our binary",
+                mean=r["c_host_ours"]["mean_us"],
+                note=f"loop mean; exit {r['c_host_ours']['exit_codes']}",
+            )
+        )
+        rows.append(
+            _row(
+                "5 FMUs",
+                f"{name}: C host, pythonfmu's",
+                mean=r["c_host_orig"]["mean_us"],
+                note=f"loop mean; exit {r['c_host_orig']['exit_codes']}",
+            )
+        )
         rows.append(_row("5 FMUs", f"{name}: slave class direct, no FMI", r["direct"]))
     return rows
 
@@ -181,8 +204,10 @@ def _fmt(x: float | None) -> str:
 def print_table(rows: list[Row], results: dict) -> None:
     m = results["machine"]
     v = m["versions"]
-    print(f"stage6dof benchmarks — {m['date']}, {m['cpu_model']}, {m['cores']} cores, commit "
-          f"{(m['git_commit'] or '?')[:10]}{' (dirty)' if m['git_dirty'] else ''}")  # fmt: skip
+    print(
+        f"stage6dof benchmarks — {m['date']}, {m['cpu_model']}, {m['cores']} cores, commit "
+        f"{(m['git_commit'] or '?')[:10]}{' (dirty)' if m['git_dirty'] else ''}"
+    )
     print("python " + ", ".join(f"{k} {v[k]}" for k in ("python", *PACKAGES)))
     print("µs per step (mean = wall time / steps)")
     width = max(len(r["what"]) for r in rows) + 2
@@ -193,8 +218,10 @@ def print_table(rows: list[Row], results: dict) -> None:
     for r in rows:
         sec = r["section"] if r["section"] != section else ""
         section = r["section"]
-        print(f"{sec:<7} {r['what']:<{width}} {_fmt(r['mean_us']):>7} {_fmt(r['median_us']):>7} "
-              f"{_fmt(r['p99_us']):>7} {_fmt(r['max_us']):>7}  {r['note']}")  # fmt: skip
+        print(
+            f"{sec:<7} {r['what']:<{width}} {_fmt(r['mean_us']):>7} {_fmt(r['median_us']):>7} "
+            f"{_fmt(r['p99_us']):>7} {_fmt(r['max_us']):>7}  {r['note']}"
+        )
     loop = results["sections"].get("loop")
     if loop:
         t = loop["targets"]

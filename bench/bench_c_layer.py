@@ -83,12 +83,24 @@ def _direct(steps: int, step_s: float) -> float:
 
 def _prepare(tmp: Path) -> dict[str, Path]:
     """Build the FMU (orig + ours), unpack both, compile the C host."""
-    from fmus.binary import C_DIR, replace_binary
+    from stage6dof.fmus.binary import C_DIR, replace_binary
 
     proc = subprocess.run(
-        [sys.executable, "-m", "pythonfmu", "build", "-f", str(SLAVE), "-d", str(tmp),
-         "--handle-state", "--serialize-state"],
-        capture_output=True, text=True, check=False,
+        [
+            sys.executable,
+            "-m",
+            "pythonfmu",
+            "build",
+            "-f",
+            str(SLAVE),
+            "-d",
+            str(tmp),
+            "--handle-state",
+            "--serialize-state",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     if proc.returncode != 0:
         raise RuntimeError(f"pythonfmu build failed:\n{proc.stdout}\n{proc.stderr}")
@@ -105,7 +117,9 @@ def _prepare(tmp: Path) -> dict[str, Path]:
     exe = tmp / "fmi_host"
     proc = subprocess.run(
         ["gcc", "-O2", "-Wall", "-Wextra", f"-I{C_DIR}", str(HOST_SRC), "-o", str(exe), "-ldl"],
-        capture_output=True, text=True, check=False,
+        capture_output=True,
+        text=True,
+        check=False,
     )
     if proc.returncode != 0:
         raise RuntimeError(f"compiling the C host failed:\n{proc.stderr}")
@@ -114,7 +128,7 @@ def _prepare(tmp: Path) -> dict[str, Path]:
 
 
 def _c_host(exe: Path, unpacked: Path, plan: Path, steps: int, step_s: float) -> tuple[float, int]:
-    from fmus.binary import host_env
+    from stage6dof.fmus.binary import host_env
 
     plan.write_text(
         f"fmu {unpacked} {MODEL_ID}\ntime 0 {step_s!r}\nnsteps {steps}\n"
@@ -133,7 +147,9 @@ def _c_host(exe: Path, unpacked: Path, plan: Path, steps: int, step_s: float) ->
 def _fmpy(unpacked: Path, steps: int, step_s: float) -> tuple[float, int]:
     proc = subprocess.run(
         [sys.executable, str(Path(__file__).resolve()), "--fmpy-worker", str(unpacked), str(steps), repr(step_s)],
-        capture_output=True, text=True, check=False,
+        capture_output=True,
+        text=True,
+        check=False,
     )
     for line in proc.stdout.splitlines():
         if line.startswith("{"):

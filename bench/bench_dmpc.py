@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
-from controller.dmpc import DMPC
-from controller.settings import DMPCSettings
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import load_parameters
+from stage6dof.controller.dmpc import DMPC
+from stage6dof.controller.settings import DMPCSettings
+from stage6dof.plant_model.dynamics import StageDynamics
+from stage6dof.plant_model.parameters import load_parameters
 
 
 def _stats(t: np.ndarray) -> dict:

@@ -6,7 +6,7 @@ For each of StagePlant, DMPC, PID and Trajectory: ``fmi2SetReal`` of the real in
 - hosts: fmpy (``FMU2Slave.setReal/doStep/getReal``, list-based) and the C host
   tests/c_host/fmi_host.c (``-q -t``);
 - binaries: ours (build/fmus, fmus/c/pyfmi2.c) and pythonfmu 0.7.0's own
-  (``python -m fmus.build --pythonfmu-binary --out <tmp>``);
+  (``python -m stage6dof.fmus.build --pythonfmu-binary --out <tmp>``);
 - for reference, the adapter slave class called directly from Python (no FMI).
 
 The inputs are a recorded E5 closed loop (DMPC, preview 0, seed 0): the plant gets the
@@ -70,17 +70,23 @@ def _stats(t_us: np.ndarray) -> dict[str, float]:
 
 def _recorded_inputs(steps: int) -> dict[str, np.ndarray]:
     """(steps, n_inputs) per FMU, from the direct E5 loop (DMPC, preview 0, seed 0)."""
-    from controller.closed_loop import simulate
-    from controller.dmpc import DMPC
-    from controller.references import scenario_reference
-    from controller.settings import DMPCSettings
-    from plant_model.parameters import load_parameters
-    from plant_model.plant import StagePlant
+    from stage6dof.controller.closed_loop import simulate
+    from stage6dof.controller.dmpc import DMPC
+    from stage6dof.controller.references import scenario_reference
+    from stage6dof.controller.settings import DMPCSettings
+    from stage6dof.plant_model.parameters import load_parameters
+    from stage6dof.plant_model.plant import StagePlant
 
     p = load_parameters()
     ref = scenario_reference("e5", p)
-    res = simulate(StagePlant(p, seed=0), DMPC(p, DMPCSettings.from_parameters(p)), ref,
-                   steps * p.sample_time, p.sample_time, seed=0)  # fmt: skip
+    res = simulate(
+        StagePlant(p, seed=0),
+        DMPC(p, DMPCSettings.from_parameters(p)),
+        ref,
+        steps * p.sample_time,
+        p.sample_time,
+        seed=0,
+    )
     ctrl_in = np.hstack([res.reference, res.pose_measured])
     return {"StagePlant": res.volts, "DMPC": ctrl_in, "PID": ctrl_in, "Trajectory": np.zeros((steps, 0))}
 
@@ -94,19 +100,28 @@ def _variables(fmu: Path) -> dict[str, tuple[int, str, str]]:
 
 def _prepare(tmp: Path, steps: int) -> dict[str, Any]:
     """Unpack ours, build + unpack pythonfmu's, compile the C host, write inputs and plans."""
-    from fmus.binary import C_DIR
+    from stage6dof.fmus.binary import C_DIR
 
     for name in NAMES:
         if not (OUR_FMUS / f"{name}.fmu").exists():
             raise RuntimeError(f"{OUR_FMUS / name}.fmu missing: run `make fmus` first")
     orig_dir = tmp / "orig_fmus"
-    proc = subprocess.run([sys.executable, "-m", "fmus.build", "--pythonfmu-binary", "--out", str(orig_dir)],
-                          capture_output=True, text=True, check=False, cwd=ROOT)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "stage6dof.fmus.build", "--pythonfmu-binary", "--out", str(orig_dir)],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=ROOT,
+    )
     if proc.returncode != 0:
         raise RuntimeError(f"building the pythonfmu-binary FMUs failed:\n{proc.stderr[-4000:]}")
     exe = tmp / "fmi_host"
-    proc = subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", f"-I{C_DIR}", str(HOST_SRC), "-o", str(exe), "-ldl"],
-                          capture_output=True, text=True, check=False)  # fmt: skip
+    proc = subprocess.run(
+        ["gcc", "-O2", "-Wall", "-Wextra", f"-I{C_DIR}", str(HOST_SRC), "-o", str(exe), "-ldl"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     if proc.returncode != 0:
         raise RuntimeError(f"compiling the C host failed:\n{proc.stderr}")
     inputs = _recorded_inputs(steps)
@@ -132,8 +147,14 @@ def _prepare(tmp: Path, steps: int) -> dict[str, Any]:
             else:
                 lines.append("-")
             plan.write_text("\n".join(lines) + "\n")
-            specs[binary][name] = {"dir": str(d), "in_vr": in_vr, "out_vr": out_vr, "params": params,
-                                   "inputs": str(npy), "plan": str(plan)}  # fmt: skip
+            specs[binary][name] = {
+                "dir": str(d),
+                "in_vr": in_vr,
+                "out_vr": out_vr,
+                "params": params,
+                "inputs": str(npy),
+                "plan": str(plan),
+            }
     return {"exe": exe, "specs": specs}
 
 
@@ -222,7 +243,7 @@ def _run_fmpy(specs: dict, tmp: Path, binary: str, direct: bool) -> tuple[dict, 
 
 
 def _run_c_host(exe: Path, plan: str) -> tuple[float, int]:
-    from fmus.binary import host_env
+    from stage6dof.fmus.binary import host_env
 
     env = dict(os.environ)
     env.update(host_env())
@@ -257,8 +278,11 @@ def run(steps: int = 5000, repeats: int = 2) -> dict:
         for binary in ("ours", "orig"):
             runs = [r[name]["fmpy"] for r in fmpy_runs[binary]]
             best = min(runs, key=lambda r: r["median_us"])  # the quieter repeat, reported whole
-            row[f"fmpy_{binary}"] = {**best, "mean_runs_us": [r["mean_us"] for r in runs],
-                                     "exit_codes": fmpy_exit[binary]}  # fmt: skip
+            row[f"fmpy_{binary}"] = {
+                **best,
+                "mean_runs_us": [r["mean_us"] for r in runs],
+                "exit_codes": fmpy_exit[binary],
+            }
             h = host_runs[binary][name]
             row[f"c_host_{binary}"] = {
                 "mean_us": statistics.median(x for x, _ in h),

@@ -64,50 +64,27 @@ def build_trivial(out_dir: Path) -> list[Path]:
     copy) plus ``bench_trivial.slaves``; our binary replaces pythonfmu's. Run it in a
     process of its own (pythonfmu imports the slave to write the model description).
     """
-    from pythonfmu.builder import FmuBuilder
+    from stage6dof.fmus.build import FmuSpec, build_fmu
 
-    from fmus.binary import replace_binary
-    from fmus.build import ENTRY_TEMPLATE, PACKAGE, rewrite_imports, stage_libraries
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    built = []
-    for name in TRIVIAL:
-        with tempfile.TemporaryDirectory(prefix=f"s6d_{name}_") as tmp:
-            lib = Path(tmp) / "lib"
-            pkg = stage_libraries(lib)
-            sub = pkg / "bench_trivial"
-            sub.mkdir()
-            (sub / "__init__.py").write_text("", encoding="utf-8")
-            src = ROOT / "bench" / "trivial" / "slaves.py"
-            (sub / "slaves.py").write_text(rewrite_imports(src.read_text(encoding="utf-8"), str(src)), encoding="utf-8")
-            script = lib / f"{PACKAGE}_{name.lower()}.py"
-            script.write_text(
-                ENTRY_TEMPLATE.format(name=name, package=PACKAGE, module="bench_trivial.slaves"), encoding="utf-8"
-            )
-            fmu = FmuBuilder.build_FMU(
-                script, dest=out_dir / f"{name}.fmu", project_files=[pkg],
-                canGetAndSetFMUstate=True, canSerializeFMUstate=True, canHandleVariableCommunicationStepSize=True,
-            )  # fmt: skip
-            for mod in [m for m in sys.modules if m == script.stem or m.split(".")[0] == PACKAGE]:
-                del sys.modules[mod]
-            sys.path[:] = [p for p in sys.path if p != str(script.parent)]
-        replace_binary(Path(fmu), name)
-        built.append(Path(fmu))
-    return built
+    src = ROOT / "bench" / "trivial" / "slaves.py"
+    specs = [FmuSpec(name, "bench_trivial.slaves", True, (("bench_trivial/slaves.py", src),)) for name in TRIVIAL]
+    return [build_fmu(spec, Path(out_dir)) for spec in specs]
 
 
 def build_trivial_subprocess(out_dir: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "bench.bench_loop", "--build-trivial", str(out_dir)],
-        capture_output=True, text=True, check=False, cwd=ROOT,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=ROOT,
+    )
     if proc.returncode != 0:
         raise RuntimeError(f"building the trivial FMUs failed:\n{proc.stdout}\n{proc.stderr[-4000:]}")
 
 
 def trivial_system(fmu_dir: Path, duration_s: float, step_s: float) -> Any:
-    from harness.system import Component, SystemDescription
+    from stage6dof.harness.system import Component, SystemDescription
 
     comps = (
         Component("controller", fmu_dir / "TrivialController.fmu"),
@@ -166,7 +143,7 @@ class _StampedController:
 
 
 def _master_once(system: Any, hook: bool) -> tuple[float, Any, int]:
-    from harness.master import Master
+    from stage6dof.harness.master import Master
 
     n = int(round(system.stop_s / system.step_s))
     stamps = _Stamps(n) if hook else None
@@ -178,12 +155,12 @@ def _master_once(system: Any, hook: bool) -> tuple[float, Any, int]:
 
 
 def _direct_once(duration_s: float, preview: int, hook: bool) -> tuple[float, Any, int]:
-    from controller.closed_loop import simulate
-    from controller.dmpc import DMPC
-    from controller.references import scenario_reference
-    from controller.settings import DMPCSettings
-    from plant_model.parameters import load_parameters
-    from plant_model.plant import StagePlant
+    from stage6dof.controller.closed_loop import simulate
+    from stage6dof.controller.dmpc import DMPC
+    from stage6dof.controller.references import scenario_reference
+    from stage6dof.controller.settings import DMPCSettings
+    from stage6dof.plant_model.parameters import load_parameters
+    from stage6dof.plant_model.plant import StagePlant
 
     p = load_parameters()
     h = p.sample_time
@@ -201,7 +178,7 @@ def _direct_once(duration_s: float, preview: int, hook: bool) -> tuple[float, An
 
 def run(duration_s: float = 3.0, preview: int = 10, repeats: int = 2) -> dict:
     """The three loops, ``repeats`` plain runs each plus one with a timestamp hook, interleaved."""
-    from harness.scenarios import RunSpec, build_system
+    from stage6dof.harness.scenarios import RunSpec, build_system
 
     real = build_system(RunSpec("e5", "dmpc", preview=preview, duration_s=duration_s))
     tmp = Path(tempfile.mkdtemp(prefix="bench_loop_"))

@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from plant_model.parameters import load_parameters
-from plant_model.plant import StagePlant
+from stage6dof.plant_model.parameters import load_parameters
+from stage6dof.plant_model.plant import StagePlant
 
 
 def run(steps: int = 20000, step_s: float = 1.0e-4, overrides: str | None = None) -> dict:
@@ -20,9 +20,7 @@ def run(steps: int = 20000, step_s: float = 1.0e-4, overrides: str | None = None
     p = load_parameters(overrides=overrides)
     plant = StagePlant(p, seed=0)
     phase = np.arange(6) * (2 * math.pi / 6)
-    cmds = [
-        (p.V_bias + 20.0 * np.sin(2 * math.pi * 1000.0 * k * step_s + phase)) for k in range(steps)
-    ]
+    cmds = [(p.V_bias + 20.0 * np.sin(2 * math.pi * 1000.0 * k * step_s + phase)) for k in range(steps)]
     for c in cmds[:200]:  # warm-up (plans, caches)
         plant.step(c, step_s)
     t = np.empty(steps)
@@ -43,11 +41,21 @@ def run(steps: int = 20000, step_s: float = 1.0e-4, overrides: str | None = None
 
 
 if __name__ == "__main__":
-    for label, ov in (("all effects on", None), ("realism off", "hysteresis = false\ncreep = false\n"
-                      "amplifier = false\nnoise = false\nquantisation = false\nmisalignment = false")):
+    for label, ov in (
+        ("all effects on", None),
+        (
+            "realism off",
+            "hysteresis = false\ncreep = false\n"
+            "amplifier = false\nnoise = false\nquantisation = false\nmisalignment = false",
+        ),
+    ):
         r = run(overrides=ov)
-        print(f"StagePlant.step, {label}, step {r['step_s']:g} s: median {r['median_us']:.2f} µs, "
-              f"p99 {r['p99_us']:.2f} µs, max {r['max_us']:.1f} µs ({r['steps']} steps)")
+        print(
+            f"StagePlant.step, {label}, step {r['step_s']:g} s: median {r['median_us']:.2f} µs, "
+            f"p99 {r['p99_us']:.2f} µs, max {r['max_us']:.1f} µs ({r['steps']} steps)"
+        )
     r = run(steps=2000, step_s=1e-3)
-    print(f"StagePlant.step, all effects on, step 1e-3 s (10 sub-steps): median {r['median_us']:.2f} µs, "
-          f"p99 {r['p99_us']:.2f} µs")
+    print(
+        f"StagePlant.step, all effects on, step 1e-3 s (10 sub-steps): median {r['median_us']:.2f} µs, "
+        f"p99 {r['p99_us']:.2f} µs"
+    )

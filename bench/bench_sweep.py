@@ -29,10 +29,10 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from harness.scenarios import DEFAULT_FMU_DIR  # noqa: E402
-from harness.sweep.driver import run_sweep  # noqa: E402
-from harness.sweep.results import read_parquet  # noqa: E402
-from harness.sweep.spec import parse_sweep  # noqa: E402
+from stage6dof.harness.sweep.driver import run_sweep  # noqa: E402
+from stage6dof.harness.sweep.results import read_parquet  # noqa: E402
+from stage6dof.harness.sweep.spec import parse_sweep  # noqa: E402
+from stage6dof.plant_model.conventions import fmu_dir as default_fmu_dir  # noqa: E402
 
 ENGINES = (("local", 1), ("local", 2), ("dask", 2))
 
@@ -46,11 +46,11 @@ def _spec(runs: int, duration_s: float, fmu_dir: Path) -> Any:
     return parse_sweep(doc, fmu_dir=fmu_dir)
 
 
-def reuse_cost(fmu_dir: Path = DEFAULT_FMU_DIR, repeats: int = 5) -> dict[str, dict[str, float]]:
+def reuse_cost(fmu_dir: Path | None = None, repeats: int = 5) -> dict[str, dict[str, float]]:
     """ms per fresh instance + init, and per fmi2Reset + init, for each FMU."""
     from fmpy import read_model_description
 
-    from harness.fmu_instance import FmuInstance
+    from stage6dof.harness.fmu_instance import FmuInstance
 
     def cycle(inst: FmuInstance) -> None:
         inst.setup(0.0, 1.0)
@@ -60,7 +60,7 @@ def reuse_cost(fmu_dir: Path = DEFAULT_FMU_DIR, repeats: int = 5) -> dict[str, d
 
     out = {}
     for name in ("StagePlant", "DMPC", "PID", "Trajectory"):
-        fmu = fmu_dir / f"{name}.fmu"
+        fmu = (fmu_dir or default_fmu_dir()) / f"{name}.fmu"
         md = read_model_description(str(fmu), validate=False)
         warm = FmuInstance(name, fmu, md)  # first instance: module imports, cached PID tuning
         cycle(warm)
@@ -80,9 +80,10 @@ def reuse_cost(fmu_dir: Path = DEFAULT_FMU_DIR, repeats: int = 5) -> dict[str, d
     return out
 
 
-def run(runs: int = 8, duration_s: float = 0.5, fmu_dir: Path = DEFAULT_FMU_DIR) -> dict[str, Any]:
+def run(runs: int = 8, duration_s: float = 0.5, fmu_dir: Path | None = None) -> dict[str, Any]:
     """Run the same sweep on each engine; returns the figures per engine and the reuse costs."""
-    spec = _spec(runs, duration_s, Path(fmu_dir))
+    fmu_dir = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+    spec = _spec(runs, duration_s, fmu_dir)
     results: dict[str, Any] = {"runs": runs, "duration_s": duration_s, "engines": {}}
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
         for engine, workers in ENGINES:
@@ -102,17 +103,21 @@ def run(runs: int = 8, duration_s: float = 0.5, fmu_dir: Path = DEFAULT_FMU_DIR)
                 "engine_overhead_s": elapsed * workers / len(rows) - statistics.mean(wall),
                 "real_time_factor": duration_s / statistics.mean(cosim),
             }
-    results["reuse"] = reuse_cost(Path(fmu_dir))
+    results["reuse"] = reuse_cost(fmu_dir)
     return results
 
 
 def _table(r: dict[str, Any]) -> str:
-    lines = [f"sweep throughput: {r['runs']} runs × {r['duration_s']:g} s of E5 (DMPC, preview 0), cold start",
-             f"{'engine':<12} {'runs/min':>9} {'elapsed s':>10} {'cosim s/run':>12} {'in-worker s/run':>16} "
-             f"{'engine s/run':>13} {'ok':>4}"]  # fmt: skip
+    lines = [
+        f"sweep throughput: {r['runs']} runs × {r['duration_s']:g} s of E5 (DMPC, preview 0), cold start",
+        f"{'engine':<12} {'runs/min':>9} {'elapsed s':>10} {'cosim s/run':>12} {'in-worker s/run':>16} "
+        f"{'engine s/run':>13} {'ok':>4}",
+    ]
     for name, e in r["engines"].items():
-        lines.append(f"{name:<12} {e['runs_per_min']:>9.1f} {e['elapsed_s']:>10.1f} {e['cosim_s']:>12.3f} "
-                     f"{e['in_worker_overhead_s']:>16.3f} {e['engine_overhead_s']:>13.3f} {e['ok']:>4}")  # fmt: skip
+        lines.append(
+            f"{name:<12} {e['runs_per_min']:>9.1f} {e['elapsed_s']:>10.1f} {e['cosim_s']:>12.3f} "
+            f"{e['in_worker_overhead_s']:>16.3f} {e['engine_overhead_s']:>13.3f} {e['ok']:>4}"
+        )
     lines.append("FMU instance per run: fresh (extract, instantiate, init) vs fmi2Reset + init, ms")
     for name, c in r["reuse"].items():
         lines.append(f"  {name:<11} fresh {c['fresh_ms']:7.1f}   reset {c['reset_ms']:7.1f}")

@@ -4,12 +4,16 @@ Public names only; each lives in its own module (settings, design_model, observe
 preview, qp, dmpc, pid, margins, inverse_kinematics).
 """
 
-from controller.dmpc import DMPC, DMPCStatus
-from controller.inverse_kinematics import LegSpace
-from controller.margins import LegMargins, margins_for, margins_tuning
-from controller.pid import PID
-from controller.preview import PreviewBuffer
-from controller.settings import DMPCSettings, PIDSettings, SettingsError
+if __package__.partition(".")[0] != "stage6dof" and not __package__.startswith("stage6dof_v"):
+    raise ImportError(f"import this package as stage6dof.{__package__}, not as {__package__} (one name per module)")
+
+
+from .dmpc import DMPC, DMPCStatus
+from .inverse_kinematics import LegSpace
+from .margins import LegMargins, margins_for, margins_tuning
+from .pid import PID
+from .preview import PreviewBuffer
+from .settings import DMPCSettings, PIDSettings, SettingsError
 
 __all__ = [
     "DMPC",

@@ -24,7 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from controller.references import Reference
+from .references import Reference
 
 __all__ = ["LoopResult", "simulate", "open_loop", "COUPLINGS"]
 
@@ -151,9 +151,12 @@ def simulate(
         if jacobi:
             u_prev, u_now = u_now, u_prev
     return LoopResult(
-        t=t_rec, step_s=float(step_s), coupling=coupling, lead_samples=int(lead_samples),
+        t=t_rec,
+        step_s=float(step_s),
+        coupling=coupling,
+        lead_samples=int(lead_samples),
         **{k: v for k, v in buf.items()},
-    )  # fmt: skip
+    )
 
 
 def open_loop(

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant_model.dynamics import StageDynamics, zoh
-from plant_model.parameters import StageParameters
+from ..plant_model.dynamics import StageDynamics, zoh
+from ..plant_model.parameters import StageParameters
 
 __all__ = ["DesignModel", "design_model", "zoh"]
 

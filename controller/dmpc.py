@@ -46,13 +46,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from controller.design_model import DesignModel, design_model
-from controller.inverse_kinematics import LegSpace
-from controller.observer import SteadyStateKalman
-from controller.preview import PreviewBuffer
-from controller.qp import QP_FAILED, MoveQP
-from controller.settings import DMPCSettings
-from plant_model.parameters import StageParameters
+from ..plant_model.parameters import StageParameters
+from .design_model import DesignModel, design_model
+from .inverse_kinematics import LegSpace
+from .observer import SteadyStateKalman
+from .preview import PreviewBuffer
+from .qp import QP_FAILED, MoveQP
+from .settings import DMPCSettings
 
 __all__ = ["DMPC", "DMPCStatus", "prediction_matrices", "augmented_model"]
 
@@ -186,9 +186,7 @@ class DMPC:
         self._i_1 = i_1
         self.preview = PreviewBuffer(L, z[i_w : i_w + 6 * (L + 1)])
         self._outs = [np.zeros(n_out), np.zeros(n_out)]
-        self._views = [
-            (o[: n_xi + 6], o[o_u : o_u + 6], o[o_du : o_du + n_du], o[o_c:], o[:n_xi]) for o in self._outs
-        ]
+        self._views = [(o[: n_xi + 6], o[o_u : o_u + 6], o[o_du : o_du + n_du], o[o_c:], o[:n_xi]) for o in self._outs]
         self._flip = 0
         self._u_min, self._u_max, self._du_max, self._du_min = u_min, u_max, du_max, -du_max
         self._n_du = n_du

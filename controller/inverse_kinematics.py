@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant_model.kinematics import leg_matrix
-from plant_model.parameters import StageParameters
+from ..plant_model.kinematics import leg_matrix
+from ..plant_model.parameters import StageParameters
 
 __all__ = ["LegSpace"]
 

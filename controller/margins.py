@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from controller.design_model import design_model
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import StageParameters
+from ..plant_model.dynamics import StageDynamics
+from ..plant_model.parameters import StageParameters
+from .design_model import design_model
 
 __all__ = ["LegMargins", "leg_dc_gains", "plant_response", "broken_loop", "leg_margins", "margins_tuning"]
 
@@ -42,9 +42,7 @@ class LegMargins:
 
     def satisfies(self, gm_db: float, pm_deg: float, legs: range | tuple = range(6)) -> bool:
         """All listed legs keep at least ``gm_db`` and ``pm_deg``, and the closed loop is stable."""
-        return self.stable and all(
-            self.gain_margin_db[i] >= gm_db and self.phase_margin_deg[i] >= pm_deg for i in legs
-        )
+        return self.stable and all(self.gain_margin_db[i] >= gm_db and self.phase_margin_deg[i] >= pm_deg for i in legs)
 
 
 def leg_dc_gains(params: StageParameters) -> np.ndarray:
@@ -87,9 +85,7 @@ def broken_loop(G: np.ndarray, K: np.ndarray, leg: int) -> np.ndarray:
     return Lo[:, leg, leg] - (Lio @ X)[:, 0, 0]
 
 
-def leg_margins(
-    G: np.ndarray, freqs_hz: np.ndarray, k_i: np.ndarray, k_p: np.ndarray, Ts: float
-) -> LegMargins:
+def leg_margins(G: np.ndarray, freqs_hz: np.ndarray, k_i: np.ndarray, k_p: np.ndarray, Ts: float) -> LegMargins:
     """Margins of every leg for gains ``k_i``/``k_p`` on the precomputed plant response."""
     z = np.exp(1j * 2 * np.pi * freqs_hz * Ts)
     K = _controller_response(np.asarray(k_i, float), np.asarray(k_p, float), Ts, z)

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from controller.design_model import DesignModel
+from .design_model import DesignModel
 
 __all__ = ["SteadyStateKalman"]
 

@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from controller import margins as _mg
-from controller.inverse_kinematics import LegSpace
-from controller.settings import PIDSettings
-from plant_model.parameters import StageParameters
+from ..plant_model.parameters import StageParameters
+from . import margins as _mg
+from .inverse_kinematics import LegSpace
+from .settings import PIDSettings
 
 __all__ = ["PID"]
 
@@ -78,8 +78,13 @@ class PID:
         if self._margins is None:
             st = self.settings
             self._margins = _mg.margins_for(
-                self.params, st.sample_time, self.k_i, self.k_p, st.loop_delay_samples,
-                st.amplifier_in_model, st.amp_cutoff_hz,
+                self.params,
+                st.sample_time,
+                self.k_i,
+                self.k_p,
+                st.loop_delay_samples,
+                st.amplifier_in_model,
+                st.amp_cutoff_hz,
             )
         return self._margins
 

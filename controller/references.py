@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import StageParameters, load_parameters
+from ..plant_model.dynamics import StageDynamics
+from ..plant_model.parameters import StageParameters, load_parameters
 
 __all__ = [
     "AXES",
@@ -63,7 +63,7 @@ E1_AXES: tuple[int, ...] = (_IX["x"], _IX["y"], _IX["z"])
 _BOUND_RTOL = 1e-9
 
 
-class ReferenceError(ValueError):  # noqa: A001 - the project's name (shadows the weakref builtin)
+class ReferenceError(ValueError):  # the project's name (shadows the weakref builtin)
     """A reference (CSV file or scenario) is unusable; the message names row and column."""
 
 
@@ -204,17 +204,39 @@ def stroke_voltages(params: StageParameters, sign: float = 1.0) -> dict[str, np.
 # scenarios (spec §6)
 
 _ALIASES: dict[str, int] = {
-    "steps": 1, "step": 1, "step-xyz": 1, "steps-xyz": 1,
-    "strokes": 2, "stroke": 2, "open-loop": 2,
-    "staircase": 3, "resolution": 3, "stairs": 3,
-    "sine-y": 4, "y-sine": 4, "sine": 4,
-    "circle-xy": 5, "xy-circle": 5, "circle": 5,
-    "sines": 6, "six-sines": 6, "single-axis-sines": 6, "sine-6": 6,
-    "circle-yz": 7, "yz-circle": 7,
-    "eq21": 8, "eq-21": 8, "lissajous": 8, "lissajous-xy": 8,
-    "pentagon": 9, "pentagon-xz": 9, "xz-pentagon": 9,
-    "helix": 10, "eq22": 10, "eq-22": 10,
-}  # fmt: skip
+    "steps": 1,
+    "step": 1,
+    "step-xyz": 1,
+    "steps-xyz": 1,
+    "strokes": 2,
+    "stroke": 2,
+    "open-loop": 2,
+    "staircase": 3,
+    "resolution": 3,
+    "stairs": 3,
+    "sine-y": 4,
+    "y-sine": 4,
+    "sine": 4,
+    "circle-xy": 5,
+    "xy-circle": 5,
+    "circle": 5,
+    "sines": 6,
+    "six-sines": 6,
+    "single-axis-sines": 6,
+    "sine-6": 6,
+    "circle-yz": 7,
+    "yz-circle": 7,
+    "eq21": 8,
+    "eq-21": 8,
+    "lissajous": 8,
+    "lissajous-xy": 8,
+    "pentagon": 9,
+    "pentagon-xz": 9,
+    "xz-pentagon": 9,
+    "helix": 10,
+    "eq22": 10,
+    "eq-22": 10,
+}
 
 
 def scenario_number(k: int | str) -> int:
@@ -254,9 +276,17 @@ def _e1(p: StageParameters) -> Reference:
         return out
 
     return Reference(
-        "E1 steps X, Y, Z", len(steps) * p.e1_axis_s, None, E1_AXES, f, "steps", 1,
-        steps=steps, settle_band=p.e1_settle_band, settle_guard_s=p.e1_settle_guard_s,
-    )  # fmt: skip
+        "E1 steps X, Y, Z",
+        len(steps) * p.e1_axis_s,
+        None,
+        E1_AXES,
+        f,
+        "steps",
+        1,
+        steps=steps,
+        settle_band=p.e1_settle_band,
+        settle_guard_s=p.e1_settle_guard_s,
+    )
 
 
 def _e2(p: StageParameters) -> Reference:
@@ -282,9 +312,17 @@ def _e2(p: StageParameters) -> Reference:
         return np.where(positive[:, None], v_plus[j], v_minus[j])
 
     return Reference(
-        "E2 strokes (open loop)", 12 * h, None, tuple(range(6)), f, "strokes", 2,
-        segments=segments, volts=volts, strokes=tuple(float(s) for s in strokes),
-    )  # fmt: skip
+        "E2 strokes (open loop)",
+        12 * h,
+        None,
+        tuple(range(6)),
+        f,
+        "strokes",
+        2,
+        segments=segments,
+        volts=volts,
+        strokes=tuple(float(s) for s in strokes),
+    )
 
 
 def _e3(p: StageParameters) -> Reference:
@@ -307,9 +345,17 @@ def _e3(p: StageParameters) -> Reference:
         return out
 
     return Reference(
-        "E3 resolution staircase", 6 * seg, None, tuple(range(6)), f, "staircase", 3,
-        staircase=stairs, stair_window_s=p.e3_window_s, stair_sigma_factor=p.e3_sigma_factor,
-    )  # fmt: skip
+        "E3 resolution staircase",
+        6 * seg,
+        None,
+        tuple(range(6)),
+        f,
+        "staircase",
+        3,
+        staircase=stairs,
+        stair_window_s=p.e3_window_s,
+        stair_sigma_factor=p.e3_sigma_factor,
+    )
 
 
 def _sine(p: StageParameters) -> Reference:
@@ -538,7 +584,9 @@ def sample_time_of_step(k: int, step_s: float, lead_samples: int = 0) -> float:
 
 
 def transformed(
-    reference: Reference, amplitude_scale: float = 1.0, frequency_scale: float = 1.0,
+    reference: Reference,
+    amplitude_scale: float = 1.0,
+    frequency_scale: float = 1.0,
     centre: tuple[float, ...] = (0.0,) * 6,
 ) -> Reference:
     """``c + a · r(f · t)``: the Trajectory FMU's amplitude/frequency/centre parameters.

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from plant_model.parameters import StageParameters
+from ..plant_model.parameters import StageParameters
 
 __all__ = ["DMPCSettings", "PIDSettings", "SettingsError"]
 

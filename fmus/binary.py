@@ -11,25 +11,37 @@ byte-identical.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
 import sysconfig
 import tempfile
-import zipfile
 from collections.abc import Sequence
 from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from . import archive
 
 C_DIR = Path(__file__).resolve().parent / "c"
 SOURCE = C_DIR / "pyfmi2.c"
 CFLAGS = ["-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared"]
+GUID_FILE = "fmu_guid.txt"
+_GUID = re.compile(r"^[A-Za-z0-9{}._:-]{1,100}$")
 
 
-def build_binary(out_path: Path, *, extra_flags: Sequence[str] = ()) -> Path:
+def source_bytes() -> list[bytes]:
+    """The C sources and headers our binary is compiled from (they enter the FMU's GUID)."""
+    return [p.read_bytes() for p in sorted(C_DIR.glob("*.[ch]"))]
+
+
+def build_binary(out_path: Path, *, guid: str, extra_flags: Sequence[str] = ()) -> Path:
     """Compile ``fmus/c/pyfmi2.c`` into the shared object ``out_path``.
 
-    ``extra_flags`` are appended to gcc's command line (tests use
-    ``-DPYFMI2_EXPECT_MINOR=99`` to provoke the interpreter-version check).
+    ``guid`` is compiled in: ``fmi2Instantiate`` refuses another GUID, and resources
+    whose ``fmu_guid.txt`` names another (INTERFACES.md §5). ``extra_flags`` are appended
+    to gcc's command line (tests use ``-DPYFMI2_EXPECT_MINOR=99`` to provoke the
+    interpreter-version check).
 
     The object is compiled against the running interpreter's headers and is not linked
     against libpython (a Python host provides the symbols; a C host LD_PRELOADs
@@ -43,49 +55,45 @@ def build_binary(out_path: Path, *, extra_flags: Sequence[str] = ()) -> Path:
     gcc = shutil.which("gcc")
     if gcc is None:
         raise RuntimeError("gcc not found on PATH: cannot build the FMU binary")
+    if not _GUID.match(guid):
+        raise ValueError(f"GUID {guid!r} has characters a C string literal should not carry")
     include = sysconfig.get_paths()["include"]
-    cmd = [gcc, *CFLAGS, f"-I{include}", f"-I{C_DIR}", *extra_flags, str(SOURCE), "-o", str(out_path)]
+    cmd = [
+        gcc,
+        *CFLAGS,
+        f"-I{include}",
+        f"-I{C_DIR}",
+        f'-DS6D_FMU_GUID="{guid}"',
+        *extra_flags,
+        str(SOURCE),
+        "-o",
+        str(out_path),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
-        raise RuntimeError(
-            f"building {SOURCE.name} failed (exit {proc.returncode}):\n"
-            f"{' '.join(cmd)}\n{proc.stderr}"
-        )
+        raise RuntimeError(f"building {SOURCE.name} failed (exit {proc.returncode}):\n{' '.join(cmd)}\n{proc.stderr}")
     return out_path
 
 
 def replace_binary(fmu_path: Path, model_identifier: str) -> None:
-    """Replace ``binaries/linux64/<model_identifier>.so`` in ``fmu_path`` with ours.
+    """Put our binary, with the FMU's GUID compiled in, at ``binaries/linux64/<id>.so``.
 
-    Every other zip member (model description, resources, win64 binary) is copied with
-    its bytes and metadata unchanged; the archive is rewritten in place (atomically).
-    Raises ``FileNotFoundError`` if the FMU has no such linux64 binary.
+    Every other member is kept byte for byte (pythonfmu's win64 binary is dropped: it has
+    none of our binary's guarantees); ``resources/fmu_guid.txt`` is written. The archive
+    is rewritten in place, reproducibly (:func:`archive.write_fmu`). Raises
+    ``FileNotFoundError`` if the FMU has no such linux64 binary.
     """
     fmu_path = Path(fmu_path)
     member = f"binaries/linux64/{model_identifier}.so"
-    with zipfile.ZipFile(fmu_path) as src:
-        names = src.namelist()
-        if member not in names:
-            raise FileNotFoundError(f"{fmu_path} has no member {member}")
-        with tempfile.TemporaryDirectory() as tmp:
-            so_path = build_binary(Path(tmp) / f"{model_identifier}.so")
-            so_bytes = so_path.read_bytes()
-            fd, tmp_fmu = tempfile.mkstemp(suffix=".fmu", dir=fmu_path.parent)
-            os.close(fd)
-            try:
-                with zipfile.ZipFile(tmp_fmu, "w") as dst:
-                    for info in src.infolist():
-                        if info.filename == member:
-                            new_info = zipfile.ZipInfo(info.filename, date_time=info.date_time)
-                            new_info.compress_type = zipfile.ZIP_DEFLATED
-                            new_info.external_attr = info.external_attr
-                            dst.writestr(new_info, so_bytes)
-                        else:
-                            dst.writestr(info, src.read(info.filename))
-                os.replace(tmp_fmu, fmu_path)
-            except BaseException:
-                Path(tmp_fmu).unlink(missing_ok=True)
-                raise
+    members = archive.read_members(fmu_path)
+    if member not in members:
+        raise FileNotFoundError(f"{fmu_path} has no member {member}")
+    guid = ET.fromstring(members["modelDescription.xml"]).get("guid", "")
+    members = {k: v for k, v in members.items() if not k.startswith("binaries/") or k == member}
+    members[f"resources/{GUID_FILE}"] = (guid + "\n").encode()
+    with tempfile.TemporaryDirectory() as tmp:
+        members[member] = build_binary(Path(tmp) / f"{model_identifier}.so", guid=guid).read_bytes()
+    archive.write_fmu(fmu_path, members)
 
 
 def libpython_path() -> Path:
@@ -94,10 +102,7 @@ def libpython_path() -> Path:
     ldlibrary = sysconfig.get_config_var("LDLIBRARY") or ""
     path = Path(libdir) / ldlibrary
     if ".so" not in ldlibrary or not path.is_file():
-        raise RuntimeError(
-            f"no shared libpython found ({path}); a C host needs a Python built with "
-            "--enable-shared"
-        )
+        raise RuntimeError(f"no shared libpython found ({path}); a C host needs a Python built with --enable-shared")
     return path
 
 

@@ -1,17 +1,20 @@
-"""Build the four FMUs: ``python -m fmus.build [--out DIR]`` (``make fmus``).
+"""Build the FMUs: ``python -m stage6dof.fmus.build [--out DIR]`` (``make fmus``, ``stage6dof build``).
 
-For each FMU: stage the project's libraries under a package name carrying the project's
-prefix and version (``stage6dof_v0_1_0``: FMUs loaded into one interpreter share one
-``sys.modules``, TOOLCHAIN.md), write a one-line slave module, let pythonfmu write the
-model description and the resources, then put our own FMI 2.0 binary in place of
-pythonfmu's ``binaries/linux64/<id>.so`` (fmus/c/pyfmi2.c; TOOLCHAIN.md says why).
+For each Python FMU: stage the project's packages (``plant_model``, ``controller`` and the
+adapters) verbatim under the versioned package name ``stage6dof_v0_1_0`` — they import
+each other relatively, so no source text is rewritten; FMUs loaded into one interpreter
+share one ``sys.modules`` (TOOLCHAIN.md) — write the slave module that names the
+adapter, let pythonfmu write the model description and the resources, then make the
+archive reproducible (:mod:`.archive`: GUID from the content, fixed zip metadata) and put
+our own FMI 2.0 binary, which carries that GUID, in place of pythonfmu's linux64 one
+(``fmus/c``; TOOLCHAIN.md says why). pythonfmu's win64 binary is left out: it has none of
+our binary's guarantees (state machine, GUID check, clean teardown).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import re
 import shutil
 import sys
 import tempfile
@@ -19,23 +22,25 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-VERSION = "0.1.0"
-PACKAGE = "stage6dof_v" + VERSION.replace(".", "_")
-LIBRARIES = ("plant_model", "controller")
-DEFAULT_OUT = ROOT / "build" / "fmus"
+from ..plant_model.conventions import FMU_PACKAGE, VERSION, fmu_dir
+from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
+from . import archive, binary
+
+__all__ = ["FmuSpec", "FMUS", "build_fmu", "build_all", "main"]
+
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 RUNTIME_REQUIREMENTS = ("numpy", "scipy", "osqp")
+PARAMETER_FILE_NAME = "stage6dof.toml"
 
-_IMPORT = re.compile(r"^(\s*)from (plant_model|controller|fmus)(\b)", re.MULTILINE)
-_BARE_IMPORT = re.compile(r"^\s*import (plant_model|controller|fmus)\b", re.MULTILINE)
-
+_SKIP_PARTS = {"__pycache__", "c"}  # the C twins are for the native FMUs, not the Python ones
+_SKIP_SUFFIXES = {".pyc", ".so"}
 
 # The FMU's slave module. Every FMU carries an identical copy of the package; the first
 # FMU loaded in a process puts it into sys.modules, and its resources folder may be gone
 # (an importer removes it with the instance) when a second FMU imports a submodule that
 # was not loaded yet. So each FMU's entry adds its own copy to the search path of every
 # already-imported package of the project (and of pythonfmu): identical code, found.
-ENTRY_TEMPLATE = '''"""{name} FMU entry point (written by fmus/build.py)."""
+ENTRY_TEMPLATE = '''"""{name} FMU entry point (written by stage6dof's FMU build)."""
 import importlib
 import pathlib
 import sys
@@ -60,11 +65,14 @@ from {package}.{module} import {name}  # noqa: E402,F401
 
 @dataclass(frozen=True)
 class FmuSpec:
-    """One FMU: its model identifier, the adapter module and class, its build options."""
+    """One FMU: its model identifier, the adapter module (inside the package), its options."""
 
     name: str
     module: str
     variable_step: bool
+    # more modules staged into the package: (path inside it, source file); the benchmarks'
+    # trivial slaves use this to be built exactly like our FMUs
+    extra_modules: tuple[tuple[str, Path], ...] = ()
 
 
 FMUS: tuple[FmuSpec, ...] = (
@@ -75,38 +83,32 @@ FMUS: tuple[FmuSpec, ...] = (
 )
 
 
-def rewrite_imports(source: str, origin: str = "<source>") -> str:
-    """``from plant_model…`` → ``from stage6dof_v0_1_0.plant_model…`` (and controller, fmus)."""
-    if _BARE_IMPORT.search(source):
-        raise RuntimeError(f"{origin}: use 'from … import …' for project modules (the FMU build rewrites those)")
-    return _IMPORT.sub(rf"\1from {PACKAGE}.\2\3", source)
-
-
-def _copy_package(src: Path, dst: Path) -> None:
+def _copy_tree(src: Path, dst: Path) -> None:
     for path in sorted(src.rglob("*")):
-        if "__pycache__" in path.parts or path.suffix in (".pyc", ".so"):
+        rel = path.relative_to(src)
+        if _SKIP_PARTS.intersection(rel.parts) or path.suffix in _SKIP_SUFFIXES or path.is_dir():
             continue
-        target = dst / path.relative_to(src)
-        if path.is_dir():
-            target.mkdir(parents=True, exist_ok=True)
-        elif path.suffix == ".py":
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_text(rewrite_imports(path.read_text(encoding="utf-8"), str(path)), encoding="utf-8")
-        else:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(path, target)
+        target = dst / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(path, target)
 
 
-def stage_libraries(staging: Path) -> Path:
-    """The prefixed package with plant_model, controller and the adapters; returns its folder."""
-    pkg = staging / PACKAGE
+def stage_packages(staging: Path, extra_modules: tuple[tuple[str, Path], ...] = ()) -> Path:
+    """``staging/stage6dof_v…`` with plant_model, controller and the adapters; returns it."""
+    pkg = staging / FMU_PACKAGE
     pkg.mkdir(parents=True)
     (pkg / "__init__.py").write_text(f'"""stage6dof {VERSION}, as carried inside an FMU."""\n', encoding="utf-8")
-    for lib in LIBRARIES:
-        _copy_package(ROOT / lib, pkg / lib)
+    for lib in ("plant_model", "controller"):
+        _copy_tree(PACKAGE_ROOT / lib, pkg / lib)
     (pkg / "fmus").mkdir()
-    (pkg / "fmus" / "__init__.py").write_text("", encoding="utf-8")
-    _copy_package(ROOT / "fmus" / "adapters", pkg / "fmus" / "adapters")
+    (pkg / "fmus" / "__init__.py").write_text('"""The adapters, as carried inside an FMU."""\n', encoding="utf-8")
+    _copy_tree(PACKAGE_ROOT / "fmus" / "adapters", pkg / "fmus" / "adapters")
+    for rel, src in extra_modules:
+        target = pkg / rel
+        for folder in reversed(target.relative_to(pkg).parents[:-1]):
+            (pkg / folder).mkdir(exist_ok=True)
+            (pkg / folder / "__init__.py").touch()
+        shutil.copyfile(src, target)
     return pkg
 
 
@@ -116,68 +118,89 @@ def requirements_text() -> str:
     return "# Python packages the FMU's host interpreter must provide\n" + "\n".join(lines) + "\n"
 
 
-def pid_gains_file(folder: Path) -> Path:
+def pid_gains_file(folder: Path, parameter_file: Path) -> Path:
     """The margins-rule PID gains of the nominal loop (delay 0), computed once at build time."""
-    from controller.pid import PID
-    from controller.settings import PIDSettings
-    from fmus.adapters.controllers import PID_GAINS_FILE
-    from plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
+    from ..controller.pid import PID
+    from ..controller.settings import PIDSettings
+    from .adapters.controllers import PID_GAINS_FILE
 
-    params = load_parameters()
+    params = load_parameters(parameter_file)
     pid = PID(params, PIDSettings.from_parameters(params))
     path = folder / PID_GAINS_FILE
-    path.write_text(json.dumps({
-        "parameter_file_sha256": file_sha256(DEFAULT_PARAMETER_FILE),
-        "sample_time": params.sample_time, "loop_delay_samples": 0, "tuning": "margins",
+    record = {
+        "parameter_file_sha256": file_sha256(parameter_file),
+        "sample_time": params.sample_time,
+        "loop_delay_samples": 0,
+        "tuning": "margins",
         "k_i": [float(k) for k in pid.k_i],
-    }, indent=2) + "\n", encoding="utf-8")  # fmt: skip
+    }
+    path.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
     return path
 
 
-def build_fmu(spec: FmuSpec, out_dir: Path, use_our_binary: bool = True) -> Path:
-    """Build one FMU into ``out_dir``; returns the ``.fmu`` path."""
+def _pythonfmu_build(spec: FmuSpec, staging: Path, parameter_file: Path) -> dict[str, bytes]:
+    """pythonfmu's FMU of ``spec`` as zip members (its model description and resources)."""
     from pythonfmu.builder import FmuBuilder
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=f"s6d_{spec.name}_") as tmp:
-        staging = Path(tmp)
-        pkg = stage_libraries(staging / "lib")
-        script = staging / "lib" / f"{PACKAGE}_{spec.name.lower()}.py"
-        script.write_text(ENTRY_TEMPLATE.format(name=spec.name, package=PACKAGE, module=spec.module), encoding="utf-8")
-        param_file = staging / "lib" / "stage6dof.toml"
-        shutil.copy2(ROOT / "plant_model" / "data" / "stage6dof.toml", param_file)
-        req = staging / "lib" / "requirements.txt"
-        req.write_text(requirements_text(), encoding="utf-8")
-        extra = [pid_gains_file(staging / "lib")] if spec.name == "PID" else []
+    lib = staging / "lib"
+    pkg = stage_packages(lib, spec.extra_modules)
+    script = lib / f"{FMU_PACKAGE}_{spec.name.lower()}.py"
+    script.write_text(ENTRY_TEMPLATE.format(name=spec.name, package=FMU_PACKAGE, module=spec.module), encoding="utf-8")
+    param_copy = lib / PARAMETER_FILE_NAME
+    shutil.copyfile(parameter_file, param_copy)
+    req = lib / "requirements.txt"
+    req.write_text(requirements_text(), encoding="utf-8")
+    extra = [pid_gains_file(lib, parameter_file)] if spec.name == "PID" else []
+    try:
         fmu = FmuBuilder.build_FMU(
             script,
-            dest=out_dir / f"{spec.name}.fmu",
-            project_files=[pkg, param_file, req, *extra],
+            dest=staging / f"{spec.name}.fmu",
+            project_files=[pkg, param_copy, req, *extra],
             canGetAndSetFMUstate=True,
             canSerializeFMUstate=True,
             canHandleVariableCommunicationStepSize=spec.variable_step,
         )
+    finally:
         # The staged package lives in this temporary folder: forget it before the next build.
-        for name in [m for m in sys.modules if m == script.stem or m.split(".")[0] == PACKAGE]:
+        for name in [m for m in sys.modules if m == script.stem or m.split(".")[0] == FMU_PACKAGE]:
             del sys.modules[name]
         sys.path[:] = [p for p in sys.path if p != str(script.parent)]
-    if use_our_binary:
-        from fmus.binary import replace_binary
-
-        replace_binary(Path(fmu), spec.name)
-    return Path(fmu)
+    return archive.read_members(Path(fmu))
 
 
-def build_all(out_dir: Path = DEFAULT_OUT, use_our_binary: bool = True) -> list[Path]:
-    """Build every FMU of :data:`FMUS`."""
-    return [build_fmu(spec, out_dir, use_our_binary) for spec in FMUS]
+def build_fmu(
+    spec: FmuSpec, out_dir: Path, use_our_binary: bool = True, parameter_file: Path = DEFAULT_PARAMETER_FILE
+) -> Path:
+    """Build one Python FMU into ``out_dir``; returns the ``.fmu`` path."""
+    with tempfile.TemporaryDirectory(prefix=f"s6d_{spec.name}_") as tmp:
+        members = _pythonfmu_build(spec, Path(tmp), Path(parameter_file))
+    linux = f"binaries/linux64/{spec.name}.so"
+    members = {k: v for k, v in members.items() if not k.startswith("binaries/") or k == linux}
+    if not use_our_binary:  # pythonfmu's own binaries, for the benchmarks only
+        return archive.write_fmu(Path(out_dir) / f"{spec.name}.fmu", members)
+    md = members["modelDescription.xml"]
+    guid = archive.content_guid(md, members, binary.source_bytes())
+    members["modelDescription.xml"] = archive.set_guid(md, guid)
+    members[f"resources/{binary.GUID_FILE}"] = (guid + "\n").encode()
+    with tempfile.TemporaryDirectory() as tmp:
+        so = binary.build_binary(Path(tmp) / f"{spec.name}.so", guid=guid)
+        members[linux] = so.read_bytes()
+    return archive.write_fmu(Path(out_dir) / f"{spec.name}.fmu", members)
+
+
+def build_all(
+    out_dir: Path | None = None, use_our_binary: bool = True, parameter_file: Path = DEFAULT_PARAMETER_FILE
+) -> list[Path]:
+    """Build every FMU of :data:`FMUS` into ``out_dir`` (default: :func:`fmu_dir`)."""
+    out = Path(out_dir) if out_dir is not None else fmu_dir()
+    return [build_fmu(spec, out, use_our_binary, parameter_file) for spec in FMUS]
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m fmus.build", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default build/fmus)")
+    parser = argparse.ArgumentParser(prog="python -m stage6dof.fmus.build", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: stage6dof where)")
     parser.add_argument(
-        "--pythonfmu-binary", action="store_true", help="keep pythonfmu's own binary (for benchmarks only)"
+        "--pythonfmu-binary", action="store_true", help="keep pythonfmu's own binaries (for benchmarks only)"
     )
     args = parser.parse_args(argv)
     for path in build_all(args.out, use_our_binary=not args.pythonfmu_binary):

@@ -1,5 +1,5 @@
-"""``python -m harness`` = the ``stage6dof`` command."""
+"""``python -m stage6dof.harness`` = the ``stage6dof`` command."""
 
-from harness.cli import main
+from .cli import main
 
 raise SystemExit(main())

@@ -1,4 +1,4 @@
-"""The ``stage6dof`` command line (also ``python -m harness``).
+"""The ``stage6dof`` command line (also ``python -m stage6dof.harness``).
 
 Subcommands: build, run, reproduce, export-ssp, host-env (and hil, sweep where present).
 A user error prints one line and exits non-zero; no traceback.
@@ -11,25 +11,31 @@ import json
 import sys
 from pathlib import Path
 
-from controller.references import ReferenceError
-from harness.errors import HarnessError
-from plant_model.parameters import ParameterError
+from ..controller.references import ReferenceError
+from ..plant_model.parameters import ParameterError
+from .errors import HarnessError
+from .hil import cli as hil_cli
+from .sweep import cli as sweep_cli
 
 __all__ = ["main", "build_parser"]
 
 USER_ERRORS = (HarnessError, ReferenceError, ParameterError, FileNotFoundError)
 
 
-def _cmd_build(args: argparse.Namespace) -> int:
-    from fmus.build import build_all
+def _fmu_dir(args: argparse.Namespace) -> Path | None:
+    return Path(args.fmu_dir) if args.fmu_dir else None
 
-    for path in build_all(Path(args.out)):
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    from ..fmus.build import build_all
+
+    for path in build_all(Path(args.out) if args.out else None):
         print(path)
     return 0
 
 
 def _spec_from(args: argparse.Namespace):
-    from harness.scenarios import RunSpec
+    from .scenarios import RunSpec
 
     return RunSpec(
         scenario=args.scenario.lower(),
@@ -47,26 +53,32 @@ def _spec_from(args: argparse.Namespace):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from harness.run import run_scenario
+    from .run import run_scenario
 
     spec = _spec_from(args)
     out = Path(args.out) if args.out else Path("results") / "runs" / f"{args.scenario}-{args.controller}"
-    metrics = run_scenario(spec, out, fmu_dir=Path(args.fmu_dir), progress=not args.quiet, realtime=args.realtime)
+    metrics = run_scenario(spec, out, fmu_dir=_fmu_dir(args), progress=not args.quiet, realtime=args.realtime)
     if metrics["status"] != "ok":
-        print(f"stage6dof run: {metrics['error']} (results up to t = {metrics['sim_time_s']:.6g} s in {out})",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"stage6dof run: {metrics['error']} (results up to t = {metrics['sim_time_s']:.6g} s in {out})",
+            file=sys.stderr,
+        )
         return 1
     print(_summary(metrics, out))
     return 0
 
 
 def _summary(metrics: dict, out: Path) -> str:
-    lines = [f"{metrics['reference']} / {metrics['controller']}: {metrics['steps']} steps, "
-             f"{metrics['sim_time_s']:.4g} s simulated in {metrics['wall_s']:.3g} s wall → {out}"]  # fmt: skip
+    lines = [
+        f"{metrics['reference']} / {metrics['controller']}: {metrics['steps']} steps, "
+        f"{metrics['sim_time_s']:.4g} s simulated in {metrics['wall_s']:.3g} s wall → {out}"
+    ]
     for axis, e in metrics.get("axes", {}).items():
         if e.get("max_error_pct") is not None:
-            lines.append(f"  {axis:8s} max error {e['max_error_pct']:.3f} % (measured), "
-                         f"{e['max_error_true_pct']:.3f} % (true) of range")  # fmt: skip
+            lines.append(
+                f"  {axis:8s} max error {e['max_error_pct']:.3f} % (measured), "
+                f"{e['max_error_true_pct']:.3f} % (true) of range"
+            )
     if metrics.get("settling_time_s"):
         for axis, v in metrics["settling_time_s"].items():
             lines.append(f"  {axis:8s} 2 % settling {'—' if v is None else f'{v * 1e3:.2f} ms'}")
@@ -74,49 +86,68 @@ def _summary(metrics: dict, out: Path) -> str:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from harness.jsonio import write_json
-    from harness.master import Master
-    from harness.system import load_system
+    from .jsonio import write_json
+    from .master import Master
+    from .system import load_system
 
     desc = load_system(args.system)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     master = Master(desc, record_every=args.record_every, out_csv=out / "timeseries.csv", progress=not args.quiet)
     result = master.run()
-    write_json(out / "metrics.json", {
-        "system": str(args.system), "status": result.status, "error": result.error,
-        "failed_component": result.failed_component, "failed_call": result.failed_call, "fmu_log": result.log[-20:],
-        "steps": result.steps, "sim_time_s": result.sim_time_s, "wall_s": result.wall_s, "setup_s": result.setup_s,
-        "fmu_guids": result.guids,
-    })  # fmt: skip
+    write_json(
+        out / "metrics.json",
+        {
+            "system": str(args.system),
+            "status": result.status,
+            "error": result.error,
+            "failed_component": result.failed_component,
+            "failed_call": result.failed_call,
+            "fmu_log": result.log[-20:],
+            "steps": result.steps,
+            "sim_time_s": result.sim_time_s,
+            "wall_s": result.wall_s,
+            "setup_s": result.setup_s,
+            "fmu_guids": result.guids,
+        },
+    )
     if result.status != "ok":
-        print(f"stage6dof simulate: {result.error} (results up to t = {result.sim_time_s:.6g} s in {out})",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"stage6dof simulate: {result.error} (results up to t = {result.sim_time_s:.6g} s in {out})",
+            file=sys.stderr,
+        )
         return 1
     print(f"{result.steps} steps, {result.sim_time_s:.6g} s simulated in {result.wall_s:.3g} s → {out}")
     return 0
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from harness.report import reproduce
+    from .report import reproduce
 
-    report = reproduce(Path(args.out), duration_s=args.duration, fmu_dir=Path(args.fmu_dir),
-                       experiments=args.experiments, seed=args.seed)  # fmt: skip
+    report = reproduce(
+        Path(args.out), duration_s=args.duration, fmu_dir=_fmu_dir(args), experiments=args.experiments, seed=args.seed
+    )
     print(f"report: {report}")
     return 0
 
 
 def _cmd_export_ssp(args: argparse.Namespace) -> int:
-    from harness.ssp import export_ssp
+    from .ssp import export_ssp
 
-    path = export_ssp(Path(args.out), fmu_dir=Path(args.fmu_dir), controller=args.controller,
-                      scenario=args.scenario, preview=args.preview, stop_s=args.duration)  # fmt: skip
+    path = export_ssp(
+        Path(args.out),
+        fmu_dir=_fmu_dir(args),
+        controller=args.controller,
+        scenario=args.scenario,
+        preview=args.preview,
+        stop_s=args.duration,
+    )
     print(path)
     return 0
 
 
 def _cmd_host_env(args: argparse.Namespace) -> int:
-    from fmus.binary import host_env
+    from ..fmus.binary import host_env
 
     env = host_env()
     if args.json:
@@ -128,13 +159,12 @@ def _cmd_host_env(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from harness.scenarios import DEFAULT_FMU_DIR
 
     parser = argparse.ArgumentParser(prog="stage6dof", description="6-DOF stage + DMPC FMUs: build, run, reproduce")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("build", help="build the four FMUs", description="Build StagePlant, DMPC, PID, Trajectory.")
-    p.add_argument("--out", default=str(DEFAULT_FMU_DIR), help="output folder (default build/fmus)")
+    p.add_argument("--out", default=None, help="output folder (default: the FMU folder, see stage6dof where)")
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("run", help="co-simulate one scenario", description="Co-simulate one experiment (spec §6).")
@@ -150,50 +180,62 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window-start", type=float, default=None, help="error window start, s (default: 1st period)")
     p.add_argument("--record-every", type=int, default=1, help="record every N-th step")
     p.add_argument("--out", default=None, help="output folder")
-    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
+    p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
     p.add_argument("--realtime", action="store_true", help="pace the loop to wall-clock time")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("simulate", help="co-simulate a system description (TOML or SSP)",
-                       description="Run any system of FMI 2.0 co-simulation FMUs described in a TOML file.")
+    p = sub.add_parser(
+        "simulate",
+        help="co-simulate a system description (TOML or SSP)",
+        description="Run any system of FMI 2.0 co-simulation FMUs described in a TOML file.",
+    )
     p.add_argument("system", help="system description: TOML (see harness/system.py), .ssp or .ssd")
     p.add_argument("--out", default="results/simulate")
     p.add_argument("--record-every", type=int, default=1)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_simulate)
 
-    p = sub.add_parser("reproduce", help="all experiments, every controller, and the report",
-                       description="Run E1-E10 with the four controllers of spec §6 and write the report.")
+    p = sub.add_parser(
+        "reproduce",
+        help="all experiments, every controller, and the report",
+        description="Run E1-E10 with the four controllers of spec §6 and write the report.",
+    )
     p.add_argument("--out", default="results")
-    p.add_argument("--duration", type=float, default=None,
-                   help="scored seconds after the first period for tracking runs (default: the full runs)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="scored seconds after the first period for tracking runs (default: the full runs)",
+    )
     p.add_argument("--experiments", nargs="*", default=None, help="subset, e.g. e4 e5")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
+    p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
     p.set_defaults(func=_cmd_reproduce)
 
-    p = sub.add_parser("export-ssp", help="write the closed loop as an SSP 1.0 file",
-                       description="Write Trajectory → controller → StagePlant as an .ssp archive.")
+    p = sub.add_parser(
+        "export-ssp",
+        help="write the closed loop as an SSP 1.0 file",
+        description="Write Trajectory → controller → StagePlant as an .ssp archive.",
+    )
     p.add_argument("--out", default="build/stage6dof.ssp")
     p.add_argument("--controller", choices=("dmpc", "pid"), default="dmpc")
     p.add_argument("--scenario", default="e5")
     p.add_argument("--preview", type=int, default=0)
     p.add_argument("--duration", type=float, default=1.0)
-    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
+    p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
     p.set_defaults(func=_cmd_export_ssp)
 
-    p = sub.add_parser("host-env", help="environment a C host needs to load the FMUs",
-                       description="Print LD_PRELOAD, PYTHONHOME and PYTHONPATH for a non-Python FMI host.")
+    p = sub.add_parser(
+        "host-env",
+        help="environment a C host needs to load the FMUs",
+        description="Print LD_PRELOAD, PYTHONHOME and PYTHONPATH for a non-Python FMI host.",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_host_env)
 
-    for extra in ("harness.hil.cli", "harness.sweep.cli"):
-        try:
-            module = __import__(extra, fromlist=["add_parser"])
-        except ImportError:
-            continue
-        module.add_parser(sub)
+    hil_cli.add_parser(sub)
+    sweep_cli.add_parser(sub)
     return parser
 
 

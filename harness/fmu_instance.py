@@ -27,7 +27,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.model_description import ModelDescription
 
-from harness.errors import FmuCallError
+from .errors import FmuCallError
 
 __all__ = ["FmuInstance", "STATUS_NAMES"]
 
@@ -109,13 +109,23 @@ class FmuInstance:
 
     def get_values(self, kind: str, vrs: Sequence[int]) -> list[Any]:
         """Slow path (fmpy lists) for Integer/Boolean/String values."""
-        fn = {"Integer": self._slave.getInteger, "Enumeration": self._slave.getInteger,
-              "Boolean": self._slave.getBoolean, "String": self._slave.getString, "Real": self._slave.getReal}[kind]
+        fn = {
+            "Integer": self._slave.getInteger,
+            "Enumeration": self._slave.getInteger,
+            "Boolean": self._slave.getBoolean,
+            "String": self._slave.getString,
+            "Real": self._slave.getReal,
+        }[kind]
         return self._guarded(f"fmi2Get{kind}", lambda: fn(list(vrs)))
 
     def set_values(self, kind: str, vrs: Sequence[int], values: Sequence[Any]) -> None:
-        fn = {"Integer": self._slave.setInteger, "Enumeration": self._slave.setInteger,
-              "Boolean": self._slave.setBoolean, "String": self._slave.setString, "Real": self._slave.setReal}[kind]
+        fn = {
+            "Integer": self._slave.setInteger,
+            "Enumeration": self._slave.setInteger,
+            "Boolean": self._slave.setBoolean,
+            "String": self._slave.setString,
+            "Real": self._slave.setReal,
+        }[kind]
         self._guarded(f"fmi2Set{kind}", lambda: fn(list(vrs), list(values)))
 
     # --- hot path ------------------------------------------------------------------------
@@ -168,7 +178,7 @@ class FmuInstance:
         if slave is not None and getattr(slave, "component", None) is not None:
             try:
                 slave.freeInstance()
-            except Exception:  # noqa: BLE001 - teardown must not mask the run's own error
+            except Exception:  # teardown must not mask the run's own error
                 pass
         _LOGS.pop(self._log_key, None)
         if self._unzip is not None:
@@ -209,7 +219,7 @@ def _callbacks_for(inst: FmuInstance) -> fmi2CallbackFunctions:
         from fmpy.logging import addLoggerProxy
 
         addLoggerProxy(byref(cb))
-    except Exception:  # noqa: BLE001 - without the proxy, messages arrive unformatted
+    except Exception:  # without the proxy, messages arrive unformatted
         pass
     return cb
 
@@ -219,4 +229,3 @@ def _fn(dll: ctypes.CDLL, name: str, argtypes: list) -> Any:
     f.argtypes = argtypes
     f.restype = c_int
     return f
-

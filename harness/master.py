@@ -23,10 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from harness.errors import FmuCallError, HarnessError
-from harness.fmu_instance import FmuInstance
-from harness.recorder import CsvRecorder
-from harness.system import CheckedSystem, SystemDescription, check_system
+from .errors import FmuCallError, HarnessError
+from .fmu_instance import FmuInstance
+from .recorder import CsvRecorder
+from .system import CheckedSystem, SystemDescription, check_system
 
 __all__ = ["RunResult", "Master", "InstancePool", "run_system"]
 
@@ -188,8 +188,9 @@ class Master:
         try:
             for c in desc.components:
                 model = self.checked.models[c.name]
-                instances[c.name] = (self.pool.take(c.name, c.fmu, model) if self.pool is not None
-                                     else FmuInstance(c.name, c.fmu, model))  # fmt: skip
+                instances[c.name] = (
+                    self.pool.take(c.name, c.fmu, model) if self.pool is not None else FmuInstance(c.name, c.fmu, model)
+                )
             for c in desc.components:
                 inst = instances[c.name]
                 for name, value in c.parameters.items():
@@ -237,9 +238,19 @@ class Master:
                     inst.close()
         guids = {name: m.guid for name, m in self.checked.models.items()}
         return RunResult(
-            status, error, steps_done, steps_done * h, wall, setup_s,
-            recorder.columns if recorder else ["time", *self.record], self.out_csv,
-            comp, call, log, recorder, guids,
+            status,
+            error,
+            steps_done,
+            steps_done * h,
+            wall,
+            setup_s,
+            recorder.columns if recorder else ["time", *self.record],
+            self.out_csv,
+            comp,
+            call,
+            log,
+            recorder,
+            guids,
         )
 
     def _wire(self, instances: dict[str, FmuInstance]) -> tuple[dict[str, _Wired], list]:
@@ -326,8 +337,14 @@ class Master:
         return sample
 
     def _loop(
-        self, desc: SystemDescription, wired: dict[str, _Wired], recorder: CsvRecorder,
-        sample: Callable[[float], list[float]], n_steps: int, t0: float, h: float,
+        self,
+        desc: SystemDescription,
+        wired: dict[str, _Wired],
+        recorder: CsvRecorder,
+        sample: Callable[[float], list[float]],
+        n_steps: int,
+        t0: float,
+        h: float,
     ) -> tuple[int, float]:
         order = [wired[name] for name in self.checked.order]
         jacobi = desc.coupling == "jacobi"

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.references import AXES, Reference
+from ..controller.references import AXES, Reference
 
 __all__ = ["score", "axis_errors", "settling_time", "staircase_steps", "strokes_reached"]
 
@@ -188,11 +188,14 @@ def score(scenario_reference: Reference, result_arrays: Any, window_start: float
     elif ref.kind == "staircase":
         out["steps_distinguishable"] = {
             AXES[a]: staircase_steps(
-                t, ym[:, a], sorted((s for s in ref.staircase if s.axis == a), key=lambda s: s.index),
-                ref.stair_window_s, ref.stair_sigma_factor,
+                t,
+                ym[:, a],
+                sorted((s for s in ref.staircase if s.axis == a), key=lambda s: s.index),
+                ref.stair_window_s,
+                ref.stair_sigma_factor,
             )
             for a in sorted({s.axis for s in ref.staircase})
-        }  # fmt: skip
+        }
     elif ref.kind == "strokes":
         out["strokes"] = strokes_reached(t, ym, yt, ref)
     return out

@@ -10,8 +10,7 @@ __all__ = ["PAPER"]
 
 PAPER: dict[str, dict] = {
     "e1": {"settling_time_s": {"x": 0.034, "y": 0.041, "z": 0.062}, "controller": "DMPC"},
-    "e2": {"strokes": {"x": 8.2e-6, "y": 10.5e-6, "z": 13.2e-6, "alpha": 225e-6, "theta_x": 107e-6,
-                       "theta_y": 100e-6}},  # fmt: skip
+    "e2": {"strokes": {"x": 8.2e-6, "y": 10.5e-6, "z": 13.2e-6, "alpha": 225e-6, "theta_x": 107e-6, "theta_y": 100e-6}},
     "e3": {"note": "each step distinguishable"},
     "e4": {"dmpc": {"y": 1.20}, "pid": {"y": 2.16}},
     "e5": {"dmpc": {"x": 1.86, "y": 1.62}, "pid": {"x": 3.96, "y": 2.44}},

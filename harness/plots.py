@@ -11,11 +11,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from controller.references import AXES, Reference  # noqa: E402
-from harness.scoring import pose_columns  # noqa: E402
+from ..controller.references import AXES, Reference
+from .scoring import pose_columns
 
 __all__ = ["run_plots", "comparison_plot", "AXIS_SCALE", "AXIS_UNIT"]
 

@@ -8,7 +8,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
+from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
 
 __all__ = ["provenance", "git_commit"]
 
@@ -23,9 +23,13 @@ def git_commit() -> str | None:
             ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=10, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True,
-            timeout=10, check=True,
-        ).stdout.strip()  # fmt: skip
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
     return sha + ("-dirty" if dirty else "")
@@ -47,7 +51,10 @@ def provenance(seed: int, guids: dict[str, str], parameter_file: Path = DEFAULT_
         "parameter_file": str(parameter_file),
         "parameter_file_sha256": file_sha256(parameter_file),
         "fmu_guids": guids,
-        "versions": {"python": platform.python_version(), **{p: _version(p) for p in PACKAGES},
-                     "stage6dof": _version("stage6dof")},
+        "versions": {
+            "python": platform.python_version(),
+            **{p: _version(p) for p in PACKAGES},
+            "stage6dof": _version("stage6dof"),
+        },
         "git_commit": git_commit(),
     }

@@ -18,12 +18,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from controller.references import AXES, scenario_number, scenario_reference
-from harness.paper import PAPER
-from harness.plots import AXIS_SCALE, AXIS_UNIT, comparison_plot
-from harness.provenance import git_commit
-from harness.scenarios import DEFAULT_FMU_DIR, REPORT_CONTROLLERS, RunSpec
-from plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
+from ..controller.references import AXES, scenario_number, scenario_reference
+from ..plant_model.conventions import fmu_dir as default_fmu_dir
+from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
+from .paper import PAPER
+from .plots import AXIS_SCALE, AXIS_UNIT, comparison_plot
+from .provenance import git_commit
+from .scenarios import REPORT_CONTROLLERS, RunSpec
 
 __all__ = ["reproduce", "EXPERIMENTS", "write_report"]
 
@@ -62,21 +63,26 @@ def _jobs(experiments: list[str], scored_s: float | None, seed: int) -> list[Run
 
 
 def _run_one(spec: RunSpec, out: str, fmu_dir: str) -> dict[str, Any]:
-    from harness.run import run_scenario
+    from .run import run_scenario
 
     try:
         return run_scenario(spec, Path(out), fmu_dir=Path(fmu_dir))
-    except Exception as exc:  # noqa: BLE001 - one failing run is a row of the report, not the end
+    except Exception as exc:  # one failing run is a row of the report, not the end
         return {"scenario": spec.scenario, "controller": spec.label, "status": "error", "error": str(exc), "axes": {}}
 
 
 def reproduce(
-    out: Path, duration_s: float | None = None, fmu_dir: Path = DEFAULT_FMU_DIR,
-    experiments: list[str] | None = None, seed: int = 0, workers: int | None = None,
+    out: Path,
+    duration_s: float | None = None,
+    fmu_dir: Path | None = None,
+    experiments: list[str] | None = None,
+    seed: int = 0,
+    workers: int | None = None,
 ) -> Path:
     """Run the experiments and write the report; returns the report's path."""
     from tqdm import tqdm
 
+    fmu_dir = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     exps = [e.lower() for e in (experiments or EXPERIMENTS)]
     for e in exps:
         scenario_number(e)  # refuses an unknown experiment before anything runs
@@ -122,8 +128,11 @@ def _tracking_table(exp: str, results: dict) -> tuple[list[str], list[list[str]]
         cells = [CONTROLLER_TITLES[c]]
         for a in axes:
             e = m.get("axes", {}).get(a, {}) if m.get("status") == "ok" else {}
-            cells.append(f"{_fmt(e.get('max_error_pct'))} / {_fmt(e.get('max_error_true_pct'))}"
-                         if e else f"error: {m.get('error')}")  # fmt: skip
+            cells.append(
+                f"{_fmt(e.get('max_error_pct'))} / {_fmt(e.get('max_error_true_pct'))}"
+                if e
+                else f"error: {m.get('error')}"
+            )
         cells += [_fmt(paper.get(a)) if paper.get(a) is not None else "—" for a in axes]
         rows.append(cells)
     return header, rows
@@ -151,10 +160,15 @@ def _e2_table(results: dict) -> tuple[list[str], list[list[str]]]:
     for a in AXES:
         s = strokes.get(a, {})
         k, u = AXIS_SCALE[a], AXIS_UNIT[a]
-        rows.append([f"{a} [{u}]", _fmt(None if s.get("reached") is None else s["reached"] * k),
-                     _fmt(None if s.get("reached_measured") is None else s["reached_measured"] * k),
-                     _fmt(None if s.get("expected") is None else s["expected"] * k),
-                     _fmt(PAPER["e2"]["strokes"][a] * k, 1)])  # fmt: skip
+        rows.append(
+            [
+                f"{a} [{u}]",
+                _fmt(None if s.get("reached") is None else s["reached"] * k),
+                _fmt(None if s.get("reached_measured") is None else s["reached_measured"] * k),
+                _fmt(None if s.get("expected") is None else s["expected"] * k),
+                _fmt(PAPER["e2"]["strokes"][a] * k, 1),
+            ]
+        )
     return header, rows
 
 
@@ -166,9 +180,9 @@ def _e3_table(results: dict) -> tuple[list[str], list[list[str]]]:
         if m is None:
             continue
         d = m.get("steps_distinguishable") or {}
-        rows.append([CONTROLLER_TITLES[c]] + [
-            f"{d[a]['distinguishable']}/{d[a]['total']}" if a in d else "—" for a in AXES
-        ])  # fmt: skip
+        rows.append(
+            [CONTROLLER_TITLES[c]] + [f"{d[a]['distinguishable']}/{d[a]['total']}" if a in d else "—" for a in AXES]
+        )
     return header, rows
 
 
@@ -209,7 +223,7 @@ def _bode(out: Path) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from plant_model.dynamics import StageDynamics
+    from ..plant_model.dynamics import StageDynamics
 
     dyn = StageDynamics(load_parameters())
     A, B = dyn.continuous
@@ -238,11 +252,21 @@ def write_report(out: Path, results: dict, experiments: list[str]) -> Path:
     blocks: list[tuple[str, Any]] = []
     now = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     blocks.append(("h1", "stage6dof — the paper's experiments, co-simulated through the FMUs"))
-    blocks.append(("p", f"Generated {now}; commit {git_commit()}; parameter file SHA-256 "
-                        f"{file_sha256(DEFAULT_PARAMETER_FILE)[:16]}…; noise seed as in each run's metrics.json."))
-    blocks.append(("p", "Errors are max |r − y| after the first period, in % of the reference's peak-to-peak range, "
-                        "for the measured pose (what the controller sees) and the true pose (spec §6). The paper's "
-                        "column is what it reports (DMPC, or PID where it gives one)."))
+    blocks.append(
+        (
+            "p",
+            f"Generated {now}; commit {git_commit()}; parameter file SHA-256 "
+            f"{file_sha256(DEFAULT_PARAMETER_FILE)[:16]}…; noise seed as in each run's metrics.json.",
+        )
+    )
+    blocks.append(
+        (
+            "p",
+            "Errors are max |r − y| after the first period, in % of the reference's peak-to-peak range, "
+            "for the measured pose (what the controller sees) and the true pose (spec §6). The paper's "
+            "column is what it reports (DMPC, or PID where it gives one).",
+        )
+    )
     titles = {}
     for e in experiments:
         titles[e] = scenario_reference(e).name
@@ -303,9 +327,11 @@ def _markdown(blocks: list) -> str:
 
 def _html(blocks: list) -> str:
     e = html.escape
-    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>stage6dof report</title>",
-             "<style>body{font-family:sans-serif;max-width:70em;margin:auto}table{border-collapse:collapse}"
-             "td,th{border:1px solid #999;padding:2px 6px;font-size:90%}img{max-width:100%}</style></head><body>"]
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'><title>stage6dof report</title>",
+        "<style>body{font-family:sans-serif;max-width:70em;margin:auto}table{border-collapse:collapse}"
+        "td,th{border:1px solid #999;padding:2px 6px;font-size:90%}img{max-width:100%}</style></head><body>",
+    ]
     for kind, data in blocks:
         if kind in ("h1", "h2"):
             parts.append(f"<{kind}>{e(data)}</{kind}>")

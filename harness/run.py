@@ -11,14 +11,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from controller.references import ReferenceError
-from harness.errors import HarnessError
-from harness.jsonio import write_json
-from harness.master import Master
-from harness.provenance import provenance
-from harness.scenarios import DEFAULT_FMU_DIR, RunSpec, build_system, input_functions, reference_for
-from harness.scoring import score_csv
-from plant_model.parameters import ParameterError, StageParameters, load_parameters
+from ..controller.references import ReferenceError
+from ..plant_model.parameters import ParameterError, StageParameters, load_parameters
+from .errors import HarnessError
+from .jsonio import write_json
+from .master import Master
+from .provenance import provenance
+from .scenarios import RunSpec, build_system, input_functions, reference_for
+from .scoring import score_csv
 
 __all__ = ["run_scenario"]
 
@@ -26,7 +26,7 @@ __all__ = ["run_scenario"]
 def run_scenario(
     spec: RunSpec,
     out_dir: str | Path,
-    fmu_dir: Path = DEFAULT_FMU_DIR,
+    fmu_dir: Path | None = None,
     params: StageParameters | None = None,
     progress: bool = False,
     plots: bool = True,
@@ -42,13 +42,25 @@ def run_scenario(
         reference = reference_for(spec, p)
         system = build_system(spec, p, fmu_dir)
         master = Master(
-            system, record_every=spec.record_every, out_csv=out / "timeseries.csv", progress=progress,
-            realtime=realtime, inputs=input_functions(spec, p),
-        )  # fmt: skip
+            system,
+            record_every=spec.record_every,
+            out_csv=out / "timeseries.csv",
+            progress=progress,
+            realtime=realtime,
+            inputs=input_functions(spec, p),
+        )
     except (HarnessError, ReferenceError, ParameterError) as exc:
-        metrics = {"scenario": spec.scenario, "controller": spec.name, "status": "error", "error": str(exc),
-                   "steps": 0, "sim_time_s": 0.0, "wall_s": 0.0, "setup_s": time.perf_counter() - t_start,
-                   "axes": {}}  # fmt: skip
+        metrics = {
+            "scenario": spec.scenario,
+            "controller": spec.name,
+            "status": "error",
+            "error": str(exc),
+            "steps": 0,
+            "sim_time_s": 0.0,
+            "wall_s": 0.0,
+            "setup_s": time.perf_counter() - t_start,
+            "axes": {},
+        }
         write_json(out / "metrics.json", metrics)
         raise
     result = master.run()
@@ -82,7 +94,7 @@ def run_scenario(
     metrics["status"] = result.status
     write_json(out / "metrics.json", metrics)
     if plots and result.steps > 0:
-        from harness.plots import run_plots
+        from .plots import run_plots
 
         run_plots(out, reference, spec)
     return metrics

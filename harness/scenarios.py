@@ -14,15 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.references import Reference, load_reference_csv, scenario_number, scenario_reference
-from harness.errors import HarnessError
-from harness.system import Component, SystemDescription
-from plant_model.parameters import StageParameters, load_parameters
+from ..controller.references import Reference, load_reference_csv, scenario_number, scenario_reference
+from ..plant_model.conventions import fmu_dir as default_fmu_dir
+from ..plant_model.parameters import StageParameters, load_parameters
+from .errors import HarnessError
+from .system import Component, SystemDescription
 
 __all__ = ["RunSpec", "CONTROLLERS", "build_system", "reference_for", "input_functions", "REPORT_CONTROLLERS"]
 
-ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_FMU_DIR = ROOT / "build" / "fmus"
 CONTROLLERS = ("dmpc", "pid", "none")
 PID_TUNINGS = {"margins": 1, "paper": 2}
 
@@ -91,13 +90,14 @@ def reference_for(spec: RunSpec, params: StageParameters) -> Reference:
 
 
 def build_system(
-    spec: RunSpec, params: StageParameters | None = None, fmu_dir: Path = DEFAULT_FMU_DIR
+    spec: RunSpec, params: StageParameters | None = None, fmu_dir: Path | None = None
 ) -> SystemDescription:
     """The system description of one run (``spec`` resolved first)."""
     p = params if params is not None else load_parameters()
     spec = spec.resolved(p)
     reference = reference_for(spec, p)
     duration = spec.duration_s if spec.duration_s is not None else reference.duration_s
+    fmu_dir = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     plant = Component("plant", fmu_dir / "StagePlant.fmu", {"seed": int(spec.seed)})
     if spec.controller == "none":
         return SystemDescription((plant,), (), spec.step_s, duration, spec.coupling, ("plant",), True)
@@ -115,9 +115,14 @@ def build_system(
             "controller", fmu_dir / "PID.fmu", {"tuning": PID_TUNINGS[spec.pid_tuning], "sample_time": spec.step_s}
         )
     return SystemDescription(
-        (ctrl, plant, trajectory), (), spec.step_s, duration, spec.coupling,
-        ("controller", "plant", "trajectory"), True,
-    )  # fmt: skip
+        (ctrl, plant, trajectory),
+        (),
+        spec.step_s,
+        duration,
+        spec.coupling,
+        ("controller", "plant", "trajectory"),
+        True,
+    )
 
 
 def input_functions(spec: RunSpec, params: StageParameters) -> dict[str, Callable[[float], float]]:

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from controller.references import AXES, Reference
-from harness.metrics import score
+from ..controller.references import AXES, Reference
+from .metrics import score
 
 __all__ = ["score_rows", "score_csv", "pose_columns"]
 
@@ -56,15 +56,16 @@ def score_csv(reference: Reference, path: str | Path, window_start: float | None
     with p.open(encoding="utf-8") as f:
         columns = f.readline().strip().split(",")
     if reference.kind != "tracking":
-        from harness.recorder import read_timeseries
+        from .recorder import read_timeseries
 
         cols, rows = read_timeseries(p)
         return score_rows(reference, cols, rows, window_start)
     meas, true = pose_columns(columns)
     w = float(window_start if window_start is not None else (reference.period_s or 0.0))
     n = 0
-    acc = {a: {"n": 0, "max_m": 0.0, "ss_m": 0.0, "max_t": 0.0, "ss_t": 0.0, "lo": math.inf, "hi": -math.inf}
-           for a in AXES}
+    acc = {
+        a: {"n": 0, "max_m": 0.0, "ss_m": 0.0, "max_t": 0.0, "ss_t": 0.0, "lo": math.inf, "hi": -math.inf} for a in AXES
+    }
     t_last = None
     for rows in _chunks(p, len(columns)):
         t = rows[:, 0]
@@ -88,8 +89,16 @@ def score_csv(reference: Reference, path: str | Path, window_start: float | None
         s = acc[a]
         ptp = (s["hi"] - s["lo"]) if n else 0.0
         entry: dict[str, float | None] = dict.fromkeys(
-            ("max_error", "rms_error", "range", "max_error_pct", "max_error_true", "max_error_true_pct",
-             "rms_error_true"))  # fmt: skip
+            (
+                "max_error",
+                "rms_error",
+                "range",
+                "max_error_pct",
+                "max_error_true",
+                "max_error_true_pct",
+                "rms_error_true",
+            )
+        )
         entry["range"] = float(ptp)
         if s["n"]:
             entry["max_error"], entry["rms_error"] = s["max_m"], math.sqrt(s["ss_m"] / s["n"])

@@ -20,10 +20,10 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmpy import read_model_description
 
-from harness.errors import SystemError_
-from harness.scenarios import DEFAULT_FMU_DIR, RunSpec, build_system
-from harness.system import Component, Connection, SystemDescription, check_system
-from plant_model.parameters import load_parameters
+from ..plant_model.parameters import load_parameters
+from .errors import SystemError_
+from .scenarios import RunSpec, build_system
+from .system import Component, Connection, SystemDescription, check_system
 
 __all__ = ["export_ssp", "system_to_ssd", "parameter_set", "load_ssp"]
 
@@ -54,9 +54,14 @@ def _value_element(parent: Element, kind: str, value: Any) -> None:
 def system_to_ssd(desc: SystemDescription, fmu_names: dict[str, str]) -> bytes:
     """The ``.ssd`` of a checked system; ``fmu_names`` maps component → file name in resources/."""
     checked = check_system(desc)
-    root = Element(_q("ssd", "SystemStructureDescription"), {
-        **{f"xmlns:{k}": v for k, v in NS.items()}, "version": "1.0", "name": "stage6dof",
-    })  # fmt: skip
+    root = Element(
+        _q("ssd", "SystemStructureDescription"),
+        {
+            **{f"xmlns:{k}": v for k, v in NS.items()},
+            "version": "1.0",
+            "name": "stage6dof",
+        },
+    )
     system = SubElement(root, _q("ssd", "System"), {"name": "closed_loop"})
     elements = SubElement(system, _q("ssd", "Elements"))
     used: dict[str, list[tuple[str, str, str]]] = {c.name: [] for c in desc.components}
@@ -64,9 +69,15 @@ def system_to_ssd(desc: SystemDescription, fmu_names: dict[str, str]) -> bytes:
         used[sc].append((s.name, "output", _TYPE[s.type]))
         used[tc].append((t.name, "input", _TYPE[t.type]))
     for comp in desc.components:
-        el = SubElement(elements, _q("ssd", "Component"), {
-            "name": comp.name, "type": "application/x-fmu-sharedlibrary", "source": f"resources/{fmu_names[comp.name]}",
-        })  # fmt: skip
+        el = SubElement(
+            elements,
+            _q("ssd", "Component"),
+            {
+                "name": comp.name,
+                "type": "application/x-fmu-sharedlibrary",
+                "source": f"resources/{fmu_names[comp.name]}",
+            },
+        )
         conns = SubElement(el, _q("ssd", "Connectors"))
         for name, kind, typ in used[comp.name]:
             c = SubElement(conns, _q("ssd", "Connector"), {"name": name, "kind": kind})
@@ -83,9 +94,16 @@ def system_to_ssd(desc: SystemDescription, fmu_names: dict[str, str]) -> bytes:
                 _value_element(p, _TYPE[v.type], value)
     connections = SubElement(system, _q("ssd", "Connections"))
     for sc, s, tc, t in checked.connections:
-        SubElement(connections, _q("ssd", "Connection"), {
-            "startElement": sc, "startConnector": s.name, "endElement": tc, "endConnector": t.name,
-        })  # fmt: skip
+        SubElement(
+            connections,
+            _q("ssd", "Connection"),
+            {
+                "startElement": sc,
+                "startConnector": s.name,
+                "endElement": tc,
+                "endConnector": t.name,
+            },
+        )
     annotations = SubElement(system, _q("ssd", "Annotations"))
     ann = SubElement(annotations, _q("ssc", "Annotation"), {"type": "com.opensimulationplatform"})
     info = SubElement(ann, _q("osp", "SimulationInformation"))
@@ -95,8 +113,13 @@ def system_to_ssd(desc: SystemDescription, fmu_names: dict[str, str]) -> bytes:
 
 
 def export_ssp(
-    out: Path, fmu_dir: Path = DEFAULT_FMU_DIR, controller: str = "dmpc", scenario: str = "e5",
-    preview: int = 0, stop_s: float = 1.0, seed: int = 0,
+    out: Path,
+    fmu_dir: Path | None = None,
+    controller: str = "dmpc",
+    scenario: str = "e5",
+    preview: int = 0,
+    stop_s: float = 1.0,
+    seed: int = 0,
 ) -> Path:
     """Write the closed loop Trajectory → controller → StagePlant as an SSP 1.0 archive."""
     spec = RunSpec(scenario, controller, preview=preview if controller == "dmpc" else 0, duration_s=stop_s, seed=seed)
@@ -185,8 +208,12 @@ def load_ssp(path: Path) -> SystemDescription:
                     params[p.get("name")] = _value(p, f"{ssd}: {name}.{p.get('name')}")
             comps.append(Component(name, folder / source, params))
         elif local(el) == "Connection":
-            conns.append(Connection(f"{el.get('startElement')}.{el.get('startConnector')}",
-                                    f"{el.get('endElement')}.{el.get('endConnector')}"))  # fmt: skip
+            conns.append(
+                Connection(
+                    f"{el.get('startElement')}.{el.get('startConnector')}",
+                    f"{el.get('endElement')}.{el.get('endConnector')}",
+                )
+            )
     step = stop = None
     for el in root.iter():
         if local(el) == "FixedStepMaster" and el.get("stepSize"):
@@ -196,5 +223,6 @@ def load_ssp(path: Path) -> SystemDescription:
             step = step if step is not None or not el.get("stepSize") else float(el.get("stepSize"))
     if step is None:
         raise SystemError_(f"{ssd}: no step size (OSP FixedStepMaster or DefaultExperiment stepSize)")
-    return SystemDescription(tuple(comps), tuple(conns), step_s=step, stop_s=stop if stop is not None else 1.0,
-                             coupling="jacobi")  # fmt: skip
+    return SystemDescription(
+        tuple(comps), tuple(conns), step_s=step, stop_s=stop if stop is not None else 1.0, coupling="jacobi"
+    )

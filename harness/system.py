@@ -34,7 +34,7 @@ from typing import Any
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
-from harness.errors import SystemError_
+from .errors import SystemError_
 
 __all__ = [
     "Component",
@@ -113,7 +113,7 @@ def load_system(path: str | Path) -> SystemDescription:
     """
     file = Path(path)
     if file.suffix.lower() in (".ssp", ".ssd"):
-        from harness.ssp import load_ssp
+        from .ssp import load_ssp
 
         return load_ssp(file)
     try:
@@ -187,7 +187,7 @@ def check_system(desc: SystemDescription) -> CheckedSystem:
             continue
         try:
             md = read_model_description(str(c.fmu), validate=False)  # our checks name the item
-        except Exception as exc:  # noqa: BLE001 - fmpy raises plain exceptions for bad files
+        except Exception as exc:  # fmpy raises plain exceptions for bad files
             problems.append(f"component {c.name!r}: {str(c.fmu)!r} is not a readable FMU ({exc})")
             continue
         if md.fmiVersion != "2.0" or md.coSimulation is None:

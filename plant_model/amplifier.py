@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from plant_model.parameters import StageParameters
+from .parameters import StageParameters
 
 __all__ = ["Amplifier", "clip_command"]
 

@@ -24,7 +24,7 @@ from math import expm1, inf, log1p
 
 import numpy as np
 
-from plant_model.parameters import StageParameters
+from .parameters import StageParameters
 
 __all__ = [
     "BoucWenCoefficients",

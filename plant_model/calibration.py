@@ -10,7 +10,7 @@
 
 The shipped file keeps the spec's compromise r, Tz, k_amp (every stroke within 10 %);
 :func:`fit_exact_rows` on it reproduces its fitted rows. Command line:
-``python -m plant_model.calibration --out FILE [--params BASE] [--overrides TOML]
+``python -m stage6dof.plant_model.calibration --out FILE [--params BASE] [--overrides TOML]
 [--keep-geometry]``.
 """
 
@@ -27,8 +27,8 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import StageParameters, load_parameters, write_parameter_file
+from .dynamics import StageDynamics
+from .parameters import StageParameters, load_parameters, write_parameter_file
 
 __all__ = ["TARGETS", "fit_exact_rows", "calibrate", "residuals", "write_calibrated", "main"]
 
@@ -137,7 +137,7 @@ def write_calibrated(path: str | Path, base: StageParameters | None = None, fit_
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m plant_model.calibration", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m stage6dof.plant_model.calibration", description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, help="parameter file to write")
     ap.add_argument("--params", default=None, help="base parameter file (default: the shipped one)")
     ap.add_argument("--overrides", default=None, help="inline TOML overrides of the base (e.g. 'k_c_in = 5e7')")
@@ -152,8 +152,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"m_z = {p.m_z:.6g} kg, I_x = I_y = {p.I_x:.6g} kg m2, k_ja = {p.k_ja:.6g} N/m, k_t = {p.k_t:.6g} N/m")
     print(f"k_jz = {p.k_jz:.6g} N/m, k_c_out = {p.k_c_out:.6g} N/m")
     labels = ("X µm", "Y µm", "θz µrad", "θx µrad", "θy µrad", "Z µm")
-    print("strokes: " + ", ".join(f"{lab} {v * 1e6:.2f} ({100 * math.expm1(e):+.1f} %)"
-                                   for lab, v, e in zip(labels, s, res, strict=True)))
+    print(
+        "strokes: "
+        + ", ".join(
+            f"{lab} {v * 1e6:.2f} ({100 * math.expm1(e):+.1f} %)" for lab, v, e in zip(labels, s, res, strict=True)
+        )
+    )
     print(f"wrote {args.out}")
     return 0
 

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from plant_model.parameters import StageParameters
+from .parameters import StageParameters
 
 __all__ = ["Creep", "creep_state_space"]
 

@@ -13,8 +13,8 @@ from functools import cached_property
 import numpy as np
 import scipy.linalg
 
-from plant_model.kinematics import leg_matrix, radial_matrix
-from plant_model.parameters import StageParameters
+from .kinematics import leg_matrix, radial_matrix
+from .parameters import StageParameters
 
 __all__ = ["StageDynamics", "DiscreteModel", "modes", "zoh"]
 

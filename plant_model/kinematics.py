@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant_model.parameters import StageParameters
+from .parameters import StageParameters
 
 __all__ = ["leg_matrix", "leg_matrix_inverse", "radial_matrix", "exact_position", "small_angle_position"]
 
@@ -56,9 +56,7 @@ def radial_matrix(p: StageParameters) -> np.ndarray:
     )
 
 
-def exact_position(
-    P_x: float, P_y: float, P_z: float, theta_x: float, theta_y: float, Tz: float
-) -> np.ndarray:
+def exact_position(P_x: float, P_y: float, P_z: float, theta_x: float, theta_y: float, Tz: float) -> np.ndarray:
     """Platform origin from the exact homogeneous transform, eq (3), z from nominal height.
 
     ``P_x, P_y`` are the in-plane stage's translations (eq 5), ``P_z`` the ring's lift;

@@ -55,7 +55,7 @@ def _open_unit(name: str, v: Any) -> None:
         raise ParameterError(f"parameter {name!r} must lie in (0, 1), got {v!r}")
 
 
-def _any(name: str, v: Any) -> None:  # noqa: ARG001 - uniform checker signature
+def _any(name: str, v: Any) -> None:  # uniform checker signature
     return None
 
 

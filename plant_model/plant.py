@@ -41,12 +41,12 @@ from typing import Any
 
 import numpy as np
 
-from plant_model.bouc_wen import BoucWenCoefficients, advance_h, initial_state, loop_gain
-from plant_model.creep import creep_state_space
-from plant_model.dynamics import StageDynamics, zoh
-from plant_model.kinematics import leg_matrix
-from plant_model.parameters import StageParameters
-from plant_model.sensors import Sensors
+from .bouc_wen import BoucWenCoefficients, advance_h, initial_state, loop_gain
+from .creep import creep_state_space
+from .dynamics import StageDynamics, zoh
+from .kinematics import leg_matrix
+from .parameters import StageParameters
+from .sensors import Sensors
 
 __all__ = ["StagePlant"]
 
@@ -284,7 +284,7 @@ class StagePlant:
 
     def step(self, volts: Sequence[float] | np.ndarray, step_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Apply ``volts`` (six, held) over [t, t + step_s); returns (q_true, q_meas) at t + step_s."""
-        if type(volts) is list:  # noqa: E721 - the FMU's hot path hands a list of floats: read it as is
+        if type(volts) is list:  # the FMU's hot path hands a list of floats: read it as is
             cmd = volts
         else:
             cmd = volts.tolist() if isinstance(volts, np.ndarray) else [float(v) for v in volts]

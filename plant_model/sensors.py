@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant_model.parameters import StageParameters
+from .parameters import StageParameters
 
 __all__ = ["TRANSLATIONS", "ROTATIONS", "misalignment_matrix", "Sensors"]
 

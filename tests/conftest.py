@@ -6,9 +6,11 @@ from pathlib import Path
 
 import pytest
 
+from stage6dof.plant_model.conventions import FMU_NAMES
+from stage6dof.plant_model.conventions import fmu_dir as fmu_dir_in_use
+
 ROOT = Path(__file__).resolve().parent.parent
-FMU_DIR = ROOT / "build" / "fmus"
-FMU_NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
+FMU_DIR = fmu_dir_in_use()
 SOURCES = ("plant_model", "controller", "fmus")
 
 
@@ -17,8 +19,12 @@ def _stale() -> bool:
     if not all(f.exists() for f in fmus):
         return True
     built = min(f.stat().st_mtime for f in fmus)
-    newest = max(p.stat().st_mtime for s in SOURCES for p in (ROOT / s).rglob("*") if p.is_file()
-                 and "__pycache__" not in p.parts)  # fmt: skip
+    newest = max(
+        p.stat().st_mtime
+        for s in SOURCES
+        for p in (ROOT / s).rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    )
     return newest > built
 
 
@@ -26,7 +32,7 @@ def _stale() -> bool:
 def fmu_dir() -> Path:
     """build/fmus with the four FMUs, rebuilt when a library or adapter source is newer."""
     if _stale():
-        from fmus.build import build_all
+        from stage6dof.fmus.build import build_all
 
         build_all(FMU_DIR)
     return FMU_DIR

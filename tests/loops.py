@@ -6,15 +6,15 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.closed_loop import LoopResult, simulate
-from controller.dmpc import DMPC
-from controller.pid import PID
-from controller.references import AXES, Reference, scenario_reference
-from controller.settings import DMPCSettings, PIDSettings
-from harness.master import Master, RunResult
-from harness.scenarios import RunSpec, build_system
-from plant_model.parameters import StageParameters, load_parameters
-from plant_model.plant import StagePlant
+from stage6dof.controller.closed_loop import LoopResult, simulate
+from stage6dof.controller.dmpc import DMPC
+from stage6dof.controller.pid import PID
+from stage6dof.controller.references import AXES, Reference, scenario_reference
+from stage6dof.controller.settings import DMPCSettings, PIDSettings
+from stage6dof.harness.master import Master, RunResult
+from stage6dof.harness.scenarios import RunSpec, build_system
+from stage6dof.plant_model.parameters import StageParameters, load_parameters
+from stage6dof.plant_model.plant import StagePlant
 
 __all__ = ["direct_run", "master_run", "split_rows", "rel_err", "make_controller"]
 
@@ -26,23 +26,51 @@ def make_controller(p: StageParameters, controller: str, preview: int = 0, tunin
 
 
 def direct_run(
-    scenario: str, controller: str, duration_s: float, preview: int = 0, tuning: str = "margins",
-    coupling: str = "gauss-seidel", seed: int = 0, reference: Reference | None = None,
+    scenario: str,
+    controller: str,
+    duration_s: float,
+    preview: int = 0,
+    tuning: str = "margins",
+    coupling: str = "gauss-seidel",
+    seed: int = 0,
+    reference: Reference | None = None,
 ) -> LoopResult:
     p = load_parameters()
     ref = reference if reference is not None else scenario_reference(scenario, p)
     return simulate(
-        StagePlant(p, seed=seed), make_controller(p, controller, preview, tuning), ref, duration_s,
-        p.sample_time, coupling=coupling, lead_samples=preview, seed=seed,
-    )  # fmt: skip
+        StagePlant(p, seed=seed),
+        make_controller(p, controller, preview, tuning),
+        ref,
+        duration_s,
+        p.sample_time,
+        coupling=coupling,
+        lead_samples=preview,
+        seed=seed,
+    )
 
 
 def master_run(
-    fmu_dir: Path, scenario: str, controller: str, duration_s: float, preview: int = 0, tuning: str = "margins",
-    coupling: str = "gauss-seidel", seed: int = 0, csv: Path | None = None, **master_kwargs,
+    fmu_dir: Path,
+    scenario: str,
+    controller: str,
+    duration_s: float,
+    preview: int = 0,
+    tuning: str = "margins",
+    coupling: str = "gauss-seidel",
+    seed: int = 0,
+    csv: Path | None = None,
+    **master_kwargs,
 ) -> RunResult:
-    spec = RunSpec(scenario, controller, preview=preview, pid_tuning=tuning, duration_s=duration_s,
-                   coupling=coupling, seed=seed, reference_csv=csv)  # fmt: skip
+    spec = RunSpec(
+        scenario,
+        controller,
+        preview=preview,
+        pid_tuning=tuning,
+        duration_s=duration_s,
+        coupling=coupling,
+        seed=seed,
+        reference_csv=csv,
+    )
     return Master(build_system(spec, load_parameters(), fmu_dir), **master_kwargs).run()
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant_model.bouc_wen import (
+from stage6dof.plant_model.bouc_wen import (
     BoucWen,
     BoucWenCoefficients,
     advance_h,
@@ -17,8 +17,8 @@ from plant_model.bouc_wen import (
     loop_width,
     periodic_loop,
 )
-from plant_model.parameters import load_parameters
-from plant_model.plant import StagePlant
+from stage6dof.plant_model.parameters import load_parameters
+from stage6dof.plant_model.plant import StagePlant
 
 P = load_parameters()
 C = BoucWenCoefficients.from_params(P)
@@ -157,8 +157,9 @@ def test_zero_coefficients_equal_hysteresis_off_bit_for_bit() -> None:
 
 def test_hysteresis_changes_the_response() -> None:
     """The switch does something: a 0 → 100 → 50 V history leaves a remanent offset."""
-    on, off = StagePlant(P.with_values(noise=False, creep=False)), StagePlant(
-        P.with_values(noise=False, creep=False, hysteresis=False)
+    on, off = (
+        StagePlant(P.with_values(noise=False, creep=False)),
+        StagePlant(P.with_values(noise=False, creep=False, hysteresis=False)),
     )
     for v in [100.0] * 300 + [50.0] * 600:
         on.step(np.full(6, v), 1e-4)

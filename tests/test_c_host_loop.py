@@ -24,10 +24,10 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from controller.references import AXES, scenario_reference
-from fmus import binary
-from plant_model.parameters import load_parameters
-from plant_model.plant import StagePlant
+from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.fmus import binary
+from stage6dof.plant_model.parameters import load_parameters
+from stage6dof.plant_model.plant import StagePlant
 from tests.loops import direct_run, master_run, rel_err, split_rows
 from tests.test_c_layer import _frames_in
 
@@ -53,8 +53,10 @@ def host(tmp_path_factory, fmu_dir) -> dict:
     exe = tmp / "fmi_host"
     proc = subprocess.run(
         ["gcc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{binary.C_DIR}", str(HOST_SRC), "-o", str(exe), "-ldl"],
-        capture_output=True, text=True, check=False,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     out: dict = {"tmp": tmp, "exe": exe}
     for name in ("DMPC", "StagePlant"):
@@ -86,20 +88,27 @@ def write_loop_plans(host: dict, n: int, seed: int = SEED) -> tuple[Path, Path]:
     ref = scenario_reference("e5", p).sample(np.arange(n, dtype=np.int64) * h)
     meas0 = StagePlant(p, seed=seed).pose_measured  # what the plant measures at t_0
     dmpc = [
-        f"fmu {dmpc_dir} DMPC", "instance controller", f"time 0 {_num(h)}",
-        f"real {dvr['sample_time']} {_num(h)}", f"integer {dvr['preview_samples']} 0",
+        f"fmu {dmpc_dir} DMPC",
+        "instance controller",
+        f"time 0 {_num(h)}",
+        f"real {dvr['sample_time']} {_num(h)}",
+        f"integer {dvr['preview_samples']} 0",
         "inputs " + " ".join(str(dvr[v]) for v in REF + MEAS),
         "outputs " + " ".join(str(dvr[v]) for v in VOLTS),
-    ]  # fmt: skip
+    ]
     dmpc += [f"link {6 + j} 1 {j}" for j in range(6)]  # x_meas… ← plant's x_meas… (previous step)
     dmpc.append("steps")
     dmpc += [" ".join(_num(x) for x in (*ref[k], *meas0)) for k in range(n)]
     plant = [
-        f"fmu {plant_dir} StagePlant", "instance plant", f"time 0 {_num(h)}", f"nsteps {n}",
-        f"integer {pvr['seed']} {seed}", *(f"boolean {pvr[s]} 1" for s in SWITCHES),
+        f"fmu {plant_dir} StagePlant",
+        "instance plant",
+        f"time 0 {_num(h)}",
+        f"nsteps {n}",
+        f"integer {pvr['seed']} {seed}",
+        *(f"boolean {pvr[s]} 1" for s in SWITCHES),
         "inputs " + " ".join(str(pvr[v]) for v in VOLTS),
         "outputs " + " ".join(str(pvr[v]) for v in PLANT_OUT),
-    ]  # fmt: skip
+    ]
     plant += [f"link {j} 0 {j}" for j in range(6)]  # V_i ← the DMPC's V_i of the same step
     plant += ["steps", " ".join(_num(p.V_bias) for _ in range(6))]
     a, b = host["tmp"] / f"dmpc_{n}.plan", host["tmp"] / f"plant_{n}.plan"
@@ -122,9 +131,13 @@ def parse_host(stdout: str) -> dict[int, np.ndarray]:
 
 def run_host(host: dict, plans: list[Path], *flags: str, timeout: float = 300, **env: str):
     return subprocess.run(
-        [str(host["exe"]), *flags, *map(str, plans)], capture_output=True, text=True,
-        env=host_environ(**env), check=False, timeout=timeout,
-    )  # fmt: skip
+        [str(host["exe"]), *flags, *map(str, plans)],
+        capture_output=True,
+        text=True,
+        env=host_environ(**env),
+        check=False,
+        timeout=timeout,
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -174,12 +187,24 @@ def test_c_host_nan_input_is_fmi2error_not_a_crash(host):
     ok = " ".join(_num(p.V_bias) for _ in range(6))
     bad = " ".join(["50.0", "nan", "50.0", "50.0", "50.0", "50.0"])
     plan = host["tmp"] / "nan.plan"
-    plan.write_text("\n".join([
-        f"fmu {plant_dir} StagePlant", "instance plant", f"integer {pvr['seed']} 1",
-        "inputs " + " ".join(str(pvr[v]) for v in VOLTS),
-        "outputs " + " ".join(str(pvr[v]) for v in PLANT_OUT),
-        "steps", ok, ok, ok, bad, ok,
-    ]) + "\n")  # fmt: skip
+    plan.write_text(
+        "\n".join(
+            [
+                f"fmu {plant_dir} StagePlant",
+                "instance plant",
+                f"integer {pvr['seed']} 1",
+                "inputs " + " ".join(str(pvr[v]) for v in VOLTS),
+                "outputs " + " ".join(str(pvr[v]) for v in PLANT_OUT),
+                "steps",
+                ok,
+                ok,
+                ok,
+                bad,
+                ok,
+            ]
+        )
+        + "\n"
+    )
     proc = run_host(host, [plan], PYTHONMALLOC="debug", timeout=120)
     assert proc.returncode == 1, (proc.returncode, proc.stderr[-4000:])  # documented error code, no signal
     err_lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("[ERROR]")]
@@ -197,8 +222,12 @@ def test_c_host_loop_under_valgrind(host):
     vg_log = host["tmp"] / "valgrind_loop.log"
     proc = subprocess.run(
         ["valgrind", f"--log-file={vg_log}", str(host["exe"]), "-q", *map(str, plans)],
-        capture_output=True, text=True, env=host_environ(PYTHONMALLOC="malloc"), check=False, timeout=1800,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        env=host_environ(PYTHONMALLOC="malloc"),
+        check=False,
+        timeout=1800,
+    )
     assert proc.returncode == 0, proc.stderr[-4000:]
     text = vg_log.read_text()
     blocks = re.split(r"\n==\d+== \n", text)

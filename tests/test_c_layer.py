@@ -28,7 +28,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.validation import validate_fmu
 
-from fmus import binary
+from stage6dof.fmus import binary
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,9 +51,21 @@ def built(tmp_path_factory) -> dict[str, Path]:
     """pythonfmu's FMU ("orig") and a copy with our linux64 binary ("ours"), unpacked."""
     tmp = tmp_path_factory.mktemp("c_layer")
     proc = subprocess.run(
-        [sys.executable, "-m", "pythonfmu", "build", "-f", str(SLAVE), "-d", str(tmp),
-         "--handle-state", "--serialize-state"],
-        capture_output=True, text=True, check=False,
+        [
+            sys.executable,
+            "-m",
+            "pythonfmu",
+            "build",
+            "-f",
+            str(SLAVE),
+            "-d",
+            str(tmp),
+            "--handle-state",
+            "--serialize-state",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     orig = tmp / "orig.fmu"
@@ -71,9 +83,10 @@ def built(tmp_path_factory) -> dict[str, Path]:
 def host_exe(built) -> Path:
     exe = built["tmp"] / "fmi_host"
     proc = subprocess.run(
-        ["gcc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{binary.C_DIR}", str(HOST_SRC),
-         "-o", str(exe), "-ldl"],
-        capture_output=True, text=True, check=False,
+        ["gcc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{binary.C_DIR}", str(HOST_SRC), "-o", str(exe), "-ldl"],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert proc.returncode == 0, proc.stderr
     return exe
@@ -103,9 +116,7 @@ class Log:
         from fmpy.logging import addLoggerProxy
 
         def logger(env, name, status, category, message):
-            self.records.append(
-                (status, (category or b"").decode(), (message or b"").decode())
-            )
+            self.records.append((status, (category or b"").decode(), (message or b"").decode()))
 
         self.callbacks = fmi2CallbackFunctions()
         self.callbacks.logger = fmi2CallbackLoggerTYPE(logger)
@@ -117,11 +128,11 @@ class Log:
         return "\n".join(m for _, _, m in self.records)
 
 
-def make_slave(built, name: str = "inst", log: Log | None = None, logging_on: bool = False,
-               **params: float) -> FMU2Slave:
+def make_slave(
+    built, name: str = "inst", log: Log | None = None, logging_on: bool = False, **params: float
+) -> FMU2Slave:
     md = read_model_description(str(built["ours"]))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(built["unpacked"]),
-                    modelIdentifier=MODEL_ID, instanceName=name)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(built["unpacked"]), modelIdentifier=MODEL_ID, instanceName=name)
     fmu.instantiate(callbacks=log.callbacks if log else None, loggingOn=logging_on)
     if "gain" in params:
         fmu.setReal([GAIN], [params["gain"]])
@@ -151,14 +162,17 @@ def run_fmpy(fmu: FMU2Slave, u: np.ndarray, k0: int = 0) -> list[list[float]]:
 
 
 def test_only_linux_binary_changed(built):
+    """Our binary replaces pythonfmu's linux64 one; pythonfmu's win64 one (none of our
+    guarantees) is dropped; resources/fmu_guid.txt names the model description's GUID."""
+    linux, win = f"binaries/linux64/{MODEL_ID}.so", f"binaries/win64/{MODEL_ID}.dll"
     with zipfile.ZipFile(built["orig"]) as a, zipfile.ZipFile(built["ours"]) as b:
-        assert a.namelist() == b.namelist()
-        for name in a.namelist():
-            if name == f"binaries/linux64/{MODEL_ID}.so":
-                assert a.read(name) != b.read(name)
-            else:
-                assert a.read(name) == b.read(name), name
-        assert f"binaries/win64/{MODEL_ID}.dll" in b.namelist()
+        assert win in a.namelist() and win not in b.namelist()
+        assert set(b.namelist()) == set(a.namelist()) - {win} | {"resources/fmu_guid.txt"}
+        for name in set(a.namelist()) - {linux, win}:
+            assert a.read(name) == b.read(name), name
+        assert a.read(linux) != b.read(linux)
+        guid = read_model_description(str(built["ours"])).guid
+        assert b.read("resources/fmu_guid.txt").decode().strip() == guid
 
 
 def test_exports_all_fmi2_cs_functions(built):
@@ -191,9 +205,14 @@ def test_simulate_fmu_outputs_are_gain_times_inputs(built):
     signals["time"] = t
     for i in range(6):
         signals[f"u_{i}"] = (i + 1) * np.where(t < 0.02, 1.0, -0.5)
-    res = simulate_fmu(str(built["ours"]), stop_time=0.05, output_interval=1e-3,
-                       start_values={"gain": 2.5}, input=signals,
-                       output=[f"y_{i}" for i in range(6)])
+    res = simulate_fmu(
+        str(built["ours"]),
+        stop_time=0.05,
+        output_interval=1e-3,
+        start_values={"gain": 2.5},
+        input=signals,
+        output=[f"y_{i}" for i in range(6)],
+    )
     for i in range(6):
         # fmpy applies the input at t_k, steps to t_k+1 and records y there
         expected = 2.5 * (i + 1) * np.where(res["time"][:-1] < 0.02, 1.0, -0.5)
@@ -299,12 +318,11 @@ def test_null_pointers_give_fmi2error(built):
 def test_python_version_mismatch_fails_instantiate(built, tmp_path):
     unpacked = tmp_path / "mismatch"
     shutil.copytree(built["unpacked"], unpacked)
-    binary.build_binary(unpacked / "binaries" / "linux64" / f"{MODEL_ID}.so",
-                        extra_flags=["-DPYFMI2_EXPECT_MINOR=99"])
-    log = Log()
     md = read_model_description(str(built["ours"]))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unpacked), modelIdentifier=MODEL_ID,
-                    instanceName="mismatch")
+    so = unpacked / "binaries" / "linux64" / f"{MODEL_ID}.so"
+    binary.build_binary(so, guid=md.guid, extra_flags=["-DPYFMI2_EXPECT_MINOR=99"])
+    log = Log()
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unpacked), modelIdentifier=MODEL_ID, instanceName="mismatch")
     with pytest.raises(Exception, match="Failed to instantiate"):
         fmu.instantiate(callbacks=log.callbacks)
     v = f"{sys.version_info.major}.{sys.version_info.minor}"
@@ -312,11 +330,18 @@ def test_python_version_mismatch_fails_instantiate(built, tmp_path):
     fmu.freeLibrary()
 
 
-def write_plan(path: Path, unpacked: Path, u: np.ndarray, params: str = "",
-               outputs: list[int] = Y + Z, extra: str = "") -> Path:
-    lines = [f"fmu {unpacked} {MODEL_ID}", f"time 0 {H!r}", params, extra,
-             "inputs " + " ".join(map(str, U)), "outputs " + " ".join(map(str, outputs)),
-             "steps"]
+def write_plan(
+    path: Path, unpacked: Path, u: np.ndarray, params: str = "", outputs: list[int] = Y + Z, extra: str = ""
+) -> Path:
+    lines = [
+        f"fmu {unpacked} {MODEL_ID}",
+        f"time 0 {H!r}",
+        params,
+        extra,
+        "inputs " + " ".join(map(str, U)),
+        "outputs " + " ".join(map(str, outputs)),
+        "steps",
+    ]
     lines += [" ".join(repr(float(x)) for x in row) for row in u]
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -335,8 +360,7 @@ def test_c_host_matches_fmpy(built, host_exe, tmp_path, pymalloc):
     u = inputs(200, seed=7)
     plan = write_plan(tmp_path / "plan.txt", built["unpacked"], u, "real 18 1.25\ninteger 19 -1")
     env = host_environ(**({"PYTHONMALLOC": "debug"} if pymalloc == "debug" else {}))
-    proc = subprocess.run([str(host_exe), str(plan)], capture_output=True, text=True, env=env,
-                          check=False)
+    proc = subprocess.run([str(host_exe), str(plan)], capture_output=True, text=True, env=env, check=False)
     assert proc.returncode == 0, proc.stderr
     host = parse_host(proc.stdout)[0]
     fmu = make_slave(built, gain=1.25)
@@ -349,10 +373,14 @@ def test_c_host_matches_fmpy(built, host_exe, tmp_path, pymalloc):
 def test_c_host_two_fmus_and_link(built, host_exe, tmp_path):
     u = inputs(50, seed=3)
     a = write_plan(tmp_path / "a.txt", built["unpacked"], u, "real 18 2.0")
-    b = write_plan(tmp_path / "b.txt", built["unpacked"], u, "real 18 0.5",
-                   extra="instance second\nlink 0 0 0")
-    proc = subprocess.run([str(host_exe), str(a), str(b)], capture_output=True, text=True,
-                          env=host_environ(PYTHONMALLOC="debug"), check=False)
+    b = write_plan(tmp_path / "b.txt", built["unpacked"], u, "real 18 0.5", extra="instance second\nlink 0 0 0")
+    proc = subprocess.run(
+        [str(host_exe), str(a), str(b)],
+        capture_output=True,
+        text=True,
+        env=host_environ(PYTHONMALLOC="debug"),
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     rows = parse_host(proc.stdout)
     ya = np.array(rows[0])[:, :6]
@@ -364,8 +392,13 @@ def test_c_host_two_fmus_and_link(built, host_exe, tmp_path):
 
 def test_c_host_reports_python_error(built, host_exe, tmp_path):
     plan = write_plan(tmp_path / "fail.txt", built["unpacked"], inputs(10), "integer 19 4")
-    proc = subprocess.run([str(host_exe), "-q", str(plan)], capture_output=True, text=True,
-                          env=host_environ(PYTHONMALLOC="debug"), check=False)
+    proc = subprocess.run(
+        [str(host_exe), "-q", str(plan)],
+        capture_output=True,
+        text=True,
+        env=host_environ(PYTHONMALLOC="debug"),
+        check=False,
+    )
     assert proc.returncode == 1, proc.stderr
     assert "ValueError: fail_at_step reached at step 4" in proc.stderr
     assert "fmi2DoStep returned ERROR" in proc.stderr
@@ -386,15 +419,17 @@ def test_c_host_under_valgrind(built, host_exe, tmp_path):
     vg_log = tmp_path / "valgrind.log"
     proc = subprocess.run(
         ["valgrind", f"--log-file={vg_log}", str(host_exe), "-q", str(plan), str(plan)],
-        capture_output=True, text=True, env=host_environ(PYTHONMALLOC="malloc"), check=False,
+        capture_output=True,
+        text=True,
+        env=host_environ(PYTHONMALLOC="malloc"),
+        check=False,
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr
     text = vg_log.read_text()
     blocks = re.split(r"\n==\d+== \n", text)
     ours = [f"{MODEL_ID}.so", "fmi_host", "pyfmi2.c", "fmi_host.c"]
-    bad = [b for b in blocks
-           if re.search(r"Invalid (read|write|free)|Mismatched free", b) and _frames_in(b, ours)]
+    bad = [b for b in blocks if re.search(r"Invalid (read|write|free)|Mismatched free", b) and _frames_in(b, ours)]
     assert bad == [], "\n\n".join(bad)
     # no invalid write or free anywhere in the process (pythonfmu's binary has one at exit)
     assert not re.search(r"Invalid (write|free)", text), text[-5000:]

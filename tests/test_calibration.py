@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plant_model.calibration import TARGETS, calibrate, fit_exact_rows, main, residuals
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import load_parameters
+from stage6dof.plant_model.calibration import TARGETS, calibrate, fit_exact_rows, main, residuals
+from stage6dof.plant_model.dynamics import StageDynamics
+from stage6dof.plant_model.parameters import load_parameters
 
 SHIPPED = load_parameters()
 EXACT_ROWS = ("m_z", "I_x", "I_y", "k_ja", "k_t", "k_c_out", "k_jz")

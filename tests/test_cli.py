@@ -14,8 +14,9 @@ HEADER = "time,x,y,alpha,theta_x,theta_y,z"
 
 
 def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "harness", *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=timeout)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "stage6dof.harness", *args], capture_output=True, text=True, cwd=ROOT, timeout=timeout
+    )
 
 
 def test_help_on_every_command():
@@ -26,8 +27,23 @@ def test_help_on_every_command():
 
 def test_run_writes_metrics_timeseries_and_plots(fmu_dir, tmp_path):
     out = tmp_path / "run"
-    proc = cli("run", "e4", "--controller", "pid", "--duration", "1.1", "--out", str(out), "--quiet",
-               "--fmu-dir", str(fmu_dir), "--seed", "2", "--record-every", "2")  # fmt: skip
+    proc = cli(
+        "run",
+        "e4",
+        "--controller",
+        "pid",
+        "--duration",
+        "1.1",
+        "--out",
+        str(out),
+        "--quiet",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--seed",
+        "2",
+        "--record-every",
+        "2",
+    )
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "ok" and m["error"] is None and m["steps"] == 11000
@@ -55,18 +71,22 @@ def test_run_too_short_for_a_window_gives_null_not_nan(fmu_dir, tmp_path):
     assert m["axes"]["x"]["max_error"] is None and "no sample in the error window" in m["reason"]
 
 
-@pytest.mark.parametrize(("rows", "message"), [
-    (["0.0,0,0,0,0,0,0", "0.2,0,0,0,0,0,0", "0.1,0,0,0,0,0,0"], "data row 3 (line 4), column 'time'"),
-    (["0.0,0,0,0,0,0,0", "0.0,0,0,0,0,0,0"], "data row 2 (line 3), column 'time'"),
-    (["0.0,0,0,0,0,0,0", "0.1,nan,0,0,0,0,0"], "data row 2 (line 3), column 'x'"),
-    (["0.0,0,0,0,0,0,0", "0.1,0,9e-6,0,0,0,0"], "data row 2 (line 3), column 'y'"),
-    (["0.0,0,0,0,0,0,0", "0.1,0,0,0,0,0,abc"], "data row 2 (line 3), column 'z'"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("rows", "message"),
+    [
+        (["0.0,0,0,0,0,0,0", "0.2,0,0,0,0,0,0", "0.1,0,0,0,0,0,0"], "data row 3 (line 4), column 'time'"),
+        (["0.0,0,0,0,0,0,0", "0.0,0,0,0,0,0,0"], "data row 2 (line 3), column 'time'"),
+        (["0.0,0,0,0,0,0,0", "0.1,nan,0,0,0,0,0"], "data row 2 (line 3), column 'x'"),
+        (["0.0,0,0,0,0,0,0", "0.1,0,9e-6,0,0,0,0"], "data row 2 (line 3), column 'y'"),
+        (["0.0,0,0,0,0,0,0", "0.1,0,0,0,0,0,abc"], "data row 2 (line 3), column 'z'"),
+    ],
+)
 def test_bad_csv_is_refused_naming_row_and_column(fmu_dir, tmp_path, rows, message):
     path = tmp_path / "ref.csv"
     path.write_text("\n".join([HEADER, *rows]) + "\n")
-    proc = cli("run", "reference", "--reference", str(path), "--out", str(tmp_path / "o"), "--quiet",
-               "--fmu-dir", str(fmu_dir))  # fmt: skip
+    proc = cli(
+        "run", "reference", "--reference", str(path), "--out", str(tmp_path / "o"), "--quiet", "--fmu-dir", str(fmu_dir)
+    )
     assert proc.returncode != 0
     assert message in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
@@ -75,8 +95,9 @@ def test_bad_csv_is_refused_naming_row_and_column(fmu_dir, tmp_path, rows, messa
 def test_csv_missing_column_is_refused(fmu_dir, tmp_path):
     path = tmp_path / "ref.csv"
     path.write_text("time,x,y,alpha,theta_x,z\n0.0,0,0,0,0,0\n")
-    proc = cli("run", "reference", "--reference", str(path), "--out", str(tmp_path / "o"), "--quiet",
-               "--fmu-dir", str(fmu_dir))  # fmt: skip
+    proc = cli(
+        "run", "reference", "--reference", str(path), "--out", str(tmp_path / "o"), "--quiet", "--fmu-dir", str(fmu_dir)
+    )
     assert proc.returncode != 0 and "theta_y" in proc.stderr and "Traceback" not in proc.stderr
 
 
@@ -84,8 +105,21 @@ def test_good_csv_reference_runs(fmu_dir, tmp_path):
     path = tmp_path / "ref.csv"
     path.write_text("\n".join([HEADER, "0.0,0,0,0,0,0,0", "0.1,1e-6,0,0,0,0,0", "0.3,1e-6,0,0,0,0,0"]) + "\n")
     out = tmp_path / "o"
-    proc = cli("run", "reference", "--reference", str(path), "--out", str(out), "--quiet",
-               "--fmu-dir", str(fmu_dir), "--duration", "0.3", "--preview", "0")  # fmt: skip
+    proc = cli(
+        "run",
+        "reference",
+        "--reference",
+        str(path),
+        "--out",
+        str(out),
+        "--quiet",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--duration",
+        "0.3",
+        "--preview",
+        "0",
+    )
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["axes"]["x"]["max_error"] < 0.2e-6  # a ramp and a hold, tracked
@@ -94,8 +128,9 @@ def test_good_csv_reference_runs(fmu_dir, tmp_path):
 def test_bad_option_values_are_one_line_errors(fmu_dir, tmp_path):
     proc = cli("run", "e11", "--out", str(tmp_path / "o"), "--fmu-dir", str(fmu_dir))
     assert proc.returncode != 0 and "e11" in proc.stderr and "Traceback" not in proc.stderr
-    proc = cli("run", "e5", "--controller", "pid", "--preview", "5", "--out", str(tmp_path / "o"),
-               "--fmu-dir", str(fmu_dir))  # fmt: skip
+    proc = cli(
+        "run", "e5", "--controller", "pid", "--preview", "5", "--out", str(tmp_path / "o"), "--fmu-dir", str(fmu_dir)
+    )
     assert proc.returncode != 0 and "--preview 5" in proc.stderr
 
 

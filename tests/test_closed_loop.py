@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from controller.closed_loop import open_loop, simulate
-from controller.references import Reference, scenario_reference
-from plant_model.parameters import load_parameters
+from stage6dof.controller.closed_loop import open_loop, simulate
+from stage6dof.controller.references import Reference, scenario_reference
+from stage6dof.plant_model.parameters import load_parameters
 
 H = 1e-4
 BIAS = 50.0

@@ -10,12 +10,12 @@ import pickle
 import numpy as np
 import pytest
 
-from controller.dmpc import DMPC
-from controller.pid import PID
-from controller.settings import DMPCSettings, PIDSettings, SettingsError
-from plant_model.dynamics import StageDynamics
-from plant_model.kinematics import leg_matrix
-from plant_model.parameters import load_parameters
+from stage6dof.controller.dmpc import DMPC
+from stage6dof.controller.pid import PID
+from stage6dof.controller.settings import DMPCSettings, PIDSettings, SettingsError
+from stage6dof.plant_model.dynamics import StageDynamics
+from stage6dof.plant_model.kinematics import leg_matrix
+from stage6dof.plant_model.parameters import load_parameters
 
 TS = 1e-4
 
@@ -100,8 +100,10 @@ def test_first_move_equals_closed_form(params, plant_zoh):
         q = x[:6].copy()
         xi_prev = kf_xi.copy()
         # the observer's reference implementation, step by step
-        kf_xi = c.observer.M_xi @ xi_prev + c.observer.M_u @ (u_prev - params.V_bias) + c.observer.L @ (
-            1e6 * leg_matrix(params) @ q
+        kf_xi = (
+            c.observer.M_xi @ xi_prev
+            + c.observer.M_u @ (u_prev - params.V_bias)
+            + c.observer.L @ (1e6 * leg_matrix(params) @ q)
         )
         u = c.step(r, q)
         assert c.status.solver_status == 0

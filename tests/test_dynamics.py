@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import load_parameters
+from stage6dof.plant_model.dynamics import StageDynamics
+from stage6dof.plant_model.parameters import load_parameters
 
 P = load_parameters()
 DYN = StageDynamics(P)

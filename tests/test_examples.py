@@ -8,9 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from harness.master import Master
-from harness.sweep.spec import load_sweep
-from harness.system import load_system
+from stage6dof.harness.master import Master
+from stage6dof.harness.sweep.spec import load_sweep
+from stage6dof.harness.system import load_system
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -18,8 +18,11 @@ EXAMPLES = ROOT / "examples"
 
 def test_closed_loop_system_file_runs(fmu_dir):
     desc = load_system(EXAMPLES / "closed-loop.toml")
-    desc = dataclasses.replace(desc, components=tuple(
-        dataclasses.replace(c, fmu=fmu_dir / Path(c.fmu).name) for c in desc.components), stop_s=0.02)  # fmt: skip
+    desc = dataclasses.replace(
+        desc,
+        components=tuple(dataclasses.replace(c, fmu=fmu_dir / Path(c.fmu).name) for c in desc.components),
+        stop_s=0.02,
+    )
     result = Master(desc).run()
     assert result.status == "ok" and result.steps == 200
 
@@ -27,10 +30,27 @@ def test_closed_loop_system_file_runs(fmu_dir):
 def test_csv_reference_example_runs(fmu_dir, tmp_path):
     out = tmp_path / "square"
     proc = subprocess.run(
-        [sys.executable, "-m", "harness", "run", "reference", "--reference", str(EXAMPLES / "reference-square.csv"),
-         "--duration", "0.4", "--out", str(out), "--quiet", "--fmu-dir", str(fmu_dir)],
-        capture_output=True, text=True, cwd=ROOT, timeout=300,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "stage6dof.harness",
+            "run",
+            "reference",
+            "--reference",
+            str(EXAMPLES / "reference-square.csv"),
+            "--duration",
+            "0.4",
+            "--out",
+            str(out),
+            "--quiet",
+            "--fmu-dir",
+            str(fmu_dir),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "ok" and m["axes"]["x"]["max_error_pct"] is not None

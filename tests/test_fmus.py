@@ -14,11 +14,11 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
-from controller.references import AXES, scenario_reference
-from harness.errors import FmuCallError
-from harness.fmu_instance import FmuInstance
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import load_parameters
+from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.harness.errors import FmuCallError
+from stage6dof.harness.fmu_instance import FmuInstance
+from stage6dof.plant_model.dynamics import StageDynamics
+from stage6dof.plant_model.parameters import load_parameters
 
 NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
 SWITCHES_OFF = {n: False for n in ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")}
@@ -61,8 +61,14 @@ def test_stage_plant_alone_static_gain(fmu_dir):
     """+10 V on leg 1, realism off: α ≈ 8.98 µrad, y ≈ 0.652 µm (spec §4), = K⁻¹Tᵀdiag(…)·10 V."""
     dtype = [("time", float)] + [(f"V_{i}", float) for i in range(1, 7)]
     inp = np.array([(0.0, 60, 50, 50, 50, 50, 50), (1.0, 60, 50, 50, 50, 50, 50)], dtype=dtype)
-    res = simulate_fmu(str(fmu_dir / "StagePlant.fmu"), stop_time=0.3, output_interval=1e-4, input=inp,
-                       start_values=SWITCHES_OFF, output=list(AXES))  # fmt: skip
+    res = simulate_fmu(
+        str(fmu_dir / "StagePlant.fmu"),
+        stop_time=0.3,
+        output_interval=1e-4,
+        input=inp,
+        start_values=SWITCHES_OFF,
+        output=list(AXES),
+    )
     static = StageDynamics(load_parameters()).static_gain[:, 0] * 10.0
     final = np.array([res[a][-1] for a in AXES])
     assert final[2] == pytest.approx(8.98e-6, rel=1e-3)
@@ -74,16 +80,27 @@ def test_stage_plant_any_step(fmu_dir):
     """1e-3 s communication steps (sub-stepped inside) reach the same static pose."""
     dtype = [("time", float)] + [(f"V_{i}", float) for i in range(1, 7)]
     inp = np.array([(0.0, 50, 50, 50, 62, 50, 50), (1.0, 50, 50, 50, 62, 50, 50)], dtype=dtype)
-    res = simulate_fmu(str(fmu_dir / "StagePlant.fmu"), stop_time=0.3, output_interval=1e-3, input=inp,
-                       start_values=SWITCHES_OFF, output=list(AXES))  # fmt: skip
+    res = simulate_fmu(
+        str(fmu_dir / "StagePlant.fmu"),
+        stop_time=0.3,
+        output_interval=1e-3,
+        input=inp,
+        start_values=SWITCHES_OFF,
+        output=list(AXES),
+    )
     static = StageDynamics(load_parameters()).static_gain[:, 3] * 12.0
     np.testing.assert_allclose([res[a][-1] for a in AXES], static, rtol=1e-5, atol=1e-14)
 
 
 def test_trajectory_e5_is_the_circle(fmu_dir):
     p = load_parameters()
-    res = simulate_fmu(str(fmu_dir / "Trajectory.fmu"), stop_time=1.0, output_interval=1e-4,
-                       start_values={"scenario": 5}, output=[f"{a}_ref" for a in AXES])  # fmt: skip
+    res = simulate_fmu(
+        str(fmu_dir / "Trajectory.fmu"),
+        stop_time=1.0,
+        output_interval=1e-4,
+        start_values={"scenario": 5},
+        output=[f"{a}_ref" for a in AXES],
+    )
     ref = scenario_reference(5, p).sample(res["time"])
     for j, a in enumerate(AXES):  # one sample off would be 1.6e-9 m
         np.testing.assert_allclose(res[f"{a}_ref"], ref[:, j], rtol=0, atol=1e-12 * p.circle_radius)
@@ -95,6 +112,7 @@ def test_trajectory_e5_is_the_circle(fmu_dir):
 
 # --------------------------------------------------------------------------------------
 # a small Gauss-Seidel loop on FmuInstance, for state tests
+
 
 class Loop:
     """Trajectory → controller → StagePlant on three FmuInstances (GS: controller, plant, trajectory)."""
@@ -220,13 +238,16 @@ def test_nan_input_is_fmi2error_with_log(fmu_dir):
         inst.close()
 
 
-@pytest.mark.parametrize(("fmu", "name", "value", "message"), [
-    ("DMPC", "Np", 0, "Np = 0 is below its minimum 1"),
-    ("StagePlant", "parameter_overrides", "zeta = 1.5", "'zeta' must lie in (0, 1), got 1.5"),
-    ("DMPC", "parameter_overrides", "m_p = -1.0", "'m_p' must be > 0, got -1.0"),
-    ("PID", "parameter_overrides", "k_t = 'stiff'", "'k_t' must be a number, got 'stiff'"),
-    ("Trajectory", "scenario", 11, "scenario = 11 is above its maximum 10"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("fmu", "name", "value", "message"),
+    [
+        ("DMPC", "Np", 0, "Np = 0 is below its minimum 1"),
+        ("StagePlant", "parameter_overrides", "zeta = 1.5", "'zeta' must lie in (0, 1), got 1.5"),
+        ("DMPC", "parameter_overrides", "m_p = -1.0", "'m_p' must be > 0, got -1.0"),
+        ("PID", "parameter_overrides", "k_t = 'stiff'", "'k_t' must be a number, got 'stiff'"),
+        ("Trajectory", "scenario", 11, "scenario = 11 is above its maximum 10"),
+    ],
+)
 def test_out_of_range_parameter_is_fmi2error(fmu_dir, fmu, name, value, message):
     md = read_model_description(str(fmu_dir / f"{fmu}.fmu"))
     inst = FmuInstance(fmu, fmu_dir / f"{fmu}.fmu", md)
@@ -258,8 +279,8 @@ def test_controller_refuses_another_step(fmu_dir, fmu):
 
 def test_controller_design_model_takes_parameter_overrides(fmu_dir):
     """A sweep varies the DMPC's design model through parameter_overrides; the plant stays nominal."""
-    from harness.master import Master
-    from harness.scenarios import RunSpec, build_system
+    from stage6dof.harness.master import Master
+    from stage6dof.harness.scenarios import RunSpec, build_system
 
     base = build_system(RunSpec("e5", "dmpc", preview=0, duration_s=0.02), load_parameters(), fmu_dir)
     nominal = Master(base).run().rows()
@@ -281,8 +302,13 @@ def test_pid_alone_integrates_the_leg_error(fmu_dir):
     from fmpy import read_model_description as rmd
 
     start = {v.name: float(v.start) for v in rmd(str(fmu_dir / "PID.fmu")).modelVariables if v.name.startswith("k_i_")}
-    res = simulate_fmu(str(fmu_dir / "PID.fmu"), stop_time=0.01, output_interval=1e-4, input=_controller_input(1e-9),
-                       output=["V_1", "V_2", "V_3"])  # fmt: skip
+    res = simulate_fmu(
+        str(fmu_dir / "PID.fmu"),
+        stop_time=0.01,
+        output_interval=1e-4,
+        input=_controller_input(1e-9),
+        output=["V_1", "V_2", "V_3"],
+    )
     n = res["time"].size - 1  # steps done
     slope = start["k_i_2"] * (np.sqrt(3) / 2 * 1e-9) * 1e-4  # V per step
     assert res["V_2"][-1] - 50.0 == pytest.approx(n * slope, rel=1e-9)
@@ -292,8 +318,13 @@ def test_pid_alone_integrates_the_leg_error(fmu_dir):
 
 def test_dmpc_alone_moves_the_legs_within_bounds(fmu_dir):
     p = load_parameters()
-    res = simulate_fmu(str(fmu_dir / "DMPC.fmu"), stop_time=0.01, output_interval=1e-4, input=_controller_input(1e-6),
-                       output=[f"V_{i}" for i in range(1, 7)] + ["solver_status"])  # fmt: skip
+    res = simulate_fmu(
+        str(fmu_dir / "DMPC.fmu"),
+        stop_time=0.01,
+        output_interval=1e-4,
+        input=_controller_input(1e-6),
+        output=[f"V_{i}" for i in range(1, 7)] + ["solver_status"],
+    )
     v = np.array([res[f"V_{i}"] for i in range(1, 7)]).T
     assert v[-1, 1] > p.V_bias + 1.0 and v[-1, 2] < p.V_bias - 1.0  # +x: leg 2 out, leg 3 in
     du = np.abs(np.diff(v, axis=0))

@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.references import AXES, scenario_reference
-from harness.hil.datagram import RUNNING, STOPPED, decode, encode
-from harness.recorder import read_timeseries
-from plant_model.parameters import load_parameters
+from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.harness.hil.datagram import RUNNING, STOPPED, decode, encode
+from stage6dof.harness.recorder import read_timeseries
+from stage6dof.plant_model.parameters import load_parameters
 
 ROOT = Path(__file__).resolve().parent.parent
 RUN_S = 2.0
@@ -49,12 +49,20 @@ class _Proc:
     """A bridge subprocess whose stdout/stderr are read by threads (nothing blocks on a full pipe)."""
 
     def __init__(self, cmd: list[str]) -> None:
-        self.p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                  env={**os.environ, "PYTHONPATH": str(ROOT)})  # fmt: skip
+        self.p = subprocess.Popen(
+            cmd,
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
         self.out: list[str] = []
         self.err: list[str] = []
-        self._threads = [threading.Thread(target=self._read, args=(f, buf), daemon=True)
-                         for f, buf in ((self.p.stdout, self.out), (self.p.stderr, self.err))]  # fmt: skip
+        self._threads = [
+            threading.Thread(target=self._read, args=(f, buf), daemon=True)
+            for f, buf in ((self.p.stdout, self.out), (self.p.stderr, self.err))
+        ]
         for t in self._threads:
             t.start()
 
@@ -81,8 +89,22 @@ class _Proc:
 
 
 def _serve(fmu: Path, bind: int, peer: int, *extra: str) -> _Proc:
-    cmd = [sys.executable, "-m", "harness", "hil", "serve", "--fmu", str(fmu),
-           "--bind", f"127.0.0.1:{bind}", "--peer", f"127.0.0.1:{peer}", "--connect-timeout", "60", *extra]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "stage6dof.harness",
+        "hil",
+        "serve",
+        "--fmu",
+        str(fmu),
+        "--bind",
+        f"127.0.0.1:{bind}",
+        "--peer",
+        f"127.0.0.1:{peer}",
+        "--connect-timeout",
+        "60",
+        *extra,
+    ]
     return _Proc(cmd)
 
 
@@ -92,8 +114,9 @@ def _finish(proc: _Proc, timeout: float) -> tuple[int, str, str]:
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.p.wait()
-        raise AssertionError(f"bridge did not finish within {timeout} s:\n{''.join(proc.out)}\n"
-                             f"{''.join(proc.err)}") from None  # fmt: skip
+        raise AssertionError(
+            f"bridge did not finish within {timeout} s:\n{''.join(proc.out)}\n{''.join(proc.err)}"
+        ) from None
     for t in proc._threads:
         t.join(timeout=5)
     return proc.p.returncode, "".join(proc.out), "".join(proc.err)
@@ -101,11 +124,33 @@ def _finish(proc: _Proc, timeout: float) -> tuple[int, str, str]:
 
 def _pair(fmu_dir: Path, tmp: Path, plant_extra: tuple[str, ...] = (), ctrl_extra: tuple[str, ...] = ()):
     cp, pp = _free_ports(2)
-    plant = _serve(fmu_dir / "StagePlant.fmu", pp, cp, "--duration", "30", "--stats", str(tmp / "plant.json"),
-                   "--watchdog-periods", QUIET_WATCHDOG, *plant_extra)  # fmt: skip
+    plant = _serve(
+        fmu_dir / "StagePlant.fmu",
+        pp,
+        cp,
+        "--duration",
+        "30",
+        "--stats",
+        str(tmp / "plant.json"),
+        "--watchdog-periods",
+        QUIET_WATCHDOG,
+        *plant_extra,
+    )
     try:
-        ctrl = _serve(fmu_dir / "DMPC.fmu", cp, pp, "--scenario", "e5", "--duration", str(RUN_S),
-                      "--stats", str(tmp / "ctrl.json"), "--watchdog-periods", QUIET_WATCHDOG, *ctrl_extra)  # fmt: skip
+        ctrl = _serve(
+            fmu_dir / "DMPC.fmu",
+            cp,
+            pp,
+            "--scenario",
+            "e5",
+            "--duration",
+            str(RUN_S),
+            "--stats",
+            str(tmp / "ctrl.json"),
+            "--watchdog-periods",
+            QUIET_WATCHDOG,
+            *ctrl_extra,
+        )
         rc_c, out_c, err_c = _finish(ctrl, 120)
         rc_p, out_p, err_p = _finish(plant, 30)
     finally:
@@ -119,8 +164,8 @@ def _pair(fmu_dir: Path, tmp: Path, plant_extra: tuple[str, ...] = (), ctrl_extr
 @pytest.fixture(scope="module")
 def offline(fmu_dir: Path) -> dict[str, dict[str, float]]:
     """Per-axis max and RMS error of the master's offline Jacobi run, same window as the bridge (SI)."""
-    from harness.master import Master
-    from harness.scenarios import RunSpec, build_system
+    from stage6dof.harness.master import Master
+    from stage6dof.harness.scenarios import RunSpec, build_system
 
     params = load_parameters()
     system = build_system(RunSpec("e5", "dmpc", preview=0, coupling="jacobi", duration_s=RUN_S), params, fmu_dir)
@@ -131,8 +176,10 @@ def offline(fmu_dir: Path) -> dict[str, dict[str, float]]:
     ref = scenario_reference("e5", params)
     mask = (t >= ref.period_s) & (t < RUN_S - 1e-12)
     err = ref.sample(t[mask]) - rows[mask][:, [cols.index(f"plant.{a}_meas") for a in AXES]]
-    return {a: {"max_error": float(np.max(np.abs(err[:, j]))), "rms_error": float(np.sqrt(np.mean(err[:, j] ** 2)))}
-            for j, a in enumerate(AXES)}  # fmt: skip
+    return {
+        a: {"max_error": float(np.max(np.abs(err[:, j]))), "rms_error": float(np.sqrt(np.mean(err[:, j] ** 2)))}
+        for j, a in enumerate(AXES)
+    }
 
 
 # A tracking comparison with the offline run only means something if the loop ran in real
@@ -147,10 +194,13 @@ REALTIME_MAX_STALL_US = 2000.0
 
 
 def _realtime(ctrl: dict, plant: dict) -> bool:
-    return all(s["deadline_miss_pct"] is not None and s["deadline_miss_pct"] <= REALTIME_MISS_PCT
-               and s["loop_jitter_us"]["max"] <= REALTIME_MAX_STALL_US
-               and s["step_time_us"]["max"] <= REALTIME_MAX_STALL_US
-               for s in (ctrl, plant))  # fmt: skip
+    return all(
+        s["deadline_miss_pct"] is not None
+        and s["deadline_miss_pct"] <= REALTIME_MISS_PCT
+        and s["loop_jitter_us"]["max"] <= REALTIME_MAX_STALL_US
+        and s["step_time_us"]["max"] <= REALTIME_MAX_STALL_US
+        for s in (ctrl, plant)
+    )
 
 
 def _tracking_failures(ctrl: dict, offline: dict, factor: float) -> list[str]:
@@ -177,12 +227,16 @@ def _closed_loop(fmu_dir: Path, tmp: Path, offline: dict, factor: float, check, 
         bad = _tracking_failures(ctrl, offline, factor)
         if not bad:
             return
-        misses = (f"deadline misses {ctrl['deadline_miss_pct']:.1f} % / {plant['deadline_miss_pct']:.1f} %, "
-                  f"longest stall {max(ctrl['loop_jitter_us']['max'], plant['loop_jitter_us']['max']):.0f} µs")
+        misses = (
+            f"deadline misses {ctrl['deadline_miss_pct']:.1f} % / {plant['deadline_miss_pct']:.1f} %, "
+            f"longest stall {max(ctrl['loop_jitter_us']['max'], plant['loop_jitter_us']['max']):.0f} µs"
+        )
         assert not _realtime(ctrl, plant), f"real-time run ({misses}) tracks badly: {bad}"
         notes.append(f"{misses}: {bad}")
-    pytest.skip(f"machine too loaded for a real-time loop (> {REALTIME_MISS_PCT} % misses or a stall over "
-                f"{REALTIME_MAX_STALL_US:.0f} µs): {notes}")
+    pytest.skip(
+        f"machine too loaded for a real-time loop (> {REALTIME_MISS_PCT} % misses or a stall over "
+        f"{REALTIME_MAX_STALL_US:.0f} µs): {notes}"
+    )
 
 
 def test_two_bridges_close_the_loop(fmu_dir: Path, offline: dict, tmp_path: Path) -> None:
@@ -214,8 +268,14 @@ def test_faults_injected_on_the_plant_side(fmu_dir: Path, offline: dict, tmp_pat
         assert abs(rx["out_of_order"] - inj["reordered"]) <= tol, (rx, inj)
         assert rx["malformed"] == 0
 
-    _closed_loop(fmu_dir, tmp_path, offline, 3.0, check,
-                 plant_extra=("--inject", "drop=0.1,reorder=0.02,duplicate=0.02,spike=2x0.01", "--seed", "3"))
+    _closed_loop(
+        fmu_dir,
+        tmp_path,
+        offline,
+        3.0,
+        check,
+        plant_extra=("--inject", "drop=0.1,reorder=0.02,duplicate=0.02,spike=2x0.01", "--seed", "3"),
+    )
 
 
 def test_peer_killed_watchdog_ramps_to_bias(fmu_dir: Path, tmp_path: Path) -> None:
@@ -224,9 +284,23 @@ def test_peer_killed_watchdog_ramps_to_bias(fmu_dir: Path, tmp_path: Path) -> No
     watchdog = 100
     trace, stats = tmp_path / "ctrl.csv", tmp_path / "ctrl.json"
     plant = _serve(fmu_dir / "StagePlant.fmu", pp, cp, "--duration", "30", "--watchdog-periods", QUIET_WATCHDOG)
-    ctrl = _serve(fmu_dir / "DMPC.fmu", cp, pp, "--scenario", "e5", "--duration", "20", "--stats", str(stats),
-                  "--record", str(trace), "--watchdog-periods", str(watchdog),
-                  "--hold-periods", "3000")  # fmt: skip  # a loaded machine's stalls recover within the hold
+    ctrl = _serve(
+        fmu_dir / "DMPC.fmu",
+        cp,
+        pp,
+        "--scenario",
+        "e5",
+        "--duration",
+        "20",
+        "--stats",
+        str(stats),
+        "--record",
+        str(trace),
+        "--watchdog-periods",
+        str(watchdog),
+        "--hold-periods",
+        "3000",
+    )  # a loaded machine's stalls recover within the hold
     try:
         ctrl.wait_running(90)
         time.sleep(1.0)
@@ -259,8 +333,8 @@ def test_peer_killed_watchdog_ramps_to_bias(fmu_dir: Path, tmp_path: Path) -> No
     assert first_hold > 500, "the peer was killed mid-run, after the loop ran"
     assert status[first_hold - 1] == 0
     assert np.all(peer_seq[first_hold:] == peer_seq[first_hold - 1]), "no datagram after the kill"
-    assert np.all(v[first_hold:last_hold + 1] == v[first_hold - 1]), "holding keeps the last output"
-    du = np.abs(np.diff(v[first_hold - 1:], axis=0))  # from the last running output to the end
+    assert np.all(v[first_hold : last_hold + 1] == v[first_hold - 1]), "holding keeps the last output"
+    du = np.abs(np.diff(v[first_hold - 1 :], axis=0))  # from the last running output to the end
     bound = np.array(params.du_max)
     assert np.all(du <= bound + 1e-9), f"a step exceeded the Δu bound: {du.max(axis=0)} > {bound}"
     assert np.all(v[-1] == params.V_bias) and status[-1] == 3
@@ -303,8 +377,19 @@ def test_malformed_datagrams_are_counted_and_never_applied(fmu_dir: Path, tmp_pa
     peer = _TestPeer()
     (pp,) = _free_ports(1)
     stats, trace = tmp_path / "plant.json", tmp_path / "plant.csv"
-    plant = _serve(fmu_dir / "StagePlant.fmu", pp, peer.port, "--duration", "30", "--stats", str(stats),
-                   "--record", str(trace), "--watchdog-periods", "20000")  # fmt: skip
+    plant = _serve(
+        fmu_dir / "StagePlant.fmu",
+        pp,
+        peer.port,
+        "--duration",
+        "30",
+        "--stats",
+        str(stats),
+        "--record",
+        str(trace),
+        "--watchdog-periods",
+        "20000",
+    )
     dst = ("127.0.0.1", pp)
     bias = [50.0] * 6
     try:
@@ -354,10 +439,13 @@ def test_malformed_datagrams_are_counted_and_never_applied(fmu_dir: Path, tmp_pa
     assert s["datagrams"]["newest_peer_seq"] < 10_000
 
 
-@pytest.mark.parametrize(("bad", "words"), [
-    ({"version": 2}, ("version 2", "version 1")),
-    ({"count": 4}, ("sends 4 values", "receives 6")),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("bad", "words"),
+    [
+        ({"version": 2}, ("version 2", "version 1")),
+        ({"count": 4}, ("sends 4 values", "receives 6")),
+    ],
+)
 def test_first_datagram_mismatch_stops_the_bridge(fmu_dir: Path, tmp_path: Path, bad: dict, words: tuple) -> None:
     peer = _TestPeer()
     (pp,) = _free_ports(1)

@@ -10,13 +10,22 @@ import time
 import numpy as np
 import pytest
 
-from harness.errors import HarnessError
-from harness.hil.datagram import MAGIC, RUNNING, STOPPED, VERSION, Codec, ProtocolMismatchError, decode, encode
-from harness.hil.inject import Injector, InjectSpec, parse_inject
-from harness.hil.link import Link, parse_address
-from harness.hil.pacing import PhaseAligner, Schedule
-from harness.hil.signals import CONTROLLER, PLANT, default_signals
-from harness.hil.watchdog import HOLDING, RAMPING, Ramp, Watchdog
+from stage6dof.harness.errors import HarnessError
+from stage6dof.harness.hil.datagram import (
+    MAGIC,
+    RUNNING,
+    STOPPED,
+    VERSION,
+    Codec,
+    ProtocolMismatchError,
+    decode,
+    encode,
+)
+from stage6dof.harness.hil.inject import Injector, InjectSpec, parse_inject
+from stage6dof.harness.hil.link import Link, parse_address
+from stage6dof.harness.hil.pacing import PhaseAligner, Schedule
+from stage6dof.harness.hil.signals import CONTROLLER, PLANT, default_signals
+from stage6dof.harness.hil.watchdog import HOLDING, RAMPING, Ramp, Watchdog
 
 # --- datagram ------------------------------------------------------------------------------
 
@@ -102,8 +111,7 @@ def test_link_counts_lost_duplicate_out_of_order_and_malformed() -> None:
         _drain(link, len(seqs) + 4)
         assert link.newest_seq == 9 and link.newest[7] == 9.0  # the newest, never a malformed one
         assert link.duplicate == 1 and link.out_of_order == 1 and link.lost == 2
-        assert link.malformed == {"short": 1, "magic": 1, "version": 0, "count": 1, "length": 0, "header": 0,
-                                  "nan": 1}  # fmt: skip
+        assert link.malformed == {"short": 1, "magic": 1, "version": 0, "count": 1, "length": 0, "header": 0, "nan": 1}
         assert link.fresh == 7
     finally:
         tx.close()
@@ -138,8 +146,13 @@ def test_parse_inject() -> None:
     s = parse_inject("drop=0.1,reorder=0.02,duplicate=0.02,spike=2x0.01")
     assert (s.drop, s.reorder, s.duplicate, s.spike_periods, s.spike_rate) == (0.1, 0.02, 0.02, 2, 0.01)
     assert not parse_inject(None).active
-    for bad, msg in (("drop=2", "between 0 and 1"), ("jam=0.1", "unknown fault"), ("spike=0.1", "NxRATE"),
-                     ("drop", "KEY=VALUE"), ("drop=x", "not a number")):  # fmt: skip
+    for bad, msg in (
+        ("drop=2", "between 0 and 1"),
+        ("jam=0.1", "unknown fault"),
+        ("spike=0.1", "NxRATE"),
+        ("drop", "KEY=VALUE"),
+        ("drop=x", "not a number"),
+    ):
         with pytest.raises(HarnessError, match=msg):
             parse_inject(bad)
 
@@ -238,7 +251,7 @@ def test_default_signal_lists() -> None:
 
 
 def test_pose_times_score_each_plant_sample_at_its_own_time():
-    from harness.hil.stats import pose_times
+    from stage6dof.harness.hil.stats import pose_times
 
     h = 1e-4
     # the usual case: period j holds the plant's datagram 100 + j (offset 100) ...

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from controller.references import AXES
-from harness.master import Master
-from harness.scenarios import RunSpec, build_system
-from harness.ssp import export_ssp, parameter_set
-from plant_model.parameters import load_parameters
+from stage6dof.controller.references import AXES
+from stage6dof.harness.master import Master
+from stage6dof.harness.scenarios import RunSpec, build_system
+from stage6dof.harness.ssp import export_ssp, parameter_set
+from stage6dof.plant_model.parameters import load_parameters
 from tests.loops import direct_run, master_run, rel_err, split_rows
 
 libcosim = pytest.importorskip("libcosimpy")
@@ -83,8 +83,15 @@ def test_libcosim_loop_equals_direct_jacobi(fmu_dir, controller, preview):
 
 @pytest.fixture(scope="module")
 def ssp_file(fmu_dir, tmp_path_factory):
-    return export_ssp(tmp_path_factory.mktemp("ssp") / "loop.ssp", fmu_dir=fmu_dir, controller="dmpc",
-                      scenario="e5", preview=0, stop_s=DURATION, seed=SEED)  # fmt: skip
+    return export_ssp(
+        tmp_path_factory.mktemp("ssp") / "loop.ssp",
+        fmu_dir=fmu_dir,
+        controller="dmpc",
+        scenario="e5",
+        preview=0,
+        stop_s=DURATION,
+        seed=SEED,
+    )
 
 
 def test_ssp_runs_in_libcosim_and_equals_master_jacobi(fmu_dir, ssp_file):
@@ -103,24 +110,23 @@ def test_ssp_runs_in_fmpy_and_equals_master_jacobi_started_at_zero(fmu_dir, ssp_
     from fmpy.ssp.simulation import simulate_ssp
 
     p = load_parameters()
-    desc = build_system(RunSpec("e5", "dmpc", preview=0, duration_s=DURATION, coupling="jacobi", seed=SEED),
-                        p, fmu_dir)  # fmt: skip
+    desc = build_system(RunSpec("e5", "dmpc", preview=0, duration_s=DURATION, coupling="jacobi", seed=SEED), p, fmu_dir)
     res = simulate_ssp(str(ssp_file), stop_time=DURATION, step_size=1e-4, parameter_set=parameter_set(desc))
     ours = split_rows(Master(desc, start_inputs="zero").run())
     n = min(len(res), ours["t"].size - 1)
     # fmpy's row stamped t_k holds the values after the step from t_k: our row k+1
     for j, a in enumerate(AXES):
-        assert rel_err(res[f"controller.{a}_meas"][:n], ours["pose_measured"][1:n + 1, j]) <= 1e-12
+        assert rel_err(res[f"controller.{a}_meas"][:n], ours["pose_measured"][1 : n + 1, j]) <= 1e-12
     for i in range(6):
-        assert rel_err(res[f"plant.V_{i + 1}"][:n], ours["volts"][1:n + 1, i]) <= 1e-12
+        assert rel_err(res[f"plant.V_{i + 1}"][:n], ours["volts"][1 : n + 1, i]) <= 1e-12
     # the zero start matters (0 V, not the 50 V bias, for one step): the copied start differs
     copied = split_rows(Master(desc, start_inputs="copy").run())
-    assert rel_err(copied["pose_true"][1:n + 1], ours["pose_true"][1:n + 1]) > 1e-6
+    assert rel_err(copied["pose_true"][1 : n + 1], ours["pose_true"][1 : n + 1]) > 1e-6
 
 
 def test_master_runs_an_ssp_file_as_its_system_description(fmu_dir, ssp_file):
     """``stage6dof simulate loop.ssp``: the master reads the .ssp (Jacobi, as SSP tools do)."""
-    from harness.system import load_system
+    from stage6dof.harness.system import load_system
 
     desc = load_system(ssp_file)
     assert desc.coupling == "jacobi" and desc.step_s == pytest.approx(1e-4)

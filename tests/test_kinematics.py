@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plant_model.kinematics import exact_position, leg_matrix, leg_matrix_inverse, small_angle_position
-from plant_model.parameters import load_parameters
+from stage6dof.plant_model.kinematics import exact_position, leg_matrix, leg_matrix_inverse, small_angle_position
+from stage6dof.plant_model.parameters import load_parameters
 
 P = load_parameters()
 

@@ -13,13 +13,13 @@ from collections import deque
 import numpy as np
 import pytest
 
-from controller.closed_loop import simulate
-from controller.dmpc import DMPC
-from controller.references import scenario_reference
-from controller.settings import DMPCSettings
-from harness.metrics import score
-from plant_model.parameters import load_parameters
-from plant_model.plant import StagePlant
+from stage6dof.controller.closed_loop import simulate
+from stage6dof.controller.dmpc import DMPC
+from stage6dof.controller.references import scenario_reference
+from stage6dof.controller.settings import DMPCSettings
+from stage6dof.harness.metrics import score
+from stage6dof.plant_model.parameters import load_parameters
+from stage6dof.plant_model.plant import StagePlant
 
 OFF = dict(hysteresis=False, creep=False, noise=False, quantisation=False, misalignment=False)
 

@@ -12,10 +12,10 @@ import json
 import numpy as np
 import pytest
 
-from harness.master import Master
-from harness.run import run_scenario
-from harness.scenarios import RunSpec, build_system
-from plant_model.parameters import load_parameters
+from stage6dof.harness.master import Master
+from stage6dof.harness.run import run_scenario
+from stage6dof.harness.scenarios import RunSpec, build_system
+from stage6dof.plant_model.parameters import load_parameters
 from tests.loops import direct_run, master_run, rel_err, split_rows
 
 DURATION = 0.15
@@ -80,7 +80,7 @@ def test_fmu_failure_mid_run_keeps_rows_and_reports(fmu_dir, tmp_path):
 
 def test_run_scenario_error_writes_metrics(fmu_dir, tmp_path, monkeypatch):
     """A run that fails mid-way: timeseries.csv up to the failure, metrics.json status error."""
-    import harness.run as run_mod
+    import stage6dof.harness.run as run_mod
 
     p = load_parameters()
     real = run_mod.input_functions
@@ -109,7 +109,7 @@ def test_record_every_thins_rows(fmu_dir):
 
 def test_pooled_instances_rerun_bit_for_bit(fmu_dir):
     """fmi2Reset reuse (sweeps): a second run on the same instances equals a fresh one, bit for bit."""
-    from harness.master import InstancePool
+    from stage6dof.harness.master import InstancePool
 
     p = load_parameters()
     system = build_system(RunSpec("e5", "dmpc", preview=10, duration_s=0.05, seed=3), p, fmu_dir)
@@ -132,14 +132,19 @@ def test_controller_first_output_reflects_the_pose_at_t0(fmu_dir):
     """INTERFACES §1: u(0), applied over [t_0, t_1), is computed from r(t_0) and the pose measured at t_0."""
     from fmpy import read_model_description
 
-    from controller.references import scenario_reference
-    from plant_model.kinematics import leg_matrix
+    from stage6dof.controller.references import scenario_reference
+    from stage6dof.plant_model.kinematics import leg_matrix
 
     p = load_parameters()
     res = master_run(fmu_dir, "e5", "pid", 0.001, seed=6)
     rows = split_rows(res)
-    k_i = np.array([float(v.start) for v in read_model_description(str(fmu_dir / "PID.fmu")).modelVariables
-                    if v.name.startswith("k_i_")])  # fmt: skip
+    k_i = np.array(
+        [
+            float(v.start)
+            for v in read_model_description(str(fmu_dir / "PID.fmu")).modelVariables
+            if v.name.startswith("k_i_")
+        ]
+    )
     r0 = scenario_reference("e5", p)(0.0)
     expected = p.V_bias + k_i * p.sample_time * (leg_matrix(p) @ (r0 - rows["pose_measured"][0]))
     np.testing.assert_allclose(rows["volts"][1], expected, rtol=1e-12)

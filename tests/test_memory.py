@@ -11,7 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = """
 import resource, sys
-from harness.cli import main
+from stage6dof.harness.cli import main
 code = main(sys.argv[1:])
 print("MAXRSS_KB", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 sys.exit(code)
@@ -20,10 +20,25 @@ sys.exit(code)
 
 def peak_rss_mb(fmu_dir: Path, out: Path, duration: float) -> float:
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT, "run", "e5", "--duration", str(duration), "--quiet", "--out", str(out),
-         "--fmu-dir", str(fmu_dir)],
-        capture_output=True, text=True, cwd=ROOT, timeout=1800,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            SCRIPT,
+            "run",
+            "e5",
+            "--duration",
+            str(duration),
+            "--quiet",
+            "--out",
+            str(out),
+            "--fmu-dir",
+            str(fmu_dir),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=1800,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     line = next(x for x in proc.stdout.splitlines() if x.startswith("MAXRSS_KB"))
     return int(line.split()[1]) / 1024

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from controller.references import AXES, Reference, scenario_reference
-from harness.metrics import score
-from plant_model.parameters import load_parameters
+from stage6dof.controller.references import AXES, Reference, scenario_reference
+from stage6dof.harness.metrics import score
+from stage6dof.plant_model.parameters import load_parameters
 
 H = 1e-4
 X, Y, ALPHA, TX, TY, Z = range(6)

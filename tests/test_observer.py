@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.design_model import design_model
-from controller.dmpc import DMPC
-from controller.observer import SteadyStateKalman
-from controller.settings import DMPCSettings
-from plant_model.dynamics import StageDynamics
-from plant_model.kinematics import leg_matrix
-from plant_model.parameters import load_parameters
+from stage6dof.controller.design_model import design_model
+from stage6dof.controller.dmpc import DMPC
+from stage6dof.controller.observer import SteadyStateKalman
+from stage6dof.controller.settings import DMPCSettings
+from stage6dof.plant_model.dynamics import StageDynamics
+from stage6dof.plant_model.kinematics import leg_matrix
+from stage6dof.plant_model.parameters import load_parameters
 
 TS = 1e-4
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from plant_model.parameters import (
+from stage6dof.plant_model.parameters import (
     DEFAULT_PARAMETER_FILE,
     ParameterError,
     StageParameters,

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import pytest
 
-from controller.references import AXES, scenario_reference
-from harness.metrics import score
-from plant_model.parameters import load_parameters
+from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.harness.metrics import score
+from stage6dof.plant_model.parameters import load_parameters
 from tests.loops import direct_run
 
 CONTROLLERS = {  # name: (controller, preview, PID tuning)
@@ -34,8 +34,11 @@ def table() -> dict[tuple[str, str], dict]:
             out[(exp, name)] = score(ref, res)["axes"]
     print("\nmax error, % of range (measured / true pose), seed 0")
     for (exp, name), axes in out.items():
-        cells = [f"{a} {e['max_error_pct']:.3f} / {e['max_error_true_pct']:.3f}"
-                 for a, e in axes.items() if e["max_error_pct"] is not None]  # fmt: skip
+        cells = [
+            f"{a} {e['max_error_pct']:.3f} / {e['max_error_true_pct']:.3f}"
+            for a, e in axes.items()
+            if e["max_error_pct"] is not None
+        ]
         print(f"  {exp} {name:13s} " + "   ".join(cells))
     return out
 

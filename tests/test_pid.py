@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.margins import gains_from_hz, leg_dc_gains, margins_for
-from controller.pid import PID
-from controller.settings import PIDSettings, SettingsError
-from plant_model.dynamics import StageDynamics
-from plant_model.kinematics import leg_matrix
-from plant_model.parameters import load_parameters
+from stage6dof.controller.margins import gains_from_hz, leg_dc_gains, margins_for
+from stage6dof.controller.pid import PID
+from stage6dof.controller.settings import PIDSettings, SettingsError
+from stage6dof.plant_model.dynamics import StageDynamics
+from stage6dof.plant_model.kinematics import leg_matrix
+from stage6dof.plant_model.parameters import load_parameters
 
 TS = 1e-4
 

@@ -7,15 +7,13 @@ import pickle
 import numpy as np
 import pytest
 
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import load_parameters
-from plant_model.plant import StagePlant
-from plant_model.sensors import ROTATIONS, TRANSLATIONS, misalignment_matrix
+from stage6dof.plant_model.dynamics import StageDynamics
+from stage6dof.plant_model.parameters import load_parameters
+from stage6dof.plant_model.plant import StagePlant
+from stage6dof.plant_model.sensors import ROTATIONS, TRANSLATIONS, misalignment_matrix
 
 P = load_parameters()  # every effect on
-OFF = P.with_values(
-    hysteresis=False, creep=False, amplifier=False, noise=False, quantisation=False, misalignment=False
-)
+OFF = P.with_values(hysteresis=False, creep=False, amplifier=False, noise=False, quantisation=False, misalignment=False)
 
 
 def _drive(plant: StagePlant, n: int, seed: int = 0, step_s: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
@@ -245,8 +243,8 @@ def test_creep_grows_slowly() -> None:
 
 def test_components_agree_with_the_plant() -> None:
     """The standalone Amplifier and Creep classes describe what the plant does inline."""
-    from plant_model.amplifier import Amplifier
-    from plant_model.creep import Creep
+    from stage6dof.plant_model.amplifier import Amplifier
+    from stage6dof.plant_model.creep import Creep
 
     p = P.with_values(noise=False)
     pl, amp = StagePlant(p), Amplifier(p)

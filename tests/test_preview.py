@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.preview import PreviewBuffer
+from stage6dof.controller.preview import PreviewBuffer
 
 
 def ref(i: float) -> np.ndarray:
@@ -50,7 +50,7 @@ def test_snapshot_restore_and_undo():
     assert b.count == 2 and np.array_equal(b.window()[:, 0], [0, 0, 1])
 
 
-def PreviewBuffer_restored(state, L):  # noqa: N802 - helper named after the class
+def PreviewBuffer_restored(state, L):  # helper named after the class
     b = PreviewBuffer(L)
     b.restore(state)
     return b

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.references import (
+from stage6dof.controller.references import (
     AXES,
     LeadingReference,
     ReferenceError,
@@ -14,8 +14,8 @@ from controller.references import (
     static_leg_voltages,
     stroke_voltages,
 )
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import load_parameters
+from stage6dof.plant_model.dynamics import StageDynamics
+from stage6dof.plant_model.parameters import load_parameters
 
 X, Y, ALPHA, TX, TY, Z = range(6)
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from controller.references import AXES, scenario_reference
-from harness.report import CONTROLLER_TITLES, EXPERIMENTS
+from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.harness.report import CONTROLLER_TITLES, EXPERIMENTS
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -20,10 +20,23 @@ ROOT = Path(__file__).resolve().parent.parent
 def report_dir(fmu_dir, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("reproduce")
     proc = subprocess.run(
-        [sys.executable, "-m", "harness", "reproduce", "--out", str(out), "--duration", "0.2",
-         "--fmu-dir", str(fmu_dir)],
-        capture_output=True, text=True, cwd=ROOT, timeout=900,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "stage6dof.harness",
+            "reproduce",
+            "--out",
+            str(out),
+            "--duration",
+            "0.2",
+            "--fmu-dir",
+            str(fmu_dir),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out
 
@@ -65,8 +78,11 @@ def test_report_table_has_a_row_per_experiment_and_controller(report_dir):
     for exp in EXPERIMENTS:
         title = scenario_reference(exp).name
         sec = next(s for s in sections if s.startswith(title))
-        rows = [line for line in sec.splitlines() if line.startswith("| ") and not line.startswith("| controller")
-                and not line.startswith("| axis")]  # fmt: skip
+        rows = [
+            line
+            for line in sec.splitlines()
+            if line.startswith("| ") and not line.startswith("| controller") and not line.startswith("| axis")
+        ]
         if exp == "e2":
             assert len(rows) == 6
         else:

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from harness.sweep.driver import run_sweep
-from harness.sweep.results import TIMING_COLUMNS, read_parquet
-from harness.sweep.spec import load_sweep
+from stage6dof.harness.sweep.driver import run_sweep
+from stage6dof.harness.sweep.results import TIMING_COLUMNS, read_parquet
+from stage6dof.harness.sweep.spec import load_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -115,8 +115,20 @@ def test_sigkill_and_resume_gives_every_run_once_and_the_same_numbers(fmu_dir, t
     sweep = tmp_path / "resume.toml"
     sweep.write_text(RESUME, encoding="utf-8")
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "harness", "sweep", str(sweep), "--out", str(out), "--workers", "1",
-           "--fmu-dir", str(fmu_dir), "--quiet"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "stage6dof.harness",
+        "sweep",
+        str(sweep),
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--fmu-dir",
+        str(fmu_dir),
+        "--quiet",
+    ]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
         deadline = time.monotonic() + 150
@@ -135,8 +147,9 @@ def test_sigkill_and_resume_gives_every_run_once_and_the_same_numbers(fmu_dir, t
             pass
     first = _data_rows(out / "runs.csv")
     assert 2 <= first < 7, first
-    done = subprocess.run(cmd[:-1] + ["--workers", "2", "--quiet"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=300)  # fmt: skip
+    done = subprocess.run(
+        cmd[:-1] + ["--workers", "2", "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr
     assert f"{first} already done" in done.stdout
     lines = (out / "runs.csv").read_text(encoding="utf-8").splitlines()[1:]

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from harness.errors import SystemError_
-from harness.system import check_system, load_system
+from stage6dof.harness.errors import SystemError_
+from stage6dof.harness.system import check_system, load_system
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -38,9 +38,16 @@ parameters = {{ scenario = 5, lead_samples = {lead} }}
 """
 
 
-def write(tmp_path: Path, fmu_dir: Path, order: str = 'order = ["controller", "plant", "trajectory"]',
-          by_name: str = "true", preview: int = 0, lead: int = 0, extra: str = "",
-          step: str | None = None) -> Path:  # fmt: skip
+def write(
+    tmp_path: Path,
+    fmu_dir: Path,
+    order: str = 'order = ["controller", "plant", "trajectory"]',
+    by_name: str = "true",
+    preview: int = 0,
+    lead: int = 0,
+    extra: str = "",
+    step: str | None = None,
+) -> Path:
     text = GOOD.format(order=order, by_name=by_name, fmus=fmu_dir, preview=preview, lead=lead, extra=extra)
     if step is not None:
         text = text.replace("step = 1e-4", f"step = {step}")
@@ -95,8 +102,10 @@ def test_type_mismatch(tmp_path, fmu_dir):
 
 
 def test_input_connected_twice(tmp_path, fmu_dir):
-    extra = ('[[connections]]\nfrom = "plant.x_meas"\nto = "controller.y_meas"\n'
-             '[[connections]]\nfrom = "plant.y_meas"\nto = "controller.y_meas"')  # fmt: skip
+    extra = (
+        '[[connections]]\nfrom = "plant.x_meas"\nto = "controller.y_meas"\n'
+        '[[connections]]\nfrom = "plant.y_meas"\nto = "controller.y_meas"'
+    )
     msg = refused(write(tmp_path, fmu_dir, by_name="false", extra=extra))
     assert "input controller.y_meas is connected twice" in msg
 
@@ -158,16 +167,26 @@ def test_bad_toml_and_bad_coupling(tmp_path, fmu_dir):
 CLI_CASES = [  # (how the good file is changed, what stderr must say)
     ({"extra": '[[connections]]\nfrom = "plant.nope"\nto = "controller.x_meas"'}, "'plant' has no variable 'nope'"),
     ({"replace": ("StagePlant.fmu", "Missing.fmu")}, "Missing.fmu' does not exist"),
-    ({"by_name": "false", "extra": '[[connections]]\nfrom = "controller.x_ref"\nto = "plant.V_1"'},
-     "source is an input, not an output"),
-    ({"by_name": "false", "extra": '[[connections]]\nfrom = "controller.solver_status"\nto = "plant.V_1"'},
-     "type Integer does not match Real"),
-    ({"by_name": "false", "extra": '[[connections]]\nfrom = "plant.x_meas"\nto = "controller.y_meas"\n'
-      '[[connections]]\nfrom = "plant.y_meas"\nto = "controller.y_meas"'}, "is connected twice"),
+    (
+        {"by_name": "false", "extra": '[[connections]]\nfrom = "controller.x_ref"\nto = "plant.V_1"'},
+        "source is an input, not an output",
+    ),
+    (
+        {"by_name": "false", "extra": '[[connections]]\nfrom = "controller.solver_status"\nto = "plant.V_1"'},
+        "type Integer does not match Real",
+    ),
+    (
+        {
+            "by_name": "false",
+            "extra": '[[connections]]\nfrom = "plant.x_meas"\nto = "controller.y_meas"\n'
+            '[[connections]]\nfrom = "plant.y_meas"\nto = "controller.y_meas"',
+        },
+        "is connected twice",
+    ),
     ({"step": "1e-3"}, "refuses the step 0.001 s"),
     ({"order": ""}, "cycle"),
     ({"preview": 10, "lead": 5}, "differs from trajectory.lead_samples = 5"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize(("change", "message"), CLI_CASES, ids=[m for _c, m in CLI_CASES])
@@ -177,8 +196,13 @@ def test_cli_refuses_bad_system_with_one_line(tmp_path, fmu_dir, change, message
     path = write(tmp_path, fmu_dir, **change)
     if replace:
         path.write_text(path.read_text().replace(*replace))
-    proc = subprocess.run([sys.executable, "-m", "harness", "simulate", str(path), "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True, cwd=ROOT, timeout=120)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "stage6dof.harness", "simulate", str(path), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert proc.returncode != 0
     assert message in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr

@@ -15,7 +15,8 @@ from typing import Any
 
 from pythonfmu import Fmi2Causality
 
-from fmus.adapters.base import AdapterSlave
+# staged inside the FMU's package (stage6dof_v…/bench_trivial/), beside fmus/
+from ..fmus.adapters.base import AdapterSlave
 
 V_BIAS = 50.0
 

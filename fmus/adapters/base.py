@@ -266,7 +266,7 @@ class AdapterSlave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
-        return pickle.loads(data)  # noqa: S301 - the host hands back bytes this FMU produced
+        return pickle.loads(data)  # the host hands back bytes this FMU produced
 
     # --- model description ------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:

@@ -14,11 +14,11 @@ from typing import Any
 
 from pythonfmu import Fmi2Causality
 
-from controller.dmpc import DMPC as _DMPC
-from controller.pid import PID as _PID
-from controller.settings import DMPCSettings, PIDSettings
-from fmus.adapters.base import AdapterSlave, FmuInputError
-from plant_model.parameters import StageParameters, file_sha256, load_parameters
+from ...controller.dmpc import DMPC as _DMPC
+from ...controller.pid import PID as _PID
+from ...controller.settings import DMPCSettings, PIDSettings
+from ...plant_model.parameters import StageParameters, file_sha256, load_parameters
+from .base import AdapterSlave, FmuInputError
 
 PARAMETER_FILE = "stage6dof.toml"
 PID_GAINS_FILE = "pid_margins_gains.json"  # written by fmus/build.py
@@ -46,15 +46,28 @@ class _ControllerSlave(AdapterSlave):
         self.nominal = load_parameters(self._file)
         P = Fmi2Causality.parameter
         self.vr_ts = self.add(
-            "real", "sample_time", P, self.nominal.sample_time, unit="s", minimum=1e-7,
+            "real",
+            "sample_time",
+            P,
+            self.nominal.sample_time,
+            unit="s",
+            minimum=1e-7,
             description="the controller's design sample time; the communication step must equal it",
         )
         self.vr_delay = self.add(
-            "integer", "loop_delay_samples", P, 0, minimum=0, maximum=10,
+            "integer",
+            "loop_delay_samples",
+            P,
+            0,
+            minimum=0,
+            maximum=10,
             description="extra loop delay put into the design (0: Gauss-Seidel timing)",
         )
         self.vr_overrides = self.add(
-            "string", "parameter_overrides", P, "",
+            "string",
+            "parameter_overrides",
+            P,
+            "",
             description="inline TOML overriding parameter-file entries of the design model (default: nominal)",
         )
 
@@ -123,13 +136,21 @@ class DMPC(_ControllerSlave):
             "real", "du_max_out", P, p.du_max_out, unit="V", minimum=0.0, description="|Δu| bound per sample, legs 4-6"
         )
         self.vr_preview = self.add(
-            "integer", "preview_samples", P, 0, minimum=0, maximum=400,
+            "integer",
+            "preview_samples",
+            P,
+            0,
+            minimum=0,
+            maximum=400,
             description="reference preview L: the source must run L samples ahead (INTERFACES.md §2)",
         )
         self._add_signals()
         O = Fmi2Causality.output
         self.vr_status = self.add(
-            "integer", "solver_status", O, 0,
+            "integer",
+            "solver_status",
+            O,
+            0,
             description="0 fast path, 1 OSQP solved, 2 OSQP inaccurate/max-iter (clipped), 3 failed (u held)",
         )
         self.vr_iters = self.add("integer", "qp_iterations", O, 0, description="OSQP iterations of this step")
@@ -143,9 +164,15 @@ class DMPC(_ControllerSlave):
         design = self._design()
         settings = DMPCSettings.from_parameters(
             design,
-            sample_time=v[self.vr_ts], Np=v[self.vr_np], Nc=v[self.vr_nc], r_w=v[self.vr_rw],
-            u_min=v[self.vr_umin], u_max=v[self.vr_umax], du_max=du,
-            preview_samples=v[self.vr_preview], loop_delay_samples=v[self.vr_delay],
+            sample_time=v[self.vr_ts],
+            Np=v[self.vr_np],
+            Nc=v[self.vr_nc],
+            r_w=v[self.vr_rw],
+            u_min=v[self.vr_umin],
+            u_max=v[self.vr_umax],
+            du_max=du,
+            preview_samples=v[self.vr_preview],
+            loop_delay_samples=v[self.vr_delay],
         )
         return _DMPC(design, settings)
 
@@ -176,7 +203,12 @@ class PID(_ControllerSlave):
         self._u = None
         P = Fmi2Causality.parameter
         self.vr_tuning = self.add(
-            "integer", "tuning", P, 1, minimum=1, maximum=2,
+            "integer",
+            "tuning",
+            P,
+            1,
+            minimum=1,
+            maximum=2,
             description="tuning rule: 1 = margins (highest gains with >= 45 deg, >= 6 dB), 2 = paper (25 Hz)",
         )
         # The margins search takes seconds; the build ships its result for the nominal loop.
@@ -186,7 +218,12 @@ class PID(_ControllerSlave):
             self._rule_gains = tuple(float(k) for k in default.k_i)
         self.vr_ki = [
             self.add(
-                "real", f"k_i_{i}", P, self._rule_gains[i - 1], unit="V/(m.s)", minimum=0.0,
+                "real",
+                f"k_i_{i}",
+                P,
+                self._rule_gains[i - 1],
+                unit="V/(m.s)",
+                minimum=0.0,
                 description=f"integral gain of leg {i}, V per (m s); defaults from the tuning rule",
             )
             for i in range(1, 7)
@@ -199,11 +236,17 @@ class PID(_ControllerSlave):
         gains = tuple(float(v[vr]) for vr in self.vr_ki)
         explicit = gains != self._rule_gains  # user-set gains win over the tuning rule
         design = self._design()
-        nominal_loop = (tuning == "margins" and v[self.vr_delay] == 0 and v[self.vr_ts] == self.nominal.sample_time
-                        and design is self.nominal)  # fmt: skip
+        nominal_loop = (
+            tuning == "margins"
+            and v[self.vr_delay] == 0
+            and v[self.vr_ts] == self.nominal.sample_time
+            and design is self.nominal
+        )
         settings = PIDSettings.from_parameters(
             design,
-            sample_time=v[self.vr_ts], tuning=tuning, loop_delay_samples=v[self.vr_delay],
+            sample_time=v[self.vr_ts],
+            tuning=tuning,
+            loop_delay_samples=v[self.vr_delay],
             **({"k_i": gains} if explicit or nominal_loop else {}),
         )
         return _PID(design, settings)

@@ -14,9 +14,9 @@ from typing import Any
 
 from pythonfmu import Fmi2Causality
 
-from fmus.adapters.base import AdapterSlave
-from plant_model.parameters import load_parameters
-from plant_model.plant import StagePlant as _Plant
+from ...plant_model.parameters import load_parameters
+from ...plant_model.plant import StagePlant as _Plant
+from .base import AdapterSlave
 
 PARAMETER_FILE = "stage6dof.toml"
 SWITCHES = ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")
@@ -48,8 +48,7 @@ class StagePlant(AdapterSlave):
         self.vr_meas = self.add_pose("_meas", O, "measured pose")
         self.vr_true = self.add_pose("", O, "true pose")
         self.vr_legs = [
-            self.add("real", f"delta_{i}", O, 0.0, unit="m", description=f"elongation of leg {i}")
-            for i in range(1, 7)
+            self.add("real", f"delta_{i}", O, 0.0, unit="m", description=f"elongation of leg {i}") for i in range(1, 7)
         ]
         out_vrs = self.vr_meas + self.vr_true + self.vr_legs
         if out_vrs != list(range(out_vrs[0], out_vrs[0] + 18)):  # registration order keeps them contiguous

@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 from pythonfmu import Fmi2Causality
 
-from controller.references import load_reference_csv, scenario_reference, transformed
-from fmus.adapters.base import AdapterSlave, FmuInputError
-from plant_model.parameters import load_parameters
+from ...controller.references import load_reference_csv, scenario_reference, transformed
+from ...plant_model.parameters import load_parameters
+from .base import AdapterSlave, FmuInputError
 
 PARAMETER_FILE = "stage6dof.toml"
 GRID_TOLERANCE = 1e-6  # of a step: a communication point this close to t_0 + k·h is on the grid
@@ -46,7 +46,12 @@ class Trajectory(AdapterSlave):
         self.nominal = load_parameters(self._file)
         P, O = Fmi2Causality.parameter, Fmi2Causality.output
         self.vr_scenario = self.add(
-            "integer", "scenario", P, 5, minimum=0, maximum=len(SCENARIOS) - 1,
+            "integer",
+            "scenario",
+            P,
+            5,
+            minimum=0,
+            maximum=len(SCENARIOS) - 1,
             description="; ".join(f"{k} = {name}" for k, (name, _d) in enumerate(SCENARIOS)),
         )
         self.vr_csv = self.add("string", "reference_csv", P, "", description="CSV file: time, x, y, alpha, …, z (SI)")
@@ -54,11 +59,21 @@ class Trajectory(AdapterSlave):
         self.vr_freq = self.add("real", "frequency_scale", P, 1.0, minimum=1e-9, description="speeds the reference up")
         self.vr_centre = self.add_pose("_centre", P, "offset added to the reference")
         self.vr_lead = self.add(
-            "integer", "lead_samples", P, 0, minimum=0, maximum=400,
+            "integer",
+            "lead_samples",
+            P,
+            0,
+            minimum=0,
+            maximum=400,
             description="run the reference L samples ahead for a previewing controller (INTERFACES.md §2)",
         )
         self.vr_ts = self.add(
-            "real", "sample_time", P, self.nominal.sample_time, unit="s", minimum=1e-7,
+            "real",
+            "sample_time",
+            P,
+            self.nominal.sample_time,
+            unit="s",
+            minimum=1e-7,
             description="the sample the lead counts in; the communication step must equal it when lead_samples > 0",
         )
         self.vr_ref = self.add_pose("_ref", O, "task-space reference")
@@ -81,9 +96,7 @@ class Trajectory(AdapterSlave):
             base = load_reference_csv(v[self.vr_csv], self.nominal)
         else:
             base = scenario_reference(k, self.nominal)
-        return transformed(
-            base, v[self.vr_amp], v[self.vr_freq], tuple(v[vr] for vr in self.vr_centre)
-        )
+        return transformed(base, v[self.vr_amp], v[self.vr_freq], tuple(v[vr] for vr in self.vr_centre))
 
     def _emit(self, t: float) -> None:
         """Outputs for communication point ``t``, led by L samples (INTERFACES §2).

@@ -48,6 +48,10 @@
 #define PYFMI2_EXPECT_MINOR PY_MINOR_VERSION
 #endif
 
+#ifndef S6D_FMU_GUID
+#error "S6D_FMU_GUID must be defined: the build compiles the model description's GUID in"
+#endif
+
 #define COMP_MAGIC 0x50594d49u  /* "PYMI" */
 #define STATE_MAGIC 0x50595354u /* "PYST" */
 #define FREED_MAGIC 0xdeadbeefu
@@ -775,10 +779,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean loggingOn)
 {
-    (void)fmuGUID;
     const char *iname = instanceName ? instanceName : "";
     char err[512];
     if (functions == NULL) {
+        return NULL;
+    }
+    if (fmuGUID == NULL || strcmp(fmuGUID, S6D_FMU_GUID) != 0) {
+        snprintf(err, sizeof err, "fmi2Instantiate: GUID %s is not this binary's %s",
+                 fmuGUID ? fmuGUID : "(null)", S6D_FMU_GUID);
+        raw_log(functions, iname, fmi2Error, "logStatusError", err);
         return NULL;
     }
     if (fmuType != fmi2CoSimulation) {
@@ -815,6 +824,22 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     size_t plen = strlen(c->resources) + 32;
     char *txt = malloc(plen);
     char *modname = NULL;
+    char *guid_file = NULL;
+    if (txt != NULL) {
+        snprintf(txt, plen, "%s/fmu_guid.txt", c->resources);
+        guid_file = read_first_line(txt);
+    }
+    if (guid_file == NULL || strcmp(guid_file, S6D_FMU_GUID) != 0) {
+        snprintf(err, sizeof err, "fmi2Instantiate: the resources at %s are not this FMU's "
+                 "(fmu_guid.txt says %s, this binary is %s)", c->resources,
+                 guid_file ? guid_file : "nothing", S6D_FMU_GUID);
+        raw_log(functions, iname, fmi2Error, "logStatusError", err);
+        free(guid_file);
+        free(txt);
+        free_comp_memory(c);
+        return NULL;
+    }
+    free(guid_file);
     if (txt != NULL) {
         snprintf(txt, plen, "%s/slavemodule.txt", c->resources);
         modname = read_first_line(txt);

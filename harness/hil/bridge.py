@@ -51,17 +51,17 @@ from typing import Any
 import numpy as np
 from fmpy import read_model_description
 
-from controller.references import LeadingReference, load_reference_csv, scenario_reference
-from harness.errors import FmuCallError, HarnessError
-from harness.fmu_instance import FmuInstance
-from harness.hil.datagram import HOLDING, RAMPING, RUNNING, STATUS_NAMES, STOPPED, Codec, ProtocolMismatchError
-from harness.hil.inject import Injector, InjectSpec
-from harness.hil.link import Link
-from harness.hil.pacing import Schedule, percentiles
-from harness.hil.signals import CONTROLLER, PLANT, POSE_MEAS, POSE_REF, VOLTAGES, detect_side, load_signals
-from harness.hil.stats import pose_times, tracking_errors, write_json, write_trace
-from harness.hil.watchdog import Ramp, Watchdog
-from plant_model.parameters import load_parameters
+from ...controller.references import LeadingReference, load_reference_csv, scenario_reference
+from ...plant_model.parameters import load_parameters
+from ..errors import FmuCallError, HarnessError
+from ..fmu_instance import FmuInstance
+from .datagram import HOLDING, RAMPING, RUNNING, STATUS_NAMES, STOPPED, Codec, ProtocolMismatchError
+from .inject import Injector, InjectSpec
+from .link import Link
+from .pacing import Schedule, percentiles
+from .signals import CONTROLLER, PLANT, POSE_MEAS, POSE_REF, VOLTAGES, detect_side, load_signals
+from .stats import pose_times, tracking_errors, write_json, write_trace
+from .watchdog import Ramp, Watchdog
 
 __all__ = ["BridgeConfig", "Bridge", "DEFAULT_PORTS", "run_bridge"]
 
@@ -180,10 +180,15 @@ class Bridge:
         reference = None
         if side == CONTROLLER:
             if (cfg.scenario is None) == (cfg.reference_csv is None):
-                raise HarnessError("the controller side takes its reference locally: give --scenario NAME "
-                                   "or --reference FILE.csv (one of them)")  # fmt: skip
-            reference = (load_reference_csv(cfg.reference_csv, params) if cfg.reference_csv is not None
-                         else scenario_reference(cfg.scenario, params))  # fmt: skip
+                raise HarnessError(
+                    "the controller side takes its reference locally: give --scenario NAME "
+                    "or --reference FILE.csv (one of them)"
+                )
+            reference = (
+                load_reference_csv(cfg.reference_csv, params)
+                if cfg.reference_csv is not None
+                else scenario_reference(cfg.scenario, params)
+            )
             duration = cfg.duration_s if cfg.duration_s is not None else reference.duration_s
         else:
             if cfg.scenario is not None or cfg.reference_csv is not None:
@@ -192,8 +197,11 @@ class Bridge:
                 raise HarnessError(f"{cfg.fmu} is a plant: --preview belongs to the controller side")
             duration = cfg.duration_s
         n_steps = None if duration is None else max(1, int(round(duration / h)))
-        hold = cfg.hold_periods if cfg.hold_periods is not None else (
-            cfg.watchdog_periods if side == CONTROLLER else PLANT_HOLD_PERIODS)  # fmt: skip
+        hold = (
+            cfg.hold_periods
+            if cfg.hold_periods is not None
+            else (cfg.watchdog_periods if side == CONTROLLER else PLANT_HOLD_PERIODS)
+        )
 
         schedule = Schedule(h)
         codec = Codec(len(signals.send), len(signals.receive))
@@ -201,16 +209,26 @@ class Bridge:
         inst: FmuInstance | None = None
         self.stats = stats = {
             "bridge": {
-                "side": side, "fmu": str(cfg.fmu), "guid": model.guid, "bind": f"{link.bound[0]}:{link.bound[1]}",
-                "peer": link.peer_text, "step_s": h, "align": "peer" if follower else "lead",
+                "side": side,
+                "fmu": str(cfg.fmu),
+                "guid": model.guid,
+                "bind": f"{link.bound[0]}:{link.bound[1]}",
+                "peer": link.peer_text,
+                "step_s": h,
+                "align": "peer" if follower else "lead",
                 "signals": {"receive": list(signals.receive), "send": list(signals.send)},
-                "watchdog_periods": cfg.watchdog_periods, "watchdog_s": cfg.watchdog_periods * h,
-                "hold_periods": hold, "duration_s": duration, "protocol_version": 1,
+                "watchdog_periods": cfg.watchdog_periods,
+                "watchdog_s": cfg.watchdog_periods * h,
+                "hold_periods": hold,
+                "duration_s": duration,
+                "protocol_version": 1,
                 "reference": reference.name if reference is not None else None,
                 "preview_samples": cfg.preview if side == CONTROLLER else None,
             },
-            "status": "error", "reason": None, "error": None,
-        }  # fmt: skip
+            "status": "error",
+            "reason": None,
+            "error": None,
+        }
         old_term = None
         in_main = threading.current_thread() is threading.main_thread()
         try:
@@ -222,8 +240,7 @@ class Bridge:
             stats["bridge"]["warm_up_steps"] = self._warm_up(inst, model, h)
             if in_main:
                 old_term = signal.signal(signal.SIGTERM, self._on_sigterm)
-            self._loop(inst, model, side, signals, link, schedule, codec, params, h, n_steps, hold, follower,
-                       reference)  # fmt: skip
+            self._loop(inst, model, side, signals, link, schedule, codec, params, h, n_steps, hold, follower, reference)
         except ProtocolMismatchError as exc:
             stats["status"], stats["error"] = "error", str(exc)
             raise
@@ -276,8 +293,22 @@ class Bridge:
     def _on_sigterm(self, signum: int, frame: Any) -> None:
         self._stop_reason = "SIGTERM"
 
-    def _loop(self, inst, model, side, signals, link: Link, sch: Schedule, codec: Codec, params, h: float,
-              n_steps: int | None, hold: int, follower: bool, reference) -> None:  # fmt: skip
+    def _loop(
+        self,
+        inst,
+        model,
+        side,
+        signals,
+        link: Link,
+        sch: Schedule,
+        codec: Codec,
+        params,
+        h: float,
+        n_steps: int | None,
+        hold: int,
+        follower: bool,
+        reference,
+    ) -> None:
         cfg = self.cfg
         stats = self.stats
         names = {v.name: v for v in model.modelVariables}
@@ -309,8 +340,9 @@ class Bridge:
         wd = Watchdog(side, cfg.watchdog_periods, hold, ramp, h)
         injector = Injector(cfg.inject, link.send, cfg.seed) if cfg.inject.active else None
         # per-step records
-        pose_cols = [signals.receive.index(n) for n in POSE_MEAS] if all(n in signals.receive for n in POSE_MEAS) \
-            else None
+        pose_cols = (
+            [signals.receive.index(n) for n in POSE_MEAS] if all(n in signals.receive for n in POSE_MEAS) else None
+        )
         rec_rows = n_steps if (controller and n_steps is not None) else 0
         recv_rec = np.zeros((rec_rows, n_recv))
         running_rec = np.zeros(rec_rows, dtype=bool)
@@ -385,12 +417,16 @@ class Bridge:
                 break
             if now > connect_end:
                 if not link.linked:
-                    raise HarnessError(f"no valid datagram from the peer {link.peer_text} within "
-                                       f"{cfg.connect_timeout_s:g} s (listening on {stats['bridge']['bind']}; "
-                                       f"malformed: {link.malformed})")  # fmt: skip
-                raise HarnessError(f"the peer {link.peer_text} is linked but never started running within "
-                                   f"{cfg.connect_timeout_s:g} s: is it also aligning (--align peer)? one side "
-                                   "must lead")  # fmt: skip
+                    raise HarnessError(
+                        f"no valid datagram from the peer {link.peer_text} within "
+                        f"{cfg.connect_timeout_s:g} s (listening on {stats['bridge']['bind']}; "
+                        f"malformed: {link.malformed})"
+                    )
+                raise HarnessError(
+                    f"the peer {link.peer_text} is linked but never started running within "
+                    f"{cfg.connect_timeout_s:g} s: is it also aligning (--align peer)? one side "
+                    "must lead"
+                )
             hello(HOLDING)
             k += 1
         k0 = k
@@ -485,26 +521,34 @@ class Bridge:
                 for _ in range(STOP_DATAGRAMS):
                     lsend(pack(seq, link.newest_seq, sch.seconds(pc()), STOPPED, send_buf))
                     seq += 1
-            except Exception:  # noqa: BLE001 - the statistics matter more than the goodbye
+            except Exception:  # the statistics matter more than the goodbye
                 pass
             poll(pc())
             wall = (last_end - first_start) * 1e-9
-            stats.update({
-                "status": end_status, "reason": end_reason,
-                "final_state": STATUS_NAMES.get(status, status) if end_status != "peer stopped" else "stopped",
-                "steps": j, "fmu_steps": fmu_steps, "sim_time_s": j * h, "wall_s": wall,
-                "achieved_rate_hz": (j / wall) if wall > 0 and j > 1 else None,
-                "deadline_misses": misses, "deadline_miss_pct": 100.0 * misses / j if j else None,
-                "step_time_us": percentiles(steptime), "loop_jitter_us": percentiles(jitter),
-                "datagrams": {**link.counts(), "stale_periods": stale},
-                "injected": injector.counts() if injector is not None else None,
-                "safe_state_events": wd.events,
-                "alignment": {
-                    "mode": "aligned to the peer" if follower else "leading",
-                    "phase_error_us": link.aligner.error_ns(sch.epoch_ns) / 1e3 if link.aligner.theta_ns else None,
-                    "corrections_us": [c / 1e3 for c in link.aligner.corrections[:20]],
-                },
-            })  # fmt: skip
+            stats.update(
+                {
+                    "status": end_status,
+                    "reason": end_reason,
+                    "final_state": STATUS_NAMES.get(status, status) if end_status != "peer stopped" else "stopped",
+                    "steps": j,
+                    "fmu_steps": fmu_steps,
+                    "sim_time_s": j * h,
+                    "wall_s": wall,
+                    "achieved_rate_hz": (j / wall) if wall > 0 and j > 1 else None,
+                    "deadline_misses": misses,
+                    "deadline_miss_pct": 100.0 * misses / j if j else None,
+                    "step_time_us": percentiles(steptime),
+                    "loop_jitter_us": percentiles(jitter),
+                    "datagrams": {**link.counts(), "stale_periods": stale},
+                    "injected": injector.counts() if injector is not None else None,
+                    "safe_state_events": wd.events,
+                    "alignment": {
+                        "mode": "aligned to the peer" if follower else "leading",
+                        "phase_error_us": link.aligner.error_ns(sch.epoch_ns) / 1e3 if link.aligner.theta_ns else None,
+                        "corrections_us": [c / 1e3 for c in link.aligner.corrections[:20]],
+                    },
+                }
+            )
             if controller and reference is not None:
                 n = min(j, rec_rows)
                 if pose_cols is None:
@@ -513,8 +557,11 @@ class Bridge:
                     t = pose_times(peer_seq_rec[:n], running_rec[:n], h)
                     stats["tracking"] = tracking_errors(reference, t, recv_rec[:n][:, pose_cols], running_rec[:n])
             if trace is not None:
-                cols = ["period", "step", "status", "peer_seq"] + [f"recv.{s}" for s in signals.receive] + \
-                       [f"send.{s}" for s in signals.send]
+                cols = (
+                    ["period", "step", "status", "peer_seq"]
+                    + [f"recv.{s}" for s in signals.receive]
+                    + [f"send.{s}" for s in signals.send]
+                )
                 rows = np.frombuffer(trace, dtype=np.float64).reshape(-1, len(cols))
                 t = rows[:, 1:2] * h
                 write_trace(cfg.record, cols[:2] + ["time_s"] + cols[2:], np.hstack([rows[:, :2], t, rows[:, 2:]]))

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from harness.errors import HarnessError
+from ..errors import HarnessError
 
 __all__ = ["add_parser", "config_from_args"]
 
@@ -29,9 +29,9 @@ def _set_values(items: list[str] | None) -> dict[str, str]:
 
 
 def config_from_args(args: argparse.Namespace):
-    from harness.hil.bridge import BridgeConfig
-    from harness.hil.inject import parse_inject
-    from harness.hil.link import parse_address
+    from .bridge import BridgeConfig
+    from .inject import parse_inject
+    from .link import parse_address
 
     return BridgeConfig(
         fmu=Path(args.fmu),
@@ -59,13 +59,17 @@ def config_from_args(args: argparse.Namespace):
 
 def _summary(s: dict) -> str:
     b, d = s["bridge"], s.get("datagrams", {})
-    lines = [f"hil {b['side']} ({Path(b['fmu']).name}) {b['bind']} ↔ {b['peer']}: {s['status']} "
-             f"({s.get('reason')}), {s.get('steps', 0)} steps, "
-             f"{s.get('deadline_misses', 0)} deadline misses"]  # fmt: skip
+    lines = [
+        f"hil {b['side']} ({Path(b['fmu']).name}) {b['bind']} ↔ {b['peer']}: {s['status']} "
+        f"({s.get('reason')}), {s.get('steps', 0)} steps, "
+        f"{s.get('deadline_misses', 0)} deadline misses"
+    ]
     if d:
-        lines.append(f"  datagrams sent {d['sent']}, received {d['received']}: lost {d['lost']}, "
-                     f"late {d['late']}, duplicate {d['duplicate']}, out-of-order {d['out_of_order']}, "
-                     f"malformed {d['malformed']}")  # fmt: skip
+        lines.append(
+            f"  datagrams sent {d['sent']}, received {d['received']}: lost {d['lost']}, "
+            f"late {d['late']}, duplicate {d['duplicate']}, out-of-order {d['out_of_order']}, "
+            f"malformed {d['malformed']}"
+        )
     for e in s.get("safe_state_events", []):
         lines.append(f"  t = {e['time_s']:.4f} s: {e['event']} ({e['reason']})")
     tr = s.get("tracking") or {}
@@ -75,7 +79,7 @@ def _summary(s: dict) -> str:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
-    from harness.hil.bridge import Bridge
+    from .bridge import Bridge
 
     cfg = config_from_args(args)
     cfg.on_running = lambda side: print(f"stage6dof hil: {side} running", file=sys.stderr, flush=True)
@@ -91,37 +95,64 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add ``hil serve`` to the ``stage6dof`` command line."""
-    hil = subparsers.add_parser("hil", help="hardware in the loop: one FMU in real time over UDP",
-                                description="Run the DMPC/PID or the StagePlant FMU in real time against a remote "
-                                            "peer over UDP (INTERFACES.md §7).")  # fmt: skip
+    hil = subparsers.add_parser(
+        "hil",
+        help="hardware in the loop: one FMU in real time over UDP",
+        description="Run the DMPC/PID or the StagePlant FMU in real time against a remote "
+        "peer over UDP (INTERFACES.md §7).",
+    )
     sub = hil.add_subparsers(dest="hil_command", required=True)
-    p = sub.add_parser("serve", help="run one bridge", description="Run one FMU paced at its communication step, "
-                       "exchanging §7 datagrams with a peer (another bridge or a real-time target).")  # fmt: skip
+    p = sub.add_parser(
+        "serve",
+        help="run one bridge",
+        description="Run one FMU paced at its communication step, "
+        "exchanging §7 datagrams with a peer (another bridge or a real-time target).",
+    )
     p.add_argument("--fmu", required=True, help="build/fmus/DMPC.fmu, PID.fmu or StagePlant.fmu (side detected)")
     p.add_argument("--bind", help="HOST:PORT to listen on (default 127.0.0.1:50001 controller, :50002 plant)")
     p.add_argument("--peer", help="HOST:PORT to send to (default 127.0.0.1: the other side's port)")
     p.add_argument("--signals", help="TOML signal lists: receive = [...], send = [...] (default: the side's)")
-    p.add_argument("--duration", type=float, help="run time, s (controller default: the reference's; plant: "
-                   "until the peer stops)")  # fmt: skip
+    p.add_argument(
+        "--duration", type=float, help="run time, s (controller default: the reference's; plant: until the peer stops)"
+    )
     p.add_argument("--stats", help="write the statistics JSON here when the run ends")
     p.add_argument("--scenario", help="controller side: e1 … e10 or an alias (the reference, taken locally)")
     p.add_argument("--reference", help="controller side: CSV reference (time, x, y, alpha, theta_x, theta_y, z)")
     p.add_argument("--preview", type=int, default=0, help="controller side: DMPC preview L (default 0)")
-    p.add_argument("--inject", help="faults on our sending side, e.g. drop=0.1,reorder=0.02,duplicate=0.02,"
-                   "spike=2x0.01 (spike=NxRATE: N-period delay spikes)")  # fmt: skip
+    p.add_argument(
+        "--inject",
+        help="faults on our sending side, e.g. drop=0.1,reorder=0.02,duplicate=0.02,"
+        "spike=2x0.01 (spike=NxRATE: N-period delay spikes)",
+    )
     p.add_argument("--seed", type=int, default=0, help="fault-injection seed (default 0)")
-    p.add_argument("--watchdog-periods", type=int, default=100,
-                   help="periods without a valid datagram before the safe state (default 100 = 10 ms)")
-    p.add_argument("--hold-periods", type=int, default=None, help="periods of hold before the ramp (controller; "
-                   "default = watchdog) or the stop (plant; default 10000)")  # fmt: skip
+    p.add_argument(
+        "--watchdog-periods",
+        type=int,
+        default=100,
+        help="periods without a valid datagram before the safe state (default 100 = 10 ms)",
+    )
+    p.add_argument(
+        "--hold-periods",
+        type=int,
+        default=None,
+        help="periods of hold before the ramp (controller; default = watchdog) or the stop (plant; default 10000)",
+    )
     p.add_argument("--step", type=float, default=None, help="communication step = period, s (default 1e-4)")
-    p.add_argument("--align", choices=("auto", "peer", "none"), default="auto",
-                   help="align our periods to the peer's (auto: the plant side aligns, the controller leads; "
-                        "use 'peer' facing a real-time target)")
+    p.add_argument(
+        "--align",
+        choices=("auto", "peer", "none"),
+        default="auto",
+        help="align our periods to the peer's (auto: the plant side aligns, the controller leads; "
+        "use 'peer' facing a real-time target)",
+    )
     p.add_argument("--record", help="CSV trace: per period the status, the values applied and sent")
     p.add_argument("--connect-timeout", type=float, default=30.0, help="wait this long for the peer, s")
-    p.add_argument("--start-after", type=int, default=200,
-                   help="leading side: start after this many datagrams from the peer (default 200)")
+    p.add_argument(
+        "--start-after",
+        type=int,
+        default=200,
+        help="leading side: start after this many datagrams from the peer (default 200)",
+    )
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="set an FMU parameter (repeatable)")
     p.add_argument("--cpu", type=int, default=None, help="pin the bridge to this CPU")
     p.set_defaults(func=_cmd_serve)

@@ -23,12 +23,22 @@ import math
 import struct
 from collections.abc import Sequence
 
-from harness.errors import HarnessError
+from ..errors import HarnessError
 
 __all__ = [
-    "MAGIC", "VERSION", "HEADER", "RUNNING", "HOLDING", "RAMPING", "STOPPED", "STATUS_NAMES",
-    "MALFORMED_REASONS", "ProtocolMismatchError", "Codec", "encode",
-]  # fmt: skip
+    "MAGIC",
+    "VERSION",
+    "HEADER",
+    "RUNNING",
+    "HOLDING",
+    "RAMPING",
+    "STOPPED",
+    "STATUS_NAMES",
+    "MALFORMED_REASONS",
+    "ProtocolMismatchError",
+    "Codec",
+    "encode",
+]
 
 MAGIC = 6000001.0
 VERSION = 1
@@ -113,8 +123,15 @@ def _num(x: float) -> str:
 
 
 def encode(
-    values: Sequence[float], seq: int = 0, echo: int = -1, time_s: float = 0.0, status: int = RUNNING,
-    *, magic: float = MAGIC, version: float = VERSION, count: float | None = None,
+    values: Sequence[float],
+    seq: int = 0,
+    echo: int = -1,
+    time_s: float = 0.0,
+    status: int = RUNNING,
+    *,
+    magic: float = MAGIC,
+    version: float = VERSION,
+    count: float | None = None,
 ) -> bytes:
     """One datagram as bytes (tests and test peers; any field may be made wrong on purpose)."""
     n = len(values) if count is None else count
@@ -126,5 +143,13 @@ def decode(data: bytes) -> dict:
     if len(data) < _HEAD.size or len(data) % 8:
         raise ValueError(f"datagram of {len(data)} bytes is not a §7 datagram (>= {_HEAD.size}, multiple of 8)")
     f = struct.unpack(f"<{len(data) // 8}d", data)
-    return {"magic": f[0], "version": f[1], "seq": f[2], "echo": f[3], "time_s": f[4], "status": f[5],
-            "count": f[6], "values": list(f[HEADER:])}  # fmt: skip
+    return {
+        "magic": f[0],
+        "version": f[1],
+        "seq": f[2],
+        "echo": f[3],
+        "time_s": f[4],
+        "status": f[5],
+        "count": f[6],
+        "values": list(f[HEADER:]),
+    }

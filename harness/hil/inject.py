@@ -22,7 +22,7 @@ from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from harness.errors import HarnessError
+from ..errors import HarnessError
 
 __all__ = ["InjectSpec", "Injector", "parse_inject", "LOG_LIMIT"]
 
@@ -42,8 +42,13 @@ class InjectSpec:
         return bool(self.drop or self.reorder or self.duplicate or (self.spike_rate and self.spike_periods))
 
     def as_dict(self) -> dict:
-        return {"drop": self.drop, "reorder": self.reorder, "duplicate": self.duplicate,
-                "spike_periods": self.spike_periods, "spike_rate": self.spike_rate}  # fmt: skip
+        return {
+            "drop": self.drop,
+            "reorder": self.reorder,
+            "duplicate": self.duplicate,
+            "spike_periods": self.spike_periods,
+            "spike_rate": self.spike_rate,
+        }
 
 
 def _rate(key: str, text: str, option: str) -> float:
@@ -153,6 +158,14 @@ class Injector:
     def counts(self) -> dict:
         """What was injected, with the sequence numbers each fault hit (``seqs``, at most
         :data:`LOG_LIMIT` each) so a receiver's counts can be compared over the range it saw."""
-        return {"seed": self.seed, **self.spec.as_dict(), "offered": self.offered, "dropped": self.dropped,
-                "duplicated": self.duplicated, "reordered": self.reordered, "spikes": self.spikes,
-                "delayed": self.delayed, "seqs": {k: v[:LOG_LIMIT].tolist() for k, v in self._log.items()}}  # fmt: skip
+        return {
+            "seed": self.seed,
+            **self.spec.as_dict(),
+            "offered": self.offered,
+            "dropped": self.dropped,
+            "duplicated": self.duplicated,
+            "reordered": self.reordered,
+            "spikes": self.spikes,
+            "delayed": self.delayed,
+            "seqs": {k: v[:LOG_LIMIT].tolist() for k, v in self._log.items()},
+        }

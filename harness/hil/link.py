@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import socket
 
-from harness.errors import HarnessError
-from harness.hil.datagram import MALFORMED_REASONS, Codec
-from harness.hil.pacing import PhaseAligner, Schedule
+from ..errors import HarnessError
+from .datagram import MALFORMED_REASONS, Codec
+from .pacing import PhaseAligner, Schedule
 
 __all__ = ["Link", "parse_address"]
 
@@ -181,12 +181,19 @@ class Link:
 
     def counts(self) -> dict:
         return {
-            "sent": self.sent, "send_errors": self.send_errors, "received": self.received,
-            "received_unique": self.unique, "lost": self.lost, "late": self.late, "duplicate": self.duplicate,
-            "out_of_order": self.out_of_order, "malformed": sum(self.malformed.values()),
-            "malformed_by_reason": dict(self.malformed), "first_peer_seq": self.first_seq,
+            "sent": self.sent,
+            "send_errors": self.send_errors,
+            "received": self.received,
+            "received_unique": self.unique,
+            "lost": self.lost,
+            "late": self.late,
+            "duplicate": self.duplicate,
+            "out_of_order": self.out_of_order,
+            "malformed": sum(self.malformed.values()),
+            "malformed_by_reason": dict(self.malformed),
+            "first_peer_seq": self.first_seq,
             "newest_peer_seq": self.newest_seq if self.newest_seq >= 0 else None,
-        }  # fmt: skip
+        }
 
     def close(self) -> None:
         try:

@@ -54,8 +54,9 @@ class PhaseAligner:
     target's crystal), else 0.
     """
 
-    def __init__(self, period_ns: int, first_block: int = 64, block: int = 1000, gain: float = 0.5,
-                 deadband_ns: int = 3000) -> None:  # fmt: skip
+    def __init__(
+        self, period_ns: int, first_block: int = 64, block: int = 1000, gain: float = 0.5, deadband_ns: int = 3000
+    ) -> None:
         self.period_ns = int(period_ns)
         self.first_block, self.block, self.gain, self.deadband_ns = first_block, block, gain, deadband_ns
         self.theta_ns: int | None = None  # the estimate in use (min of the last complete block)
@@ -107,5 +108,8 @@ def percentiles(values_ns, scale: float = 1e-3) -> dict[str, float | None]:
     a = np.asarray(values_ns, dtype=float)
     if a.size == 0:
         return {"p50": None, "p99": None, "max": None}
-    return {"p50": float(np.percentile(a, 50) * scale), "p99": float(np.percentile(a, 99) * scale),
-            "max": float(a.max() * scale)}  # fmt: skip
+    return {
+        "p50": float(np.percentile(a, 50) * scale),
+        "p99": float(np.percentile(a, 99) * scale),
+        "max": float(a.max() * scale),
+    }

@@ -14,11 +14,20 @@ from pathlib import Path
 
 from fmpy.model_description import ModelDescription
 
-from controller.references import AXES
-from harness.errors import HarnessError
+from ...controller.references import AXES
+from ..errors import HarnessError
 
-__all__ = ["CONTROLLER", "PLANT", "SignalLists", "POSE_MEAS", "POSE_REF", "VOLTAGES", "detect_side",
-           "default_signals", "load_signals"]  # fmt: skip
+__all__ = [
+    "CONTROLLER",
+    "PLANT",
+    "SignalLists",
+    "POSE_MEAS",
+    "POSE_REF",
+    "VOLTAGES",
+    "detect_side",
+    "default_signals",
+    "load_signals",
+]
 
 CONTROLLER, PLANT = "controller", "plant"
 POSE_MEAS: tuple[str, ...] = tuple(f"{a}_meas" for a in AXES)

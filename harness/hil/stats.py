@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from controller.references import AXES, Reference
-from harness.jsonio import write_json
+from ...controller.references import AXES, Reference
+from ..jsonio import write_json
 
 __all__ = ["pose_times", "tracking_errors", "write_json", "write_trace"]
 
@@ -50,8 +50,9 @@ def pose_times(peer_seq: np.ndarray, running: np.ndarray, step_s: float) -> np.n
     return t
 
 
-def tracking_errors(reference: Reference, times: np.ndarray, poses: np.ndarray, running: np.ndarray,
-                    window_start_s: float | None = None) -> dict[str, Any]:  # fmt: skip
+def tracking_errors(
+    reference: Reference, times: np.ndarray, poses: np.ndarray, running: np.ndarray, window_start_s: float | None = None
+) -> dict[str, Any]:
     """Per-axis max and RMS of r(t) − pose over ``running`` rows in the error window (SI)."""
     t = np.asarray(times, dtype=float)
     if t.size == 0:
@@ -62,11 +63,17 @@ def tracking_errors(reference: Reference, times: np.ndarray, poses: np.ndarray, 
         window_start_s = float(period) if period is not None and last > period else 0.0
     mask = np.asarray(running, dtype=bool) & np.isfinite(t) & (t >= window_start_s)
     if not mask.any():
-        return {"window_start_s": window_start_s, "samples": 0, "axes": None,
-                "reason": f"no running step at t >= {window_start_s:g} s"}  # fmt: skip
+        return {
+            "window_start_s": window_start_s,
+            "samples": 0,
+            "axes": None,
+            "reason": f"no running step at t >= {window_start_s:g} s",
+        }
     err = reference.sample(t[mask]) - np.asarray(poses)[mask]
-    axes = {a: {"max_error": float(np.max(np.abs(err[:, j]))), "rms_error": float(np.sqrt(np.mean(err[:, j] ** 2)))}
-            for j, a in enumerate(AXES)}  # fmt: skip
+    axes = {
+        a: {"max_error": float(np.max(np.abs(err[:, j]))), "rms_error": float(np.sqrt(np.mean(err[:, j] ** 2)))}
+        for j, a in enumerate(AXES)
+    }
     return {"window_start_s": float(window_start_s), "samples": int(mask.sum()), "axes": axes, "reason": None}
 
 

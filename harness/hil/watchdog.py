@@ -33,8 +33,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from harness.hil.datagram import HOLDING, RAMPING, RUNNING, STOPPED
-from harness.hil.signals import CONTROLLER
+from .datagram import HOLDING, RAMPING, RUNNING, STOPPED
+from .signals import CONTROLLER
 
 __all__ = ["Watchdog", "Ramp"]
 
@@ -94,8 +94,15 @@ class Watchdog:
         self.finished = False  # the bridge should end the run (after sending this period's datagram)
 
     def _event(self, period: int, event: str, reason: str) -> None:
-        self.events.append({"time_s": period * self.step_s, "period": period, "event": event, "reason": reason,
-                            "silent_s": self.silent_ns * 1e-9})  # fmt: skip
+        self.events.append(
+            {
+                "time_s": period * self.step_s,
+                "period": period,
+                "event": event,
+                "reason": reason,
+                "silent_s": self.silent_ns * 1e-9,
+            }
+        )
 
     def _silence(self) -> str:
         return f"no valid datagram for {self.silent_ns * 1e-6:.2f} ms"

@@ -18,11 +18,11 @@ __all__ = ["SweepError", "SweepSpec", "SweepSummary", "load_sweep", "parse_sweep
 def __getattr__(name: str) -> Any:
     """Lazy exports: ``stage6dof --help`` does not import the sweep machinery."""
     if name in ("SweepSummary", "run_sweep"):
-        from harness.sweep import driver
+        from . import driver
 
         return getattr(driver, name)
     if name in ("SweepError", "SweepSpec", "load_sweep", "parse_sweep"):
-        from harness.sweep import spec
+        from . import spec
 
         return getattr(spec, name)
     raise AttributeError(f"module 'harness.sweep' has no attribute {name!r}")

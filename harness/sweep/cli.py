@@ -15,25 +15,33 @@ from pathlib import Path
 __all__ = ["add_parser", "main"]
 
 
-def _sigterm(signum: int, frame: object) -> None:  # noqa: ARG001 - signal handler signature
+def _sigterm(signum: int, frame: object) -> None:  # signal handler signature
     raise KeyboardInterrupt
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from harness.sweep.driver import run_sweep
-    from harness.sweep.spec import load_sweep
+    from .driver import run_sweep
+    from .spec import load_sweep
 
-    spec = load_sweep(args.sweep, fmu_dir=Path(args.fmu_dir))
+    spec = load_sweep(args.sweep, fmu_dir=Path(args.fmu_dir) if args.fmu_dir else None)
     out = Path(args.out) if args.out else Path("results") / "sweeps" / spec.name
     if args.dry_run:
-        print(f"{spec.source}: {len(spec.runs)} runs valid "
-              f"({len(spec.scenarios)} scenario(s), {len(spec.controllers)} controller(s)); nothing run")  # fmt: skip
+        print(
+            f"{spec.source}: {len(spec.runs)} runs valid "
+            f"({len(spec.scenarios)} scenario(s), {len(spec.controllers)} controller(s)); nothing run"
+        )
         return 0
     previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
         summary = run_sweep(
-            spec, out, engine=args.engine, workers=args.workers, address=args.address, progress=not args.quiet,
-            retry_failed=args.retry_failed, report=not args.no_report,
+            spec,
+            out,
+            engine=args.engine,
+            workers=args.workers,
+            address=args.address,
+            progress=not args.quiet,
+            retry_failed=args.retry_failed,
+            report=not args.no_report,
         )
     finally:
         signal.signal(signal.SIGTERM, previous)
@@ -46,20 +54,23 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``sweep`` on the ``stage6dof`` command line."""
-    from harness.scenarios import DEFAULT_FMU_DIR
 
     p = subparsers.add_parser(
-        "sweep", help="many co-simulations: grids and Monte Carlo draws (local pool or Dask)",
+        "sweep",
+        help="many co-simulations: grids and Monte Carlo draws (local pool or Dask)",
         description="Run a sweep file: every run a full co-simulation through the FMUs, one row per run in "
-                    "DIR/runs.csv and DIR/runs.parquet, a report in DIR/report.md. Re-run to resume.",
-    )  # fmt: skip
+        "DIR/runs.csv and DIR/runs.parquet, a report in DIR/report.md. Re-run to resume.",
+    )
     p.add_argument("sweep", help="sweep file (TOML, see docs/sweeps.md)")
-    p.add_argument("--engine", choices=("local", "dask"), default="local",
-                   help="local process pool (default) or a Dask cluster")  # fmt: skip
+    p.add_argument(
+        "--engine", choices=("local", "dask"), default="local", help="local process pool (default) or a Dask cluster"
+    )
     p.add_argument("--address", default=None, help="Dask scheduler, tcp://HOST:PORT (default: start a LocalCluster)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: the CPU count)")
     p.add_argument("--out", default=None, help="output folder (default results/sweeps/<name>)")
-    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are (same path on Dask workers)")
+    p.add_argument(
+        "--fmu-dir", default=None, help="where the FMUs are (same path on Dask workers; default: see stage6dof where)"
+    )
     p.add_argument("--retry-failed", action="store_true", help="run the failed runs of a previous attempt again")
     p.add_argument("--dry-run", action="store_true", help="validate and count the runs, run nothing")
     p.add_argument("--no-report", action="store_true", help="skip report.md and the PNGs")
@@ -69,8 +80,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m harness.sweep.cli`` (the same as ``stage6dof sweep``)."""
-    from harness.cli import main as stage6dof_main
+    """``python -m stage6dof.harness.sweep.cli`` (the same as ``stage6dof sweep``)."""
+    from ..cli import main as stage6dof_main
 
     return stage6dof_main(["sweep", *(argv if argv is not None else sys.argv[1:])])
 

@@ -137,8 +137,9 @@ def parse_distribution(target: str, entry: Any, nominal: Any) -> Distribution:
         if nominal is None or isinstance(nominal, bool | int):
             raise DistributionError(f"{where} = {entry!r}: '±X %' needs a real-valued parameter (nominal {nominal!r})")
         nom = np.asarray(nominal, dtype=float)
-        low, high = np.minimum(nom * (1 - rel / 100), nom * (1 + rel / 100)), np.maximum(
-            nom * (1 - rel / 100), nom * (1 + rel / 100)
+        low, high = (
+            np.minimum(nom * (1 - rel / 100), nom * (1 + rel / 100)),
+            np.maximum(nom * (1 - rel / 100), nom * (1 + rel / 100)),
         )
         if np.any(low >= high):
             raise DistributionError(f"{where} = {entry!r}: the nominal {nominal!r} is 0, so ±X % is empty")

@@ -14,9 +14,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from harness.sweep.engines import make_engine
-from harness.sweep.results import ResultStore, columns_for, input_row
-from harness.sweep.spec import SweepSpec
+from .engines import make_engine
+from .results import ResultStore, columns_for, input_row
+from .spec import SweepSpec
 
 __all__ = ["SweepSummary", "run_sweep"]
 
@@ -41,9 +41,11 @@ class SweepSummary:
 
     def line(self) -> str:
         state = "interrupted" if self.interrupted else "done"
-        return (f"sweep {state}: {self.ran} run(s) in {self.elapsed_s:.1f} s on {self.workers} {self.engine} "
-                f"worker(s), {self.skipped} already done, {self.ok} ok / {self.failed} failed of {self.total} "
-                f"→ {self.parquet}" + (f", {self.report}" if self.report else ""))  # fmt: skip
+        return (
+            f"sweep {state}: {self.ran} run(s) in {self.elapsed_s:.1f} s on {self.workers} {self.engine} "
+            f"worker(s), {self.skipped} already done, {self.ok} ok / {self.failed} failed of {self.total} "
+            f"→ {self.parquet}" + (f", {self.report}" if self.report else "")
+        )
 
 
 def run_sweep(
@@ -66,8 +68,9 @@ def run_sweep(
     done = store.open()
     if Path(spec.source).is_file():
         shutil.copyfile(spec.source, out / "sweep.toml")
-    skipped_ids = {r.run_id for r in spec.runs if r.run_id in done
-                   and (not retry_failed or done[r.run_id].get("status") == "ok")}  # fmt: skip
+    skipped_ids = {
+        r.run_id for r in spec.runs if r.run_id in done and (not retry_failed or done[r.run_id].get("status") == "ok")
+    }
     pending = [r for r in spec.runs if r.run_id not in skipped_ids]
     store.write_parquet(spec.runs)
     t0 = time.perf_counter()
@@ -81,8 +84,9 @@ def run_sweep(
             if progress:
                 from tqdm import tqdm
 
-                bar = tqdm(total=len(spec.runs), initial=len(skipped_ids), unit="run", desc=spec.name,
-                           dynamic_ncols=True)  # fmt: skip
+                bar = tqdm(
+                    total=len(spec.runs), initial=len(skipped_ids), unit="run", desc=spec.name, dynamic_ncols=True
+                )
             for run, row in eng.run(pending, spec.fmu_dir):
                 if row.get("status") == "interrupted":
                     continue
@@ -104,11 +108,22 @@ def run_sweep(
     rows = store.table_rows(spec.runs)
     report_path = None
     if report and rows:
-        from harness.sweep.report import write_report
+        from .report import write_report
 
         report_path = write_report(out, spec, rows)
     n_ok = sum(r.get("status") == "ok" for r in rows)
     return SweepSummary(
-        len(spec.runs), len(skipped_ids), ran, n_ok, len(rows) - n_ok, interrupted, time.perf_counter() - t0,
-        getattr(eng, "workers", 0), engine, out, store.csv_path, parquet, report_path,
-    )  # fmt: skip
+        len(spec.runs),
+        len(skipped_ids),
+        ran,
+        n_ok,
+        len(rows) - n_ok,
+        interrupted,
+        time.perf_counter() - t0,
+        getattr(eng, "workers", 0),
+        engine,
+        out,
+        store.csv_path,
+        parquet,
+        report_path,
+    )

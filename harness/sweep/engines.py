@@ -25,8 +25,8 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
-from harness.sweep.runner import execute, worker_init
-from harness.sweep.spec import RunInputs, SweepError
+from .runner import execute, worker_init
+from .spec import RunInputs, SweepError
 
 __all__ = ["LocalEngine", "DaskEngine", "make_engine", "ENGINES"]
 
@@ -112,8 +112,7 @@ class DaskEngine:
                 n = int(workers or os.cpu_count() or 1)
                 if n < 1:
                     raise SweepError(f"--workers {workers} must be >= 1")
-                self.cluster = LocalCluster(n_workers=n, processes=True, threads_per_worker=1,
-                                            dashboard_address=None)  # fmt: skip
+                self.cluster = LocalCluster(n_workers=n, processes=True, threads_per_worker=1, dashboard_address=None)
                 self.client = Client(self.cluster)
         except (OSError, TimeoutError) as exc:
             raise SweepError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from exc
@@ -133,7 +132,7 @@ class DaskEngine:
             run = by_key[fut.key]
             try:
                 row = fut.result()
-            except Exception as exc:  # noqa: BLE001 - KilledWorker, lost connection …: one error row
+            except Exception as exc:  # KilledWorker, lost connection …: one error row
                 row = _crash_row(run, f"{type(exc).__name__}: {exc}")
             fut.release()
             yield run, row
@@ -143,7 +142,7 @@ class DaskEngine:
         if self._futures:
             try:
                 self.client.cancel(self._futures)
-            except Exception:  # noqa: BLE001 - closing must not mask the sweep's own state
+            except Exception:  # closing must not mask the sweep's own state
                 pass
         self.client.close()
         if self.cluster is not None:

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from controller.references import AXES
-from harness.sweep.spec import SweepSpec
+from ...controller.references import AXES
+from .spec import SweepSpec
 
 __all__ = ["write_report"]
 
@@ -58,8 +58,10 @@ def _box_plot(out: Path, scenario: str, rows: Sequence[dict], controllers: list[
         return None
     fig, subplots = plt.subplots(1, len(axes), figsize=(3.2 * len(axes) + 1, 3.6), squeeze=False)
     for ax, a in zip(subplots[0], axes, strict=True):
-        data = [[r[f"max_error_pct_{a}"] for r in rows if r["controller"] == c and r.get(f"max_error_pct_{a}")
-                 is not None] for c in controllers]  # fmt: skip
+        data = [
+            [r[f"max_error_pct_{a}"] for r in rows if r["controller"] == c and r.get(f"max_error_pct_{a}") is not None]
+            for c in controllers
+        ]
         keep = [(c, d) for c, d in zip(controllers, data, strict=True) if d]
         ax.boxplot([d for _, d in keep], tick_labels=[c for c, _ in keep], showmeans=True)
         ax.set_title(f"{scenario} {a}")
@@ -118,8 +120,9 @@ def _heat_map(out: Path, scenario: str, controller: str, axes: list[str], rows: 
 
 
 def _inputs(row: dict) -> str:
-    parts = [f"{k.split('.', 1)[1]}={_fmt(v)}" for k, v in row.items() if k.startswith(("ctrl.", "plant."))
-             and v is not None]  # fmt: skip
+    parts = [
+        f"{k.split('.', 1)[1]}={_fmt(v)}" for k, v in row.items() if k.startswith(("ctrl.", "plant.")) and v is not None
+    ]
     return ", ".join(parts + [f"seed={row['seed']}"] + ([f"draw={row['draw']}"] if row.get("draw") is not None else []))
 
 
@@ -129,10 +132,14 @@ def write_report(out_dir: str | Path, spec: SweepSpec, rows: Sequence[dict]) -> 
     controllers = [c.label for c in spec.controllers]
     total = len(spec.runs)
     failed = [r for r in rows if r.get("status") != "ok"]
-    lines = [f"# Sweep `{spec.name}`", "",
-             f"{len(rows)} of {total} runs finished ({len(rows) - len(failed)} ok, {len(failed)} failed); "
-             f"source `{spec.source}`. Errors are max |r − y| over the window, % of the axis' range, "
-             "measured pose (true pose in `runs.parquet`).", ""]  # fmt: skip
+    lines = [
+        f"# Sweep `{spec.name}`",
+        "",
+        f"{len(rows)} of {total} runs finished ({len(rows) - len(failed)} ok, {len(failed)} failed); "
+        f"source `{spec.source}`. Errors are max |r − y| over the window, % of the axis' range, "
+        "measured pose (true pose in `runs.parquet`).",
+        "",
+    ]
     for scenario in spec.scenarios:
         srows = [r for r in rows if r["scenario"] == scenario]
         ok = [r for r in srows if r.get("status") == "ok"]
@@ -141,8 +148,10 @@ def write_report(out_dir: str | Path, spec: SweepSpec, rows: Sequence[dict]) -> 
         if png:
             lines += [f"![max error per controller and axis]({png})", ""]
         axes = _moving_axes(ok)
-        lines += ["| controller | runs | failed | " + " | ".join(f"{a} median / p95 / worst" for a in axes) + " |",
-                  "|---|---|---|" + "---|" * len(axes)]  # fmt: skip
+        lines += [
+            "| controller | runs | failed | " + " | ".join(f"{a} median / p95 / worst" for a in axes) + " |",
+            "|---|---|---|" + "---|" * len(axes),
+        ]
         for c in controllers:
             crows = [r for r in srows if r["controller"] == c]
             cells = []
@@ -151,15 +160,23 @@ def write_report(out_dir: str | Path, spec: SweepSpec, rows: Sequence[dict]) -> 
                 cells.append(f"{np.median(v):.3f} / {np.percentile(v, 95):.3f} / {v.max():.3f}" if v.size else "—")
             nfail = sum(r.get("status") != "ok" for r in crows)
             lines.append(f"| {c} | {len(crows)} | {nfail} | " + " | ".join(cells) + " |")
-        lines += ["", f"### Worst cases ({scenario})", "",
-                  "| run_id | controller | worst % | " + " | ".join(f"{a} %" for a in axes) + " | inputs |",
-                  "|---|---|---|" + "---|" * len(axes) + "---|"]  # fmt: skip
-        ranked = sorted((r for r in ok if r.get("worst_max_error_pct") is not None),
-                        key=lambda r: -r["worst_max_error_pct"])[:WORST_CASES]  # fmt: skip
+        lines += [
+            "",
+            f"### Worst cases ({scenario})",
+            "",
+            "| run_id | controller | worst % | " + " | ".join(f"{a} %" for a in axes) + " | inputs |",
+            "|---|---|---|" + "---|" * len(axes) + "---|",
+        ]
+        ranked = sorted(
+            (r for r in ok if r.get("worst_max_error_pct") is not None), key=lambda r: -r["worst_max_error_pct"]
+        )[:WORST_CASES]
         for r in ranked:
             cells = [_fmt(r.get(f"max_error_pct_{a}")) for a in axes]
-            lines.append(f"| `{r['run_id']}` | {r['controller']} | {r['worst_max_error_pct']:.3f} | "
-                         + " | ".join(cells) + f" | {_inputs(r)} |")  # fmt: skip
+            lines.append(
+                f"| `{r['run_id']}` | {r['controller']} | {r['worst_max_error_pct']:.3f} | "
+                + " | ".join(cells)
+                + f" | {_inputs(r)} |"
+            )
         lines.append("")
         for ctrl in spec.controllers:
             grid_axes = [k for k, values in ctrl.grid if len(values) > 1]

@@ -20,9 +20,9 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from controller.references import AXES
-from harness.sweep.runner import METRICS
-from harness.sweep.spec import RunInputs, SweepSpec
+from ...controller.references import AXES
+from .runner import METRICS
+from .spec import RunInputs, SweepSpec
 
 __all__ = ["ResultStore", "columns_for", "input_row", "TIMING_COLUMNS", "read_parquet"]
 
@@ -43,17 +43,28 @@ def metric_columns(spec: SweepSpec) -> list[str]:
 
 def columns_for(spec: SweepSpec) -> list[str]:
     """The table's columns for this sweep, in order."""
-    return (INPUT_COLUMNS + [f"ctrl.{k}" for k in spec.controller_columns] + [f"plant.{k}" for k in spec.plant_columns]
-            + metric_columns(spec) + TAIL_COLUMNS)  # fmt: skip
+    return (
+        INPUT_COLUMNS
+        + [f"ctrl.{k}" for k in spec.controller_columns]
+        + [f"plant.{k}" for k in spec.plant_columns]
+        + metric_columns(spec)
+        + TAIL_COLUMNS
+    )
 
 
 def input_row(run: RunInputs) -> dict[str, Any]:
     """The input columns of one run."""
     row: dict[str, Any] = {
-        "run_id": run.run_id, "index": run.index, "scenario": run.scenario, "controller": run.controller,
-        "controller_type": run.controller_type, "preview": run.preview, "tuning": run.tuning, "draw": run.draw,
+        "run_id": run.run_id,
+        "index": run.index,
+        "scenario": run.scenario,
+        "controller": run.controller,
+        "controller_type": run.controller_type,
+        "preview": run.preview,
+        "tuning": run.tuning,
+        "draw": run.draw,
         "seed": run.seed,
-    }  # fmt: skip
+    }
     row.update({f"ctrl.{k}": v for k, v in run.controller_params})
     row.update({f"plant.{k}": v for k, v in run.plant})
     return row

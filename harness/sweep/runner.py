@@ -22,15 +22,14 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from controller.references import AXES
-from harness.sweep.spec import PLANT_SWITCHES, RunInputs
-from plant_model.parameters import toml_value
+from ...controller.references import AXES
+from ...plant_model.parameters import toml_value
+from .spec import PLANT_SWITCHES, RunInputs
 
 __all__ = ["execute", "overrides_toml", "worker_init", "METRICS", "RECORD"]
 
 RECORD = [f"plant.{a}_meas" for a in AXES] + [f"plant.{a}" for a in AXES]
 METRICS = ("max_error_pct", "max_error_true_pct", "max_error", "max_error_true", "rms_error", "rms_error_true")
-
 
 
 def overrides_toml(plant: dict[str, Any]) -> str:
@@ -51,14 +50,14 @@ def worker_init() -> None:
 
 @lru_cache(maxsize=1)
 def _nominal() -> Any:
-    from plant_model.parameters import load_parameters
+    from ...plant_model.parameters import load_parameters
 
     return load_parameters()
 
 
 @lru_cache(maxsize=16)
 def _reference(scenario: str, reference_csv: str | None) -> Any:
-    from harness.scenarios import RunSpec, reference_for
+    from ..scenarios import RunSpec, reference_for
 
     spec = RunSpec(scenario, reference_csv=Path(reference_csv) if reference_csv else None)
     return reference_for(spec, _nominal())
@@ -87,7 +86,7 @@ def _pool() -> Any:
     """This worker process's FMU instances, reused from run to run through fmi2Reset."""
     global _POOL
     if _POOL is None:
-        from harness.master import InstancePool
+        from ..master import InstancePool
 
         _POOL = InstancePool()
     return _POOL
@@ -96,20 +95,34 @@ def _pool() -> Any:
 def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
     """Run one sweep run; returns its row (inputs are added by the caller)."""
     t0 = time.perf_counter()
-    row: dict[str, Any] = {"run_id": task.run_id, "status": "error", "error": None, "note": None,
-                           "steps": 0, "sim_time_s": 0.0, "setup_s": None, "sim_wall_s": None,
-                           "worker": f"{os.uname().nodename}:{os.getpid()}"}  # fmt: skip
+    row: dict[str, Any] = {
+        "run_id": task.run_id,
+        "status": "error",
+        "error": None,
+        "note": None,
+        "steps": 0,
+        "sim_time_s": 0.0,
+        "setup_s": None,
+        "sim_wall_s": None,
+        "worker": f"{os.uname().nodename}:{os.getpid()}",
+    }
     try:
-        from harness.master import Master
-        from harness.scenarios import RunSpec, build_system
-        from harness.scoring import score_rows
+        from ..master import Master
+        from ..scenarios import RunSpec, build_system
+        from ..scoring import score_rows
 
         p = _nominal()
         spec = RunSpec(
-            task.scenario, task.controller_type, preview=task.preview, pid_tuning=task.tuning or "margins",
-            reference_csv=Path(task.reference_csv) if task.reference_csv else None, duration_s=task.duration_s,
-            coupling=task.coupling, seed=task.seed, window_start_s=task.window_start_s,
-        )  # fmt: skip
+            task.scenario,
+            task.controller_type,
+            preview=task.preview,
+            pid_tuning=task.tuning or "margins",
+            reference_csv=Path(task.reference_csv) if task.reference_csv else None,
+            duration_s=task.duration_s,
+            coupling=task.coupling,
+            seed=task.seed,
+            window_start_s=task.window_start_s,
+        )
         plant = dict(task.plant)
         system = build_system(spec, p, Path(fmu_dir))
         plant_params: dict[str, Any] = {k: bool(v) for k, v in plant.items() if k in PLANT_SWITCHES}
@@ -121,14 +134,21 @@ def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
         if task.controller_params:
             system = system.with_parameters("controller", **dict(task.controller_params))
         result = Master(system, record=RECORD, out_csv=None, pool=_pool()).run()
-        row.update(status=result.status, error=result.error, steps=result.steps, sim_time_s=result.sim_time_s,
-                   setup_s=result.setup_s, sim_wall_s=result.wall_s)  # fmt: skip
+        row.update(
+            status=result.status,
+            error=result.error,
+            steps=result.steps,
+            sim_time_s=result.sim_time_s,
+            setup_s=result.setup_s,
+            sim_wall_s=result.wall_s,
+        )
         if result.status == "ok":
-            scores = score_rows(_reference(task.scenario, task.reference_csv), result.columns, result.rows(),
-                                task.window_start_s)  # fmt: skip
+            scores = score_rows(
+                _reference(task.scenario, task.reference_csv), result.columns, result.rows(), task.window_start_s
+            )
             row.update(_metrics(scores))
             row["note"] = scores.get("reason")
-    except Exception as exc:  # noqa: BLE001 - one failing run is a row, never the end of the sweep
+    except Exception as exc:  # one failing run is a row, never the end of the sweep
         row.update(status="error", error=f"{type(exc).__name__}: {exc}")
     row["error"] = _one_line(row["error"])
     row["note"] = _one_line(row["note"])

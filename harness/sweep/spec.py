@@ -56,11 +56,12 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from controller.references import ReferenceError, load_reference_csv, scenario_number, scenario_reference
-from harness.errors import HarnessError
-from harness.scenarios import DEFAULT_FMU_DIR, PID_TUNINGS
-from harness.sweep.draws import Distribution, DistributionError, draw_rng, parse_distribution
-from plant_model.parameters import ParameterError, StageParameters, load_parameters
+from ...controller.references import ReferenceError, load_reference_csv, scenario_number, scenario_reference
+from ...plant_model.conventions import fmu_dir as default_fmu_dir
+from ...plant_model.parameters import ParameterError, StageParameters, load_parameters
+from ..errors import HarnessError
+from ..scenarios import PID_TUNINGS
+from .draws import Distribution, DistributionError, draw_rng, parse_distribution
 
 __all__ = [
     "SweepError",
@@ -73,8 +74,17 @@ __all__ = [
     "PLANT_SWITCHES",
 ]
 
-PLANT_SECTIONS = ("geometry", "inertia", "stiffness", "actuator", "hysteresis", "creep", "amplifier", "sensor",
-                  "realism")  # fmt: skip
+PLANT_SECTIONS = (
+    "geometry",
+    "inertia",
+    "stiffness",
+    "actuator",
+    "hysteresis",
+    "creep",
+    "amplifier",
+    "sensor",
+    "realism",
+)
 PLANT_SWITCHES = ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")
 CONTROLLER_FMUS = {"dmpc": "DMPC.fmu", "pid": "PID.fmu"}
 RESERVED = {
@@ -150,8 +160,11 @@ def _check_keys(where: str, table: Mapping[str, Any], allowed: set[str]) -> None
     for k in table:
         if k not in allowed:
             hint = difflib.get_close_matches(k, sorted(allowed), n=1)
-            raise _fail(f"{where}: unknown key {k!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
-                        + f"; allowed: {', '.join(sorted(allowed))}")  # fmt: skip
+            raise _fail(
+                f"{where}: unknown key {k!r}"
+                + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                + f"; allowed: {', '.join(sorted(allowed))}"
+            )
 
 
 def _int(where: str, v: Any, minimum: int | None = None) -> int:
@@ -203,8 +216,10 @@ def _plant_name(where: str, name: str, nominal: StageParameters) -> None:
         raise _fail(f"{where}: unknown parameter {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
     section = nominal.sections.get(name, "")
     if section not in PLANT_SECTIONS:
-        raise _fail(f"{where}: {name!r} (section [{section}]) is not a plant entry; the plant FMU ignores it "
-                    "(vary a controller through its [[controllers]] settings/grid)")  # fmt: skip
+        raise _fail(
+            f"{where}: {name!r} (section [{section}]) is not a plant entry; the plant FMU ignores it "
+            "(vary a controller through its [[controllers]] settings/grid)"
+        )
 
 
 def _plant_value(where: str, name: str, value: Any, nominal: StageParameters) -> Any:
@@ -234,8 +249,14 @@ def _controller_value(where: str, name: str, value: Any, meta: dict) -> Any:
         raise _fail(f"{where}: {name!r} cannot be set here ({RESERVED[name]})")
     if name not in meta:
         hint = difflib.get_close_matches(name, sorted(meta), n=1)
-        raise _fail(f"{where}: the controller has no parameter {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint
-                    else f"; its parameters: {', '.join(n for n in meta if n not in RESERVED)}"))  # fmt: skip
+        raise _fail(
+            f"{where}: the controller has no parameter {name!r}"
+            + (
+                f" (did you mean {hint[0]!r}?)"
+                if hint
+                else f"; its parameters: {', '.join(n for n in meta if n not in RESERVED)}"
+            )
+        )
     kind, lo, hi = meta[name]
     if kind == "Real":
         value = _float(f"{where} {name}", value)
@@ -282,7 +303,7 @@ def _parse_controller(i: int, entry: Any, nominal: StageParameters, fmu_dir: Pat
         raise _fail(f"{where}: type = {kind!r} is not one of {', '.join(CONTROLLER_FMUS)}")
     fmu = Path(fmu_dir) / CONTROLLER_FMUS[kind]
     if not fmu.is_file():
-        raise _fail(f"{where}: {fmu} does not exist (build the FMUs: python -m fmus.build)")
+        raise _fail(f"{where}: {fmu} does not exist (build the FMUs: python -m stage6dof.fmus.build)")
     meta = _fmu_parameters(str(fmu))
     if kind == "dmpc":
         if "tuning" in entry:
@@ -320,7 +341,7 @@ def _parse_controller(i: int, entry: Any, nominal: StageParameters, fmu_dir: Pat
 
 
 # --- the whole file --------------------------------------------------------------------
-def load_sweep(path: str | Path, fmu_dir: str | Path = DEFAULT_FMU_DIR) -> SweepSpec:
+def load_sweep(path: str | Path, fmu_dir: str | Path | None = None) -> SweepSpec:
     """Read and validate a sweep file (see the module docstring); raises :class:`SweepError`."""
     file = Path(path)
     try:
@@ -339,12 +360,13 @@ def parse_sweep(
     origin: str = "<sweep>",
     base_dir: Path | None = None,
     default_name: str = "sweep",
-    fmu_dir: str | Path = DEFAULT_FMU_DIR,
+    fmu_dir: str | Path | None = None,
     nominal: StageParameters | None = None,
 ) -> SweepSpec:
     """Validate a parsed sweep document and expand it into runs."""
     try:
-        return _parse(doc, origin, base_dir or Path.cwd(), default_name, Path(fmu_dir), nominal or load_parameters())
+        fmu = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+        return _parse(doc, origin, base_dir or Path.cwd(), default_name, fmu, nominal or load_parameters())
     except SweepError as exc:
         raise SweepError(f"{origin}: {exc}") from None
 
@@ -365,8 +387,11 @@ class _Header:
 def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParameters) -> _Header:
     if not isinstance(sw, Mapping):
         raise _fail(f"[sweep] must be a table, got {sw!r}")
-    _check_keys("[sweep]", sw, {"name", "scenario", "scenarios", "duration_s", "window_start_s", "coupling", "seed",
-                                "reference_csv"})  # fmt: skip
+    _check_keys(
+        "[sweep]",
+        sw,
+        {"name", "scenario", "scenarios", "duration_s", "window_start_s", "coupling", "seed", "reference_csv"},
+    )
     name = sw.get("name", default_name)
     if not isinstance(name, str) or not name:
         raise _fail(f"[sweep] name = {name!r} must be a non-empty string")
@@ -448,8 +473,9 @@ def _parse_plant_grid(doc: Mapping[str, Any], nominal: StageParameters) -> tuple
     return fixed, axes, seeds
 
 
-def _parse_monte_carlo(mc: Any, taken: set[str], seed_grid: bool,
-                       nominal: StageParameters) -> tuple[int, int, list[Distribution]]:  # fmt: skip
+def _parse_monte_carlo(
+    mc: Any, taken: set[str], seed_grid: bool, nominal: StageParameters
+) -> tuple[int, int, list[Distribution]]:
     if not isinstance(mc, Mapping):
         raise _fail(f"[monte_carlo] must be a table, got {mc!r}")
     _check_keys("[monte_carlo]", mc, {"samples", "master_seed", "plant", "seed"})
@@ -476,8 +502,9 @@ def _parse_monte_carlo(mc: Any, taken: set[str], seed_grid: bool,
     return samples, master_seed, dists
 
 
-def _draws(samples: int, master_seed: int, dists: list[Distribution],
-           nominal: StageParameters) -> list[tuple[int | None, dict[str, Any], int | None]]:  # fmt: skip
+def _draws(
+    samples: int, master_seed: int, dists: list[Distribution], nominal: StageParameters
+) -> list[tuple[int | None, dict[str, Any], int | None]]:
     """(draw, plant values, seed) per draw, every value validated with the parameter file."""
     if not samples:
         return [(None, {}, None)]
@@ -509,8 +536,9 @@ def _controller_points(controllers: list[ControllerSpec], nominal: StageParamete
     return points
 
 
-def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, fmu_dir: Path,
-           nominal: StageParameters) -> SweepSpec:  # fmt: skip
+def _parse(
+    doc: Mapping[str, Any], origin: str, base: Path, default_name: str, fmu_dir: Path, nominal: StageParameters
+) -> SweepSpec:
     _check_keys("sweep file", doc, {"sweep", "controllers", "plant", "grid", "monte_carlo"})
     head = _parse_header(doc.get("sweep", {}), base, default_name, nominal)
     controllers = _parse_controllers(doc.get("controllers"), nominal, fmu_dir)
@@ -520,8 +548,9 @@ def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, f
     )
     draws = _draws(samples, master_seed, dists, nominal)
     ctrl_points = _controller_points(controllers, nominal)
-    plant_points = [dict(zip([k for k, _ in plant_axes], p, strict=True))
-                    for p in itertools.product(*[v for _, v in plant_axes])]  # fmt: skip
+    plant_points = [
+        dict(zip([k for k, _ in plant_axes], p, strict=True)) for p in itertools.product(*[v for _, v in plant_axes])
+    ]
     seeds: list[int | None] = list(seed_grid) if seed_grid is not None else [None]
     ref_hash = _file_hash(head.reference_csv)
 
@@ -547,12 +576,19 @@ def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, f
                     seed = seed_d if seed_d is not None else (s if s is not None else head.seed)
                     for ctrl, params in ctrl_points:
                         identity = {
-                            "v": ID_VERSION, "scenario": scen_name, "reference_csv": ref_hash if csv else None,
-                            "duration_s": dur, "window_start_s": win, "coupling": head.coupling,
-                            "controller": ctrl.type, "preview": ctrl.preview, "tuning": ctrl.tuning,
+                            "v": ID_VERSION,
+                            "scenario": scen_name,
+                            "reference_csv": ref_hash if csv else None,
+                            "duration_s": dur,
+                            "window_start_s": win,
+                            "coupling": head.coupling,
+                            "controller": ctrl.type,
+                            "preview": ctrl.preview,
+                            "tuning": ctrl.tuning,
                             "controller_params": dict(sorted(params.items())),
-                            "plant": dict(sorted(plant.items())), "seed": seed,
-                        }  # fmt: skip
+                            "plant": dict(sorted(plant.items())),
+                            "seed": seed,
+                        }
                         rid = run_id_of(identity)
                         if rid in seen:
                             raise _fail(
@@ -560,11 +596,25 @@ def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, f
                                 f"run {seen[rid]}: every run must differ (vary the seed or the draws)"
                             )
                         seen[rid] = len(runs)
-                        runs.append(RunInputs(
-                            len(runs), rid, scen_name, csv, dur, win, head.coupling, ctrl.label, ctrl.type,
-                            ctrl.preview, ctrl.tuning, tuple(sorted(params.items())), tuple(sorted(plant.items())),
-                            int(seed), d,
-                        ))  # fmt: skip
+                        runs.append(
+                            RunInputs(
+                                len(runs),
+                                rid,
+                                scen_name,
+                                csv,
+                                dur,
+                                win,
+                                head.coupling,
+                                ctrl.label,
+                                ctrl.type,
+                                ctrl.preview,
+                                ctrl.tuning,
+                                tuple(sorted(params.items())),
+                                tuple(sorted(plant.items())),
+                                int(seed),
+                                d,
+                            )
+                        )
     ctrl_cols: list[str] = []
     for ctrl in controllers:
         for k in [k for k, _ in ctrl.settings] + [k for k, _ in ctrl.grid]:
@@ -572,10 +622,19 @@ def _parse(doc: Mapping[str, Any], origin: str, base: Path, default_name: str, f
                 ctrl_cols.append(k)
     plant_cols = [*plant_fixed, *(k for k, _ in plant_axes), *(d.target[6:] for d in dists if d.target != "seed")]
     return SweepSpec(
-        head.name, origin, fmu_dir, tuple(c for c, _ in head.scenarios), tuple(controllers),
-        tuple(k for k, _ in plant_axes), samples, master_seed, tuple(dists), tuple(runs),
-        tuple(ctrl_cols), tuple(plant_cols),
-    )  # fmt: skip
+        head.name,
+        origin,
+        fmu_dir,
+        tuple(c for c, _ in head.scenarios),
+        tuple(controllers),
+        tuple(k for k, _ in plant_axes),
+        samples,
+        master_seed,
+        tuple(dists),
+        tuple(runs),
+        tuple(ctrl_cols),
+        tuple(plant_cols),
+    )
 
 
 def _file_hash(path: str | None) -> str | None:

@@ -1,0 +1,86 @@
+"""Conventions every part of stage6dof shares (INTERFACES.md §1, §3, §5).
+
+The bottom of the layers: this module imports nothing of the project and nothing
+numerical, so the FMUs (which carry ``plant_model``), the controllers, the harness, the
+HIL bridge, the sweeps, the benchmarks and the tests all take their names from here.
+
+- :data:`VERSION` — the project's version; ``pyproject.toml`` reads it from here
+  (``[tool.setuptools.dynamic]``), so an FMU's host, which does not have the project
+  installed, still knows which version built the FMU.
+- pose axes and the FMU variable names built from them (spec MODEL.md §0);
+- the coupling names of the master (INTERFACES.md §1);
+- the FMI 2.0 type names;
+- the FMU kinds and the FMU folder in use (:func:`fmu_dir`).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = [
+    "VERSION", "PROJECT", "FMU_PACKAGE", "POSE_AXES", "POSE_UNITS", "LEGS", "VOLTAGES", "POSE_TRUE",
+    "POSE_MEAS", "POSE_REF", "DELTAS", "GAUSS_SEIDEL", "JACOBI", "COUPLINGS", "FMI_TYPES", "FMU_NAMES",
+    "FMU_KINDS", "FMU_DIR_ENV", "fmu_dir", "fmu_dir_origin", "project_root",
+]  # fmt: skip
+
+PROJECT = "stage6dof"
+VERSION = "0.1.0"
+# The packages as carried inside an FMU: FMUs loaded into one interpreter share one
+# ``sys.modules``, so the name carries the project's version (TOOLCHAIN.md, pythonfmu).
+FMU_PACKAGE = f"{PROJECT}_v" + VERSION.replace(".", "_")
+
+# Pose order everywhere (spec MODEL.md §0): alpha is the rotation about Z.
+POSE_AXES = ("x", "y", "alpha", "theta_x", "theta_y", "z")
+POSE_UNITS = ("m", "m", "rad", "rad", "rad", "m")
+LEGS = tuple(range(1, 7))
+VOLTAGES = tuple(f"V_{i}" for i in LEGS)
+POSE_TRUE = POSE_AXES
+POSE_MEAS = tuple(f"{a}_meas" for a in POSE_AXES)
+POSE_REF = tuple(f"{a}_ref" for a in POSE_AXES)
+DELTAS = tuple(f"delta_{i}" for i in LEGS)
+
+GAUSS_SEIDEL = "gauss-seidel"
+JACOBI = "jacobi"
+COUPLINGS = (GAUSS_SEIDEL, JACOBI)
+
+# FMI 2.0 scalar variable types and the Python type of their values.
+FMI_TYPES: dict[str, type] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+
+FMU_NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
+# Kind → sub-folder of the FMU folder.
+FMU_KINDS: dict[str, str] = {"python": ""}
+
+FMU_DIR_ENV = "STAGE6DOF_FMU_DIR"
+
+
+def project_root() -> Path | None:
+    """The repository checkout this code runs from, or ``None`` when installed."""
+    root = Path(__file__).resolve().parent.parent
+    pyproject = root / "pyproject.toml"
+    if pyproject.is_file() and f'name = "{PROJECT}"' in pyproject.read_text(encoding="utf-8"):
+        return root
+    return None
+
+
+def fmu_dir_origin() -> tuple[Path, str]:
+    """The default FMU folder and why it is the one (``stage6dof where``).
+
+    ``$STAGE6DOF_FMU_DIR`` when set; inside the repository ``<checkout>/build/fmus``;
+    otherwise the per-user cache folder (``platformdirs``, e.g.
+    ``~/.cache/stage6dof/<version>/fmus``). Never inside site-packages.
+    """
+    env = os.environ.get(FMU_DIR_ENV)
+    if env:
+        return Path(env).expanduser(), f"${FMU_DIR_ENV}"
+    root = project_root()
+    if root is not None:
+        return root / "build" / "fmus", "the repository checkout"
+    import platformdirs  # only here: the FMUs carry this module and need no platformdirs
+
+    return Path(platformdirs.user_cache_dir(PROJECT)) / VERSION / "fmus", "the per-user cache"
+
+
+def fmu_dir(kind: str = "python") -> Path:
+    """The folder holding the FMUs of ``kind`` (see :func:`fmu_dir_origin`)."""
+    return fmu_dir_origin()[0] / FMU_KINDS[kind]
