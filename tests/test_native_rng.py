@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plant_model import rng_tables
-from plant_model.parameters import load_parameters
-from plant_model.plant import NOISE_BLOCK
-from plant_model.sensors import misalignment_matrix
+from stage6dof.plant_model import rng_tables
+from stage6dof.plant_model.parameters import load_parameters
+from stage6dof.plant_model.plant import NOISE_BLOCK
+from stage6dof.plant_model.sensors import misalignment_matrix
 from tests.cbuild import compile_shared
 
 ROOT = Path(__file__).resolve().parents[1]
