@@ -295,16 +295,20 @@ class DMPC:
     def snapshot(self) -> dict[str, Any]:
         """Everything the continuation depends on (plain numpy arrays and ints, picklable).
 
-        Keys: ``xi`` ξ̂(k|k), ``u_prev`` (V), ``preview`` (count, flat window), ``du``/``y``
-        (OSQP warm start: last ΔU and dual), ``status``.
+        Keys: ``xi`` ξ̂(k|k), ``u_prev`` (V), ``preview_count``/``preview_window``, ``du``/``y``
+        (OSQP warm start: last ΔU and dual), ``solver_status``, ``qp_iterations``,
+        ``bound_active``, ``rho``.
         """
         return {
             "xi": self._z_xi.copy(),
             "u_prev": self._z_u.copy(),
-            "preview": self.preview.snapshot(),
+            "preview_count": self.preview.snapshot()[0],
+            "preview_window": self.preview.snapshot()[1],
             "du": self._prev_du.copy(),
             "y": self._prev_y.copy(),
-            "status": (self.solver_status, self.qp_iterations, self.bound_active),
+            "solver_status": int(self.solver_status),
+            "qp_iterations": int(self.qp_iterations),
+            "bound_active": bool(self.bound_active),
             "rho": self.qp.rho,
         }
 
@@ -315,10 +319,11 @@ class DMPC:
             raise ValueError(f"snapshot state size {xi.shape} does not match this DMPC's {self._z_xi.shape}")
         self._z_xi[:] = xi
         self._z_u[:] = state["u_prev"]
-        self.preview.restore(state["preview"])
+        self.preview.restore((state["preview_count"], state["preview_window"]))
         self._held_du[:] = state["du"]
         self._held_y[:] = state["y"]
         self._prev_du, self._prev_y = self._held_du, self._held_y
-        s, it, ba = state["status"]
-        self.solver_status, self.qp_iterations, self.bound_active = int(s), int(it), bool(ba)
+        self.solver_status = int(state["solver_status"])
+        self.qp_iterations = int(state["qp_iterations"])
+        self.bound_active = bool(state["bound_active"])
         self.qp.set_rho(state["rho"])

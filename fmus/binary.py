@@ -1,11 +1,10 @@
 """Build our own FMI 2.0 binary for pythonfmu FMUs and put it into an FMU.
 
 pythonfmu 0.7.0's linux64 binary corrupts the heap at process exit in C hosts (see
-shared/spec/TOOLCHAIN.md, section "pythonfmu").  ``fmus/c/pyfmi2.c`` is a small C
-implementation of the FMI 2.0 co-simulation API that drives the same Python slave class
-and never finalizes Python.  This module compiles it and swaps it into a built ``.fmu``;
-the model description, ``resources/`` and the win64 binary (still pythonfmu's) are kept
-byte-identical.
+shared/spec/TOOLCHAIN.md, section "pythonfmu"). Ours is the FMI 2.0 glue
+(``fmus/c/s6d_fmi2.c``: entry points, state machine, GUID, FMU-state container) over the
+Python model hooks (``fmus/c/s6d_pymodel.c``), which drive the same Python slave class and
+never finalize Python. This module compiles it and puts it into a built ``.fmu``.
 """
 
 from __future__ import annotations
@@ -24,8 +23,9 @@ from xml.etree import ElementTree as ET
 from . import archive
 
 C_DIR = Path(__file__).resolve().parent / "c"
-SOURCE = C_DIR / "pyfmi2.c"
-CFLAGS = ["-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared"]
+# The FMI 2.0 glue and the FMU-state container, with the Python model hooks behind them.
+SOURCES = (C_DIR / "s6d_fmi2.c", C_DIR / "s6d_state.c", C_DIR / "s6d_pymodel.c")
+CFLAGS = ["-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
 GUID_FILE = "fmu_guid.txt"
 _GUID = re.compile(r"^[A-Za-z0-9{}._:-]{1,100}$")
 
@@ -36,7 +36,7 @@ def source_bytes() -> list[bytes]:
 
 
 def build_binary(out_path: Path, *, guid: str, extra_flags: Sequence[str] = ()) -> Path:
-    """Compile ``fmus/c/pyfmi2.c`` into the shared object ``out_path``.
+    """Compile our FMI 2.0 binary for the Python FMUs (:data:`SOURCES`) into ``out_path``.
 
     ``guid`` is compiled in: ``fmi2Instantiate`` refuses another GUID, and resources
     whose ``fmu_guid.txt`` names another (INTERFACES.md §5). ``extra_flags`` are appended
@@ -65,13 +65,13 @@ def build_binary(out_path: Path, *, guid: str, extra_flags: Sequence[str] = ()) 
         f"-I{C_DIR}",
         f'-DS6D_FMU_GUID="{guid}"',
         *extra_flags,
-        str(SOURCE),
+        *map(str, SOURCES),
         "-o",
         str(out_path),
     ]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
-        raise RuntimeError(f"building {SOURCE.name} failed (exit {proc.returncode}):\n{' '.join(cmd)}\n{proc.stderr}")
+        raise RuntimeError(f"building the FMI binary failed (exit {proc.returncode}):\n{' '.join(cmd)}\n{proc.stderr}")
     return out_path
 
 

@@ -34,7 +34,6 @@ block and its index are part of the snapshot).
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -52,6 +51,27 @@ __all__ = ["StagePlant"]
 
 _CACHE_MAX = 64
 NOISE_BLOCK = 256
+
+
+_MASK64 = (1 << 64) - 1
+
+
+def _pcg64_words(state: dict[str, Any]) -> np.ndarray:
+    """numpy's PCG64 state as six uint64 words: state hi/lo, inc hi/lo, has_uint32, uinteger."""
+    st, inc = int(state["state"]["state"]), int(state["state"]["inc"])
+    words = (st >> 64, st & _MASK64, inc >> 64, inc & _MASK64, state["has_uint32"], state["uinteger"])
+    return np.array(words, dtype=np.uint64)
+
+
+def _pcg64_state(words: Any) -> dict[str, Any]:
+    """The inverse of :func:`_pcg64_words`."""
+    w = [int(x) for x in np.asarray(words, dtype=np.uint64)]
+    return {
+        "bit_generator": "PCG64",
+        "state": {"state": (w[0] << 64) | w[1], "inc": (w[2] << 64) | w[3]},
+        "has_uint32": w[4],
+        "uinteger": w[5],
+    }
 
 
 class _StepPlan:
@@ -212,7 +232,7 @@ class StagePlant:
             "u": list(self._u),
             "time": self.time,
             "meas": self._meas.copy(),
-            "rng": copy.deepcopy(self.rng.bit_generator.state),
+            "rng": _pcg64_words(self.rng.bit_generator.state),
             "noise_block": self._nblock.copy(),
             "noise_index": self._nk,
         }
@@ -236,7 +256,7 @@ class StagePlant:
         self.time = float(snap["time"])
         self._meas = np.array(snap["meas"], dtype=float)
         self.rng = np.random.default_rng()
-        self.rng.bit_generator.state = copy.deepcopy(snap["rng"])
+        self.rng.bit_generator.state = _pcg64_state(snap["rng"])
         self._nblock = np.array(snap["noise_block"], dtype=float)
         self._nk = int(snap["noise_index"])
 

@@ -236,9 +236,12 @@ def test_get_set_all_types_and_reset(built):
     # the slave's own log, forwarded with '%' intact through fmpy's formatting proxy
     assert "passthrough ready: gain=3.0 label=passthrough 100%" in log.text()
     assert "first step" in log.text()
-    fmu.reset()  # pythonfmu semantics: the slave object is created anew
+    fmu.reset()  # pythonfmu semantics: the slave object is created anew; the instance is instantiated again
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()  # values can be read from initialisation mode on (FMI 2.0 §4.2.4)
     assert fmu.getInteger([STEP_COUNT]) == [0]
     assert fmu.getReal([GAIN]) == [1.0]
+    fmu.exitInitializationMode()
     fmu.terminate()
     fmu.freeInstance()
 
@@ -284,12 +287,17 @@ def test_python_exception_is_fmi2error_with_message(built):
     assert "ValueError: fail_at_step reached at step 3" in message
     assert "passthrough_slave.py" in message and "in do_step" in message
     assert not [r for r in log.records if r[0] == 0]  # OK-level log suppressed
-    # still alive and usable
+    # the instance is in the error state (FMI 2.0 §2.1.3): only a state, a reset or free go on
+    with pytest.raises(FMICallException):
+        fmu.getInteger([STEP_COUNT])
+    assert "fmi2GetInteger: not allowed in state 'error'" in log.text()
+    fmu.reset()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
     with pytest.raises(FMICallException):
         fmu.getReal([LABEL])  # a String variable: TypeError in get_real
     assert "is not of type Real" in log.text()
-    assert fmu.getInteger([STEP_COUNT]) == [3]
-    fmu.terminate()
     fmu.freeInstance()
 
 
@@ -311,7 +319,8 @@ def test_null_pointers_give_fmi2error(built):
     assert lib.fmi2Terminate(None) == 3
     lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
     lib.fmi2FreeInstance(None)
-    fmu.terminate()
+    with pytest.raises(FMICallException):  # a NULL argument put the instance into the error state
+        fmu.terminate()
     fmu.freeInstance()
 
 

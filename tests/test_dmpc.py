@@ -170,10 +170,9 @@ def test_non_finite_input_rejected_without_side_effects(params):
     with pytest.raises(ValueError, match="measured_pose"):
         c.step(ref, [0, 0, np.inf, 0, 0, 0])
     after = c.snapshot()
-    for key in ("xi", "u_prev", "du", "y"):
+    for key in ("xi", "u_prev", "du", "y", "preview_window"):
         assert np.array_equal(before[key], after[key])
-    assert before["preview"][0] == after["preview"][0]
-    assert np.array_equal(before["preview"][1], after["preview"][1])
+    assert before["preview_count"] == after["preview_count"]
 
 
 # --------------------------------------------------------------------- state

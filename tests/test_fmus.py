@@ -231,7 +231,14 @@ def test_nan_input_is_fmi2error_with_log(fmu_dir):
         with pytest.raises(FmuCallError) as info:
             inst.set_values("Real", [vr], [math.nan])
         assert "V_2 = nan is not a finite number" in info.value.log[-1]
-        inst.do_step(0.0, 1e-4)  # the instance is still usable, the output finite
+        with pytest.raises(FmuCallError) as info:  # the error state (INTERFACES.md §1) until a reset
+            inst.do_step(0.0, 1e-4)
+        assert "fmi2DoStep: not allowed in state 'error'" in info.value.log[-1]
+        inst.reset()
+        inst.setup(0.0, None)
+        inst.enter_initialization()
+        inst.exit_initialization()
+        inst.do_step(0.0, 1e-4)  # usable again after fmi2Reset, the output finite
         out = inst.get_values("Real", [v.valueReference for v in md.modelVariables if v.causality == "output"])
         assert all(math.isfinite(x) for x in out)
     finally:

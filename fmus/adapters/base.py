@@ -8,22 +8,25 @@ What pythonfmu 0.7 leaves out and every FMU of ours needs:
 - a value table indexed by value reference, so ``get_real``/``set_real`` are one list
   comprehension (the C layer calls them once per FMI call, not once per variable);
 - NaN/inf inputs and out-of-range parameters refused with a message naming the variable;
-- an FMU state that holds the wrapped library object's complete snapshot (pickled);
+- an FMU state as typed records (:mod:`.state_records`): the value table, the step count
+  and the wrapped library object's complete snapshot — data, never pickled code;
 - ``reset()`` (``fmi2Reset``): back to the state after instantiation.
 """
 
 from __future__ import annotations
 
 import math
-import pickle
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
+import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Initial
 from pythonfmu.variables import Boolean, Integer, Real, String
+
+from . import state_records
 
 __all__ = ["AdapterSlave", "FmuInputError", "UNIT_DEFINITIONS", "POSE_AXES"]
 
@@ -234,39 +237,83 @@ class AdapterSlave(Fmi2Slave):
         self._steps = 0
         self._initialized = False
 
-    # --- FMU state ------------------------------------------------------------------
-    def _model_snapshot(self) -> Any:
-        return None if self._model is None else self._model.snapshot()
+    # --- FMU state: typed records, never code (INTERFACES.md §5) ----------------------
+    def _snapshot_of(self, model: Any) -> dict[str, Any]:
+        """A model's state as a flat mapping of names to numbers, strings and arrays."""
+        return model.snapshot()
 
-    def _model_restore(self, snap: Any) -> None:
-        self._model.restore(snap)
+    def _restore_into(self, model: Any, snap: dict[str, Any]) -> None:
+        model.restore(snap)
 
-    def _get_fmu_state(self) -> dict[str, Any]:
-        return {
-            "values": list(self._values),
-            "steps": self._steps,
-            "initialized": self._initialized,
-            "model": self._model_snapshot(),
+    def _values_by_kind(self) -> dict[str, Any]:
+        """The value table as one array per variable type (strings one entry each)."""
+        v, kinds = self._values, [i.kind for i in self._info]
+        out: dict[str, Any] = {
+            "real": np.array([v[i] for i, k in enumerate(kinds) if k == "real"], dtype=float),
+            "integer": np.array([v[i] for i, k in enumerate(kinds) if k == "integer"], dtype=np.int64),
+            "boolean": np.array([v[i] for i, k in enumerate(kinds) if k == "boolean"], dtype=bool),
         }
+        out.update({f"string_{i}": v[i] for i, k in enumerate(kinds) if k == "string"})
+        return out
 
-    def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        self._values[:] = state["values"]
-        if state["model"] is None:
-            self._model = None
-        else:
-            self.model()  # rebuilt only if these parameter values differ from the model's
-            self._model_restore(state["model"])
-            self._values[:] = state["values"]  # the outputs as they were, not the rebuilt model's
-        self._steps = state["steps"]
-        self._initialized = state["initialized"]
+    def _fmu_part(self) -> dict[str, Any]:
+        return {**self._values_by_kind(), "steps": self._steps, "initialized": self._initialized,
+                "has_model": self._model is not None}  # fmt: skip
 
-    @staticmethod
-    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+    def state_records(self) -> list[state_records.Record]:
+        """The FMU state's records: the value table, the step count, the model's state."""
+        records = state_records.to_records(self._fmu_part(), "fmu.")
+        if self._model is not None:
+            records += state_records.to_records(self._snapshot_of(self._model), "model.")
+        return records
 
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
-        return pickle.loads(data)  # the host hands back bytes this FMU produced
+    def _table_from(self, part: dict[str, Any]) -> list[Any]:
+        """A value table from a state's arrays, each value checked like one set by the host."""
+        taken = {"real": iter(part["real"]), "integer": iter(part["integer"]), "boolean": iter(part["boolean"])}
+        table = []
+        for vr, info in enumerate(self._info):
+            value = part[f"string_{vr}"] if info.kind == "string" else next(taken[info.kind])
+            if info.causality != Fmi2Causality.output:
+                value = self._checks[vr](value)
+            table.append(value.item() if isinstance(value, np.generic) else value)
+        return table
+
+    def load_state_records(self, records: Sequence[Sequence[Any]]) -> None:
+        """Restore a state: every record checked against this instance's before anything changes."""
+        try:
+            found = state_records.index(records)
+            part = state_records.like(self._fmu_part(), found, "fmu.")
+            table = self._table_from(part)
+            model, key = None, None
+            if part["has_model"]:
+                model, key = self._model_for(table)
+                snap = state_records.like(self._snapshot_of(model), found, "model.")
+            elif any(n.startswith("model.") for n in found):
+                raise state_records.StateError("a state without a model carries model records")
+        except (state_records.StateError, FmuInputError, ValueError) as exc:
+            raise FmuInputError(f"FMU state refused, nothing changed: {exc}") from None
+        self._values[:] = table
+        self._model, self._model_key = model, key
+        if model is not None:
+            self._restore_into(model, snap)
+        self._steps = int(part["steps"])
+        self._initialized = bool(part["initialized"])
+        self._after_restore()
+
+    def _model_for(self, table: list[Any]) -> tuple[Any, tuple[Any, ...]]:
+        """The model for the parameter values of ``table``: this one, or a new one."""
+        key = tuple(table[vr] for vr in self._param_vrs)
+        if self._model is not None and key == self._model_key:
+            return self._model, key
+        saved = list(self._values)
+        try:
+            self._values[:] = table
+            return self._build(), key
+        finally:
+            self._values[:] = saved
+
+    def _after_restore(self) -> None:
+        """Subclass hook: derive what the restored value table and model determine."""
 
     # --- model description ------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:

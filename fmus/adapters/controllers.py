@@ -3,7 +3,7 @@
 Both read the task-space reference ``x_ref … z_ref`` and the measured pose
 ``x_meas … z_meas`` and write the six voltages ``V_1 … V_6``, so PID is a drop-in for
 DMPC. Both are designed for ``sample_time`` and refuse another communication step at
-the first ``doStep`` (INTERFACES.md §1).
+every ``doStep`` (INTERFACES.md §1).
 """
 
 from __future__ import annotations
@@ -102,8 +102,7 @@ class _ControllerSlave(AdapterSlave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         ctrl = self.model()
-        if self._steps == 0:
-            self._check_step(step_size)
+        self._check_step(step_size)
         v = self._values
         self._u = ctrl.step(v[self._refs], v[self._meas]).tolist()
         self._steps += 1
@@ -113,6 +112,10 @@ class _ControllerSlave(AdapterSlave):
     def reset(self) -> None:
         super().reset()
         self._u = None
+
+    def _after_restore(self) -> None:
+        """The last command is what the restored table publishes (before the first step: none)."""
+        self._u = list(self._values[self._volts]) if self._steps > 0 else None
 
 
 class DMPC(_ControllerSlave):
@@ -183,15 +186,6 @@ class DMPC(_ControllerSlave):
         v[self.vr_iters] = int(m.qp_iterations)
         v[self.vr_bound] = bool(m.bound_active)
 
-    def _model_snapshot(self) -> Any:
-        snap = super()._model_snapshot()
-        return None if snap is None else (snap, self._u)
-
-    def _model_restore(self, snap: Any) -> None:
-        model_snap, u = snap
-        super()._model_restore(model_snap)
-        self._u = u
-
 
 class PID(_ControllerSlave):
     """FMI 2.0 shell over :class:`controller.pid.PID` (spec §5, PID baseline)."""
@@ -250,6 +244,3 @@ class PID(_ControllerSlave):
             **({"k_i": gains} if explicit or nominal_loop else {}),
         )
         return _PID(design, settings)
-
-    _model_snapshot = DMPC._model_snapshot
-    _model_restore = DMPC._model_restore

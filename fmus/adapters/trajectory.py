@@ -125,12 +125,13 @@ class Trajectory(AdapterSlave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         self.model()
+        ts = self._values[self.vr_ts]
+        if self._values[self.vr_lead] > 0 and abs(step_size - ts) > 1e-9 * ts:
+            raise FmuInputError(
+                f"communication step {step_size!r} s differs from sample_time = {ts!r} s with lead_samples > 0 "
+                "(a leading reference runs on the controller's sample time, INTERFACES.md §1)"
+            )
         if self._steps == 0:
-            ts = self._values[self.vr_ts]
-            if self._values[self.vr_lead] > 0 and abs(step_size - ts) > 1e-9 * ts:
-                raise FmuInputError(
-                    f"communication step {step_size!r} s differs from sample_time = {ts!r} s with lead_samples > 0"
-                )
             self._h = step_size
         self._steps += 1
         self._emit(current_time + step_size)
@@ -141,8 +142,11 @@ class Trajectory(AdapterSlave):
         self._h = None
         self._block = []
 
-    def _model_snapshot(self) -> Any:
-        return None if self._model is None else ()  # a reference has no state beyond the step count
+    def _snapshot_of(self, model: Any) -> dict[str, Any]:
+        """A reference has no state of its own: the grid (start, step) the outputs are read on."""
+        return {"start_s": float(self._start), "step_s": float(self._h or 0.0)}
 
-    def _model_restore(self, snap: Any) -> None:
-        return None
+    def _restore_into(self, model: Any, snap: dict[str, Any]) -> None:
+        self._start = snap["start_s"]
+        self._h = snap["step_s"] or None
+        self._block, self._block_k0 = [], 0

@@ -1,0 +1,299 @@
+"""The FMI 2.0 state machine, call by call, in every state (FMI 2.0 §4.2.4; INTERFACES.md §1, §5).
+
+For each of the four FMUs and for a tiny C model behind the same glue
+(tests/fixtures/c_model/counter_model.c), an instance is brought to each state —
+instantiated, initialisation mode, step mode, terminated, error — and every call is made
+with valid arguments: what the standard forbids in that state returns fmi2Error with a
+log line naming the call and the state (and puts the instance into the error state);
+what it allows does not meet the state machine. The process survives every case.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import subprocess
+from collections.abc import Callable
+from ctypes import POINTER, byref, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+from pathlib import Path
+
+import pytest
+from fmpy import read_model_description
+
+from stage6dof.fmus import binary as fmu_binary
+from tests.fmi2_driver import DISCARD, ERROR, OK, Binary, Instance, unpack, variables_of
+
+ROOT = Path(__file__).resolve().parents[1]
+C_DIR = ROOT / "fmus" / "c"
+FIXTURE = ROOT / "tests" / "fixtures" / "c_model" / "counter_model.c"
+COUNTER_GUID = "{c0ffee00-0000-4000-8000-000000000001}"
+
+STATES = ("instantiated", "initialization mode", "step mode", "terminated", "error")
+ALL = set(STATES)
+ALIVE = ALL - {"error"}
+GETS = {"initialization mode", "step mode", "terminated"}
+SETS = {"instantiated", "initialization mode", "step mode"}
+
+# call → the states the standard (with INTERFACES.md §1's error state) allows it in
+ALLOWED: dict[str, set[str]] = {
+    "SetDebugLogging": ALL,
+    "SetupExperiment": {"instantiated"},
+    "EnterInitializationMode": {"instantiated"},
+    "ExitInitializationMode": {"initialization mode"},
+    "Terminate": {"step mode"},
+    "Reset": ALL,
+    "GetReal": GETS,
+    "GetInteger": GETS,
+    "GetBoolean": GETS,
+    "GetString": GETS,
+    "SetReal": SETS,
+    "SetInteger": SETS,
+    "SetBoolean": SETS,
+    "SetString": SETS,
+    "GetFMUstate": ALIVE,
+    "SetFMUstate": ALL,
+    "FreeFMUstate": ALL,
+    "SerializedFMUstateSize": ALIVE,
+    "DeSerializeFMUstate": ALL,
+    "DoStep": {"step mode"},
+    "CancelStep": set(),
+    "GetStatus": {"step mode", "terminated"},
+    "GetRealStatus": {"step mode", "terminated"},
+    "GetBooleanStatus": {"step mode", "terminated"},
+    "GetDirectionalDerivative": GETS,
+}
+# allowed calls whose result is not OK for a reason of the model, not of the state machine
+NOT_OK_WHEN_ALLOWED = {"GetStatus": DISCARD, "GetDirectionalDerivative": ERROR}
+FIXED_PARAMETER_SETS = {"SetInteger", "SetBoolean", "SetString"}  # refused by the model in step mode
+
+
+# --------------------------------------------------------------------------------------
+# the binaries under test
+
+
+def _counter_fmu(tmp: Path) -> Path:
+    folder = tmp / "Counter"
+    (folder / "resources").mkdir(parents=True)
+    (folder / "resources" / "fmu_guid.txt").write_text(COUNTER_GUID + "\n")
+    so = folder / "binaries" / "linux64" / "Counter.so"
+    so.parent.mkdir(parents=True)
+    cmd = ["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden",
+           f'-DS6D_FMU_GUID="{COUNTER_GUID}"', f"-I{C_DIR}", str(C_DIR / "s6d_fmi2.c"), str(C_DIR / "s6d_state.c"),
+           str(FIXTURE), "-o", str(so), "-lm"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    return folder
+
+
+class Subject:
+    """One FMU binary under test: how to bring an instance into each state."""
+
+    def __init__(self, name: str, folder: Path, guid: str, variables: Callable[[], object]) -> None:
+        self.name, self.folder, self.guid = name, folder, guid
+        self.binary = Binary(folder / "binaries" / "linux64" / f"{name}.so")
+        self.vars = variables()
+        self._good_state: bytes | None = None
+
+    def good_state(self) -> bytes:
+        """A state in step mode after one step (for the SetFMUstate / DeSerialize calls)."""
+        if self._good_state is None:
+            inst = self.instance()
+            inst.to_step_mode()
+            assert inst.do_step(self.vars.step_s) == OK, inst.messages()
+            self._good_state = inst.get_state_bytes()
+            inst.free()
+        return self._good_state
+
+    def instance(self) -> Instance:
+        inst = Instance(self.binary, self.guid, self.folder)
+        assert inst.c, inst.messages()
+        return inst
+
+    def bring(self, inst: Instance, state: str) -> None:
+        inst.log.clear()
+        if state == "instantiated":
+            return
+        assert inst.setup() == OK and inst.f("EnterInitializationMode") == OK, inst.messages()
+        if state == "initialization mode":
+            return
+        assert inst.f("ExitInitializationMode") == OK, inst.messages()
+        if state == "terminated":
+            assert inst.f("Terminate") == OK, inst.messages()
+        elif state == "error":
+            assert inst.f("DoStep", 0.0, -1.0, 1) == ERROR
+        inst.log.clear()
+
+
+@pytest.fixture(scope="module")
+def subjects(fmu_dir, tmp_path_factory) -> dict[str, Subject]:
+    tmp = tmp_path_factory.mktemp("conformance")
+    out = {}
+    for name in ("StagePlant", "DMPC", "PID", "Trajectory"):
+        folder = unpack(fmu_dir / f"{name}.fmu", tmp / name)
+        guid = read_model_description(str(folder / "modelDescription.xml")).guid
+        out[name] = Subject(name, folder, guid, lambda f=folder: variables_of(f))
+    if shutil.which("gcc"):
+        from tests.fmi2_driver import Variables
+
+        folder = _counter_fmu(tmp)
+        out["Counter"] = Subject("Counter", folder, COUNTER_GUID, lambda: Variables(0, 1, 6, 4, 5, 1e-3))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# one call with valid arguments
+
+
+def _call(subject: Subject, inst: Instance, call: str) -> int:
+    v = subject.vars
+    one = c_uint * 1
+    if call in ("SetupExperiment", "EnterInitializationMode", "ExitInitializationMode", "Terminate", "Reset",
+                "CancelStep"):  # fmt: skip
+        return inst.setup() if call == "SetupExperiment" else inst.f(call)
+    if call == "SetDebugLogging":
+        return inst.f(call, 1, 0, None)
+    if call == "DoStep":
+        return inst.f(call, inst.time, v.step_s, 1)
+    if call.startswith(("Get", "Set")) and call[3:] in ("Real", "Integer", "Boolean", "String"):
+        return _value_call(inst, call, v, one)
+    if call == "GetFMUstate":
+        s = c_void_p()
+        st = inst.f(call, byref(s))
+        inst.f("FreeFMUstate", byref(s))
+        return st
+    if call in ("SetFMUstate", "FreeFMUstate", "SerializedFMUstateSize"):
+        return _with_state(subject, inst, call)
+    if call == "DeSerializeFMUstate":
+        data, s = subject.good_state(), c_void_p()
+        st = inst.f(call, data, len(data), byref(s))
+        if s:
+            inst.f("FreeFMUstate", byref(s))
+        return st
+    if call == "GetStatus":
+        return inst.f(call, 0, byref(c_int()))
+    if call == "GetRealStatus":
+        return inst.f(call, 2, byref(c_double()))  # fmi2LastSuccessfulTime
+    if call == "GetBooleanStatus":
+        return inst.f(call, 3, byref(c_int()))  # fmi2Terminated
+    if call == "GetDirectionalDerivative":
+        return inst.f(call, one(v.real_out), 1, one(v.real_in), 1, (c_double * 1)(1.0), (c_double * 1)())
+    raise AssertionError(call)
+
+
+def _value_call(inst: Instance, call: str, v, one) -> int:
+    kind = call[3:]
+    vr = {"Real": v.real_out if call.startswith("Get") else v.real_in, "Integer": v.integer,
+          "Boolean": v.boolean, "String": v.string}[kind]  # fmt: skip
+    if vr is None:
+        pytest.skip(f"no {kind} variable")
+    ctype = {"Real": c_double, "Integer": c_int, "Boolean": c_int, "String": c_char_p}[kind]
+    if call.startswith("Get"):
+        return inst.f(call, one(vr), 1, (ctype * 1)())
+    start = {"Real": 0.0, "Integer": 1, "Boolean": 0, "String": b""}[kind]
+    return inst.f(call, one(vr), 1, (ctype * 1)(start))
+
+
+def _with_state(subject: Subject, inst: Instance, call: str) -> int:
+    data, s = subject.good_state(), c_void_p()
+    assert inst.f("DeSerializeFMUstate", data, len(data), byref(s)) == OK, inst.messages()
+    if call == "SetFMUstate":
+        st = inst.f(call, s)
+    elif call == "SerializedFMUstateSize":
+        st = inst.f(call, s, byref(c_size_t()))
+    else:
+        return inst.f(call, byref(s))
+    inst.f("FreeFMUstate", byref(s))
+    return st
+
+
+# --------------------------------------------------------------------------------------
+# the table
+
+
+@pytest.mark.parametrize("name", ["StagePlant", "DMPC", "PID", "Trajectory", "Counter"])
+def test_every_call_in_every_state(subjects, name):
+    if name not in subjects:
+        pytest.skip("gcc is not installed: the C fixture model cannot be built")
+    subject, failures = subjects[name], []
+    inst = subject.instance()
+    try:
+        for state in STATES:
+            for call, allowed in ALLOWED.items():
+                if inst.f("Reset") != OK:  # every case from a fresh instance in `state`
+                    failures.append(f"{state}: fmi2Reset before {call} failed: {inst.messages()}")
+                    continue
+                subject.bring(inst, state)
+                try:
+                    st = _call(subject, inst, call)
+                except pytest.skip.Exception:
+                    continue
+                refused_by_state = f"fmi2{call}: not allowed in state '{state}'" in inst.messages()
+                if state in allowed:
+                    want = NOT_OK_WHEN_ALLOWED.get(call, OK)
+                    sets_parameter = call in FIXED_PARAMETER_SETS or (
+                        call == "SetReal" and subject.vars.real_in_is_parameter
+                    )
+                    if sets_parameter and state == "step mode":
+                        want = ERROR  # a fixed parameter after initialisation: the model's refusal
+                    if st != want or refused_by_state:
+                        failures.append(f"{state}: fmi2{call} allowed, got status {st}: {inst.messages()[-300:]}")
+                elif st != ERROR or not refused_by_state:
+                    failures.append(f"{state}: fmi2{call} forbidden, got status {st}: {inst.messages()[-300:]}")
+    finally:
+        inst.free()
+    assert not failures, f"{len(failures)} cases:\n" + "\n".join(failures)
+
+
+@pytest.mark.parametrize("name", ["StagePlant", "Counter"])
+def test_a_refused_call_leaves_the_error_state_only_by_a_state_or_reset(subjects, name):
+    if name not in subjects:
+        pytest.skip("gcc is not installed")
+    subject = subjects[name]
+    inst = subject.instance()
+    try:
+        subject.bring(inst, "step mode")
+        assert inst.f("EnterInitializationMode") == ERROR  # forbidden in step mode → error state
+        assert inst.do_step(subject.vars.step_s) == ERROR
+        assert "fmi2DoStep: not allowed in state 'error'" in inst.messages()
+        assert inst.set_state_bytes(subject.good_state()) == OK  # a good state recovers it …
+        inst.time = subject.vars.step_s  # … at the time it carries
+        assert inst.do_step(subject.vars.step_s) == OK, inst.messages()
+        assert inst.f("Terminate") == OK  # back in step mode: a normal end
+    finally:
+        inst.free()
+
+
+def test_wrong_guid_or_another_fmus_resources_are_refused(subjects):
+    plant, dmpc = subjects["StagePlant"], subjects["DMPC"]
+    inst = plant.instance()
+    try:
+        assert inst.instantiate(dmpc.guid) is None
+        assert f"GUID given {dmpc.guid}, this binary {plant.guid}" in inst.messages()
+        inst.log.clear()
+        assert inst.instantiate(plant.guid, dmpc.folder / "resources") is None
+        assert "are not this FMU's" in inst.messages() and dmpc.guid in inst.messages()
+    finally:
+        inst.free()
+
+
+def test_null_and_foreign_pointers_do_not_crash(subjects):
+    lib = subjects["StagePlant"].binary.lib
+    assert lib.fmi2DoStep(None, 0.0, 1e-4, 1) == ERROR
+    assert lib.fmi2GetReal(None, None, 1, None) == ERROR
+    junk = ctypes.create_string_buffer(256)
+    assert lib.fmi2Terminate(ctypes.cast(junk, c_void_p)) == ERROR  # not an instance of ours
+    lib.fmi2FreeInstance(ctypes.cast(junk, c_void_p))
+    lib.fmi2FreeInstance(None)
+    inst = subjects["StagePlant"].instance()
+    try:
+        subjects["StagePlant"].bring(inst, "step mode")
+        assert inst.f("GetReal", POINTER(c_uint)(), 1, POINTER(c_double)()) == ERROR
+        assert "vr or value is NULL" in inst.messages()
+        assert inst.f("SetFMUstate", ctypes.cast(junk, c_void_p)) == ERROR
+    finally:
+        inst.free()
+
+
+def test_the_binary_is_built_from_the_glue_and_the_python_hooks():
+    names = [p.name for p in fmu_binary.SOURCES]
+    assert names == ["s6d_fmi2.c", "s6d_state.c", "s6d_pymodel.c"]
