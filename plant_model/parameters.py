@@ -55,6 +55,16 @@ def _open_unit(name: str, v: Any) -> None:
         raise ParameterError(f"parameter {name!r} must lie in (0, 1), got {v!r}")
 
 
+# The shortest internal sub-step of the plant's nonlinear parts (INTERFACES.md §1): a
+# shorter one asks for millions of sub-steps per 10 kHz step.
+MIN_SUBSTEP_S = 1e-7
+
+
+def _substep(name: str, v: Any) -> None:
+    if not v >= MIN_SUBSTEP_S:
+        raise ParameterError(f"parameter {name!r} must be >= {MIN_SUBSTEP_S} s, got {v!r}")
+
+
 def _any(name: str, v: Any) -> None:  # uniform checker signature
     return None
 
@@ -121,7 +131,7 @@ class StageParameters:
     noise: bool = _spec("bool")
     quantisation: bool = _spec("bool")
     misalignment: bool = _spec("bool")
-    max_substep_s: float = _spec("float", _positive)
+    max_substep_s: float = _spec("float", _substep)
     # DMPC (§5)
     sample_time: float = _spec("float", _positive)
     Np: int = _spec("int", _positive)

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from .bouc_wen import BoucWenCoefficients, advance_h, initial_state, loop_gain
+from .conventions import POSE_AXES
 from .creep import creep_state_space
 from .dynamics import StageDynamics, zoh
 from .kinematics import leg_matrix
@@ -51,6 +52,8 @@ __all__ = ["StagePlant"]
 
 _CACHE_MAX = 64
 NOISE_BLOCK = 256
+# The most internal sub-steps one step may take (INTERFACES.md §1): bounded work per call.
+MAX_SUBSTEPS_PER_STEP = 1_000_000
 
 
 _MASK64 = (1 << 64) - 1
@@ -144,8 +147,31 @@ class StagePlant:
         self._code_min = np.full(6, self.sensors.code_min)
         self._code_max = np.full(6, self.sensors.code_max)
         self._plans: dict[float, _StepPlan] = {}
+        self._check_discrete_model()
         self.seed = int(seed)
         self.reset(seed)
+
+    def _check_discrete_model(self) -> None:
+        """The model discretised at ``max_substep_s`` must be finite and stable (spectral radius < 1)."""
+        F = self._plan(float(self.params.max_substep_s)).F
+        ns = self.n_states
+        radius = float(np.max(np.abs(np.linalg.eigvals(F[:, :ns])))) if np.isfinite(F).all() else math.nan
+        if not radius < 1.0:
+            raise ValueError(
+                f"the discretised plant is {'not finite' if math.isnan(radius) else 'unstable'} "
+                f"(spectral radius {radius:.6g} at a sub-step of {self.params.max_substep_s} s)"
+            )
+
+    def non_finite(self) -> str | None:
+        """The first non-finite quantity of the state or the outputs, named, or None."""
+        names = [f"{a} (true pose)" for a in POSE_AXES] + [f"{a}_meas (measured pose)" for a in POSE_AXES]
+        values = list(self.pose_true) + list(self._meas)
+        names += [f"internal state {i}" for i in range(self.n_states)] + [f"h_{i + 1}" for i in range(6)]
+        values += list(self._bufs[self._cur].zx) + list(self._h)
+        for name, value in zip(names, values, strict=True):
+            if not math.isfinite(value):
+                return f"{name} = {value!r}"
+        return None
 
     # ---------------------------------------------------------------- set-up
     def _zoh(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -160,7 +186,13 @@ class StagePlant:
             return plan
         if not (step_s > 0 and math.isfinite(step_s)):
             raise ValueError(f"step_s must be a finite positive number, got {step_s!r}")
-        n_sub = max(1, math.ceil(step_s / self.params.max_substep_s * (1.0 - 1e-12)))
+        n_float = step_s / self.params.max_substep_s * (1.0 - 1e-12)
+        if n_float > MAX_SUBSTEPS_PER_STEP:
+            raise ValueError(
+                f"a step of {step_s!r} s needs {math.ceil(n_float):.3g} sub-steps of max_substep_s = "
+                f"{self.params.max_substep_s!r} s, more than the limit of {MAX_SUBSTEPS_PER_STEP} per step"
+            )
+        n_sub = max(1, math.ceil(n_float))
         dt = step_s / n_sub
         Ad, Bd = self._zoh(dt)
         ns = self.n_states

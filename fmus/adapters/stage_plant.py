@@ -16,7 +16,7 @@ from pythonfmu import Fmi2Causality
 
 from ...plant_model.parameters import load_parameters
 from ...plant_model.plant import StagePlant as _Plant
-from .base import AdapterSlave
+from .base import AdapterSlave, FmuInputError
 
 PARAMETER_FILE = "stage6dof.toml"
 SWITCHES = ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")
@@ -55,14 +55,26 @@ class StagePlant(AdapterSlave):
             raise AssertionError("StagePlant outputs must have consecutive value references")
         self._outs = slice(out_vrs[0], out_vrs[0] + 18)
 
+    def _overridden(self) -> str:
+        text = self._values[self.vr_overrides]
+        return f"parameter_overrides {text!r}" if text else "no parameter overridden"
+
     def _build(self) -> _Plant:
         v = self._values
         params = load_parameters(self._file, v[self.vr_overrides] or None)
         params = params.with_values(**{n: bool(v[vr]) for n, vr in zip(SWITCHES, self.vr_switch, strict=True)})
-        return _Plant(params, seed=int(v[self.vr_seed]))
+        try:
+            return _Plant(params, seed=int(v[self.vr_seed]))
+        except ValueError as exc:
+            raise FmuInputError(f"StagePlant: {exc} ({self._overridden()})") from None
 
     def _publish(self) -> None:
-        self._values[self._outs] = self._model.outputs()
+        outs = self._model.outputs()
+        total = sum(outs)
+        if total - total != 0.0:  # NaN or ±inf among the outputs (one sum on the hot path)
+            what = self._model.non_finite() or "an output is not finite"
+            raise FmuInputError(f"StagePlant: non-finite {what} at t = {self._model.time!r} s ({self._overridden()})")
+        self._values[self._outs] = outs
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         plant = self.model()
