@@ -13,6 +13,7 @@ from __future__ import annotations
 import ctypes
 import shutil
 import subprocess
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -219,6 +220,7 @@ class Case:
     preview: int
     r_w: float
     saturating: bool = False
+    force_qp: bool = False
 
 
 CASES = {
@@ -230,6 +232,7 @@ CASES = {
         Case("Xstep5um-preview10", "Xstep", 10, 1.0, True),
         Case("E5x1.6-rw0.3", "E5x1.6", 0, 0.3, True),
         Case("Xstep5um-preview10-rw3", "Xstep", 10, 3.0, True),
+        Case("E5-force_qp", "E5", 0, 1.0, force_qp=True),
     )
 }
 
@@ -258,7 +261,7 @@ def recording(params, name: str) -> Recording:
         ref = x_step()
     else:
         ref = scenario_reference(int(case.scenario[1:]), p)
-    st = DMPCSettings.from_parameters(p, preview_samples=case.preview, r_w=case.r_w)
+    st = DMPCSettings.from_parameters(p, preview_samples=case.preview, r_w=case.r_w, force_qp=case.force_qp)
     res = simulate(StagePlant(p, seed=0), DMPC(p, st), ref, 1.0, p.sample_time, lead_samples=case.preview, seed=0)
     k = np.arange(res.t.size, dtype=np.int64)
     refs = ref.sample((k + case.preview) * p.sample_time)
@@ -267,8 +270,9 @@ def recording(params, name: str) -> Recording:
     return rec
 
 
-def c_config(native: Native, st: DMPCSettings, force_qp: bool = False) -> Config:
-    return native.config(r_w=st.r_w, preview=st.preview_samples, force_qp=force_qp)
+def c_config(native: Native, st: DMPCSettings, force_qp: bool | None = None) -> Config:
+    fq = st.force_qp if force_qp is None else force_qp
+    return native.config(r_w=st.r_w, preview=st.preview_samples, force_qp=fq)
 
 
 def test_other_design_dimensions(params, tmp_path):
@@ -361,6 +365,8 @@ def test_replay_matches_python(native, params, name):
     assert qp_max <= FAST_TOL
     if case.saturating:
         assert qp.sum() > 3000, "the case should need OSQP on many steps"
+    if case.force_qp:
+        assert qp.all() and not status[:, 2].all()  # every step solved; bound_active only where needed
 
 
 @pytest.mark.parametrize("name", ["E5x1.6", "Xstep5um-preview10-rw3"])
@@ -403,6 +409,42 @@ def test_two_instances_interleaved_equal_each_alone(native, params):
     for (V, S), (Vi, Si) in zip(alone, ((Va, Sa), (Vb, Sb)), strict=True):
         assert V.tobytes() == Vi.tobytes()
         np.testing.assert_array_equal(S, Si)
+
+
+def _template_bytes(native: Native) -> bytes:
+    syms = _symbols(native.so)
+    base = ctypes.cast(native.lib.s6d_dmpc_init, ctypes.c_void_p).value - syms["s6d_dmpc_init"][0]
+    names = sorted(_symbols(native.workspace_o))
+    return b"".join(ctypes.string_at(base + syms[n][0], syms[n][1]) for n in names)
+
+
+def test_instances_never_write_the_template(native, params):
+    """The generated globals are only read: byte-identical after instances were set up and solved."""
+    before = _template_bytes(native)
+    rec = recording(params, "Xstep5um-preview10-rw3")
+    inst = native.new(c_config(native, rec.settings))
+    _, S, _ = inst.replay(rec.refs[:2000], rec.meas[:2000])
+    assert (S[:, 0] > 0).sum() > 1000
+    assert _template_bytes(native) == before
+
+
+def test_two_instances_in_threads_equal_each_alone(native, params):
+    """Two instances replayed at the same time in two threads (ctypes releases the GIL)."""
+    recs = [recording(params, "E5x1.6"), recording(params, "Xstep5um-preview10-rw3")]
+    alone = [native.new(c_config(native, r.settings)).replay(r.refs, r.meas)[:2] for r in recs]
+    insts = [native.new(c_config(native, r.settings)) for r in recs]
+    out: list = [None, None]
+
+    def run(i: int) -> None:
+        out[i] = insts[i].replay(recs[i].refs, recs[i].meas)[:2]
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for (V, S), (Vt, St) in zip(alone, out, strict=True):
+        assert V.tobytes() == Vt.tobytes() and S.tobytes() == St.tobytes()
 
 
 # ------------------------------------------------------------------------ state

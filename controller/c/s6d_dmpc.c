@@ -209,7 +209,8 @@ static void dmpc_undo_push(s6d_dmpc *d) {
 }
 
 /* ------------------------------------------------------------------ one step */
-/* ξ̂(k|k), x(k) and the unconstrained ΔU into the scratch (nothing committed). */
+/* ξ̂(k|k), x(k) and the unconstrained ΔU into the scratch (nothing committed); the
+ * observer's constant term M_u (−V_b) is the generated xi_bias, as in the Python's gain. */
 static void dmpc_predict(s6d_dmpc *d, const double q[6]) {
     int i, j, nw = 6 * (d->L + 1);
     for (i = 0; i < NXI; i++) {
@@ -234,23 +235,18 @@ static void dmpc_predict(s6d_dmpc *d, const double q[6]) {
     }
 }
 
-/* 1 if ΔU keeps every cumulative u and every Δu inside the bounds (NaN: 0); d->c_max
- * is the largest normalised constraint value |c| (feasible ⇔ ≤ 1). */
-static int dmpc_feasible(s6d_dmpc *d) {
+/* 1 if ΔU keeps every cumulative u and every Δu of the horizon inside the bounds, i.e.
+ * every normalised constraint value |c| <= 1 (a NaN fails, as in the Python). */
+static int dmpc_feasible(const s6d_dmpc *d) {
     int j, i, ok = 1;
-    double ucum[6], cmax = 0.0;
+    double ucum[6];
     memcpy(ucum, d->u_prev, sizeof ucum);
     for (j = 0; j < S6D_DMPC_NC; j++)
         for (i = 0; i < 6; i++) {
-            double du = d->du_new[6 * j + i], cu, cd;
+            double du = d->du_new[6 * j + i];
             ucum[i] += du;
-            cu = fabs((ucum[i] - d->mid[i]) / d->half[i]);
-            cd = fabs(du / d->cfg.du_max[i]);
-            if (!(cu <= 1.0 && cd <= 1.0)) ok = 0;
-            if (!(cu <= cmax)) cmax = cu;
-            if (!(cd <= cmax)) cmax = cd;
+            if (!(fabs((ucum[i] - d->mid[i]) / d->half[i]) <= 1.0 && fabs(du / d->cfg.du_max[i]) <= 1.0)) ok = 0;
         }
-    d->c_max = cmax;
     return ok;
 }
 

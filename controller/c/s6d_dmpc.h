@@ -68,7 +68,7 @@ typedef struct {
     double rho;                        /* the rho the next OSQP solve starts from */
 
     /* ---- scratch of one step ---- */
-    double xi_new[S6D_DMPC_NXI], x[S6D_DMPC_NX], du_new[S6D_DMPC_NDU], c_max;
+    double xi_new[S6D_DMPC_NXI], x[S6D_DMPC_NX], du_new[S6D_DMPC_NDU];
     double q[S6D_DMPC_NDU], l[2 * S6D_DMPC_NDU], u[2 * S6D_DMPC_NDU], x0[S6D_DMPC_NDU];
     double qp_x[S6D_DMPC_NDU], qp_y[2 * S6D_DMPC_NDU];
     double dropped[6];
