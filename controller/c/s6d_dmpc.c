@@ -150,7 +150,8 @@ static int dmpc_gains(s6d_dmpc *d, s6d_error *err) {
             G[i][j] = s6d_dmpc_PhiTPhi[i][j] + (i == j ? d->cfg.r_w : 0.0);
             d->neg_P[i][j] = -(2.0 * G[i][j]);
         }
-    if (!dmpc_cholesky(G)) return dmpc_fail(err, "s6d_dmpc_init: PhiTPhi + r_w I is not positive definite (r_w = %.17g)", d->cfg.r_w);
+    if (!dmpc_cholesky(G))
+        return dmpc_fail(err, "s6d_dmpc_init: PhiTPhi + r_w I is not positive definite (r_w = %.17g)", d->cfg.r_w);
     dmpc_right_sides(d);
     dmpc_chol_solve(G, &d->K_x[0][0], NX, NX);
     dmpc_chol_solve(G, &d->K_w[0][0], 6 * (d->L + 1), S6D_DMPC_WINDOW_MAX);
