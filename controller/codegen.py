@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from controller.dmpc import DMPC
-from controller.settings import DMPCSettings
-from plant_model.parameters import StageParameters
+from ..plant_model.parameters import StageParameters
+from .dmpc import DMPC
+from .settings import DMPCSettings
 
 __all__ = [
     "C_DIR",

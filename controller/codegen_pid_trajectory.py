@@ -26,18 +26,18 @@ from pathlib import Path
 
 import numpy as np
 
-from controller import references as _refs
-from controller.inverse_kinematics import LegSpace
-from controller.pid import PID
-from controller.settings import PIDSettings
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import (
+from ..plant_model.dynamics import StageDynamics
+from ..plant_model.parameters import (
     DEFAULT_PARAMETER_FILE,
     StageParameters,
     file_sha256,
     load_parameters,
     parse_overrides,
 )
+from . import references as _refs
+from .inverse_kinematics import LegSpace
+from .pid import PID
+from .settings import PIDSettings
 
 __all__ = ["pid_header", "trajectory_header", "write_headers", "PID_HEADER", "TRAJECTORY_HEADER", "REBUILD_COMMAND"]
 

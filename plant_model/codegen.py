@@ -20,8 +20,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from plant_model.parameters import StageParameters
-from plant_model.plant import NOISE_BLOCK
+from .parameters import StageParameters
+from .plant import NOISE_BLOCK
 
 __all__ = ["PLANT_SECTIONS", "plant_header", "write_plant_header"]
 
@@ -43,6 +43,7 @@ _RULES = {
     "_positive": "S6D_PR_POSITIVE",
     "_nonneg": "S6D_PR_NONNEG",
     "_open_unit": "S6D_PR_OPEN_UNIT",
+    "_substep": "S6D_PR_POSITIVE",  # and at least S6D_PLANT_MIN_SUBSTEP_S (a cross-field rule of the C)
 }
 
 

@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.closed_loop import simulate
-from controller.codegen import OSQP_PREFIX, OSQP_WARNING_FLAGS, workspace_globals, write_dmpc_sources
-from controller.dmpc import DMPC
-from controller.references import Reference, scenario_reference
-from controller.settings import DMPCSettings
-from plant_model.parameters import load_parameters
-from plant_model.plant import StagePlant
+from stage6dof.controller.closed_loop import simulate
+from stage6dof.controller.codegen import OSQP_PREFIX, OSQP_WARNING_FLAGS, workspace_globals, write_dmpc_sources
+from stage6dof.controller.dmpc import DMPC
+from stage6dof.controller.references import Reference, scenario_reference
+from stage6dof.controller.settings import DMPCSettings
+from stage6dof.plant_model.parameters import load_parameters
+from stage6dof.plant_model.plant import StagePlant
 from tests.cbuild import CFLAGS, compile_shared
 
 HERE = Path(__file__).resolve().parent
@@ -141,11 +141,12 @@ class Instance:
         f = self.fields()
         f["xi"][:] = s["xi"]
         f["u_prev"][:] = s["u_prev"]
-        f["preview_count"][0] = s["preview"][0]
-        f["preview"][:] = s["preview"][1]
+        f["preview_count"][0] = s["preview_count"]
+        f["preview_window"][:] = s["preview_window"]
         f["du"][:] = s["du"]
         f["y"][:] = s["y"]
-        f["status"][:] = s["status"]
+        for key in ("solver_status", "qp_iterations", "bound_active"):
+            f[key][0] = s[key]
         f["rho"][0] = s["rho"]
 
     def check(self) -> tuple[int, str]:
@@ -455,8 +456,19 @@ def test_state_fields_round_trip_bit_identical(native, params):
     cfg = c_config(native, rec.settings)
     inst = native.new(cfg)
     names = list(inst.fields())
-    assert names == ["xi", "u_prev", "preview_count", "preview", "du", "y", "status", "rho"]
-    assert set(names) - {"preview_count"} <= set(DMPC(params, rec.settings).snapshot()) | {"preview"}
+    assert names == [
+        "xi",
+        "u_prev",
+        "preview_count",
+        "preview_window",
+        "du",
+        "y",
+        "solver_status",
+        "qp_iterations",
+        "bound_active",
+        "rho",
+    ]
+    assert set(names) == set(DMPC(params, rec.settings).snapshot())  # the Python snapshot's names
     k0, n = 3000, 1500
     inst.replay(rec.refs[:k0], rec.meas[:k0])
     saved = inst.state_bytes()
@@ -486,7 +498,7 @@ def test_state_fields_round_trip_bit_identical(native, params):
 def test_check_state_refuses_bad_fields(native):
     inst = native.new(native.config(preview=3))
     f = inst.fields()
-    assert f["preview"].size == 24
+    assert f["preview_window"].size == 24
     f["preview_count"][0] = 5
     rc, msg = inst.check()
     assert rc == 1 and "preview_count" in msg and "5" in msg

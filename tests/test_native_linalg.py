@@ -15,8 +15,8 @@ import pytest
 import scipy.linalg
 from scipy.linalg._matfuncs_expm import pick_pade_structure
 
-from plant_model.parameters import load_parameters
-from plant_model.plant import StagePlant
+from stage6dof.plant_model.parameters import load_parameters
+from stage6dof.plant_model.plant import StagePlant
 from tests.cbuild import ROOT, compile_shared
 
 C_DIR = ROOT / "plant_model" / "c"

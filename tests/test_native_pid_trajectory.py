@@ -18,16 +18,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.closed_loop import simulate
-from controller.codegen_pid_trajectory import pid_header, trajectory_header
-from controller.pid import PID
-from controller.references import ReferenceError, load_reference_csv, scenario_reference, transformed
-from controller.settings import PIDSettings
-from fmus.adapters.controllers import PID as PIDAdapter  # noqa: N811
-from fmus.adapters.trajectory import Trajectory as TrajectoryAdapter
-from plant_model.dynamics import StageDynamics
-from plant_model.parameters import DEFAULT_PARAMETER_FILE, load_parameters
-from plant_model.plant import StagePlant
+from stage6dof.controller.closed_loop import simulate
+from stage6dof.controller.codegen_pid_trajectory import pid_header, trajectory_header
+from stage6dof.controller.pid import PID
+from stage6dof.controller.references import ReferenceError, load_reference_csv, scenario_reference, transformed
+from stage6dof.controller.settings import PIDSettings
+from stage6dof.fmus.adapters.base import FmuInputError
+from stage6dof.fmus.adapters.controllers import PID as PIDAdapter  # noqa: N811
+from stage6dof.fmus.adapters.trajectory import Trajectory as TrajectoryAdapter
+from stage6dof.plant_model.dynamics import StageDynamics
+from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE, load_parameters
+from stage6dof.plant_model.plant import StagePlant
 from tests.cbuild import compile_shared
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -587,10 +588,12 @@ def _adapter_traj(resources: Path, t0: float, **values) -> TrajectoryAdapter:
     return a
 
 
+@pytest.mark.parametrize("lead", [10, 0])
 @pytest.mark.parametrize("scenario", [3, 5, 9, 0])
-def test_trajectory_output_rule_is_the_adapters(native, resources, scenario):
-    """Through the adapter's own doStep: start time ≠ 0, lead, grid and off-grid points."""
-    kw = {"scenario": scenario, "lead_samples": 10, "amplitude_scale": 0.8, "frequency_scale": 1.3,
+def test_trajectory_output_rule_is_the_adapters(native, resources, scenario, lead):
+    """Through the adapter's own doStep: start time ≠ 0, lead, grid and off-grid points
+    (off the grid only without a lead: a leading reference refuses another step)."""
+    kw = {"scenario": scenario, "lead_samples": lead, "amplitude_scale": 0.8, "frequency_scale": 1.3,
           "centre": (1e-7, 0, 0, 0, 0, -1e-7)}  # fmt: skip
     if scenario == 0:
         kw["reference_csv"] = SQUARE_CSV
@@ -609,6 +612,10 @@ def test_trajectory_output_rule_is_the_adapters(native, resources, scenario):
         times.append(t)
     # off the grid (a variable step seen by the adapter as well): r(t + L·h)
     for dt in (0.37 * h, 2.71 * h):
+        if lead > 0:
+            with pytest.raises(FmuInputError, match="differs from sample_time"):
+                a.do_step(t, dt)
+            continue
         a.do_step(t, dt)
         t = t + dt
         py.append(a.get_real(a.vr_ref))

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plant_model.codegen import PLANT_SECTIONS, plant_header, write_plant_header
-from plant_model.parameters import ParameterError, load_parameters
-from plant_model.plant import NOISE_BLOCK, StagePlant
+from stage6dof.plant_model.codegen import PLANT_SECTIONS, plant_header, write_plant_header
+from stage6dof.plant_model.parameters import ParameterError, load_parameters
+from stage6dof.plant_model.plant import NOISE_BLOCK, StagePlant
 from tests.cbuild import ROOT, compile_shared
 
 C_DIR = ROOT / "plant_model" / "c"
@@ -163,9 +163,8 @@ def _exact_state(native: NativePlant, py: StagePlant) -> None:
     f, snap = native.fields(), py.snapshot()
     for name in ("lp", "v", "h", "u"):
         assert np.array_equal(f[name], np.asarray(snap[name])), name
-    st = snap["rng"]["state"]
-    words = [st["state"] >> 64, st["state"] & (2**64 - 1), st["inc"] >> 64, st["inc"] & (2**64 - 1)]
-    assert f["rng"].tolist() == words
+    # the Python snapshot's words: state hi, lo, inc hi, lo (then has_uint32, uinteger: 0 for doubles)
+    assert f["rng"].tolist() == snap["rng"][:4].tolist() and snap["rng"][4:].tolist() == [0, 0]
     assert int(f["noise_index"][0]) == snap["noise_index"]
     assert np.array_equal(f["noise_block"], snap["noise_block"].ravel())
 

@@ -357,10 +357,12 @@ size_t s6d_dmpc_fields(s6d_dmpc *d, s6d_field *out, size_t cap) {
         {"xi", S6D_F64, NXI, d->xi},
         {"u_prev", S6D_F64, 6, d->u_prev},
         {"preview_count", S6D_I64, 1, &d->preview_count},
-        {"preview", S6D_F64, (size_t)(6 * (d->L + 1)), d->preview},
+        {"preview_window", S6D_F64, (size_t)(6 * (d->L + 1)), d->preview},
         {"du", S6D_F64, NDU, d->du},
         {"y", S6D_F64, 2 * NDU, d->y},
-        {"status", S6D_I64, 3, d->status},
+        {"solver_status", S6D_I64, 1, &d->status[0]},
+        {"qp_iterations", S6D_I64, 1, &d->status[1]},
+        {"bound_active", S6D_I64, 1, &d->status[2]},
         {"rho", S6D_F64, 1, &d->rho},
     };
     size_t k;

@@ -35,7 +35,7 @@ enum {
 
 #define S6D_DMPC_WINDOW_MAX (6 * (S6D_DMPC_L_MAX + 1))
 #define S6D_DMPC_OSQP_ARENA_DOUBLES ((S6D_DMPC_OSQP_ARENA_BYTES + 7) / 8)
-#define S6D_DMPC_N_FIELDS 8
+#define S6D_DMPC_N_FIELDS 10
 
 /* Runtime settings (the FMU's parameters). s6d_dmpc_default_config() gives the
  * generation-time values. */

@@ -128,8 +128,7 @@ class Trajectory(AdapterSlave):
         ts = self._values[self.vr_ts]
         if self._values[self.vr_lead] > 0 and abs(step_size - ts) > 1e-9 * ts:
             raise FmuInputError(
-                f"communication step {step_size!r} s differs from sample_time = {ts!r} s with lead_samples > 0 "
-                "(a leading reference runs on the controller's sample time, INTERFACES.md §1)"
+                f"communication step {step_size!r} s differs from sample_time = {ts!r} s with lead_samples > 0"
             )
         if self._steps == 0:
             self._h = step_size
