@@ -23,6 +23,7 @@ from xml.etree import ElementTree as ET
 from . import archive
 
 C_DIR = Path(__file__).resolve().parent / "c"
+COMMON_DIR = C_DIR.parent.parent / "plant_model" / "c"  # s6d_common.h, the C conventions
 # The FMI 2.0 glue and the FMU-state container, with the Python model hooks behind them.
 SOURCES = (C_DIR / "s6d_fmi2.c", C_DIR / "s6d_state.c", C_DIR / "s6d_pymodel.c")
 CFLAGS = ["-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
@@ -32,7 +33,7 @@ _GUID = re.compile(r"^[A-Za-z0-9{}._:-]{1,100}$")
 
 def source_bytes() -> list[bytes]:
     """The C sources and headers our binary is compiled from (they enter the FMU's GUID)."""
-    return [p.read_bytes() for p in sorted(C_DIR.glob("*.[ch]"))]
+    return [p.read_bytes() for p in [*sorted(C_DIR.glob("*.[ch]")), COMMON_DIR / "s6d_common.h"]]
 
 
 def build_binary(out_path: Path, *, guid: str, extra_flags: Sequence[str] = ()) -> Path:
@@ -63,6 +64,7 @@ def build_binary(out_path: Path, *, guid: str, extra_flags: Sequence[str] = ()) 
         *CFLAGS,
         f"-I{include}",
         f"-I{C_DIR}",
+        f"-I{COMMON_DIR}",
         f'-DS6D_FMU_GUID="{guid}"',
         *extra_flags,
         *map(str, SOURCES),

@@ -196,14 +196,28 @@ def build_all(
     return [build_fmu(spec, out, use_our_binary, parameter_file) for spec in FMUS]
 
 
+def build_native(out_dir: Path | None = None, parameter_file: Path = DEFAULT_PARAMETER_FILE) -> list[Path]:
+    """Build every native FMU (:data:`native.NATIVE`) into ``out_dir`` (default: the native FMU folder)."""
+    from . import native
+
+    out = Path(out_dir) if out_dir is not None else fmu_dir("native")
+    return [native.build_native_fmu(spec, out, Path(parameter_file)) for spec in native.NATIVE.values()]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m stage6dof.fmus.build", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: stage6dof where)")
+    parser.add_argument("--kind", choices=("all", "python", "native"), default="all", help="which FMUs (default all)")
     parser.add_argument(
         "--pythonfmu-binary", action="store_true", help="keep pythonfmu's own binaries (for benchmarks only)"
     )
     args = parser.parse_args(argv)
-    for path in build_all(args.out, use_our_binary=not args.pythonfmu_binary):
+    paths = []
+    if args.kind in ("all", "python"):
+        paths += build_all(args.out, use_our_binary=not args.pythonfmu_binary)
+    if args.kind in ("all", "native"):
+        paths += build_native(args.out / "native" if args.out else None)
+    for path in paths:
         print(path)
     return 0
 

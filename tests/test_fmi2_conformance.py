@@ -77,9 +77,10 @@ def _counter_fmu(tmp: Path) -> Path:
     (folder / "resources" / "fmu_guid.txt").write_text(COUNTER_GUID + "\n")
     so = folder / "binaries" / "linux64" / "Counter.so"
     so.parent.mkdir(parents=True)
-    cmd = ["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden",
-           f'-DS6D_FMU_GUID="{COUNTER_GUID}"', f"-I{C_DIR}", str(C_DIR / "s6d_fmi2.c"), str(C_DIR / "s6d_state.c"),
-           str(FIXTURE), "-o", str(so), "-lm"]  # fmt: skip
+    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
+    includes = [f'-DS6D_FMU_GUID="{COUNTER_GUID}"', f"-I{C_DIR}", f"-I{ROOT / 'plant_model' / 'c'}"]
+    files = [str(C_DIR / "s6d_fmi2.c"), str(C_DIR / "s6d_state.c"), str(FIXTURE)]
+    cmd = ["gcc", *flags, *includes, *files, "-o", str(so), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
     return folder

@@ -222,7 +222,7 @@ def test_random_mutations_of_a_state_under_valgrind(cases, tmp_path):
     c_dir = ROOT / "fmus" / "c"
     exe = tmp_path / "state_fuzz"
     proc = subprocess.run(
-        ["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", f"-I{c_dir}",
+        ["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", f"-I{c_dir}", f"-I{ROOT / 'plant_model' / 'c'}",
          "-DS6D_FMU_GUID=\"{fuzz}\"", str(script), str(c_dir / "s6d_state.c"), "-o", str(exe)],
         capture_output=True, text=True, check=False,
     )  # fmt: skip

@@ -88,7 +88,7 @@ typedef struct {
 
 /* --- logging -------------------------------------------------------------------------- */
 
-static const char *mode_name(int mode)
+static const char *glue_mode_name(int mode)
 {
     switch (mode) {
     case INSTANTIATED: return "instantiated";
@@ -103,7 +103,7 @@ static const char *mode_name(int mode)
 }
 
 /* The FMI logger reads its message as a printf format: every '%' is doubled. */
-static void raw_log(const fmi2CallbackFunctions *cb, const char *instance, fmi2Status st, const char *category,
+static void glue_raw_log(const fmi2CallbackFunctions *cb, const char *instance, fmi2Status st, const char *category,
                     const char *msg)
 {
     char esc[2048];
@@ -120,7 +120,7 @@ static void raw_log(const fmi2CallbackFunctions *cb, const char *instance, fmi2S
     }
 }
 
-static int category_on(const Glue *g, const char *category)
+static int glue_category_on(const Glue *g, const char *category)
 {
     if (!g->logging_on) {
         return 0;
@@ -135,7 +135,7 @@ static int category_on(const Glue *g, const char *category)
 
 static void glue_log(Glue *g, fmi2Status st, const char *category, const char *fmt, ...)
 {
-    if ((st == fmi2OK || st == fmi2Pending) && !category_on(g, category)) {
+    if ((st == fmi2OK || st == fmi2Pending) && !glue_category_on(g, category)) {
         return;
     }
     char msg[1024];
@@ -143,10 +143,10 @@ static void glue_log(Glue *g, fmi2Status st, const char *category, const char *f
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
-    raw_log(&g->cb, g->instance_name, st, category, msg);
+    glue_raw_log(&g->cb, g->instance_name, st, category, msg);
 }
 
-static void model_log(void *glue, s6d_model_status status, const char *category, const char *message)
+static void glue_model_log(void *glue, s6d_model_status status, const char *category, const char *message)
 {
     static const fmi2Status map[] = {fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal};
     Glue *g = glue;
@@ -162,13 +162,13 @@ static Glue *glue_of(fmi2Component c)
     return (g != NULL && g->magic == GLUE_MAGIC) ? g : NULL;
 }
 
-static int allowed(Glue *g, int mask, const char *call)
+static int glue_allowed(Glue *g, int mask, const char *call)
 {
     if (g->mode & mask) {
         return 1;
     }
     glue_log(g, fmi2Error, "logStatusError", "%s: not allowed in state '%s' (FMI 2.0 state machine)%s", call,
-             mode_name(g->mode), g->mode == ERROR_STATE ? "; after an error only fmi2SetFMUstate, fmi2Reset or "
+             glue_mode_name(g->mode), g->mode == ERROR_STATE ? "; after an error only fmi2SetFMUstate, fmi2Reset or "
                                                           "fmi2FreeInstance" : "");
     if (g->mode != FATAL_STATE) {
         g->mode = ERROR_STATE;
@@ -181,25 +181,25 @@ static int allowed(Glue *g, int mask, const char *call)
     if (g == NULL) {                                                                                               \
         return fmi2Error;                                                                                          \
     }                                                                                                              \
-    if (!allowed(g, (mask), (call))) {                                                                             \
+    if (!glue_allowed(g, (mask), (call))) {                                                                             \
         return fmi2Error;                                                                                          \
     }
 
 /* An argument error: logged, and the instance is in the error state. */
-static fmi2Status refuse(Glue *g, const char *fmt, ...)
+static fmi2Status glue_refuse(Glue *g, const char *fmt, ...)
 {
     char msg[1024];
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
-    raw_log(&g->cb, g->instance_name, fmi2Error, "logStatusError", msg);
+    glue_raw_log(&g->cb, g->instance_name, fmi2Error, "logStatusError", msg);
     g->mode = ERROR_STATE;
     return fmi2Error;
 }
 
 /* The model's status as the call's: an error puts the instance into the error state. */
-static fmi2Status finish(Glue *g, s6d_model_status st)
+static fmi2Status glue_finish(Glue *g, s6d_model_status st)
 {
     switch (st) {
     case S6D_MODEL_OK: return fmi2OK;
@@ -215,13 +215,13 @@ static fmi2Status finish(Glue *g, s6d_model_status st)
 #define NEED(cond, call, what)                                                                                     \
     do {                                                                                                           \
         if (!(cond)) {                                                                                             \
-            return refuse(g, "%s: %s", (call), (what));                                                           \
+            return glue_refuse(g, "%s: %s", (call), (what));                                                           \
         }                                                                                                          \
     } while (0)
 
 /* --- instantiation -------------------------------------------------------------------- */
 
-static int hexval(char ch)
+static int glue_hexval(char ch)
 {
     if (ch >= '0' && ch <= '9') return ch - '0';
     if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
@@ -230,7 +230,7 @@ static int hexval(char ch)
 }
 
 /* "file:///a/b%20c/" → "/a/b c" (new string), NULL if not a file URI. */
-static char *uri_to_path(const char *uri)
+static char *glue_uri_to_path(const char *uri)
 {
     const char *p = uri;
     if (strncmp(p, "file://", 7) == 0) {
@@ -251,7 +251,7 @@ static char *uri_to_path(const char *uri)
     size_t j = 0;
     for (size_t i = 0; i < n; ++i) {
         int hi, lo;
-        if (p[i] == '%' && i + 2 < n + 1 && (hi = hexval(p[i + 1])) >= 0 && (lo = hexval(p[i + 2])) >= 0) {
+        if (p[i] == '%' && i + 2 < n + 1 && (hi = glue_hexval(p[i + 1])) >= 0 && (lo = glue_hexval(p[i + 2])) >= 0) {
             out[j++] = (char)(hi * 16 + lo);
             i += 2;
         } else {
@@ -266,7 +266,7 @@ static char *uri_to_path(const char *uri)
 }
 
 /* 1 when resources/fmu_guid.txt holds this binary's GUID (another FMU's resources: 0). */
-static int resources_are_ours(const char *resources, char *found, size_t nfound)
+static int glue_resources_are_ours(const char *resources, char *found, size_t nfound)
 {
     char path[4096];
     snprintf(path, sizeof path, "%s/%s", resources, GUID_FILE);
@@ -286,7 +286,7 @@ static int resources_are_ours(const char *resources, char *found, size_t nfound)
     return strcmp(line, S6D_FMU_GUID) == 0;
 }
 
-static void free_glue(Glue *g)
+static void glue_free_glue(Glue *g)
 {
     for (size_t i = 0; i < g->ncategories; ++i) {
         free(g->categories[i]);
@@ -299,7 +299,7 @@ static void free_glue(Glue *g)
     free(g);
 }
 
-static const char *check_instantiate(fmi2Type type, fmi2String guid, fmi2String resources)
+static const char *glue_check_instantiate(fmi2Type type, fmi2String guid, fmi2String resources)
 {
     if (type != fmi2CoSimulation) {
         return "this FMU supports co-simulation only";
@@ -321,12 +321,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (functions == NULL || functions->logger == NULL) {
         return NULL;
     }
-    const char *bad = check_instantiate(fmuType, fmuGUID, fmuResourceLocation);
+    const char *bad = glue_check_instantiate(fmuType, fmuGUID, fmuResourceLocation);
     if (bad != NULL) {
         char msg[512];
         snprintf(msg, sizeof msg, "fmi2Instantiate: %s (GUID given %s, this binary %s)", bad,
                  fmuGUID ? fmuGUID : "(null)", S6D_FMU_GUID);
-        raw_log(functions, name, fmi2Error, "logStatusError", msg);
+        glue_raw_log(functions, name, fmi2Error, "logStatusError", msg);
         return NULL;
     }
     Glue *g = calloc(1, sizeof *g);
@@ -336,26 +336,26 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     g->magic = GLUE_MAGIC;
     g->cb = *functions;
     g->instance_name = malloc(strlen(name) + 1);
-    g->resources = uri_to_path(fmuResourceLocation);
+    g->resources = glue_uri_to_path(fmuResourceLocation);
     g->records = malloc(sizeof *g->records);
     g->logging_on = loggingOn ? 1 : 0;
     char found[300];
     if (g->instance_name == NULL || g->resources == NULL || g->records == NULL) {
-        raw_log(functions, name, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory or not a file URI");
-        free_glue(g);
+        glue_raw_log(functions, name, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory or not a file URI");
+        glue_free_glue(g);
         return NULL;
     }
     strcpy(g->instance_name, name);
-    if (!resources_are_ours(g->resources, found, sizeof found)) {
+    if (!glue_resources_are_ours(g->resources, found, sizeof found)) {
         glue_log(g, fmi2Error, "logStatusError", "fmi2Instantiate: the resources at %s are not this FMU's "
                  "(%s says %s, this binary is %s)", g->resources, GUID_FILE, found, S6D_FMU_GUID);
-        free_glue(g);
+        glue_free_glue(g);
         return NULL;
     }
-    g->host = (s6d_host){g, g->instance_name, g->resources, visible ? 1 : 0, model_log};
+    g->host = (s6d_host){g, g->instance_name, g->resources, visible ? 1 : 0, glue_model_log};
     g->model = s6d_model_instantiate(&g->host);
     if (g->model == NULL) {
-        free_glue(g);
+        glue_free_glue(g);
         return NULL;
     }
     g->mode = INSTANTIATED;
@@ -369,7 +369,7 @@ void fmi2FreeInstance(fmi2Component c)
         return;
     }
     s6d_model_free(g->model);
-    free_glue(g);
+    glue_free_glue(g);
 }
 
 /* --- platform, logging ---------------------------------------------------------------- */
@@ -414,16 +414,16 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 {
     BEGIN("fmi2SetupExperiment", MASK_SetupExperiment)
     if (toleranceDefined && !(isfinite(tolerance) && tolerance >= 0)) {
-        return refuse(g, "fmi2SetupExperiment: tolerance = %g must be finite and >= 0", tolerance);
+        return glue_refuse(g, "fmi2SetupExperiment: tolerance = %g must be finite and >= 0", tolerance);
     }
     if (!(isfinite(startTime) && startTime >= 0)) {
-        return refuse(g, "fmi2SetupExperiment: startTime = %g must be finite and >= 0", startTime);
+        return glue_refuse(g, "fmi2SetupExperiment: startTime = %g must be finite and >= 0", startTime);
     }
     if (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime)) {
-        return refuse(g, "fmi2SetupExperiment: stopTime = %g must be finite and >= startTime = %g", stopTime,
+        return glue_refuse(g, "fmi2SetupExperiment: stopTime = %g must be finite and >= startTime = %g", stopTime,
                       startTime);
     }
-    fmi2Status st = finish(g, s6d_model_setup(g->model, startTime, stopTimeDefined ? 1 : 0, stopTime));
+    fmi2Status st = glue_finish(g, s6d_model_setup(g->model, startTime, stopTimeDefined ? 1 : 0, stopTime));
     if (st <= fmi2Warning) {
         g->time = startTime;
     }
@@ -433,7 +433,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
     BEGIN("fmi2EnterInitializationMode", MASK_EnterInitializationMode)
-    fmi2Status st = finish(g, s6d_model_enter_init(g->model));
+    fmi2Status st = glue_finish(g, s6d_model_enter_init(g->model));
     if (st <= fmi2Warning) {
         g->mode = INIT_MODE;
     }
@@ -443,7 +443,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     BEGIN("fmi2ExitInitializationMode", MASK_ExitInitializationMode)
-    fmi2Status st = finish(g, s6d_model_exit_init(g->model));
+    fmi2Status st = glue_finish(g, s6d_model_exit_init(g->model));
     if (st <= fmi2Warning) {
         g->mode = STEP_MODE;
     }
@@ -453,7 +453,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 fmi2Status fmi2Terminate(fmi2Component c)
 {
     BEGIN("fmi2Terminate", MASK_Terminate)
-    fmi2Status st = finish(g, s6d_model_terminate(g->model));
+    fmi2Status st = glue_finish(g, s6d_model_terminate(g->model));
     if (st <= fmi2Warning) {
         g->mode = TERMINATED;
     }
@@ -463,7 +463,7 @@ fmi2Status fmi2Terminate(fmi2Component c)
 fmi2Status fmi2Reset(fmi2Component c)
 {
     BEGIN("fmi2Reset", MASK_Reset)
-    fmi2Status st = finish(g, s6d_model_reset(g->model));
+    fmi2Status st = glue_finish(g, s6d_model_reset(g->model));
     if (st <= fmi2Warning) {
         g->mode = INSTANTIATED;
         g->time = 0.0;
@@ -480,7 +480,7 @@ fmi2Status fmi2Reset(fmi2Component c)
         return fmi2OK;                                                                                             \
     }                                                                                                              \
     NEED(vr != NULL && value != NULL, call, "vr or value is NULL");                                                \
-    return finish(g, hook(g->model, vr, nvr, value));
+    return glue_finish(g, hook(g->model, vr, nvr, value));
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
@@ -526,10 +526,10 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     NEED(vr != NULL && value != NULL, "fmi2SetString", "vr or value is NULL");
     for (size_t i = 0; i < nvr; ++i) {
         if (value[i] == NULL) {
-            return refuse(g, "fmi2SetString: value[%zu] (value reference %u) is NULL", i, vr[i]);
+            return glue_refuse(g, "fmi2SetString: value[%zu] (value reference %u) is NULL", i, vr[i]);
         }
     }
-    return finish(g, s6d_model_set_string(g->model, vr, nvr, value));
+    return glue_finish(g, s6d_model_set_string(g->model, vr, nvr, value));
 }
 
 /* --- stepping ------------------------------------------------------------------------- */
@@ -541,13 +541,13 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     BEGIN("fmi2DoStep", MASK_DoStep)
     const double t = currentCommunicationPoint, h = communicationStepSize;
     if (!(isfinite(h) && h > 0)) {
-        return refuse(g, "fmi2DoStep: communicationStepSize = %g must be finite and > 0", h);
+        return glue_refuse(g, "fmi2DoStep: communicationStepSize = %g must be finite and > 0", h);
     }
     if (!isfinite(t) || fabs(t - g->time) > TIME_TOLERANCE * fmax(fabs(g->time), h)) {
-        return refuse(g, "fmi2DoStep: currentCommunicationPoint = %.17g is not the instance's current time %.17g",
+        return glue_refuse(g, "fmi2DoStep: currentCommunicationPoint = %.17g is not the instance's current time %.17g",
                       t, g->time);
     }
-    fmi2Status st = finish(g, s6d_model_do_step(g->model, t, h));
+    fmi2Status st = glue_finish(g, s6d_model_do_step(g->model, t, h));
     if (st <= fmi2Warning) {
         g->time = t + h;
     } else if (st == fmi2Discard) {
@@ -619,7 +619,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 {
     (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
     BEGIN("fmi2GetDirectionalDerivative", MASK_Get)
-    return refuse(g, "fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative is false)");
+    return glue_refuse(g, "fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative is false)");
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -627,7 +627,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
 {
     (void)vr, (void)nvr, (void)order, (void)value;
     BEGIN("fmi2SetRealInputDerivatives", MASK_Set)
-    return refuse(g, "fmi2SetRealInputDerivatives: not supported (canInterpolateInputs is false)");
+    return glue_refuse(g, "fmi2SetRealInputDerivatives: not supported (canInterpolateInputs is false)");
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -635,14 +635,14 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 {
     (void)vr, (void)nvr, (void)order, (void)value;
     BEGIN("fmi2GetRealOutputDerivatives", MASK_Status)
-    return refuse(g, "fmi2GetRealOutputDerivatives: not supported (maxOutputDerivativeOrder is 0)");
+    return glue_refuse(g, "fmi2GetRealOutputDerivatives: not supported (maxOutputDerivativeOrder is 0)");
 }
 
 /* --- FMU state ------------------------------------------------------------------------ */
 
 static const int MODES[] = {0, INSTANTIATED, INIT_MODE, STEP_MODE, STEP_FAILED, TERMINATED};
 
-static unsigned mode_code(int mode)
+static unsigned glue_mode_code(int mode)
 {
     for (unsigned i = 1; i < sizeof MODES / sizeof MODES[0]; ++i) {
         if (MODES[i] == mode) {
@@ -652,13 +652,13 @@ static unsigned mode_code(int mode)
     return 0;
 }
 
-static State *state_of(fmi2FMUstate s)
+static State *glue_state_of(fmi2FMUstate s)
 {
     State *st = s;
     return (st != NULL && st->magic == STATE_MAGIC) ? st : NULL;
 }
 
-static State *new_state(unsigned char *bytes, size_t size)
+static State *glue_new_state(unsigned char *bytes, size_t size)
 {
     State *s = malloc(sizeof *s);
     if (s == NULL) {
@@ -672,16 +672,16 @@ static State *new_state(unsigned char *bytes, size_t size)
 }
 
 /* Stores `bytes` (taken) in *slot: a new State, or the existing one overwritten. */
-static int store(fmi2FMUstate *slot, unsigned char *bytes, size_t size)
+static int glue_store(fmi2FMUstate *slot, unsigned char *bytes, size_t size)
 {
-    State *s = state_of(*slot);
+    State *s = glue_state_of(*slot);
     if (s != NULL) {
         free(s->bytes);
         s->bytes = bytes;
         s->size = size;
         return 0;
     }
-    s = new_state(bytes, size);
+    s = glue_new_state(bytes, size);
     *slot = s;
     return s != NULL ? 0 : -1;
 }
@@ -690,20 +690,20 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     BEGIN("fmi2GetFMUstate", MASK_GetFMUstate)
     NEED(FMUstate != NULL, "fmi2GetFMUstate", "FMUstate is NULL");
-    NEED(*FMUstate == NULL || state_of(*FMUstate) != NULL, "fmi2GetFMUstate", "*FMUstate is not a state of ours");
+    NEED(*FMUstate == NULL || glue_state_of(*FMUstate) != NULL, "fmi2GetFMUstate", "*FMUstate is not a state of ours");
     s6d_state_header h;
     snprintf(h.guid, sizeof h.guid, "%s", S6D_FMU_GUID);
     h.time = g->time;
-    h.mode = mode_code(g->mode);
+    h.mode = glue_mode_code(g->mode);
     s6d_state_writer w;
     s6d_state_begin(&w, &h);
     s6d_model_status ms = s6d_model_save_state(g->model, &w);
     if (ms >= S6D_MODEL_ERROR || s6d_state_end(&w) != 0) {
         s6d_state_writer_free(&w);
-        return ms >= S6D_MODEL_ERROR ? finish(g, ms) : refuse(g, "fmi2GetFMUstate: the state exceeds its bounds");
+        return ms >= S6D_MODEL_ERROR ? glue_finish(g, ms) : glue_refuse(g, "fmi2GetFMUstate: the state exceeds its bounds");
     }
-    if (store(FMUstate, w.buf, w.len) != 0) {
-        return refuse(g, "fmi2GetFMUstate: out of memory");
+    if (glue_store(FMUstate, w.buf, w.len) != 0) {
+        return glue_refuse(g, "fmi2GetFMUstate: out of memory");
     }
     return fmi2OK;
 }
@@ -711,14 +711,14 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
     BEGIN("fmi2SetFMUstate", MASK_SetFMUstate)
-    State *s = state_of(FMUstate);
+    State *s = glue_state_of(FMUstate);
     NEED(s != NULL, "fmi2SetFMUstate", "FMUstate is NULL or not a state of ours");
     s6d_state_header h;
     char why[512];
     if (s6d_state_parse(s->bytes, s->size, S6D_FMU_GUID, &h, g->records, why, sizeof why) != 0) {
-        return refuse(g, "fmi2SetFMUstate: state refused, nothing changed: %s", why);
+        return glue_refuse(g, "fmi2SetFMUstate: state refused, nothing changed: %s", why);
     }
-    fmi2Status st = finish(g, s6d_model_load_state(g->model, g->records));
+    fmi2Status st = glue_finish(g, s6d_model_load_state(g->model, g->records));
     if (st <= fmi2Warning) {
         g->time = h.time;
         g->mode = MODES[h.mode];
@@ -733,7 +733,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     if (FMUstate == NULL || *FMUstate == NULL) {
         return fmi2OK;
     }
-    State *s = state_of(*FMUstate);
+    State *s = glue_state_of(*FMUstate);
     NEED(s != NULL, "fmi2FreeFMUstate", "not a state of ours");
     free(s->bytes);
     s->magic = DEAD_MAGIC;
@@ -745,7 +745,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
     BEGIN("fmi2SerializedFMUstateSize", MASK_SerializeFMUstate)
-    State *s = state_of(FMUstate);
+    State *s = glue_state_of(FMUstate);
     NEED(s != NULL && size != NULL, "fmi2SerializedFMUstateSize", "FMUstate or size is NULL or foreign");
     *size = s->size;
     return fmi2OK;
@@ -754,10 +754,10 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
 {
     BEGIN("fmi2SerializeFMUstate", MASK_SerializeFMUstate)
-    State *s = state_of(FMUstate);
+    State *s = glue_state_of(FMUstate);
     NEED(s != NULL && serializedState != NULL, "fmi2SerializeFMUstate", "FMUstate or buffer is NULL or foreign");
     if (size < s->size) {
-        return refuse(g, "fmi2SerializeFMUstate: a buffer of %zu bytes, the state needs %zu", size, s->size);
+        return glue_refuse(g, "fmi2SerializeFMUstate: a buffer of %zu bytes, the state needs %zu", size, s->size);
     }
     memcpy(serializedState, s->bytes, s->size);
     return fmi2OK;
@@ -769,21 +769,21 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     BEGIN("fmi2DeSerializeFMUstate", MASK_DeSerializeFMUstate)
     NEED(FMUstate != NULL && (serializedState != NULL || size == 0), "fmi2DeSerializeFMUstate",
          "FMUstate or serializedState is NULL");
-    NEED(*FMUstate == NULL || state_of(*FMUstate) != NULL, "fmi2DeSerializeFMUstate",
+    NEED(*FMUstate == NULL || glue_state_of(*FMUstate) != NULL, "fmi2DeSerializeFMUstate",
          "*FMUstate is not a state of ours");
     s6d_state_header h;
     char why[512];
     const unsigned char *bytes = (const unsigned char *)serializedState;
     if (s6d_state_parse(bytes, size, S6D_FMU_GUID, &h, g->records, why, sizeof why) != 0) {
-        return refuse(g, "fmi2DeSerializeFMUstate: state refused: %s", why);
+        return glue_refuse(g, "fmi2DeSerializeFMUstate: state refused: %s", why);
     }
     unsigned char *copy = malloc(size);
     if (copy == NULL) {
-        return refuse(g, "fmi2DeSerializeFMUstate: out of memory for %zu bytes", size);
+        return glue_refuse(g, "fmi2DeSerializeFMUstate: out of memory for %zu bytes", size);
     }
     memcpy(copy, bytes, size);
-    if (store(FMUstate, copy, size) != 0) {
-        return refuse(g, "fmi2DeSerializeFMUstate: out of memory");
+    if (glue_store(FMUstate, copy, size) != 0) {
+        return glue_refuse(g, "fmi2DeSerializeFMUstate: out of memory");
     }
     return fmi2OK;
 }

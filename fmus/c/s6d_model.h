@@ -36,36 +36,36 @@ typedef struct {
 } s6d_host;
 
 /* NULL on failure (after logging why). */
-void *s6d_model_instantiate(const s6d_host *host);
-void s6d_model_free(void *model);
+S6D_API void *s6d_model_instantiate(const s6d_host *host);
+S6D_API void s6d_model_free(void *model);
 
-s6d_model_status s6d_model_setup(void *model, double start_time, int stop_defined, double stop_time);
-s6d_model_status s6d_model_enter_init(void *model);
-s6d_model_status s6d_model_exit_init(void *model);
-s6d_model_status s6d_model_terminate(void *model);
+S6D_API s6d_model_status s6d_model_setup(void *model, double start_time, int stop_defined, double stop_time);
+S6D_API s6d_model_status s6d_model_enter_init(void *model);
+S6D_API s6d_model_status s6d_model_exit_init(void *model);
+S6D_API s6d_model_status s6d_model_terminate(void *model);
 /* Back to the state right after instantiation (every variable at its start value). */
-s6d_model_status s6d_model_reset(void *model);
+S6D_API s6d_model_status s6d_model_reset(void *model);
 
-s6d_model_status s6d_model_get_float64(void *model, const unsigned vr[], size_t n, double value[]);
-s6d_model_status s6d_model_set_float64(void *model, const unsigned vr[], size_t n, const double value[]);
-s6d_model_status s6d_model_get_int32(void *model, const unsigned vr[], size_t n, int value[]);
-s6d_model_status s6d_model_set_int32(void *model, const unsigned vr[], size_t n, const int value[]);
-s6d_model_status s6d_model_get_bool(void *model, const unsigned vr[], size_t n, int value[]);
-s6d_model_status s6d_model_set_bool(void *model, const unsigned vr[], size_t n, const int value[]);
+S6D_API s6d_model_status s6d_model_get_float64(void *model, const unsigned vr[], size_t n, double value[]);
+S6D_API s6d_model_status s6d_model_set_float64(void *model, const unsigned vr[], size_t n, const double value[]);
+S6D_API s6d_model_status s6d_model_get_int32(void *model, const unsigned vr[], size_t n, int value[]);
+S6D_API s6d_model_status s6d_model_set_int32(void *model, const unsigned vr[], size_t n, const int value[]);
+S6D_API s6d_model_status s6d_model_get_bool(void *model, const unsigned vr[], size_t n, int value[]);
+S6D_API s6d_model_status s6d_model_set_bool(void *model, const unsigned vr[], size_t n, const int value[]);
 /* The strings stay valid until the next call on this model. */
-s6d_model_status s6d_model_get_string(void *model, const unsigned vr[], size_t n, const char *value[]);
-s6d_model_status s6d_model_set_string(void *model, const unsigned vr[], size_t n, const char *const value[]);
+S6D_API s6d_model_status s6d_model_get_string(void *model, const unsigned vr[], size_t n, const char *value[]);
+S6D_API s6d_model_status s6d_model_set_string(void *model, const unsigned vr[], size_t n, const char *const value[]);
 
 /* One communication step [t, t + h): the glue has checked that t is the current time and
  * h finite and > 0; the model checks what it alone knows (a fixed sample time, a bound
  * on its internal sub-steps) and its outputs. */
-s6d_model_status s6d_model_do_step(void *model, double t, double h);
+S6D_API s6d_model_status s6d_model_do_step(void *model, double t, double h);
 
 /* The model's part of an FMU state: its records, appended to `w`. */
-s6d_model_status s6d_model_save_state(void *model, s6d_state_writer *w);
+S6D_API s6d_model_status s6d_model_save_state(void *model, s6d_state_writer *w);
 /* Restore from the records of a state the glue has already checked (format, GUID, CRC).
  * The model checks every record against what it expects (names, types, shapes) BEFORE
  * it changes anything; on S6D_MODEL_ERROR nothing of it has changed. */
-s6d_model_status s6d_model_load_state(void *model, const s6d_state_records *records);
+S6D_API s6d_model_status s6d_model_load_state(void *model, const s6d_state_records *records);
 
 #endif /* S6D_MODEL_H */

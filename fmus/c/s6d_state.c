@@ -6,7 +6,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-size_t s6d_rec_item_size(s6d_rec_type type)
+S6D_API size_t s6d_rec_item_size(s6d_rec_type type)
 {
     switch (type) {
     case S6D_REC_F64:
@@ -20,7 +20,7 @@ size_t s6d_rec_item_size(s6d_rec_type type)
     return 0;
 }
 
-uint32_t s6d_crc32(const unsigned char *p, size_t n)
+S6D_API uint32_t s6d_crc32(const unsigned char *p, size_t n)
 {
     uint32_t crc = 0xFFFFFFFFu;
     for (size_t i = 0; i < n; ++i) {
@@ -34,7 +34,7 @@ uint32_t s6d_crc32(const unsigned char *p, size_t n)
 
 /* --- little-endian scalars ------------------------------------------------------------ */
 
-static uint64_t get_le(const unsigned char *p, unsigned nbytes)
+static uint64_t state_get_le(const unsigned char *p, unsigned nbytes)
 {
     uint64_t v = 0;
     for (unsigned i = 0; i < nbytes; ++i) {
@@ -43,21 +43,21 @@ static uint64_t get_le(const unsigned char *p, unsigned nbytes)
     return v;
 }
 
-static void put_le(unsigned char *p, uint64_t v, unsigned nbytes)
+static void state_put_le(unsigned char *p, uint64_t v, unsigned nbytes)
 {
     for (unsigned i = 0; i < nbytes; ++i) {
         p[i] = (unsigned char)(v >> (8 * i));
     }
 }
 
-static uint64_t f64_bits(double d)
+static uint64_t state_f64_bits(double d)
 {
     uint64_t u;
     memcpy(&u, &d, sizeof u);
     return u;
 }
 
-static double bits_f64(uint64_t u)
+static double state_bits_f64(uint64_t u)
 {
     double d;
     memcpy(&d, &u, sizeof d);
@@ -66,7 +66,7 @@ static double bits_f64(uint64_t u)
 
 /* --- writer --------------------------------------------------------------------------- */
 
-static unsigned char *reserve(s6d_state_writer *w, size_t n)
+static unsigned char *state_reserve(s6d_state_writer *w, size_t n)
 {
     if (w->failed || n > S6D_STATE_MAX_BYTES - w->len) {
         w->failed = 1;
@@ -90,15 +90,15 @@ static unsigned char *reserve(s6d_state_writer *w, size_t n)
     return p;
 }
 
-static void put_u(s6d_state_writer *w, uint64_t v, unsigned nbytes)
+static void state_put_u(s6d_state_writer *w, uint64_t v, unsigned nbytes)
 {
-    unsigned char *p = reserve(w, nbytes);
+    unsigned char *p = state_reserve(w, nbytes);
     if (p != NULL) {
-        put_le(p, v, nbytes);
+        state_put_le(p, v, nbytes);
     }
 }
 
-int s6d_state_begin(s6d_state_writer *w, const s6d_state_header *h)
+S6D_API int s6d_state_begin(s6d_state_writer *w, const s6d_state_header *h)
 {
     memset(w, 0, sizeof *w);
     size_t g = strlen(h->guid);
@@ -106,24 +106,24 @@ int s6d_state_begin(s6d_state_writer *w, const s6d_state_header *h)
         w->failed = 1;
         return -1;
     }
-    unsigned char *m = reserve(w, 8);
+    unsigned char *m = state_reserve(w, 8);
     if (m != NULL) {
         memcpy(m, S6D_STATE_MAGIC, 8);
     }
-    put_u(w, S6D_STATE_VERSION, 4);
-    put_u(w, g, 4);
-    unsigned char *gp = reserve(w, g);
+    state_put_u(w, S6D_STATE_VERSION, 4);
+    state_put_u(w, g, 4);
+    unsigned char *gp = state_reserve(w, g);
     if (gp != NULL) {
         memcpy(gp, h->guid, g);
     }
-    put_u(w, f64_bits(h->time), 8);
-    put_u(w, h->mode, 4);
+    state_put_u(w, state_f64_bits(h->time), 8);
+    state_put_u(w, h->mode, 4);
     w->count_at = w->len;
-    put_u(w, 0, 4);
+    state_put_u(w, 0, 4);
     return w->failed ? -1 : 0;
 }
 
-int s6d_state_put(s6d_state_writer *w, const char *name, s6d_rec_type type, unsigned ndim, const uint64_t *dims,
+S6D_API int s6d_state_put(s6d_state_writer *w, const char *name, s6d_rec_type type, unsigned ndim, const uint64_t *dims,
                   const void *data)
 {
     size_t nlen = strlen(name), item = s6d_rec_item_size(type);
@@ -144,25 +144,25 @@ int s6d_state_put(s6d_state_writer *w, const char *name, s6d_rec_type type, unsi
         w->failed = 1;
         return -1;
     }
-    put_u(w, nlen, 2);
-    unsigned char *np = reserve(w, nlen);
+    state_put_u(w, nlen, 2);
+    unsigned char *np = state_reserve(w, nlen);
     if (np != NULL) {
         memcpy(np, name, nlen);
     }
-    put_u(w, (uint64_t)type, 1);
-    put_u(w, ndim, 1);
+    state_put_u(w, (uint64_t)type, 1);
+    state_put_u(w, ndim, 1);
     for (unsigned i = 0; i < ndim; ++i) {
-        put_u(w, dims[i], 8);
+        state_put_u(w, dims[i], 8);
     }
-    put_u(w, n * item, 8);
-    unsigned char *dp = reserve(w, (size_t)(n * item));
+    state_put_u(w, n * item, 8);
+    unsigned char *dp = state_reserve(w, (size_t)(n * item));
     if (dp != NULL) {
         const unsigned char *src = data;
         if (item == 8) {
             for (uint64_t i = 0; i < n; ++i) { /* host order → little-endian */
                 uint64_t v;
                 memcpy(&v, src + 8 * i, 8);
-                put_le(dp + 8 * i, v, 8);
+                state_put_le(dp + 8 * i, v, 8);
             }
         } else if (n > 0) {
             memcpy(dp, src, (size_t)n);
@@ -172,18 +172,18 @@ int s6d_state_put(s6d_state_writer *w, const char *name, s6d_rec_type type, unsi
     return w->failed ? -1 : 0;
 }
 
-int s6d_state_end(s6d_state_writer *w)
+S6D_API int s6d_state_end(s6d_state_writer *w)
 {
     if (w->failed) {
         return -1;
     }
-    put_le(w->buf + w->count_at, w->count, 4);
+    state_put_le(w->buf + w->count_at, w->count, 4);
     uint32_t crc = s6d_crc32(w->buf, w->len);
-    put_u(w, crc, 4);
+    state_put_u(w, crc, 4);
     return w->failed ? -1 : 0;
 }
 
-void s6d_state_writer_free(s6d_state_writer *w)
+S6D_API void s6d_state_writer_free(s6d_state_writer *w)
 {
     free(w->buf);
     memset(w, 0, sizeof *w);
@@ -196,7 +196,7 @@ typedef struct {
     size_t left;
 } cursor;
 
-static int take(cursor *c, size_t n, const unsigned char **out)
+static int state_take(cursor *c, size_t n, const unsigned char **out)
 {
     if (n > c->left) {
         return -1;
@@ -207,17 +207,17 @@ static int take(cursor *c, size_t n, const unsigned char **out)
     return 0;
 }
 
-static int take_u(cursor *c, unsigned nbytes, uint64_t *v)
+static int state_take_u(cursor *c, unsigned nbytes, uint64_t *v)
 {
     const unsigned char *p;
-    if (take(c, nbytes, &p) != 0) {
+    if (state_take(c, nbytes, &p) != 0) {
         return -1;
     }
-    *v = get_le(p, nbytes);
+    *v = state_get_le(p, nbytes);
     return 0;
 }
 
-static int valid_name(const unsigned char *s, size_t n)
+static int state_valid_name(const unsigned char *s, size_t n)
 {
     for (size_t i = 0; i < n; ++i) {
         unsigned char ch = s[i];
@@ -230,23 +230,23 @@ static int valid_name(const unsigned char *s, size_t n)
     return 1;
 }
 
-static int parse_record(cursor *c, size_t index, s6d_record *r, char *why, size_t nwhy)
+static int state_parse_record(cursor *c, size_t index, s6d_record *r, char *why, size_t nwhy)
 {
     uint64_t nlen, type, ndim, nbytes;
     const unsigned char *name;
-    if (take_u(c, 2, &nlen) != 0 || nlen == 0 || nlen > S6D_STATE_MAX_NAME || take(c, (size_t)nlen, &name) != 0 ||
-        !valid_name(name, (size_t)nlen)) {
+    if (state_take_u(c, 2, &nlen) != 0 || nlen == 0 || nlen > S6D_STATE_MAX_NAME || state_take(c, (size_t)nlen, &name) != 0 ||
+        !state_valid_name(name, (size_t)nlen)) {
         snprintf(why, nwhy, "record %zu: bad or truncated name", index);
         return -1;
     }
-    if (take_u(c, 1, &type) != 0 || s6d_rec_item_size((s6d_rec_type)type) == 0 || take_u(c, 1, &ndim) != 0 ||
+    if (state_take_u(c, 1, &type) != 0 || s6d_rec_item_size((s6d_rec_type)type) == 0 || state_take_u(c, 1, &ndim) != 0 ||
         ndim > S6D_STATE_MAX_NDIM) {
         snprintf(why, nwhy, "record %zu (%.*s): bad type or rank", index, (int)nlen, (const char *)name);
         return -1;
     }
     uint64_t items = 1, item = s6d_rec_item_size((s6d_rec_type)type);
     for (unsigned i = 0; i < ndim; ++i) {
-        if (take_u(c, 8, &r->dims[i]) != 0) {
+        if (state_take_u(c, 8, &r->dims[i]) != 0) {
             snprintf(why, nwhy, "record %zu: truncated shape", index);
             return -1;
         }
@@ -256,12 +256,12 @@ static int parse_record(cursor *c, size_t index, s6d_record *r, char *why, size_
             items *= r->dims[i];
         }
     }
-    if (take_u(c, 8, &nbytes) != 0 || items > c->left / item || nbytes != items * item || nbytes > c->left) {
+    if (state_take_u(c, 8, &nbytes) != 0 || items > c->left / item || nbytes != items * item || nbytes > c->left) {
         snprintf(why, nwhy, "record %zu (%.*s): its length does not match its shape or the bytes left", index,
                  (int)nlen, (const char *)name);
         return -1;
     }
-    take(c, (size_t)nbytes, &r->data);
+    state_take(c, (size_t)nbytes, &r->data);
     r->name = (const char *)name;
     r->name_len = (size_t)nlen;
     r->type = (s6d_rec_type)type;
@@ -270,21 +270,21 @@ static int parse_record(cursor *c, size_t index, s6d_record *r, char *why, size_
     return 0;
 }
 
-static int parse_header(cursor *c, const char *expected_guid, s6d_state_header *h, uint64_t *count, char *why,
+static int state_parse_header(cursor *c, const char *expected_guid, s6d_state_header *h, uint64_t *count, char *why,
                         size_t nwhy)
 {
     const unsigned char *magic, *guid;
     uint64_t version, glen, tbits, mode;
-    if (take(c, 8, &magic) != 0 || memcmp(magic, S6D_STATE_MAGIC, 8) != 0) {
+    if (state_take(c, 8, &magic) != 0 || memcmp(magic, S6D_STATE_MAGIC, 8) != 0) {
         snprintf(why, nwhy, "not a stage6dof FMU state (no %s magic)", S6D_STATE_MAGIC);
         return -1;
     }
-    if (take_u(c, 4, &version) != 0 || version != S6D_STATE_VERSION) {
+    if (state_take_u(c, 4, &version) != 0 || version != S6D_STATE_VERSION) {
         snprintf(why, nwhy, "state layout version %llu, this FMU reads version %u", (unsigned long long)version,
                  S6D_STATE_VERSION);
         return -1;
     }
-    if (take_u(c, 4, &glen) != 0 || glen == 0 || glen > S6D_STATE_MAX_GUID || take(c, (size_t)glen, &guid) != 0) {
+    if (state_take_u(c, 4, &glen) != 0 || glen == 0 || glen > S6D_STATE_MAX_GUID || state_take(c, (size_t)glen, &guid) != 0) {
         snprintf(why, nwhy, "bad GUID field");
         return -1;
     }
@@ -295,35 +295,35 @@ static int parse_header(cursor *c, const char *expected_guid, s6d_state_header *
                  expected_guid);
         return -1;
     }
-    if (take_u(c, 8, &tbits) != 0 || !isfinite(bits_f64(tbits)) || take_u(c, 4, &mode) != 0 || mode < 1 ||
-        mode > 5 || take_u(c, 4, count) != 0 || *count > S6D_STATE_MAX_RECORDS) {
+    if (state_take_u(c, 8, &tbits) != 0 || !isfinite(state_bits_f64(tbits)) || state_take_u(c, 4, &mode) != 0 || mode < 1 ||
+        mode > 5 || state_take_u(c, 4, count) != 0 || *count > S6D_STATE_MAX_RECORDS) {
         snprintf(why, nwhy, "bad time, mode or record count");
         return -1;
     }
-    h->time = bits_f64(tbits);
+    h->time = state_bits_f64(tbits);
     h->mode = (unsigned)mode;
     return 0;
 }
 
-int s6d_state_parse(const unsigned char *bytes, size_t size, const char *expected_guid, s6d_state_header *h,
+S6D_API int s6d_state_parse(const unsigned char *bytes, size_t size, const char *expected_guid, s6d_state_header *h,
                     s6d_state_records *out, char *why, size_t nwhy)
 {
     if (bytes == NULL || size < 8 + 4 + 4 + 1 + 8 + 4 + 4 + 4 || size > S6D_STATE_MAX_BYTES) {
         snprintf(why, nwhy, "a state of %zu bytes: not a stage6dof FMU state (too short or too long)", size);
         return -1;
     }
-    if (memcmp(bytes, S6D_STATE_MAGIC, 8) == 0 && s6d_crc32(bytes, size - 4) != (uint32_t)get_le(bytes + size - 4, 4)) {
+    if (memcmp(bytes, S6D_STATE_MAGIC, 8) == 0 && s6d_crc32(bytes, size - 4) != (uint32_t)state_get_le(bytes + size - 4, 4)) {
         snprintf(why, nwhy, "corrupted state (CRC-32 mismatch over %zu bytes)", size - 4);
         return -1;
     }
     cursor c = {bytes, size - 4};
     uint64_t count;
-    if (parse_header(&c, expected_guid, h, &count, why, nwhy) != 0) {
+    if (state_parse_header(&c, expected_guid, h, &count, why, nwhy) != 0) {
         return -1;
     }
     out->count = 0;
     for (size_t i = 0; i < count; ++i) {
-        if (parse_record(&c, i, &out->rec[i], why, nwhy) != 0) {
+        if (state_parse_record(&c, i, &out->rec[i], why, nwhy) != 0) {
             return -1;
         }
         out->count = i + 1;
@@ -335,7 +335,7 @@ int s6d_state_parse(const unsigned char *bytes, size_t size, const char *expecte
     return 0;
 }
 
-const s6d_record *s6d_state_find(const s6d_state_records *r, const char *name)
+S6D_API const s6d_record *s6d_state_find(const s6d_state_records *r, const char *name)
 {
     size_t n = strlen(name);
     for (size_t i = 0; i < r->count; ++i) {
@@ -346,7 +346,7 @@ const s6d_record *s6d_state_find(const s6d_state_records *r, const char *name)
     return NULL;
 }
 
-int s6d_record_is(const s6d_record *rec, s6d_rec_type type, unsigned ndim, const uint64_t *dims, char *why,
+S6D_API int s6d_record_is(const s6d_record *rec, s6d_rec_type type, unsigned ndim, const uint64_t *dims, char *why,
                   size_t nwhy)
 {
     int ok = rec->type == type && rec->ndim == ndim;
@@ -361,20 +361,20 @@ int s6d_record_is(const s6d_record *rec, s6d_rec_type type, unsigned ndim, const
     return ok;
 }
 
-double s6d_record_f64(const s6d_record *rec, size_t i)
+S6D_API double s6d_record_f64(const s6d_record *rec, size_t i)
 {
-    return bits_f64(get_le(rec->data + 8 * i, 8));
+    return state_bits_f64(state_get_le(rec->data + 8 * i, 8));
 }
 
-int64_t s6d_record_i64(const s6d_record *rec, size_t i)
+S6D_API int64_t s6d_record_i64(const s6d_record *rec, size_t i)
 {
-    uint64_t u = get_le(rec->data + 8 * i, 8);
+    uint64_t u = state_get_le(rec->data + 8 * i, 8);
     int64_t v;
     memcpy(&v, &u, sizeof v);
     return v;
 }
 
-uint64_t s6d_record_u64(const s6d_record *rec, size_t i)
+S6D_API uint64_t s6d_record_u64(const s6d_record *rec, size_t i)
 {
-    return get_le(rec->data + 8 * i, 8);
+    return state_get_le(rec->data + 8 * i, 8);
 }

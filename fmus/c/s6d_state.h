@@ -26,6 +26,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "s6d_common.h"
+
 #define S6D_STATE_MAGIC "S6DSTATE"
 #define S6D_STATE_VERSION 1u
 #define S6D_STATE_MAX_GUID 128u
@@ -67,29 +69,29 @@ typedef struct {
     int failed;      /* out of memory or a bound exceeded: the state is not usable */
 } s6d_state_writer;
 
-size_t s6d_rec_item_size(s6d_rec_type type);
+S6D_API size_t s6d_rec_item_size(s6d_rec_type type);
 
 /* Writer: begin (header), records, end (count + CRC). 0 ok, -1 failed. */
-int s6d_state_begin(s6d_state_writer *w, const s6d_state_header *h);
-int s6d_state_put(s6d_state_writer *w, const char *name, s6d_rec_type type, unsigned ndim, const uint64_t *dims,
+S6D_API int s6d_state_begin(s6d_state_writer *w, const s6d_state_header *h);
+S6D_API int s6d_state_put(s6d_state_writer *w, const char *name, s6d_rec_type type, unsigned ndim, const uint64_t *dims,
                   const void *data);
-int s6d_state_end(s6d_state_writer *w);
-void s6d_state_writer_free(s6d_state_writer *w);
+S6D_API int s6d_state_end(s6d_state_writer *w);
+S6D_API void s6d_state_writer_free(s6d_state_writer *w);
 
 /* Parse and check `bytes`; fills `h` and `out`. 0 ok; -1 with a one-line reason in `why`. */
-int s6d_state_parse(const unsigned char *bytes, size_t size, const char *expected_guid, s6d_state_header *h,
+S6D_API int s6d_state_parse(const unsigned char *bytes, size_t size, const char *expected_guid, s6d_state_header *h,
                     s6d_state_records *out, char *why, size_t nwhy);
 
 /* The record named `name`, or NULL. */
-const s6d_record *s6d_state_find(const s6d_state_records *r, const char *name);
+S6D_API const s6d_record *s6d_state_find(const s6d_state_records *r, const char *name);
 /* 1 if `rec` has this type and shape (ndim dims), else 0 and a reason in `why`. */
-int s6d_record_is(const s6d_record *rec, s6d_rec_type type, unsigned ndim, const uint64_t *dims, char *why,
+S6D_API int s6d_record_is(const s6d_record *rec, s6d_rec_type type, unsigned ndim, const uint64_t *dims, char *why,
                   size_t nwhy);
 /* Item i of a numeric record (bounds checked by the caller). */
-double s6d_record_f64(const s6d_record *rec, size_t i);
-int64_t s6d_record_i64(const s6d_record *rec, size_t i);
-uint64_t s6d_record_u64(const s6d_record *rec, size_t i);
+S6D_API double s6d_record_f64(const s6d_record *rec, size_t i);
+S6D_API int64_t s6d_record_i64(const s6d_record *rec, size_t i);
+S6D_API uint64_t s6d_record_u64(const s6d_record *rec, size_t i);
 
-uint32_t s6d_crc32(const unsigned char *p, size_t n);
+S6D_API uint32_t s6d_crc32(const unsigned char *p, size_t n);
 
 #endif /* S6D_STATE_H */

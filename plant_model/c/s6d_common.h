@@ -5,18 +5,27 @@
  * - No global mutable state: every algorithm keeps its data in a struct the caller owns.
  * - No allocation in a step function: memory is the caller's, sized at instantiation.
  * - Every function that is not static is declared with S6D_API and named s6d_<module>_…,
- *   so that an FMU can compile every source into one translation unit with
- *   -DS6D_API=static (several source FMUs then link into one application without clashes).
+ *   so that a source FMU can compile every source into one translation unit (S6D_UNITY,
+ *   below): several source FMUs then link into one application without clashes.
  * - Errors: functions return S6D_OK (0) or S6D_ERROR and write one line naming the bad
- *   quantity and value into a caller-provided buffer (s6d_error).
+ *   quantity and value into a caller-provided buffer (s6d_error), each module through a
+ *   printf-style static helper of its own.
  */
 #ifndef S6D_COMMON_H
 #define S6D_COMMON_H
 
 #include <stddef.h>
 
+/* A source FMU compiles every source into one translation unit (S6D_UNITY): then the
+ * project's functions are static, and the ones a model does not call are not warned of. */
 #ifndef S6D_API
+#if defined(S6D_UNITY) && (defined(__GNUC__) || defined(__clang__))
+#define S6D_API static __attribute__((unused))
+#elif defined(S6D_UNITY)
+#define S6D_API static
+#else
 #define S6D_API
+#endif
 #endif
 
 enum { S6D_OK = 0, S6D_ERROR = 1 };
