@@ -133,9 +133,19 @@ def dmpc_design(params: StageParameters, settings: DMPCSettings | None = None) -
     sT = d.legs.matrix
     A_x = np.asarray(sp.csc_matrix(d.qp.A).data, dtype=float)  # as MoveQP handed it to OSQP
     return DMPCDesign(
-        settings=st, M_xi=kf.M_xi, M_u=kf.M_u, xi_bias=-kf.M_u @ np.full(6, st.V_bias), L_q=kf.L @ sT,
-        C_m=d.design.C, sT=sT, F=d.F, Phi=d.Phi, PhiTPhi=d.Phi.T @ d.Phi, A_x=A_x, dmpc=d,
-    )  # fmt: skip
+        settings=st,
+        M_xi=kf.M_xi,
+        M_u=kf.M_u,
+        xi_bias=-kf.M_u @ np.full(6, st.V_bias),
+        L_q=kf.L @ sT,
+        C_m=d.design.C,
+        sT=sT,
+        F=d.F,
+        Phi=d.Phi,
+        PhiTPhi=d.Phi.T @ d.Phi,
+        A_x=A_x,
+        dmpc=d,
+    )
 
 
 # ------------------------------------------------------------------------ C text helpers

@@ -283,9 +283,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--overrides", nargs="*", default=[], help="parameter_overrides texts (inline TOML)")
     args = parser.parse_args(argv)
     for path in write_headers(
-        args.out, params_file=args.parameters, delays=args.delays, sample_times=args.sample_times,
+        args.out,
+        params_file=args.parameters,
+        delays=args.delays,
+        sample_times=args.sample_times,
         overrides=args.overrides,
-    ):  # fmt: skip
+    ):
         print(path)
     return 0
 

@@ -19,10 +19,28 @@ import os
 from pathlib import Path
 
 __all__ = [
-    "VERSION", "PROJECT", "FMU_PACKAGE", "POSE_AXES", "POSE_UNITS", "LEGS", "VOLTAGES", "POSE_TRUE",
-    "POSE_MEAS", "POSE_REF", "DELTAS", "GAUSS_SEIDEL", "JACOBI", "COUPLINGS", "FMI_TYPES", "FMU_NAMES",
-    "FMU_KINDS", "FMU_DIR_ENV", "fmu_dir", "fmu_dir_origin", "project_root",
-]  # fmt: skip
+    "VERSION",
+    "PROJECT",
+    "FMU_PACKAGE",
+    "POSE_AXES",
+    "POSE_UNITS",
+    "LEGS",
+    "VOLTAGES",
+    "POSE_TRUE",
+    "POSE_MEAS",
+    "POSE_REF",
+    "DELTAS",
+    "GAUSS_SEIDEL",
+    "JACOBI",
+    "COUPLINGS",
+    "FMI_TYPES",
+    "FMU_NAMES",
+    "FMU_KINDS",
+    "FMU_DIR_ENV",
+    "fmu_dir",
+    "fmu_dir_origin",
+    "project_root",
+]
 
 PROJECT = "stage6dof"
 VERSION = "0.1.0"

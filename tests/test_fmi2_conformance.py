@@ -148,8 +148,14 @@ def subjects(fmu_dir, tmp_path_factory) -> dict[str, Subject]:
 def _call(subject: Subject, inst: Instance, call: str) -> int:
     v = subject.vars
     one = c_uint * 1
-    if call in ("SetupExperiment", "EnterInitializationMode", "ExitInitializationMode", "Terminate", "Reset",
-                "CancelStep"):  # fmt: skip
+    if call in (
+        "SetupExperiment",
+        "EnterInitializationMode",
+        "ExitInitializationMode",
+        "Terminate",
+        "Reset",
+        "CancelStep",
+    ):
         return inst.setup() if call == "SetupExperiment" else inst.f(call)
     if call == "SetDebugLogging":
         return inst.f(call, 1, 0, None)
@@ -183,8 +189,12 @@ def _call(subject: Subject, inst: Instance, call: str) -> int:
 
 def _value_call(inst: Instance, call: str, v, one) -> int:
     kind = call[3:]
-    vr = {"Real": v.real_out if call.startswith("Get") else v.real_in, "Integer": v.integer,
-          "Boolean": v.boolean, "String": v.string}[kind]  # fmt: skip
+    vr = {
+        "Real": v.real_out if call.startswith("Get") else v.real_in,
+        "Integer": v.integer,
+        "Boolean": v.boolean,
+        "String": v.string,
+    }[kind]
     if vr is None:
         pytest.skip(f"no {kind} variable")
     ctype = {"Real": c_double, "Integer": c_int, "Boolean": c_int, "String": c_char_p}[kind]

@@ -87,10 +87,24 @@ def test_restore_reruns_bit_for_bit_in_process_and_in_a_fresh_one(cases, name, t
     (tmp_path / "state.bin").write_bytes(state)
     np.save(tmp_path / "inputs.npy", case.inputs)
     proc = subprocess.run(
-        [sys.executable, "-m", "tests.fmu_state_runner", str(case.folder), name, case.guid,
-         str(tmp_path / "state.bin"), str(tmp_path / "inputs.npy"), str(K), str(tmp_path / "out.npy")],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "tests.fmu_state_runner",
+            str(case.folder),
+            name,
+            case.guid,
+            str(tmp_path / "state.bin"),
+            str(tmp_path / "inputs.npy"),
+            str(K),
+            str(tmp_path / "out.npy"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert np.array_equal(first, np.load(tmp_path / "out.npy"))
     if name == "DMPC":  # the stretch after the state holds OSQP steps (solver_status 1 or 2)
@@ -222,10 +236,26 @@ def test_random_mutations_of_a_state_under_valgrind(cases, tmp_path):
     c_dir = ROOT / "fmus" / "c"
     exe = tmp_path / "state_fuzz"
     proc = subprocess.run(
-        ["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", f"-I{c_dir}", f"-I{ROOT / 'plant_model' / 'c'}",
-         "-DS6D_FMU_GUID=\"{fuzz}\"", str(script), str(c_dir / "s6d_state.c"), "-o", str(exe)],
-        capture_output=True, text=True, check=False,
-    )  # fmt: skip
+        [
+            "gcc",
+            "-std=c99",
+            "-O1",
+            "-g",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            f"-I{c_dir}",
+            f"-I{ROOT / 'plant_model' / 'c'}",
+            '-DS6D_FMU_GUID="{fuzz}"',
+            str(script),
+            str(c_dir / "s6d_state.c"),
+            "-o",
+            str(exe),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     good = cases["DMPC"].first_run()
     state = good[0]
@@ -233,9 +263,20 @@ def test_random_mutations_of_a_state_under_valgrind(cases, tmp_path):
     (tmp_path / "good.bin").write_bytes(state)
     guid = cases["DMPC"].guid
     run = subprocess.run(
-        ["valgrind", "--error-exitcode=9", "--leak-check=full", "-q", str(exe), str(tmp_path / "good.bin"), guid,
-         "10000"],
-        capture_output=True, text=True, timeout=1200, check=False,
-    )  # fmt: skip
+        [
+            "valgrind",
+            "--error-exitcode=9",
+            "--leak-check=full",
+            "-q",
+            str(exe),
+            str(tmp_path / "good.bin"),
+            guid,
+            "10000",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=1200,
+        check=False,
+    )
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-4000:]
     assert "mutations: 10000" in run.stdout

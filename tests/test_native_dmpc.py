@@ -51,8 +51,11 @@ class Config(ctypes.Structure):
 
 class Field(ctypes.Structure):
     _fields_ = [
-        ("name", ctypes.c_char_p), ("type", ctypes.c_int), ("count", ctypes.c_size_t), ("data", ctypes.c_void_p),
-    ]  # fmt: skip
+        ("name", ctypes.c_char_p),
+        ("type", ctypes.c_int),
+        ("count", ctypes.c_size_t),
+        ("data", ctypes.c_void_p),
+    ]
 
 
 class Native:
@@ -64,8 +67,10 @@ class Native:
         lib.s6d_dmpc_fields.restype = ctypes.c_size_t
         lib.s6d_dmpc_osqp_template_ranges.restype = ctypes.c_size_t
         lib.s6d_dmpc_osqp_template_ranges.argtypes = [
-            ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_size_t), ctypes.c_size_t,
-        ]  # fmt: skip
+            ctypes.POINTER(ctypes.c_void_p),
+            ctypes.POINTER(ctypes.c_size_t),
+            ctypes.c_size_t,
+        ]
         self.size = lib.s6d_dmpc_size()
 
     def config(self, r_w: float | None = None, preview: int = 0, force_qp: bool = False) -> Config:
@@ -112,10 +117,15 @@ class Instance:
         ns = np.zeros(n)
         err = ctypes.create_string_buffer(512)
         rc = self.native.lib.s6d_dmpc_test_replay(
-            self.mem, refs.ctypes.data_as(P_DOUBLE), meas.ctypes.data_as(P_DOUBLE), ctypes.c_long(n),
-            V.ctypes.data_as(P_DOUBLE), status.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)),
-            ns.ctypes.data_as(P_DOUBLE), err,
-        )  # fmt: skip
+            self.mem,
+            refs.ctypes.data_as(P_DOUBLE),
+            meas.ctypes.data_as(P_DOUBLE),
+            ctypes.c_long(n),
+            V.ctypes.data_as(P_DOUBLE),
+            status.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)),
+            ns.ctypes.data_as(P_DOUBLE),
+            err,
+        )
         assert rc == 0, err.value.decode()
         return V, status, ns
 
@@ -189,9 +199,11 @@ def build_native(out: Path, params, settings: DMPCSettings) -> Native:
     )
     isystem = [a for p in src.osqp_include_dirs for a in ("-isystem", str(p))]
     so = compile_shared(
-        [*src.own_sources, HERE / "c_dmpc_replay.c", *objs], out, include=src.include_dirs,
+        [*src.own_sources, HERE / "c_dmpc_replay.c", *objs],
+        out,
+        include=src.include_dirs,
         flags=("-pedantic", *isystem),
-    )  # fmt: skip
+    )
     return Native(ctypes.CDLL(str(so)), so, src.workspace, out / "osqp_obj" / f"{src.workspace.stem}.o")
 
 
@@ -543,10 +555,16 @@ def test_overflowing_prediction_is_an_error_and_undoes_the_preview(native, param
 
 @pytest.mark.parametrize(
     ("field", "value", "needle"),
-    [("r_w", 0.0, "r_w"), ("r_w", np.nan, "r_w"), ("preview_samples", L_MAX + 1, "preview_samples"),
-     ("preview_samples", -1, "preview_samples"), ("u_min", 100.0, "u_min[0]"), ("u_min", 60.0, "V_bias"),
-     ("du_max", 0.0, "du_max[0]")],
-)  # fmt: skip
+    [
+        ("r_w", 0.0, "r_w"),
+        ("r_w", np.nan, "r_w"),
+        ("preview_samples", L_MAX + 1, "preview_samples"),
+        ("preview_samples", -1, "preview_samples"),
+        ("u_min", 100.0, "u_min[0]"),
+        ("u_min", 60.0, "V_bias"),
+        ("du_max", 0.0, "du_max[0]"),
+    ],
+)
 def test_init_refuses_bad_configuration(native, field, value, needle):
     cfg = native.config()
     if field in ("u_min", "du_max"):
@@ -579,8 +597,10 @@ def test_step_time_measured(native, params):
     _, S5, ns5 = native.new(c_config(native, rec5.settings, force_qp=True)).replay(rec5.refs, rec5.meas)
     assert (S1[:, 0] == 0).all() and (S5[:, 0] > 0).all()
     for label, t in (
-        ("OSQP path, X step", ns[qp]), ("OSQP path, E5x1.6 force_qp", ns5), ("fast path, E1", ns1),
-    ):  # fmt: skip
+        ("OSQP path, X step", ns[qp]),
+        ("OSQP path, E5x1.6 force_qp", ns5),
+        ("fast path, E1", ns1),
+    ):
         MEASURED[f"time {label}: median µs"] = float(np.median(t)) / 1e3
         MEASURED[f"time {label}: p99 µs"] = float(np.percentile(t, 99)) / 1e3
     MEASURED["X step: median OSQP iterations"] = float(np.median(S[qp, 1]))

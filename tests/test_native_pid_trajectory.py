@@ -127,23 +127,41 @@ class Field(C.Structure):
 
 class PidParams(C.Structure):
     _fields_ = [
-        ("sample_time", C.c_double), ("tuning", C.c_int), ("loop_delay_samples", C.c_long),
-        ("k_i", D6), ("k_p", D6), ("parameter_overrides", C.c_char_p),
-    ]  # fmt: skip
+        ("sample_time", C.c_double),
+        ("tuning", C.c_int),
+        ("loop_delay_samples", C.c_long),
+        ("k_i", D6),
+        ("k_p", D6),
+        ("parameter_overrides", C.c_char_p),
+    ]
 
 
 class Pid(C.Structure):
     _fields_ = [
-        ("T", C.c_double * 36), ("k_i", D6), ("k_p", D6), ("kiTs", D6), ("u_min", D6), ("u_max", D6),
-        ("V_bias", C.c_double), ("sample_time", C.c_double), ("use_p", C.c_int), ("u", D6), ("e_prev", D6),
-    ]  # fmt: skip
+        ("T", C.c_double * 36),
+        ("k_i", D6),
+        ("k_p", D6),
+        ("kiTs", D6),
+        ("u_min", D6),
+        ("u_max", D6),
+        ("V_bias", C.c_double),
+        ("sample_time", C.c_double),
+        ("use_p", C.c_int),
+        ("u", D6),
+        ("e_prev", D6),
+    ]
 
 
 class TrajParams(C.Structure):
     _fields_ = [
-        ("scenario", C.c_int), ("reference_csv", C.c_char_p), ("amplitude_scale", C.c_double),
-        ("frequency_scale", C.c_double), ("centre", D6), ("lead_samples", C.c_long), ("sample_time", C.c_double),
-    ]  # fmt: skip
+        ("scenario", C.c_int),
+        ("reference_csv", C.c_char_p),
+        ("amplitude_scale", C.c_double),
+        ("frequency_scale", C.c_double),
+        ("centre", D6),
+        ("lead_samples", C.c_long),
+        ("sample_time", C.c_double),
+    ]
 
 
 class CsvRef(C.Structure):
@@ -152,10 +170,17 @@ class CsvRef(C.Structure):
 
 class Traj(C.Structure):
     _fields_ = [
-        ("scenario", C.c_int), ("identity", C.c_int), ("amplitude_scale", C.c_double),
-        ("frequency_scale", C.c_double), ("centre", D6), ("lead_samples", C.c_long), ("sample_time", C.c_double),
-        ("csv", CsvRef), ("t0", C.c_double), ("h", C.c_double),
-    ]  # fmt: skip
+        ("scenario", C.c_int),
+        ("identity", C.c_int),
+        ("amplitude_scale", C.c_double),
+        ("frequency_scale", C.c_double),
+        ("centre", D6),
+        ("lead_samples", C.c_long),
+        ("sample_time", C.c_double),
+        ("csv", CsvRef),
+        ("t0", C.c_double),
+        ("h", C.c_double),
+    ]
 
 
 def _dptr(a: np.ndarray):
@@ -319,8 +344,9 @@ def resources(tmp_path_factory) -> Path:
     return res
 
 
-def _pid_adapter(resources: Path, *, tuning: int = 1, delay: int = 0, ts: float | None = None,
-                 k_i=None, overrides: str = "") -> PIDAdapter:  # fmt: skip
+def _pid_adapter(
+    resources: Path, *, tuning: int = 1, delay: int = 0, ts: float | None = None, k_i=None, overrides: str = ""
+) -> PIDAdapter:
     a = PIDAdapter(instance_name="pid", resources=str(resources))
     a.set_integer([a.vr_tuning, a.vr_delay], [tuning, delay])
     if ts is not None:
@@ -356,12 +382,23 @@ def test_struct_layout(native):
     n = lib.layout(-1)
     got = [lib.layout(i) for i in range(n)]
     want = [
-        C.sizeof(Pid), Pid.use_p.offset, Pid.u.offset, Pid.e_prev.offset,
-        C.sizeof(PidParams), PidParams.k_i.offset, PidParams.parameter_overrides.offset,
-        C.sizeof(Traj), Traj.csv.offset, Traj.t0.offset, Traj.h.offset,
-        C.sizeof(TrajParams), TrajParams.lead_samples.offset, TrajParams.sample_time.offset,
-        C.sizeof(Field), C.sizeof(Error),
-    ]  # fmt: skip
+        C.sizeof(Pid),
+        Pid.use_p.offset,
+        Pid.u.offset,
+        Pid.e_prev.offset,
+        C.sizeof(PidParams),
+        PidParams.k_i.offset,
+        PidParams.parameter_overrides.offset,
+        C.sizeof(Traj),
+        Traj.csv.offset,
+        Traj.t0.offset,
+        Traj.h.offset,
+        C.sizeof(TrajParams),
+        TrajParams.lead_samples.offset,
+        TrajParams.sample_time.offset,
+        C.sizeof(Field),
+        C.sizeof(Error),
+    ]
     assert got == want
 
 
@@ -369,8 +406,12 @@ def test_one_translation_unit(gen_dir, tmp_path):
     """Every source in one TU with S6D_API=static (how an FMU compiles them): no clashing names."""
     unit = tmp_path / "all.c"
     unit.write_text("".join(f'#include "{s}"\n' for s in SOURCES), encoding="utf-8")
-    compile_shared([unit], tmp_path, include=[C_DIR, COMMON, gen_dir],
-                   flags=("-pedantic", "-DS6D_API=static", "-Wno-unused-function"))  # fmt: skip
+    compile_shared(
+        [unit],
+        tmp_path,
+        include=[C_DIR, COMMON, gen_dir],
+        flags=("-pedantic", "-DS6D_API=static", "-Wno-unused-function"),
+    )
 
 
 def test_generated_constants_are_the_libraries(params, gen_dir):
@@ -593,8 +634,13 @@ def _adapter_traj(resources: Path, t0: float, **values) -> TrajectoryAdapter:
 def test_trajectory_output_rule_is_the_adapters(native, resources, scenario, lead):
     """Through the adapter's own doStep: start time ≠ 0, lead, grid and off-grid points
     (off the grid only without a lead: a leading reference refuses another step)."""
-    kw = {"scenario": scenario, "lead_samples": lead, "amplitude_scale": 0.8, "frequency_scale": 1.3,
-          "centre": (1e-7, 0, 0, 0, 0, -1e-7)}  # fmt: skip
+    kw = {
+        "scenario": scenario,
+        "lead_samples": lead,
+        "amplitude_scale": 0.8,
+        "frequency_scale": 1.3,
+        "centre": (1e-7, 0, 0, 0, 0, -1e-7),
+    }
     if scenario == 0:
         kw["reference_csv"] = SQUARE_CSV
     t0, h = 0.25, TS
@@ -797,15 +843,27 @@ C_REFUSALS = {
     "nul": (HEADER + "\n" + ROW0 + "\n0.1,0,0,0\x00,0,0,0\n", "data row 2 (line 3), column 'alpha'", "control"),
     "control": (HEADER + "\n0.0,0,0,0,0,0,\x01\n", "data row 1 (line 2), column 'z'", "control character"),
     "header-junk": ("time,x,y,\x80alpha,theta_x,theta_y,z\n" + ROW0, "header row (line 1), column 4", "not UTF-8"),
-    "long-field": (HEADER + "\n" + ROW0 + "\n0.1," + "0" * 70 + ",0,0,0,0,0\n", "data row 2 (line 3), column 'x'",
-                   "field longer than 64 bytes"),
-    "long-line": (HEADER + "\n" + ROW0 + "\n0.1,0,0,0,0,0," + " " * 1100 + "0\n", "data row 2 (line 3), column 'z'",
-                  "line longer than 1024 bytes"),
-    "duration": (HEADER + "\n" + ROW0 + "\n2e6,0,0,0,0,0,0\n", "data row 2 (line 3), column 'time'",
-                 "beyond the longest reference"),
-    "open-quote": (HEADER + "\n" + ROW0 + '\n0.1,0,"0,0,0,0,0\n', "data row 2 (line 3), column 'y'",
-                   "quoted field runs past"),
-}  # fmt: skip
+    "long-field": (
+        HEADER + "\n" + ROW0 + "\n0.1," + "0" * 70 + ",0,0,0,0,0\n",
+        "data row 2 (line 3), column 'x'",
+        "field longer than 64 bytes",
+    ),
+    "long-line": (
+        HEADER + "\n" + ROW0 + "\n0.1,0,0,0,0,0," + " " * 1100 + "0\n",
+        "data row 2 (line 3), column 'z'",
+        "line longer than 1024 bytes",
+    ),
+    "duration": (
+        HEADER + "\n" + ROW0 + "\n2e6,0,0,0,0,0,0\n",
+        "data row 2 (line 3), column 'time'",
+        "beyond the longest reference",
+    ),
+    "open-quote": (
+        HEADER + "\n" + ROW0 + '\n0.1,0,"0,0,0,0,0\n',
+        "data row 2 (line 3), column 'y'",
+        "quoted field runs past",
+    ),
+}
 
 
 @pytest.mark.parametrize("case", list(C_REFUSALS))
@@ -857,8 +915,11 @@ def test_ns_per_step(native, generated_csv):
     """One PID step and one Trajectory output in C, in ns (reported; loose bound: well under a 10 kHz step)."""
     pid = native.pid()
     costs = {"PID": native.lib.pid_ns_per_step(C.byref(pid), 2_000_000)}
-    for name, kw in (("E5", {"scenario": 5}), ("E9", {"scenario": 9}),
-                     ("CSV 3000 rows", {"scenario": 0, "reference_csv": generated_csv})):  # fmt: skip
+    for name, kw in (
+        ("E5", {"scenario": 5}),
+        ("E9", {"scenario": 9}),
+        ("CSV 3000 rows", {"scenario": 0, "reference_csv": generated_csv}),
+    ):
         tr = native.traj(**kw)
         costs[f"Trajectory {name}"] = native.lib.traj_ns_per_step(C.byref(tr), 2_000_000)
         native.lib.s6d_trajectory_free(C.byref(tr))
@@ -941,16 +1002,39 @@ def test_valgrind_clean(gen_dir, generated_csv, tmp_path):
     driver = tmp_path / "driver.c"
     driver.write_text(VALGRIND_DRIVER, encoding="utf-8")
     exe = tmp_path / "driver"
-    cmd = [gcc, "-std=c99", "-g", "-O1", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror",
-           *(f"-I{p}" for p in (C_DIR, COMMON, gen_dir)), str(driver), *(str(C_DIR / s) for s in SOURCES),
-           "-o", str(exe), "-lm"]  # fmt: skip
+    cmd = [
+        gcc,
+        "-std=c99",
+        "-g",
+        "-O1",
+        "-ffp-contract=off",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        *(f"-I{p}" for p in (C_DIR, COMMON, gen_dir)),
+        str(driver),
+        *(str(C_DIR / s) for s in SOURCES),
+        "-o",
+        str(exe),
+        "-lm",
+    ]
     subprocess.run(cmd, check=True, capture_output=True)
     files = [SQUARE_CSV, generated_csv, tmp_path / "missing.csv", tmp_path]
     for name, content in [*PYTHON_REFUSALS.items(), *((k, v[0]) for k, v in C_REFUSALS.items())]:
         files.append(_write(tmp_path, name, content.encode("latin-1")))
     proc = subprocess.run(
-        [valgrind, "--error-exitcode=9", "--leak-check=full", "--errors-for-leak-kinds=all", "-q", str(exe),
-         *map(str, files)], capture_output=True, text=True, check=False,
-    )  # fmt: skip
+        [
+            valgrind,
+            "--error-exitcode=9",
+            "--leak-check=full",
+            "--errors-for-leak-kinds=all",
+            "-q",
+            str(exe),
+            *map(str, files),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.count("\n") == len(files) - 2  # every refused file said why

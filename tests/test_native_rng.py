@@ -116,9 +116,16 @@ def test_seed_gives_numpys_pcg64_state(lib, seed):
 
 @pytest.mark.parametrize(
     "words",
-    [[], [0], [5, 1], [1, 2, 3, 4], [0xFFFFFFFF] * 5, list(range(1, 10)),
-     [int(w) for w in np.random.default_rng(99).integers(0, 2**32, 17)]],
-)  # fmt: skip
+    [
+        [],
+        [0],
+        [5, 1],
+        [1, 2, 3, 4],
+        [0xFFFFFFFF] * 5,
+        list(range(1, 10)),
+        [int(w) for w in np.random.default_rng(99).integers(0, 2**32, 17)],
+    ],
+)
 def test_seed_words_is_seedsequence(lib, words):
     """Entropy shorter, equal to and longer than the pool (the extra-words mixing loop)."""
     w = np.array(words, dtype=np.uint32)
@@ -212,8 +219,9 @@ def test_mixed_interleaving(lib, seed):
     ref = np.concatenate(ref)
     out = np.empty(int(count.sum()))
     g = seeded(lib, seed)
-    lib.rngt_ops(ctypes.byref(g), kind.ctypes.data, count.ctypes.data, lo.ctypes.data, hi.ctypes.data, n_ops,
-                 out.ctypes.data)  # fmt: skip
+    lib.rngt_ops(
+        ctypes.byref(g), kind.ctypes.data, count.ctypes.data, lo.ctypes.data, hi.ctypes.data, n_ops, out.ctypes.data
+    )
     assert mismatches(out, ref) == 0
     assert numpy_state(g) == rng.bit_generator.state["state"]
 
@@ -271,8 +279,12 @@ def test_state_round_trip(lib, k):
     assert mismatches(c_normals(lib, h, 10_000, [7]), cont) == 0
     bg = np.random.PCG64()
     hi_lo = [int(w) for w in saved]
-    bg.state = {"bit_generator": "PCG64", "has_uint32": 0, "uinteger": 0,
-                "state": {"state": (hi_lo[0] << 64) | hi_lo[1], "inc": (hi_lo[2] << 64) | hi_lo[3]}}  # fmt: skip
+    bg.state = {
+        "bit_generator": "PCG64",
+        "has_uint32": 0,
+        "uinteger": 0,
+        "state": {"state": (hi_lo[0] << 64) | hi_lo[1], "inc": (hi_lo[2] << 64) | hi_lo[3]},
+    }
     assert mismatches(np.random.Generator(bg).standard_normal(10_000), cont) == 0
 
 
@@ -362,8 +374,12 @@ def test_other_flags_same_stream(tmp_path, flags):
 def test_x87_excess_precision_is_refused(tmp_path):
     if platform.machine() not in ("x86_64", "AMD64") or shutil.which("gcc") is None:
         pytest.skip("needs gcc on x86-64 (-mfpmath=387)")
-    proc = subprocess.run(["gcc", "-std=c99", "-mfpmath=387", f"-I{C_DIR}", "-c", str(SRC), "-o",
-                           str(tmp_path / "x.o")], capture_output=True, text=True, check=False)  # fmt: skip
+    proc = subprocess.run(
+        ["gcc", "-std=c99", "-mfpmath=387", f"-I{C_DIR}", "-c", str(SRC), "-o", str(tmp_path / "x.o")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode != 0 and "excess precision" in proc.stderr
 
 
@@ -374,14 +390,32 @@ def test_m32_same_stream(tmp_path):
         pytest.skip("gcc is not installed")
     probe = tmp_path / "probe.c"
     probe.write_text("#include <math.h>\n#include <stdint.h>\nint main(void) { return (int)sqrt(0.0); }\n")
-    proc = subprocess.run([gcc, "-m32", str(probe), "-o", str(tmp_path / "probe"), "-lm"],
-                          capture_output=True, text=True, check=False)  # fmt: skip
+    proc = subprocess.run(
+        [gcc, "-m32", str(probe), "-o", str(tmp_path / "probe"), "-lm"], capture_output=True, text=True, check=False
+    )
     if proc.returncode != 0:
         first = next((ln for ln in proc.stderr.splitlines() if "error" in ln or "cannot" in ln), proc.stderr.strip())
         pytest.skip(f"gcc -m32 cannot build here (32-bit multilib absent: {first})")
     exe = tmp_path / "rng_loops32"
-    cmd = [gcc, "-m32", "-msse2", "-mfpmath=sse", "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra",
-           "-Werror", "-DRNG_LOOPS_MAIN", f"-I{C_DIR}", str(SRC), str(LOOPS), "-o", str(exe), "-lm"]  # fmt: skip
+    cmd = [
+        gcc,
+        "-m32",
+        "-msse2",
+        "-mfpmath=sse",
+        "-std=c99",
+        "-O2",
+        "-ffp-contract=off",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        "-DRNG_LOOPS_MAIN",
+        f"-I{C_DIR}",
+        str(SRC),
+        str(LOOPS),
+        "-o",
+        str(exe),
+        "-lm",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
     n = 100_000

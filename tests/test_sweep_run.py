@@ -23,7 +23,7 @@ from stage6dof.harness.sweep.spec import load_sweep
 ROOT = Path(__file__).resolve().parent.parent
 
 # 4 runs: r_w × m_p; m_p = 1e-300 kg passes validation (> 0) but makes the plant's
-# discretisation overflow, so that run fails at t = 0 (the controller refuses a NaN pose).
+# discretisation overflow, so that run fails at initialisation: the plant refuses it, named.
 MIXED = """
 [sweep]
 name = "mixed"
@@ -89,8 +89,9 @@ def test_local_and_dask_give_identical_tables_and_a_failing_run_is_a_row(mixed_s
     ok = [r for r in a if r["status"] == "ok"]
     assert len(failed) == 2 and len(ok) == 2
     for r in failed:
-        assert r["plant.m_p"] == 1e-300 and r["steps"] <= 1
-        assert "x_meas = nan is not a finite number" in r["error"] and r["max_error_pct_x"] is None
+        assert r["plant.m_p"] == 1e-300 and r["steps"] == 0
+        assert "'plant'" in r["error"] and "the discretised plant is not finite" in r["error"], r["error"]
+        assert "m_p = 1e-300" in r["error"] and r["max_error_pct_x"] is None
     for r in ok:
         assert r["error"] is None and r["steps"] == 3000 and r["sim_time_s"] == pytest.approx(0.3)
         assert 0 < r["max_error_pct_x"] < 5 and 0 < r["rms_error_true_y"] < r["max_error_true_y"]
@@ -98,7 +99,7 @@ def test_local_and_dask_give_identical_tables_and_a_failing_run_is_a_row(mixed_s
         assert r["wall_s"] > r["sim_wall_s"] > 0
     assert ok[0]["ctrl.r_w"] != ok[1]["ctrl.r_w"] and ok[0]["max_error_x"] != ok[1]["max_error_x"]
     report = (tmp_path / "local" / "report.md").read_text()
-    assert "## Failed runs" in report and "x_meas = nan" in report and "Worst cases" in report
+    assert "## Failed runs" in report and "the discretised plant is not finite" in report and "Worst cases" in report
     assert (tmp_path / "local" / "max_error_e5.png").stat().st_size > 1000
     # a second call skips every finished row (failed ones too, unless asked)
     again = run_sweep(mixed_spec, tmp_path / "local", engine="local", workers=1, progress=False, report=False)

@@ -257,8 +257,12 @@ class AdapterSlave(Fmi2Slave):
         return out
 
     def _fmu_part(self) -> dict[str, Any]:
-        return {**self._values_by_kind(), "steps": self._steps, "initialized": self._initialized,
-                "has_model": self._model is not None}  # fmt: skip
+        return {
+            **self._values_by_kind(),
+            "steps": self._steps,
+            "initialized": self._initialized,
+            "has_model": self._model is not None,
+        }
 
     def state_records(self) -> list[state_records.Record]:
         """The FMU state's records: the value table, the step count, the model's state."""
