@@ -1,7 +1,10 @@
 """The ``stage6dof`` command line (also ``python -m stage6dof.harness``).
 
-Subcommands: build, run, reproduce, export-ssp, host-env (and hil, sweep where present).
-A user error prints one line and exits non-zero; no traceback.
+Subcommands: build, run, simulate, reproduce, export-ssp, host-env, hil, sweep.
+A user error — a bad option, a bad input file (system, sweep, CSV, signal list), a path
+that cannot be read or written — prints one line naming the file, the item and the
+problem, and exits 2; ``stage6dof --debug …`` prints the traceback too. A run that
+starts and fails (an FMU error) exits 1 with the FMU, the call, the time and its log.
 """
 
 from __future__ import annotations
@@ -9,17 +12,28 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import traceback
 from pathlib import Path
+from typing import NoReturn
 
 from ..controller.references import ReferenceError
 from ..plant_model.parameters import ParameterError
 from .errors import HarnessError
 from .hil import cli as hil_cli
+from .limits import MAX_STEPS_HELP, max_steps_option
 from .sweep import cli as sweep_cli
+from .userfiles import output_file, output_folder
 
 __all__ = ["main", "build_parser"]
 
-USER_ERRORS = (HarnessError, ReferenceError, ParameterError, FileNotFoundError)
+USER_ERRORS = (HarnessError, ReferenceError, ParameterError, OSError)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (the usage is one ``--help`` away)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def _fmu_dir(args: argparse.Namespace) -> Path | None:
@@ -29,7 +43,7 @@ def _fmu_dir(args: argparse.Namespace) -> Path | None:
 def _cmd_build(args: argparse.Namespace) -> int:
     from ..fmus.build import build_all
 
-    for path in build_all(Path(args.out) if args.out else None):
+    for path in build_all(output_folder(args.out) if args.out else None):
         print(path)
     return 0
 
@@ -49,6 +63,7 @@ def _spec_from(args: argparse.Namespace):
         seed=args.seed,
         window_start_s=args.window_start,
         record_every=args.record_every,
+        max_steps=args.max_steps,
     )
 
 
@@ -56,11 +71,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .run import run_scenario
 
     spec = _spec_from(args)
-    out = Path(args.out) if args.out else Path("results") / "runs" / f"{args.scenario}-{args.controller}"
+    out = output_folder(args.out or Path("results") / "runs" / f"{args.scenario}-{args.controller}")
     metrics = run_scenario(spec, out, fmu_dir=_fmu_dir(args), progress=not args.quiet, realtime=args.realtime)
     if metrics["status"] != "ok":
+        error = " ".join(str(metrics["error"]).split())
         print(
-            f"stage6dof run: {metrics['error']} (results up to t = {metrics['sim_time_s']:.6g} s in {out})",
+            f"stage6dof run: {error} (results up to t = {metrics['sim_time_s']:.6g} s in {out})",
             file=sys.stderr,
         )
         return 1
@@ -91,9 +107,14 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .system import load_system
 
     desc = load_system(args.system)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    master = Master(desc, record_every=args.record_every, out_csv=out / "timeseries.csv", progress=not args.quiet)
+    out = output_folder(args.out)
+    master = Master(
+        desc,
+        record_every=args.record_every,
+        out_csv=out / "timeseries.csv",
+        progress=not args.quiet,
+        max_steps=args.max_steps,
+    )
     result = master.run()
     write_json(
         out / "metrics.json",
@@ -112,8 +133,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         },
     )
     if result.status != "ok":
+        error = " ".join(str(result.error).split())
         print(
-            f"stage6dof simulate: {result.error} (results up to t = {result.sim_time_s:.6g} s in {out})",
+            f"stage6dof simulate: {error} (results up to t = {result.sim_time_s:.6g} s in {out})",
             file=sys.stderr,
         )
         return 1
@@ -125,7 +147,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .report import reproduce
 
     report = reproduce(
-        Path(args.out), duration_s=args.duration, fmu_dir=_fmu_dir(args), experiments=args.experiments, seed=args.seed
+        output_folder(args.out),
+        duration_s=args.duration,
+        fmu_dir=_fmu_dir(args),
+        experiments=args.experiments,
+        seed=args.seed,
     )
     print(f"report: {report}")
     return 0
@@ -135,7 +161,7 @@ def _cmd_export_ssp(args: argparse.Namespace) -> int:
     from .ssp import export_ssp
 
     path = export_ssp(
-        Path(args.out),
+        output_file(args.out),
         fmu_dir=_fmu_dir(args),
         controller=args.controller,
         scenario=args.scenario,
@@ -160,7 +186,8 @@ def _cmd_host_env(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
 
-    parser = argparse.ArgumentParser(prog="stage6dof", description="6-DOF stage + DMPC FMUs: build, run, reproduce")
+    parser = _Parser(prog="stage6dof", description="6-DOF stage + DMPC FMUs: build, run, reproduce")
+    parser.add_argument("--debug", action="store_true", help="on an error, show the traceback too")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("build", help="build the four FMUs", description="Build StagePlant, DMPC, PID, Trajectory.")
@@ -182,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output folder")
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
     p.add_argument("--realtime", action="store_true", help="pace the loop to wall-clock time")
+    p.add_argument("--max-steps", type=max_steps_option, default=None, help=MAX_STEPS_HELP)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
@@ -193,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("system", help="system description: TOML (see harness/system.py), .ssp or .ssd")
     p.add_argument("--out", default="results/simulate")
     p.add_argument("--record-every", type=int, default=1)
+    p.add_argument(
+        "--max-steps", type=max_steps_option, default=None, help=MAX_STEPS_HELP + "; overrides [system] max_steps"
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_simulate)
 
@@ -239,13 +270,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(exc: BaseException) -> str:
+    """The error as one line; an OSError names its file and the reason."""
+    if isinstance(exc, OSError) and not isinstance(exc, HarnessError) and exc.filename is not None:
+        text = f"{exc.filename}: {exc.strerror or exc}"
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except USER_ERRORS as exc:
-        print(f"stage6dof {args.command}: {exc}", file=sys.stderr)
+        if args.debug:
+            traceback.print_exc()
+        print(f"stage6dof {args.command}: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"stage6dof {args.command}: interrupted", file=sys.stderr)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["HarnessError", "SystemError_", "FmuCallError"]
+__all__ = ["HarnessError", "SystemError_", "FmuCallError", "explaining_line"]
 
 
 class HarnessError(Exception):
@@ -14,9 +14,27 @@ class SystemError_(HarnessError, ValueError):  # noqa: N818 - "SystemError" is a
 
 
 class FmuCallError(HarnessError):
-    """An FMI call returned an error/discard/fatal status (or raised) during a run."""
+    """An FMI call returned an error/discard/fatal status (or raised) during a run.
 
-    def __init__(self, component: str, call: str, time: float, status: int | str, log: list[str]) -> None:
+    The message is one line: the component, its FMU file, the call, the time, the status
+    and the FMU's own explanation (its last error or fatal log line, else its last line).
+    """
+
+    def __init__(
+        self, component: str, call: str, time: float, status: int | str, log: list[str], fmu: str | None = None
+    ) -> None:
         self.component, self.call, self.time, self.status, self.log = component, call, time, status, log
-        last = f": {log[-1]}" if log else ""
-        super().__init__(f"FMU '{component}' failed in {call} at t = {time:.6g} s (status {status}){last}")
+        self.fmu = fmu
+        line = explaining_line(log)
+        which = f"FMU '{component}'" + (f" ({fmu})" if fmu else "")
+        super().__init__(
+            f"{which} failed in {call} at t = {time:.6g} s (status {status})" + (f": {line}" if line else "")
+        )
+
+
+def explaining_line(log: list[str]) -> str | None:
+    """The log line that explains a failure, flattened to one line: the last error/fatal one, else the last."""
+    if not log:
+        return None
+    errors = [m for m in log if m.startswith(("[error]", "[fatal]"))]
+    return " ".join((errors or log)[-1].split())

@@ -39,6 +39,7 @@ class FmuInstance:
 
     def __init__(self, name: str, fmu_path: str | Path, model: ModelDescription, log_limit: int = 200) -> None:
         self.name = name
+        self.fmu = Path(fmu_path).name
         self.model = model
         self.log: deque[str] = deque(maxlen=log_limit)
         self.time = 0.0
@@ -46,12 +47,7 @@ class FmuInstance:
         self._unzip = extract(str(fmu_path))
         self._slave: FMU2Slave | None = None
         try:
-            self._slave = FMU2Slave(
-                guid=model.guid,
-                unzipDirectory=self._unzip,
-                modelIdentifier=model.coSimulation.modelIdentifier,
-                instanceName=name,
-            )
+            self._slave = self._load(model)
             self._callbacks = _callbacks_for(self)
             self._guarded("fmi2Instantiate", lambda: self._slave.instantiate(callbacks=self._callbacks, loggingOn=True))
             dll = self._slave.dll
@@ -65,9 +61,22 @@ class FmuInstance:
             self.close()
             raise
 
+    def _load(self, model: ModelDescription) -> FMU2Slave:
+        """fmpy's slave: loads the platform binary (a failure names the FMU and the reason)."""
+        try:
+            return FMU2Slave(
+                guid=model.guid,
+                unzipDirectory=self._unzip,
+                modelIdentifier=model.coSimulation.modelIdentifier,
+                instanceName=self.name,
+            )
+        except Exception as exc:  # fmpy raises a plain Exception for a missing or unloadable library
+            self.log.append(f"[error] {' '.join(str(exc).split())}")
+            raise self._fail("loading the binary", "failed") from exc
+
     # --- logging and status ----------------------------------------------------------
     def _fail(self, call: str, status: int | str) -> FmuCallError:
-        return FmuCallError(self.name, call, self.time, status, list(self.log))
+        return FmuCallError(self.name, call, self.time, status, list(self.log), self.fmu)
 
     def _guarded(self, call: str, fn: Any) -> Any:
         try:
@@ -152,10 +161,12 @@ class FmuInstance:
             raise self._fail("fmi2GetBoolean" if boolean else "fmi2GetInteger", STATUS_NAMES[st] if st < 6 else st)
 
     def do_step(self, t: float, h: float) -> None:
+        """fmi2DoStep from t over h; afterwards :attr:`time` is t + h (a later failure names that time)."""
         self.time = t
         st = self._do_step(self._c, t, h, 1)
         if st > 1:
             raise self._fail("fmi2DoStep", STATUS_NAMES[st] if st < 6 else st)
+        self.time = t + h
 
     # --- state and teardown --------------------------------------------------------------
     @property

@@ -7,6 +7,8 @@
   libcosim does), so the plant sees the controller's 50 V bias from t_0
   (``start_inputs="zero"`` starts them at 0 instead, as fmpy's SSP simulator does).
 - Times are t_k = t_0 + k·h from the integer k (no drift).
+- A run of more than ``max_steps`` steps (the description's, or ``Master(max_steps=…)``;
+  default 10^8, :mod:`harness.limits`) is refused before any FMU is loaded.
 - Every FMI status is checked. On error/discard/fatal the run stops, the rows up to
   that time stay on disk, and the result names the FMU, the call, the time and the
   FMU's log. The FMUs' folders are removed, also on error.
@@ -19,12 +21,13 @@ from __future__ import annotations
 import ctypes
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from .errors import FmuCallError, HarnessError
+from .errors import FmuCallError, HarnessError, SystemError_
 from .fmu_instance import FmuInstance
+from .limits import max_steps_value, step_limit_problem
 from .recorder import CsvRecorder
 from .system import CheckedSystem, SystemDescription, check_system
 
@@ -129,8 +132,15 @@ class Master:
         inputs: dict[str, Callable[[float], float]] | None = None,
         start_inputs: str = "copy",
         pool: InstancePool | None = None,
+        max_steps: int | None = None,
     ) -> None:
+        if max_steps is not None:  # the caller's limit replaces the description's
+            if isinstance(system, CheckedSystem):
+                system = replace(system, description=replace(system.description, max_steps=max_steps))
+            else:
+                system = replace(system, max_steps=max_steps)
         self.checked = system if isinstance(system, CheckedSystem) else check_system(system)
+        self.n_steps = _steps_of(self.checked.description)
         if record_every < 1:
             raise HarnessError(f"record_every must be >= 1, got {record_every!r}")
         self.record_every = int(record_every)
@@ -184,7 +194,7 @@ class Master:
         status = "error"  # until the run ends well (an unexpected exception frees, never pools)
         t0 = 0.0
         h = desc.step_s
-        n_steps = int(round(desc.stop_s / h))
+        n_steps = self.n_steps
         try:
             for c in desc.components:
                 model = self.checked.models[c.name]
@@ -391,6 +401,14 @@ class Master:
             if bar is not None:
                 bar.close()
         return k, time.perf_counter() - wall_start
+
+
+def _steps_of(desc: SystemDescription) -> int:
+    """The run's step count, refused above ``desc.max_steps`` (also for a pre-checked system)."""
+    problem = max_steps_value(desc.max_steps) or step_limit_problem(desc.stop_s, desc.step_s, desc.max_steps)
+    if problem:
+        raise SystemError_((f"{desc.origin}: " if desc.origin else "") + problem)
+    return int(round(desc.stop_s / desc.step_s))
 
 
 def _progress(total: int) -> Any:

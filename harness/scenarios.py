@@ -8,6 +8,7 @@ plant alone, its inputs driven by the stroke voltages of spec §3.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -18,6 +19,7 @@ from ..controller.references import Reference, load_reference_csv, scenario_numb
 from ..plant_model.conventions import fmu_dir as default_fmu_dir
 from ..plant_model.parameters import StageParameters, load_parameters
 from .errors import HarnessError
+from .limits import DEFAULT_MAX_STEPS, step_limit_problem
 from .system import Component, SystemDescription
 
 __all__ = ["RunSpec", "CONTROLLERS", "build_system", "reference_for", "input_functions", "REPORT_CONTROLLERS"]
@@ -42,6 +44,7 @@ class RunSpec:
     window_start_s: float | None = None
     record_every: int = 1
     label: str | None = None
+    max_steps: int | None = None  # None: harness.limits.DEFAULT_MAX_STEPS
 
     def resolved(self, params: StageParameters) -> RunSpec:
         """Defaults filled in and checked (each error names the option and the value)."""
@@ -64,12 +67,24 @@ class RunSpec:
             preview = 0
         if self.record_every < 1:
             raise HarnessError(f"--record-every {self.record_every} must be >= 1")
-        if self.duration_s is not None and not self.duration_s > 0:
-            raise HarnessError(f"--duration {self.duration_s} must be > 0")
         step = self.step_s if self.step_s is not None else params.sample_time
-        if not step > 0:
-            raise HarnessError(f"--step {step} must be > 0")
-        return replace(self, preview=preview, controller=controller, step_s=step)
+        if not (math.isfinite(step) and step > 0):
+            raise HarnessError(f"--step {step} must be a positive number of seconds")
+        max_steps = self._max_steps()
+        if self.duration_s is not None:
+            if not self.duration_s > 0:
+                raise HarnessError(f"--duration {self.duration_s} must be > 0")
+            if problem := step_limit_problem(self.duration_s, step, max_steps, "--duration"):
+                raise HarnessError(problem)
+        if self.window_start_s is not None and not (math.isfinite(self.window_start_s) and self.window_start_s >= 0):
+            raise HarnessError(f"--window-start {self.window_start_s} must be a number of seconds >= 0")
+        return replace(self, preview=preview, controller=controller, step_s=step, max_steps=max_steps)
+
+    def _max_steps(self) -> int:
+        n = DEFAULT_MAX_STEPS if self.max_steps is None else self.max_steps
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise HarnessError(f"--max-steps {n!r} must be a positive integer")
+        return n
 
     @property
     def name(self) -> str:
@@ -85,7 +100,8 @@ class RunSpec:
 def reference_for(spec: RunSpec, params: StageParameters) -> Reference:
     """The library reference of the run (the metrics compare against it, INTERFACES §6)."""
     if spec.scenario == "reference":
-        return load_reference_csv(spec.reference_csv, params)
+        spec = spec.resolved(params)  # the CSV's last time is bounded by max_steps × step (harness.limits)
+        return load_reference_csv(spec.reference_csv, params, max_duration_s=spec.max_steps * spec.step_s)
     return scenario_reference(spec.scenario, params)
 
 
@@ -100,7 +116,9 @@ def build_system(
     fmu_dir = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     plant = Component("plant", fmu_dir / "StagePlant.fmu", {"seed": int(spec.seed)})
     if spec.controller == "none":
-        return SystemDescription((plant,), (), spec.step_s, duration, spec.coupling, ("plant",), True)
+        return SystemDescription(
+            (plant,), (), spec.step_s, duration, spec.coupling, ("plant",), True, max_steps=spec.max_steps
+        )
     scenario = 0 if spec.scenario == "reference" else scenario_number(spec.scenario)
     traj_params: dict = {"scenario": scenario, "lead_samples": int(spec.preview), "sample_time": spec.step_s}
     if scenario == 0:
@@ -122,6 +140,7 @@ def build_system(
         spec.coupling,
         ("controller", "plant", "trajectory"),
         True,
+        max_steps=spec.max_steps,
     )
 
 

@@ -156,14 +156,40 @@ def _value(parent: Element, where: str) -> Any:
         if raw is None:
             continue
         if tag == "Real":
-            return float(raw)
+            return _number(float, raw, f"{where} Real value")
         if tag in ("Integer", "Enumeration"):
-            return int(raw)
+            return _number(int, raw, f"{where} {tag} value")
         if tag == "Boolean":
+            if raw.strip().lower() not in ("true", "false", "1", "0"):
+                raise SystemError_(f"{where}: Boolean value {raw!r} is not true or false")
             return raw.strip().lower() in ("true", "1")
         if tag == "String":
             return raw
     raise SystemError_(f"{where}: no value")
+
+
+def _number(kind: type, raw: str, where: str) -> Any:
+    try:
+        return kind(raw)
+    except ValueError:
+        raise SystemError_(f"{where}: {raw!r} is not a number") from None
+
+
+def _ssd_of(path: Path) -> tuple[Path, Path]:
+    """(the .ssd file, the folder its sources are relative to); an .ssp is extracted first."""
+    if path.suffix.lower() != ".ssp":
+        return path, path.parent
+    folder = Path(tempfile.mkdtemp(prefix="stage6dof_ssp_"))
+    atexit.register(shutil.rmtree, folder, True)  # the FMUs are used until the process ends
+    try:
+        with zipfile.ZipFile(path) as z:
+            z.extractall(folder)
+    except (OSError, zipfile.BadZipFile) as exc:
+        raise SystemError_(f"{path}: not a readable SSP archive ({exc})") from None
+    ssd = folder / "SystemStructure.ssd"
+    if not ssd.is_file():
+        raise SystemError_(f"{path}: the archive has no SystemStructure.ssd")
+    return ssd, folder
 
 
 def load_ssp(path: Path) -> SystemDescription:
@@ -175,37 +201,33 @@ def load_ssp(path: Path) -> SystemDescription:
     Jacobi, as in the SSP tools (libcosim, fmpy's SSP simulator).
     """
     path = Path(path)
+    if path.is_dir():
+        raise SystemError_(f"SSP file {str(path)!r} is a folder, not a file")
     if not path.is_file():
         raise SystemError_(f"SSP file {str(path)!r} does not exist")
-    if path.suffix.lower() == ".ssp":
-        folder = Path(tempfile.mkdtemp(prefix="stage6dof_ssp_"))
-        atexit.register(shutil.rmtree, folder, True)  # the FMUs are used until the process ends
-        with zipfile.ZipFile(path) as z:
-            z.extractall(folder)
-        ssd = folder / "SystemStructure.ssd"
-    else:
-        ssd, folder = path, path.parent
+    ssd, folder = _ssd_of(path)
+    origin = str(path)  # messages name the user's file, not the extracted copy
     try:
         root = ET.parse(ssd).getroot()
     except (OSError, ET.ParseError) as exc:
-        raise SystemError_(f"{ssd}: not a readable SSP system structure ({exc})") from exc
+        raise SystemError_(f"{origin}: not a readable SSP system structure ({exc})") from exc
 
     def local(el: Element) -> str:
         return el.tag.split("}")[-1]
 
     system = next((el for el in root if local(el) == "System"), None)
     if system is None:
-        raise SystemError_(f"{ssd}: no System element")
+        raise SystemError_(f"{origin}: no System element")
     comps, conns = [], []
     for el in system.iter():
         if local(el) == "Component":
             name, source = el.get("name"), el.get("source")
             if not name or not source:
-                raise SystemError_(f"{ssd}: a Component needs a name and a source")
+                raise SystemError_(f"{origin}: a Component needs a name and a source")
             params: dict[str, Any] = {}
             for p in el.iter():
                 if local(p) == "Parameter" and p.get("name"):
-                    params[p.get("name")] = _value(p, f"{ssd}: {name}.{p.get('name')}")
+                    params[p.get("name")] = _value(p, f"{origin}: {name}.{p.get('name')}")
             comps.append(Component(name, folder / source, params))
         elif local(el) == "Connection":
             conns.append(
@@ -217,12 +239,19 @@ def load_ssp(path: Path) -> SystemDescription:
     step = stop = None
     for el in root.iter():
         if local(el) == "FixedStepMaster" and el.get("stepSize"):
-            step = float(el.get("stepSize"))
+            step = _number(float, el.get("stepSize"), f"{origin}: FixedStepMaster stepSize")
         if local(el) == "DefaultExperiment":
-            stop = float(el.get("stopTime")) if el.get("stopTime") else stop
-            step = step if step is not None or not el.get("stepSize") else float(el.get("stepSize"))
+            if el.get("stopTime"):
+                stop = _number(float, el.get("stopTime"), f"{origin}: DefaultExperiment stopTime")
+            if step is None and el.get("stepSize"):
+                step = _number(float, el.get("stepSize"), f"{origin}: DefaultExperiment stepSize")
     if step is None:
-        raise SystemError_(f"{ssd}: no step size (OSP FixedStepMaster or DefaultExperiment stepSize)")
+        raise SystemError_(f"{origin}: no step size (OSP FixedStepMaster or DefaultExperiment stepSize)")
     return SystemDescription(
-        tuple(comps), tuple(conns), step_s=step, stop_s=stop if stop is not None else 1.0, coupling="jacobi"
+        tuple(comps),
+        tuple(conns),
+        step_s=step,
+        stop_s=stop if stop is not None else 1.0,
+        coupling="jacobi",
+        origin=str(path),
     )

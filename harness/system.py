@@ -1,4 +1,4 @@
-"""System descriptions: FMUs, parameters, connections, step, stop, coupling (issue 4, §1).
+"""System descriptions: FMUs, parameters, connections, step, stop, coupling (INTERFACES.md §1).
 
 A description is built in Python or read from TOML::
 
@@ -7,6 +7,7 @@ A description is built in Python or read from TOML::
     stop = 1.0             # stop time, s
     coupling = "gauss-seidel"          # or "jacobi"
     order = ["controller", "plant", "trajectory"]   # Gauss-Seidel order (INTERFACES.md §1)
+    max_steps = 100000000  # stop / step above it is refused (harness.limits)
 
     [components.plant]
     fmu = "build/fmus/StagePlant.fmu"
@@ -17,17 +18,19 @@ A description is built in Python or read from TOML::
     to = "controller.x_meas"
 
 ``connect_by_name = true`` in ``[system]`` wires every input to the one output of the
-same name on another component (our FMUs' interface is built for that).
-:func:`check_system` validates a description against the FMUs' model descriptions and
-reports every problem with the item it concerns.
+same name on another component (our FMUs' interface is built for that). No other
+section or key is accepted (:mod:`harness.system_file`). :func:`check_system`
+validates a description against the FMUs' model descriptions (and their binaries for
+this platform) and reports every problem with the item it concerns, on one line.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
+import struct
+import zipfile
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +38,8 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 from .errors import SystemError_
+from .limits import DEFAULT_MAX_STEPS, max_steps_value, step_limit_problem
+from .userfiles import suggestion
 
 __all__ = [
     "Component",
@@ -88,6 +93,8 @@ class SystemDescription:
     coupling: str = "gauss-seidel"
     order: tuple[str, ...] | None = None
     connect_by_name: bool = False
+    max_steps: int = DEFAULT_MAX_STEPS  # stop / step above it is refused (harness.limits)
+    origin: str | None = None  # the file it was read from (named in every error)
 
     def component(self, name: str) -> Component:
         for c in self.components:
@@ -101,53 +108,23 @@ class SystemDescription:
             Component(c.name, c.fmu, {**c.parameters, **values}) if c.name == name else c for c in self.components
         )
         self.component(name)
-        return SystemDescription(
-            comps, self.connections, self.step_s, self.stop_s, self.coupling, self.order, self.connect_by_name
-        )
+        return replace(self, components=comps)
 
 
 def load_system(path: str | Path) -> SystemDescription:
-    """Read a system description: TOML (below), or SSP (``.ssp`` archive or ``.ssd``).
+    """Read a system description: TOML (:mod:`harness.system_file`), or SSP (``.ssp`` or ``.ssd``).
 
-    FMU paths are relative to the file.
+    FMU paths are relative to the file. Unknown sections and keys, wrong types, an
+    unreadable, non-UTF-8 or empty file are refused naming the file and the item.
     """
     file = Path(path)
     if file.suffix.lower() in (".ssp", ".ssd"):
         from .ssp import load_ssp
 
         return load_ssp(file)
-    try:
-        doc = tomllib.loads(file.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise SystemError_(f"cannot read system description {str(file)!r}: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise SystemError_(f"{file}: not valid TOML: {exc}") from exc
-    system = doc.get("system", {})
-    unknown = set(system) - {"step", "stop", "coupling", "order", "connect_by_name"}
-    if unknown:
-        raise SystemError_(f"{file}: unknown key(s) in [system]: {', '.join(sorted(unknown))}")
-    comps = []
-    for name, entry in doc.get("components", {}).items():
-        if not isinstance(entry, Mapping) or "fmu" not in entry:
-            raise SystemError_(f"{file}: component {name!r} needs an 'fmu' path")
-        fmu = Path(entry["fmu"])
-        fmu = fmu if fmu.is_absolute() else file.parent / fmu
-        comps.append(Component(name, fmu, dict(entry.get("parameters", {}))))
-    conns = []
-    for i, entry in enumerate(doc.get("connections", []), 1):
-        if not isinstance(entry, Mapping) or "from" not in entry or "to" not in entry:
-            raise SystemError_(f"{file}: connection {i} needs 'from' and 'to'")
-        conns.append(Connection(str(entry["from"]), str(entry["to"])))
-    order = system.get("order")
-    return SystemDescription(
-        tuple(comps),
-        tuple(conns),
-        step_s=float(system.get("step", 1e-4)),
-        stop_s=float(system.get("stop", 1.0)),
-        coupling=str(system.get("coupling", "gauss-seidel")),
-        order=tuple(order) if order is not None else None,
-        connect_by_name=bool(system.get("connect_by_name", False)),
-    )
+    from .system_file import load_system_toml
+
+    return load_system_toml(file)
 
 
 @dataclass
@@ -166,76 +143,14 @@ def _var_type(v: ScalarVariable) -> str:
 
 
 def check_system(desc: SystemDescription) -> CheckedSystem:
-    """Validate ``desc``; raise :class:`SystemError_` listing every problem found."""
-    problems: list[str] = []
-    if desc.coupling not in COUPLINGS:
-        problems.append(f"coupling {desc.coupling!r} is not one of {', '.join(COUPLINGS)}")
-    if not (math.isfinite(desc.step_s) and desc.step_s > 0):
-        problems.append(f"communication step {desc.step_s!r} must be a positive number")
-    if not (math.isfinite(desc.stop_s) and desc.stop_s > 0):
-        problems.append(f"stop time {desc.stop_s!r} must be a positive number")
-    if not desc.components:
-        problems.append("the system has no components")
-    names = [c.name for c in desc.components]
-    for n in {n for n in names if names.count(n) > 1}:
-        problems.append(f"component name {n!r} is used twice")
-    models: dict[str, ModelDescription] = {}
-    variables: dict[str, dict[str, ScalarVariable]] = {}
-    for c in desc.components:
-        if not Path(c.fmu).is_file():
-            problems.append(f"component {c.name!r}: FMU file {str(c.fmu)!r} does not exist")
-            continue
-        try:
-            md = read_model_description(str(c.fmu), validate=False)  # our checks name the item
-        except Exception as exc:  # fmpy raises plain exceptions for bad files
-            problems.append(f"component {c.name!r}: {str(c.fmu)!r} is not a readable FMU ({exc})")
-            continue
-        if md.fmiVersion != "2.0" or md.coSimulation is None:
-            problems.append(f"component {c.name!r}: {c.fmu} is not an FMI 2.0 co-simulation FMU")
-            continue
-        models[c.name] = md
-        variables[c.name] = {v.name: v for v in md.modelVariables}
-        for pname, value in c.parameters.items():
-            v = variables[c.name].get(pname)
-            if v is None:
-                problems.append(f"component {c.name!r}: unknown parameter {pname!r}")
-            elif v.causality not in ("parameter", "input"):
-                problems.append(f"component {c.name!r}: {pname!r} is an {v.causality}, not a parameter")
-            elif not _value_fits(v, value):
-                problems.append(f"component {c.name!r}: parameter {pname!r} = {value!r} does not fit type {v.type}")
+    """Validate ``desc``; raise :class:`SystemError_` listing every problem found, on one line.
 
-    wiring: list[tuple[str, ScalarVariable, str, ScalarVariable]] = []
-    conns = list(desc.connections)
-    if desc.connect_by_name:
-        conns += _by_name(desc, variables, conns)
-    targets: dict[str, str] = {}
-    for conn in conns:
-        try:
-            (sc, sv), (tc, tv) = conn.split()
-        except SystemError_ as exc:
-            problems.append(str(exc))
-            continue
-        bad = False
-        for comp, var in ((sc, sv), (tc, tv)):
-            if comp not in names:
-                problems.append(f"connection {conn.source} → {conn.target}: unknown component {comp!r}")
-                bad = True
-            elif comp in variables and var not in variables[comp]:
-                problems.append(f"connection {conn.source} → {conn.target}: {comp!r} has no variable {var!r}")
-                bad = True
-        if bad or sc not in variables or tc not in variables:
-            continue
-        s, t = variables[sc][sv], variables[tc][tv]
-        if s.causality != "output":
-            problems.append(f"connection {conn.source} → {conn.target}: source is an {s.causality}, not an output")
-        if t.causality != "input":
-            problems.append(f"connection {conn.source} → {conn.target}: target is an {t.causality}, not an input")
-        if _var_type(s) != _var_type(t):
-            problems.append(f"connection {conn.source} → {conn.target}: type {s.type} does not match {t.type}")
-        if conn.target in targets:
-            problems.append(f"input {conn.target} is connected twice (from {targets[conn.target]} and {conn.source})")
-        targets[conn.target] = conn.source
-        wiring.append((sc, s, tc, t))
+    The message starts with the file the description came from (``desc.origin``).
+    """
+    problems = _check_settings(desc)
+    names = [c.name for c in desc.components]
+    models, variables = _read_models(desc, problems)
+    wiring, targets = _wire(desc, variables, names, problems)
     for comp, vars_ in variables.items():
         for v in vars_.values():
             ref = f"{comp}.{v.name}"
@@ -250,8 +165,151 @@ def check_system(desc: SystemDescription) -> CheckedSystem:
         if msg:
             problems.append(msg)
     if problems:
-        raise SystemError_("the system cannot run:\n  - " + "\n  - ".join(problems))
+        prefix = f"{desc.origin}: " if desc.origin else ""
+        raise SystemError_(f"{prefix}the system cannot run: " + "; ".join(problems))
     return CheckedSystem(desc, models, variables, wiring, order or list(names))
+
+
+def _check_settings(desc: SystemDescription) -> list[str]:
+    """Coupling, step, stop, the step-count limit (harness.limits), component names."""
+    problems: list[str] = []
+    if desc.coupling not in COUPLINGS:
+        problems.append(f"coupling {desc.coupling!r} is not one of {', '.join(COUPLINGS)}")
+    step_ok = _positive(desc.step_s)
+    if not step_ok:
+        problems.append(f"communication step {desc.step_s!r} must be a positive number")
+    if not _positive(desc.stop_s):
+        problems.append(f"stop time {desc.stop_s!r} must be a positive number")
+    elif step_ok:
+        if problem := max_steps_value(desc.max_steps):
+            problems.append(problem)
+        elif problem := step_limit_problem(desc.stop_s, desc.step_s, desc.max_steps):
+            problems.append(problem)
+    if not desc.components:
+        problems.append("the system has no components")
+    names = [c.name for c in desc.components]
+    for n in sorted({n for n in names if names.count(n) > 1}):
+        problems.append(f"component name {n!r} is used twice")
+    return problems
+
+
+def _positive(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
+def _read_models(
+    desc: SystemDescription, problems: list[str]
+) -> tuple[dict[str, ModelDescription], dict[str, dict[str, ScalarVariable]]]:
+    """Each component's model description, its binary for this platform, its parameters."""
+    models: dict[str, ModelDescription] = {}
+    variables: dict[str, dict[str, ScalarVariable]] = {}
+    for c in desc.components:
+        fmu = Path(c.fmu)
+        if fmu.is_dir():
+            problems.append(f"component {c.name!r}: FMU {str(fmu)!r} is a folder, not an .fmu file")
+            continue
+        if not fmu.is_file():
+            problems.append(f"component {c.name!r}: FMU file {str(fmu)!r} does not exist")
+            continue
+        try:
+            md = read_model_description(str(fmu), validate=False)  # our checks name the item
+        except Exception as exc:  # fmpy raises plain exceptions for bad files
+            problems.append(f"component {c.name!r}: {str(fmu)!r} is not a readable FMU ({exc})")
+            continue
+        if md.fmiVersion != "2.0" or md.coSimulation is None:
+            problems.append(f"component {c.name!r}: {fmu} is not an FMI 2.0 co-simulation FMU")
+            continue
+        if problem := binary_problem(fmu, md.coSimulation.modelIdentifier):
+            problems.append(f"component {c.name!r}: {fmu} {problem}")
+            continue
+        models[c.name] = md
+        variables[c.name] = {v.name: v for v in md.modelVariables}
+        problems += _check_parameters(c, variables[c.name])
+    return models, variables
+
+
+def _check_parameters(c: Component, variables: dict[str, ScalarVariable]) -> list[str]:
+    problems = []
+    settable = [n for n, v in variables.items() if v.causality in ("parameter", "input")]
+    for pname, value in c.parameters.items():
+        v = variables.get(pname)
+        where = f"component {c.name!r}: parameter {pname!r}"
+        if v is None:
+            problems.append(f"component {c.name!r}: unknown parameter {pname!r}{suggestion(pname, settable)}")
+        elif v.causality not in ("parameter", "input"):
+            problems.append(f"component {c.name!r}: {pname!r} is an {v.causality}, not a parameter")
+        elif not _value_fits(v, value):
+            problems.append(f"{where} = {value!r} does not fit type {v.type}")
+        elif problem := _out_of_range(v, value):
+            problems.append(f"{where} = {value!r} {problem}")
+    return problems
+
+
+def _out_of_range(v: ScalarVariable, value: Any) -> str | None:
+    """The model description's min/max (Real, Integer), and the 32-bit range of an FMI Integer."""
+    t = _var_type(v)
+    if t == "Real" and not math.isfinite(value):
+        return "must be a finite number"
+    if t == "Integer" and not -(2**31) <= value < 2**31:
+        return "does not fit a 32-bit FMI Integer"
+    if t not in ("Real", "Integer"):
+        return None
+    lo = float(v.min) if v.min not in (None, "") else None
+    hi = float(v.max) if v.max not in (None, "") else None
+    if lo is not None and value < lo:
+        return f"is below its minimum {v.min}"
+    if hi is not None and value > hi:
+        return f"is above its maximum {v.max}"
+    return None
+
+
+def _wire(
+    desc: SystemDescription, variables: dict[str, dict[str, ScalarVariable]], names: list[str], problems: list[str]
+) -> tuple[list[tuple[str, ScalarVariable, str, ScalarVariable]], dict[str, str]]:
+    """The connections (explicit, then by name) resolved to variables; each bad one named."""
+    wiring: list[tuple[str, ScalarVariable, str, ScalarVariable]] = []
+    conns = list(desc.connections)
+    if desc.connect_by_name:
+        try:
+            conns += _by_name(desc, variables, conns)
+        except SystemError_ as exc:
+            problems.append(str(exc))
+    targets: dict[str, str] = {}
+    for conn in conns:
+        try:
+            (sc, sv), (tc, tv) = conn.split()
+        except SystemError_ as exc:
+            problems.append(str(exc))
+            continue
+        here = f"connection {conn.source} → {conn.target}"
+        bad = False
+        for comp, var in ((sc, sv), (tc, tv)):
+            if comp not in names:
+                problems.append(f"{here}: unknown component {comp!r}{suggestion(comp, names)}")
+                bad = True
+            elif comp in variables and var not in variables[comp]:
+                problems.append(f"{here}: {comp!r} has no variable {var!r}{suggestion(var, variables[comp])}")
+                bad = True
+        if bad or sc not in variables or tc not in variables:
+            continue
+        s, t = variables[sc][sv], variables[tc][tv]
+        problems += _connection_problems(here, s, t)
+        if conn.target in targets:
+            problems.append(f"input {conn.target} is connected twice (from {targets[conn.target]} and {conn.source})")
+        targets[conn.target] = conn.source
+        wiring.append((sc, s, tc, t))
+    return wiring, targets
+
+
+def _connection_problems(here: str, s: ScalarVariable, t: ScalarVariable) -> list[str]:
+    problems = []
+    if s.causality != "output":
+        problems.append(f"{here}: source is an {s.causality}, not an output")
+    if t.causality != "input":
+        problems.append(f"{here}: target is an {t.causality}, not an input")
+    if _var_type(s) != _var_type(t):
+        problems.append(f"{here}: type {s.type} does not match {t.type}")
+    return problems
 
 
 def _value_fits(v: ScalarVariable, value: Any) -> bool:
@@ -263,6 +321,56 @@ def _value_fits(v: ScalarVariable, value: Any) -> bool:
     if t == "Boolean":
         return isinstance(value, bool)
     return isinstance(value, str)
+
+
+# --- the FMU's binary for this platform ------------------------------------------------
+_ELF_MACHINES = {"x86_64": 62, "amd64": 62, "aarch64": 183, "arm64": 183, "i686": 3, "i386": 3}
+_MACHO = (b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe", b"\xca\xfe\xba\xbe")
+
+
+def binary_problem(fmu: str | Path, model_identifier: str) -> str | None:
+    """Why the FMU's binary for this platform cannot load (missing, not a shared library of
+    this platform, another machine's), or None. fmpy would fail at instantiation otherwise.
+    """
+    from fmpy import platform, sharedLibraryExtension
+
+    member = f"binaries/{platform}/{model_identifier}{sharedLibraryExtension}"
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            names = z.namelist()
+            if member not in names:
+                have = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
+                return f"has no binary for this platform: no {member} (binaries for: {', '.join(have) or 'none'})"
+            with z.open(member) as fh:
+                head = fh.read(20)
+    except (OSError, zipfile.BadZipFile) as exc:
+        return f"cannot be read as an FMU archive ({exc})"
+    return _header_problem(member, head, platform)
+
+
+def _header_problem(member: str, head: bytes, platform: str) -> str | None:
+    if platform.startswith("linux"):
+        if head[:4] != b"\x7fELF":
+            return f"has a {member} that is not an ELF shared library (starts with {head[:4]!r})"
+        bits = 64 if head[4:5] == b"\x02" else 32
+        if bits != (64 if platform.endswith("64") else 32):
+            return f"has a {bits}-bit {member} in the {platform} folder"
+        machine = _ELF_MACHINES.get(_machine())
+        if machine is not None and len(head) >= 20:
+            (found,) = struct.unpack("<H" if head[5:6] == b"\x01" else ">H", head[18:20])
+            if found != machine:
+                return f"has a {member} built for another processor (ELF machine {found}, this one {machine})"
+    elif platform.startswith("darwin") and head[:4] not in _MACHO:
+        return f"has a {member} that is not a Mach-O library (starts with {head[:4]!r})"
+    elif platform.startswith("win") and head[:2] != b"MZ":
+        return f"has a {member} that is not a Windows DLL (starts with {head[:4]!r})"
+    return None
+
+
+def _machine() -> str:
+    import platform as host
+
+    return host.machine().lower()
 
 
 def _by_name(

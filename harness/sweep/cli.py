@@ -12,6 +12,8 @@ import signal
 import sys
 from pathlib import Path
 
+from ..limits import MAX_STEPS_HELP, max_steps_option
+
 __all__ = ["add_parser", "main"]
 
 
@@ -20,11 +22,16 @@ def _sigterm(signum: int, frame: object) -> None:  # signal handler signature
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from ..userfiles import output_folder
     from .driver import run_sweep
-    from .spec import load_sweep
+    from .spec import SweepError, load_sweep
 
-    spec = load_sweep(args.sweep, fmu_dir=Path(args.fmu_dir) if args.fmu_dir else None)
+    if args.workers is not None and args.workers < 1:
+        raise SweepError(f"--workers {args.workers} must be >= 1")
+    spec = load_sweep(args.sweep, fmu_dir=Path(args.fmu_dir) if args.fmu_dir else None, max_steps=args.max_steps)
     out = Path(args.out) if args.out else Path("results") / "sweeps" / spec.name
+    if out.exists() and not out.is_dir():
+        output_folder(out)  # refuses it, naming --out
     if args.dry_run:
         print(
             f"{spec.source}: {len(spec.runs)} runs valid "
@@ -73,6 +80,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument("--retry-failed", action="store_true", help="run the failed runs of a previous attempt again")
     p.add_argument("--dry-run", action="store_true", help="validate and count the runs, run nothing")
+    p.add_argument(
+        "--max-steps", type=max_steps_option, default=None, help=MAX_STEPS_HELP + "; overrides [sweep] max_steps"
+    )
     p.add_argument("--no-report", action="store_true", help="skip report.md and the PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)

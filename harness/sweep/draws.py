@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from ..userfiles import suggestion
+
 __all__ = ["Distribution", "DistributionError", "parse_distribution", "draw_rng", "KINDS"]
 
 KINDS = ("uniform", "normal", "lognormal", "integers", "choice")
@@ -151,13 +153,18 @@ def parse_distribution(target: str, entry: Any, nominal: Any) -> Distribution:
         )
     kind = entry.get("dist")
     if kind not in KINDS:
-        raise DistributionError(f"{where}: dist = {kind!r} is not one of {', '.join(KINDS)}")
+        hint = suggestion(kind, KINDS) if isinstance(kind, str) else ""
+        raise DistributionError(f"{where}: dist = {kind!r} is not one of {', '.join(KINDS)}{hint}")
     required, optional = _KEYS[kind]
     keys = set(entry) - {"dist"}
+    if unknown := sorted(keys - required - optional):
+        hint = suggestion(unknown[0], required | optional)
+        raise DistributionError(
+            f"{where}: unknown key {unknown[0]!r}{hint} for a {kind} distribution; "
+            f"allowed: {', '.join(sorted(required | optional | {'dist'}))}"
+        )
     if missing := required - keys:
         raise DistributionError(f"{where}: a {kind} distribution needs {', '.join(sorted(missing))}")
-    if unknown := keys - required - optional:
-        raise DistributionError(f"{where}: unknown key(s) {', '.join(sorted(unknown))} for a {kind} distribution")
     if kind == "choice":
         values = entry["values"]
         if not isinstance(values, list) or not values:

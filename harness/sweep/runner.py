@@ -56,10 +56,10 @@ def _nominal() -> Any:
 
 
 @lru_cache(maxsize=16)
-def _reference(scenario: str, reference_csv: str | None) -> Any:
+def _reference(scenario: str, reference_csv: str | None, max_steps: int | None = None) -> Any:
     from ..scenarios import RunSpec, reference_for
 
-    spec = RunSpec(scenario, reference_csv=Path(reference_csv) if reference_csv else None)
+    spec = RunSpec(scenario, reference_csv=Path(reference_csv) if reference_csv else None, max_steps=max_steps)
     return reference_for(spec, _nominal())
 
 
@@ -122,6 +122,7 @@ def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
             coupling=task.coupling,
             seed=task.seed,
             window_start_s=task.window_start_s,
+            max_steps=task.max_steps,
         )
         plant = dict(task.plant)
         system = build_system(spec, p, Path(fmu_dir))
@@ -144,7 +145,10 @@ def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
         )
         if result.status == "ok":
             scores = score_rows(
-                _reference(task.scenario, task.reference_csv), result.columns, result.rows(), task.window_start_s
+                _reference(task.scenario, task.reference_csv, task.max_steps),
+                result.columns,
+                result.rows(),
+                task.window_start_s,
             )
             row.update(_metrics(scores))
             row["note"] = scores.get("reason")

@@ -6,6 +6,7 @@ A sweep file (TOML)::
     name = "robustness"          # default: the file's stem
     scenarios = ["e5"]           # or scenario = "e5"; E1, E4 … E10, or "reference" + reference_csv
     duration_s = 2.0             # default: the scenario's own length
+    max_steps = 100000000        # a run of more steps is refused (harness.limits)
     window_start_s = 1.0         # default: the scenario's first period (INTERFACES.md §6)
     coupling = "gauss-seidel"    # or "jacobi"
     seed = 0                     # noise seed when neither [grid] nor [monte_carlo] varies it
@@ -44,12 +45,10 @@ descriptions) before any run starts; an error names the entry, the draw and the 
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import itertools
 import json
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -60,7 +59,9 @@ from ...controller.references import ReferenceError, load_reference_csv, scenari
 from ...plant_model.conventions import fmu_dir as default_fmu_dir
 from ...plant_model.parameters import ParameterError, StageParameters, load_parameters
 from ..errors import HarnessError
+from ..limits import DEFAULT_MAX_STEPS, max_steps_value, step_limit_problem
 from ..scenarios import PID_TUNINGS
+from ..userfiles import check_keys, read_toml, suggestion
 from .draws import Distribution, DistributionError, draw_rng, parse_distribution
 
 __all__ = [
@@ -131,6 +132,7 @@ class RunInputs:
     plant: tuple[tuple[str, Any], ...]
     seed: int
     draw: int | None
+    max_steps: int = DEFAULT_MAX_STEPS  # the run's step limit (not part of its identity)
 
 
 @dataclass(frozen=True)
@@ -157,14 +159,7 @@ def _fail(msg: str) -> SweepError:
 
 
 def _check_keys(where: str, table: Mapping[str, Any], allowed: set[str]) -> None:
-    for k in table:
-        if k not in allowed:
-            hint = difflib.get_close_matches(k, sorted(allowed), n=1)
-            raise _fail(
-                f"{where}: unknown key {k!r}"
-                + (f" (did you mean {hint[0]!r}?)" if hint else "")
-                + f"; allowed: {', '.join(sorted(allowed))}"
-            )
+    check_keys(where, table, allowed, SweepError)
 
 
 def _int(where: str, v: Any, minimum: int | None = None) -> int:
@@ -212,8 +207,7 @@ def _fmu_parameters(fmu: str) -> dict[str, tuple[str, float | None, float | None
 def _plant_name(where: str, name: str, nominal: StageParameters) -> None:
     values = nominal.value_dict()
     if name not in values:
-        hint = difflib.get_close_matches(name, sorted(values), n=1)
-        raise _fail(f"{where}: unknown parameter {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+        raise _fail(f"{where}: unknown parameter {name!r}{suggestion(name, values)}")
     section = nominal.sections.get(name, "")
     if section not in PLANT_SECTIONS:
         raise _fail(
@@ -248,14 +242,10 @@ def _controller_value(where: str, name: str, value: Any, meta: dict) -> Any:
     if name in RESERVED:
         raise _fail(f"{where}: {name!r} cannot be set here ({RESERVED[name]})")
     if name not in meta:
-        hint = difflib.get_close_matches(name, sorted(meta), n=1)
+        hint = suggestion(name, meta)
         raise _fail(
             f"{where}: the controller has no parameter {name!r}"
-            + (
-                f" (did you mean {hint[0]!r}?)"
-                if hint
-                else f"; its parameters: {', '.join(n for n in meta if n not in RESERVED)}"
-            )
+            + (hint or f"; its parameters: {', '.join(n for n in meta if n not in RESERVED)}")
         )
     kind, lo, hi = meta[name]
     if kind == "Real":
@@ -341,18 +331,16 @@ def _parse_controller(i: int, entry: Any, nominal: StageParameters, fmu_dir: Pat
 
 
 # --- the whole file --------------------------------------------------------------------
-def load_sweep(path: str | Path, fmu_dir: str | Path | None = None) -> SweepSpec:
-    """Read and validate a sweep file (see the module docstring); raises :class:`SweepError`."""
+def load_sweep(path: str | Path, fmu_dir: str | Path | None = None, max_steps: int | None = None) -> SweepSpec:
+    """Read and validate a sweep file (see the module docstring); raises :class:`SweepError`.
+
+    ``max_steps`` (``stage6dof sweep --max-steps``) replaces the file's ``[sweep] max_steps``.
+    """
     file = Path(path)
-    try:
-        text = file.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise _fail(f"cannot read sweep file {str(file)!r}: {exc.strerror}") from exc
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise _fail(f"{file}: not valid TOML: {exc}") from exc
-    return parse_sweep(doc, origin=str(file), base_dir=file.parent, default_name=file.stem, fmu_dir=fmu_dir)
+    doc = read_toml(file, "sweep file", SweepError)
+    return parse_sweep(
+        doc, origin=str(file), base_dir=file.parent, default_name=file.stem, fmu_dir=fmu_dir, max_steps=max_steps
+    )
 
 
 def parse_sweep(
@@ -362,10 +350,14 @@ def parse_sweep(
     default_name: str = "sweep",
     fmu_dir: str | Path | None = None,
     nominal: StageParameters | None = None,
+    max_steps: int | None = None,
 ) -> SweepSpec:
-    """Validate a parsed sweep document and expand it into runs."""
+    """Validate a parsed sweep document and expand it into runs (``max_steps``: see :func:`load_sweep`)."""
     try:
         fmu = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+        if max_steps is not None:
+            sweep = doc.get("sweep", {})
+            doc = {**doc, "sweep": {**sweep, "max_steps": max_steps} if isinstance(sweep, Mapping) else sweep}
         return _parse(doc, origin, base_dir or Path.cwd(), default_name, fmu, nominal or load_parameters())
     except SweepError as exc:
         raise SweepError(f"{origin}: {exc}") from None
@@ -382,19 +374,50 @@ class _Header:
     window_start_s: float | None
     coupling: str
     seed: int
+    max_steps: int
+
+
+HEADER_KEYS = {
+    "name",
+    "scenario",
+    "scenarios",
+    "duration_s",
+    "window_start_s",
+    "coupling",
+    "seed",
+    "reference_csv",
+    "max_steps",
+}
 
 
 def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParameters) -> _Header:
     if not isinstance(sw, Mapping):
         raise _fail(f"[sweep] must be a table, got {sw!r}")
-    _check_keys(
-        "[sweep]",
-        sw,
-        {"name", "scenario", "scenarios", "duration_s", "window_start_s", "coupling", "seed", "reference_csv"},
-    )
+    _check_keys("[sweep]", sw, HEADER_KEYS)
     name = sw.get("name", default_name)
     if not isinstance(name, str) or not name:
         raise _fail(f"[sweep] name = {name!r} must be a non-empty string")
+    max_steps = sw.get("max_steps", DEFAULT_MAX_STEPS)
+    if problem := max_steps_value(max_steps):
+        raise _fail(f"[sweep] {problem}")
+    scenarios, ref_csv = _parse_scenarios(sw, base, nominal, max_steps * nominal.sample_time)
+    duration = _float("[sweep] duration_s", sw["duration_s"]) if "duration_s" in sw else None
+    if duration is not None and duration <= 0:
+        raise _fail(f"[sweep] duration_s = {duration!r} must be > 0")
+    window = _float("[sweep] window_start_s", sw["window_start_s"]) if "window_start_s" in sw else None
+    if window is not None and window < 0:
+        raise _fail(f"[sweep] window_start_s = {window!r} must be >= 0")
+    coupling = sw.get("coupling", "gauss-seidel")
+    if coupling not in ("gauss-seidel", "jacobi"):
+        raise _fail(f"[sweep] coupling = {coupling!r} is not one of gauss-seidel, jacobi")
+    seed = _int("[sweep] seed", sw.get("seed", 0), 0)
+    return _Header(name, tuple(scenarios), ref_csv, duration, window, coupling, seed, max_steps)
+
+
+def _parse_scenarios(
+    sw: Mapping[str, Any], base: Path, nominal: StageParameters, max_duration_s: float
+) -> tuple[list[tuple[str, Any]], str | None]:
+    """``scenario``/``scenarios`` → (canonical name, reference); a CSV's last time bounded (harness.limits)."""
     if "scenario" in sw and "scenarios" in sw:
         raise _fail("[sweep]: give 'scenario' or 'scenarios', not both")
     scen = sw.get("scenarios", [sw["scenario"]] if "scenario" in sw else None)
@@ -404,11 +427,13 @@ def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParamete
     ref_csv = None
     for s in scen:
         if s == "reference":
-            if "reference_csv" not in sw:
-                raise _fail("[sweep]: scenario 'reference' needs reference_csv = 'file.csv'")
+            if not isinstance(sw.get("reference_csv"), str):
+                raise _fail(
+                    f"[sweep]: scenario 'reference' needs reference_csv = 'file.csv' (got {sw.get('reference_csv')!r})"
+                )
             ref_csv = str((base / sw["reference_csv"]).resolve())
             try:
-                scenarios.append(("reference", load_reference_csv(ref_csv, nominal)))
+                scenarios.append(("reference", load_reference_csv(ref_csv, nominal, max_duration_s=max_duration_s)))
             except (ReferenceError, OSError) as exc:
                 raise _fail(f"[sweep] reference_csv: {exc}") from exc
             continue
@@ -421,17 +446,9 @@ def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParamete
         scenarios.append((f"e{n}", scenario_reference(n, nominal)))
     if len({c for c, _ in scenarios}) != len(scenarios):
         raise _fail(f"[sweep] scenarios = {scen!r} names a scenario twice")
-    duration = _float("[sweep] duration_s", sw["duration_s"]) if "duration_s" in sw else None
-    if duration is not None and duration <= 0:
-        raise _fail(f"[sweep] duration_s = {duration!r} must be > 0")
-    window = _float("[sweep] window_start_s", sw["window_start_s"]) if "window_start_s" in sw else None
-    if window is not None and window < 0:
-        raise _fail(f"[sweep] window_start_s = {window!r} must be >= 0")
-    coupling = sw.get("coupling", "gauss-seidel")
-    if coupling not in ("gauss-seidel", "jacobi"):
-        raise _fail(f"[sweep] coupling = {coupling!r} is not one of gauss-seidel, jacobi")
-    seed = _int("[sweep] seed", sw.get("seed", 0), 0)
-    return _Header(name, tuple(scenarios), ref_csv, duration, window, coupling, seed)
+    if ref_csv is None and "reference_csv" in sw:
+        raise _fail("[sweep] reference_csv is given but no scenario is 'reference'")
+    return scenarios, ref_csv
 
 
 def _parse_controllers(entries: Any, nominal: StageParameters, fmu_dir: Path) -> list[ControllerSpec]:
@@ -458,7 +475,10 @@ def _parse_plant_grid(doc: Mapping[str, Any], nominal: StageParameters) -> tuple
         raise _fail(f"[grid] must be a table, got {grid!r}")
     _check_keys("[grid]", grid, {"plant", "seed"})
     axes: list[tuple[str, tuple[Any, ...]]] = []
-    for k, values in dict(grid.get("plant", {})).items():
+    grid_plant = grid.get("plant", {})
+    if not isinstance(grid_plant, Mapping):
+        raise _fail(f"[grid] plant = {grid_plant!r} must be a table of plant entries (plant.NAME = [...])")
+    for k, values in grid_plant.items():
         _plant_name("[grid] plant", k, nominal)
         if k in fixed:
             raise _fail(f"[grid] plant.{k}: {k!r} is also fixed in [plant]")
@@ -484,7 +504,10 @@ def _parse_monte_carlo(
     dists: list[Distribution] = []
     nominal_values = nominal.value_dict()
     try:
-        for k, entry in dict(mc.get("plant", {})).items():
+        mc_plant = mc.get("plant", {})
+        if not isinstance(mc_plant, Mapping):
+            raise _fail(f"[monte_carlo] plant = {mc_plant!r} must be a table of plant entries (plant.NAME = ...)")
+        for k, entry in mc_plant.items():
             _plant_name("[monte_carlo] plant", k, nominal)
             if k in taken:
                 raise _fail(f"[monte_carlo] plant.{k}: {k!r} is also set in [plant] or [grid]")
@@ -539,7 +562,7 @@ def _controller_points(controllers: list[ControllerSpec], nominal: StageParamete
 def _parse(
     doc: Mapping[str, Any], origin: str, base: Path, default_name: str, fmu_dir: Path, nominal: StageParameters
 ) -> SweepSpec:
-    _check_keys("sweep file", doc, {"sweep", "controllers", "plant", "grid", "monte_carlo"})
+    _check_keys("", doc, {"sweep", "controllers", "plant", "grid", "monte_carlo"})
     head = _parse_header(doc.get("sweep", {}), base, default_name, nominal)
     controllers = _parse_controllers(doc.get("controllers"), nominal, fmu_dir)
     plant_fixed, plant_axes, seed_grid = _parse_plant_grid(doc, nominal)
@@ -559,6 +582,9 @@ def _parse(
     checked_plants: set[str] = set()
     for scen_name, reference in head.scenarios:
         dur = head.duration_s if head.duration_s is not None else float(reference.duration_s)
+        what = "[sweep] duration_s =" if head.duration_s is not None else f"the duration of {scen_name}:"
+        if problem := step_limit_problem(dur, nominal.sample_time, head.max_steps, what):
+            raise _fail(problem)
         win = head.window_start_s if head.window_start_s is not None else float(reference.period_s or 0.0)
         if win >= dur:
             raise _fail(f"[sweep] window_start_s = {win:g} s leaves no error window in a {dur:g} s run of {scen_name}")
@@ -613,6 +639,7 @@ def _parse(
                                 tuple(sorted(plant.items())),
                                 int(seed),
                                 d,
+                                head.max_steps,
                             )
                         )
     ctrl_cols: list[str] = []
