@@ -519,8 +519,8 @@ def validate(
         t, before = float(times[r - 1]), float(times[r - 2])
         what = "duplicate time" if t == before else "time goes backwards"
         raise ReferenceError(f"{where(r, 'time')}: {what}: {t!r} after {before!r} (must increase strictly)")
-    if max_duration_s is not None and times[-1] > max_duration_s:
-        r = int(np.argmax(times > max_duration_s)) + 1
+    if max_duration_s is not None and times[-1] > max_duration_s * (1 + 1e-9):  # rounding of steps × step
+        r = int(np.argmax(times > max_duration_s * (1 + 1e-9))) + 1
         raise ReferenceError(
             f"{where(r, 'time')}: {float(times[r - 1])!r} s is beyond the longest run allowed, {max_duration_s:.6g} s "
             "(the step limit × the step); raise the limit with --max-steps N (max_steps = N in a system or "

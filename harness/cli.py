@@ -16,8 +16,6 @@ import traceback
 from pathlib import Path
 from typing import NoReturn
 
-from ..controller.references import ReferenceError
-from ..plant_model.parameters import ParameterError
 from .errors import HarnessError
 from .hil import cli as hil_cli
 from .limits import MAX_STEPS_HELP, max_steps_option
@@ -26,7 +24,24 @@ from .userfiles import output_file, output_folder
 
 __all__ = ["main", "build_parser"]
 
-USER_ERRORS = (HarnessError, ReferenceError, ParameterError, OSError)
+# What the user can cause: ours, the reference and parameter files' errors, OSError (paths).
+# The last two are looked up only once their modules are loaded (an instance of a class
+# whose module was never imported cannot have been raised), so the CLI starts fast.
+_USER_ERRORS = (
+    ("..controller.references", "ReferenceError"),
+    ("..plant_model.parameters", "ParameterError"),
+)
+
+
+def _is_user_error(exc: BaseException) -> bool:
+    if isinstance(exc, HarnessError | OSError):
+        return True
+    base = __package__.rpartition(".")[0]
+    for module, name in _USER_ERRORS:
+        loaded = sys.modules.get(base + module[1:])
+        if loaded is not None and isinstance(exc, getattr(loaded, name)):
+            return True
+    return False
 
 
 class _Parser(argparse.ArgumentParser):
@@ -284,7 +299,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except USER_ERRORS as exc:
+    except Exception as exc:
+        if not _is_user_error(exc):
+            raise  # a bug of ours: the traceback is the report
         if args.debug:
             traceback.print_exc()
         print(f"stage6dof {args.command}: {_one_line(exc)}", file=sys.stderr)

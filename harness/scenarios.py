@@ -67,6 +67,8 @@ class RunSpec:
             preview = 0
         if self.record_every < 1:
             raise HarnessError(f"--record-every {self.record_every} must be >= 1")
+        if not 0 <= self.seed < 2**31:
+            raise HarnessError(f"--seed {self.seed} must lie in 0 … 2**31 - 1 (the plant's Integer seed)")
         step = self.step_s if self.step_s is not None else params.sample_time
         if not (math.isfinite(step) and step > 0):
             raise HarnessError(f"--step {step} must be a positive number of seconds")
