@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import traceback
 from pathlib import Path
@@ -161,6 +162,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .report import reproduce
 
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise HarnessError(f"--duration {args.duration} must be a positive number of seconds")
     report = reproduce(
         output_folder(args.out),
         duration_s=args.duration,

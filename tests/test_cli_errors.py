@@ -26,7 +26,7 @@ import stage6dof.controller.references as references
 from stage6dof.harness import master as master_mod
 from stage6dof.harness.cli import main
 from stage6dof.harness.limits import DEFAULT_MAX_STEPS
-from stage6dof.harness.sweep.spec import load_sweep
+from stage6dof.harness.sweep.spec import SweepError, load_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 HEADER = "time,x,y,alpha,theta_x,theta_y,z"
@@ -359,6 +359,7 @@ CASES: list[Case] = [
     ("no subcommand", lambda e: [], ("command",)),
     ("export-ssp --out a folder", lambda e: ["export-ssp", "--out", str(e.tmp)], ("--out", "is a folder")),
     ("reproduce --out a file", lambda e: ["reproduce", "--out", str(e.system())], ("--out", "is a file")),
+    ("reproduce --duration nan", lambda e: ["reproduce", "--duration", "nan", "--out", "o"], ("--duration nan",)),
     # --- sweep files --------------------------------------------------------------------
     (
         "sweep key scenarois",
@@ -521,7 +522,7 @@ def test_csv_duration_bounded_by_max_steps(env, capsys):
 def test_sweep_max_steps_setting_and_option(env):
     """[sweep] max_steps refuses a 0.4 s run (4000 steps) under 3999; --max-steps overrides it."""
     path = env.sweep(SWEEP.replace("duration_s = 0.4", "duration_s = 0.4\nmax_steps = 3999"))
-    with pytest.raises(Exception, match=r"\[sweep\] duration_s = 0.4 s .* above the limit of 3999 steps"):
+    with pytest.raises(SweepError, match=r"\[sweep\] duration_s = 0.4 s .* above the limit of 3999 steps"):
         load_sweep(path, fmu_dir=env.fmus)
     spec = load_sweep(path, fmu_dir=env.fmus, max_steps=4000)
     assert [r.max_steps for r in spec.runs] == [4000]
@@ -615,3 +616,16 @@ def test_explaining_line_is_the_last_error_not_a_later_message():
         "FMU 'plant' (StagePlant.fmu) failed in fmi2DoStep at t = 0.5 s (status error): "
         "[error] x = nan is not a finite number"
     )
+
+
+def test_binary_that_does_not_load_is_named(env, capsys):
+    """An ELF library of this machine that is no FMU (a Python extension): exit 1, one line naming
+    the component, its FMU file, the loading and the loader's reason."""
+    import _ctypes
+
+    plant = _fmu_variant(env.fmus / "StagePlant.fmu", env.tmp / "Foreign.fmu", Path(_ctypes.__file__).read_bytes())
+    code, out, err = run_main(env.simulate(env.system(plant=plant)), capsys)
+    assert code == 1
+    (line,) = err.splitlines()
+    assert "Traceback" not in out + err
+    assert "FMU 'plant' (Foreign.fmu) failed in loading the binary" in line and "undefined symbol: fmi2" in line
