@@ -21,8 +21,15 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-NEEDED = ("plant_model/data/stage6dof.toml", "plant_model/c/s6d_plant.c", "plant_model/c/s6d_common.h",
-          "controller/c/s6d_dmpc.c", "fmus/c/s6d_fmi2.c", "fmus/c/s6d_state.h", "fmus/c/models/s6d_stageplant.c")  # fmt: skip
+NEEDED = (
+    "plant_model/data/stage6dof.toml",
+    "plant_model/c/s6d_plant.c",
+    "plant_model/c/s6d_common.h",
+    "controller/c/s6d_dmpc.c",
+    "fmus/c/s6d_fmi2.c",
+    "fmus/c/s6d_state.h",
+    "fmus/c/models/s6d_stageplant.c",
+)
 
 
 def _run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
@@ -59,8 +66,20 @@ def test_installed_wheel_builds_and_runs_in_an_empty_folder(dist, tmp_path):
     venv = tmp_path / "venv"
     _run([sys.executable, "-m", "venv", str(venv)])
     py = venv / "bin" / "python"
-    _run([str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check", "--require-hashes", "--no-deps",
-          "-r", str(ROOT / "requirements.lock")])  # fmt: skip
+    _run(
+        [
+            str(py),
+            "-m",
+            "pip",
+            "install",
+            "-q",
+            "--disable-pip-version-check",
+            "--require-hashes",
+            "--no-deps",
+            "-r",
+            str(ROOT / "requirements.lock"),
+        ]
+    )
     wheel = next(dist.glob("stage6dof-*.whl"))
     _run([str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check", "--no-deps", str(wheel)])
     work = tmp_path / "empty"
@@ -71,8 +90,11 @@ def test_installed_wheel_builds_and_runs_in_an_empty_folder(dist, tmp_path):
     _run([str(venv / "bin" / "stage6dof"), "build"], cwd=work, env=env)
     built = sorted(p.name for p in (tmp_path / "cache").rglob("*.fmu"))
     assert {"StagePlant.fmu", "DMPC.fmu", "PID.fmu", "Trajectory.fmu"} <= set(built), built
-    _run([str(venv / "bin" / "stage6dof"), "run", "e5", "--duration", "0.2", "--out", "run", "--quiet"], cwd=work,
-         env=env)  # fmt: skip
+    _run(
+        [str(venv / "bin" / "stage6dof"), "run", "e5", "--duration", "0.2", "--out", "run", "--quiet"],
+        cwd=work,
+        env=env,
+    )
     metrics = json.loads((work / "run" / "metrics.json").read_text())
     assert metrics["status"] == "ok"
     site = Path(_run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]).stdout.strip())
