@@ -45,6 +45,22 @@ def _is_user_error(exc: BaseException) -> bool:
     return False
 
 
+FMU_KIND_CHOICES = ("python", "native")
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: prints the version, the commit and the FMUs of the folder in use, then exits."""
+
+    def __init__(self, option_strings: list[str], dest: str, **kw) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> NoReturn:
+        from . import inventory
+
+        print(inventory.version_text())
+        parser.exit(0)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error (the usage is one ``--help`` away)."""
 
@@ -57,10 +73,21 @@ def _fmu_dir(args: argparse.Namespace) -> Path | None:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
-    from ..fmus.build import build_all
+    from ..fmus.build import build_all, build_native
 
-    for path in build_all(output_folder(args.out) if args.out else None):
+    out = output_folder(args.out) if args.out else None
+    paths = build_all(out) if args.kind in ("all", "python") else []
+    if args.kind in ("all", "native"):
+        paths += build_native(out / "native" if out else None)
+    for path in paths:
         print(path)
+    return 0
+
+
+def _cmd_where(args: argparse.Namespace) -> int:
+    from . import inventory
+
+    print(inventory.where_text())
     return 0
 
 
@@ -78,6 +105,7 @@ def _spec_from(args: argparse.Namespace):
         coupling=args.coupling,
         seed=args.seed,
         window_start_s=args.window_start,
+        fmu_kind=args.fmu_kind,
         record_every=args.record_every,
         max_steps=args.max_steps,
     )
@@ -170,6 +198,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         fmu_dir=_fmu_dir(args),
         experiments=args.experiments,
         seed=args.seed,
+        fmu_kind=args.fmu_kind,
     )
     print(f"report: {report}")
     return 0
@@ -206,11 +235,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(prog="stage6dof", description="6-DOF stage + DMPC FMUs: build, run, reproduce")
     parser.add_argument("--debug", action="store_true", help="on an error, show the traceback too")
+    parser.add_argument("--version", action=_VersionAction, help="the version, the commit, the FMUs in use")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("build", help="build the four FMUs", description="Build StagePlant, DMPC, PID, Trajectory.")
+    p = sub.add_parser("build", help="build the FMUs", description="Build StagePlant, DMPC, PID, Trajectory.")
     p.add_argument("--out", default=None, help="output folder (default: the FMU folder, see stage6dof where)")
+    p.add_argument("--kind", choices=("all", "python", "native"), default="all", help="which kind of FMU")
     p.set_defaults(func=_cmd_build)
+
+    p = sub.add_parser("where", help="the FMU folder in use, and why", description="Print the FMU folder in use.")
+    p.set_defaults(func=_cmd_where)
 
     p = sub.add_parser("run", help="co-simulate one scenario", description="Co-simulate one experiment (spec §6).")
     p.add_argument("scenario", help="e1 … e10 (or an alias such as circle-xy), or 'reference' with --reference")
@@ -226,6 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record-every", type=int, default=1, help="record every N-th step")
     p.add_argument("--out", default=None, help="output folder")
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
+    p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default="python", help="which FMUs (default python)")
     p.add_argument("--realtime", action="store_true", help="pace the loop to wall-clock time")
     p.add_argument("--max-steps", type=max_steps_option, default=None, help=MAX_STEPS_HELP)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -260,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--experiments", nargs="*", default=None, help="subset, e.g. e4 e5")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
+    p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default="python", help="which FMUs (default python)")
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser(

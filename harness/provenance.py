@@ -3,36 +3,16 @@
 from __future__ import annotations
 
 import platform
-import subprocess
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
+from .inventory import git_commit
 
 __all__ = ["provenance", "git_commit"]
 
-ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("numpy", "scipy", "osqp", "fmpy", "pythonfmu", "control")
-
-
-def git_commit() -> str | None:
-    """The project's commit (with ``-dirty`` when the tree has changes), None outside git."""
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return sha + ("-dirty" if dirty else "")
 
 
 def _version(name: str) -> str | None:

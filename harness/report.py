@@ -50,15 +50,15 @@ def run_duration(exp: str, scored_s: float | None) -> float | None:
     return min(ref.duration_s, ref.period_s + scored_s)
 
 
-def _jobs(experiments: list[str], scored_s: float | None, seed: int) -> list[RunSpec]:
+def _jobs(experiments: list[str], scored_s: float | None, seed: int, fmu_kind: str = "python") -> list[RunSpec]:
     jobs = []
     for exp in experiments:
         duration = run_duration(exp, scored_s)
         if scenario_number(exp) == 2:
-            jobs.append(RunSpec(exp, "none", label="open-loop", duration_s=duration, seed=seed))
+            jobs.append(RunSpec(exp, "none", label="open-loop", duration_s=duration, seed=seed, fmu_kind=fmu_kind))
             continue
         for c in REPORT_CONTROLLERS:
-            jobs.append(replace(c, scenario=exp, duration_s=duration, seed=seed))
+            jobs.append(replace(c, scenario=exp, duration_s=duration, seed=seed, fmu_kind=fmu_kind))
     return jobs
 
 
@@ -78,6 +78,7 @@ def reproduce(
     experiments: list[str] | None = None,
     seed: int = 0,
     workers: int | None = None,
+    fmu_kind: str = "python",
 ) -> Path:
     """Run the experiments and write the report; returns the report's path."""
     from tqdm import tqdm
@@ -87,7 +88,7 @@ def reproduce(
     for e in exps:
         scenario_number(e)  # refuses an unknown experiment before anything runs
     out.mkdir(parents=True, exist_ok=True)
-    jobs = _jobs(exps, duration_s, seed)
+    jobs = _jobs(exps, duration_s, seed, fmu_kind)
     n_workers = workers or min(len(jobs), os.cpu_count() or 1, 2)
     results: dict[tuple[str, str], dict] = {}
     with ProcessPoolExecutor(max_workers=n_workers) as pool:

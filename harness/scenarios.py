@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..controller.references import Reference, load_reference_csv, scenario_number, scenario_reference
+from ..plant_model.conventions import FMU_KINDS
 from ..plant_model.conventions import fmu_dir as default_fmu_dir
 from ..plant_model.parameters import StageParameters, load_parameters
 from .errors import HarnessError
@@ -45,9 +46,12 @@ class RunSpec:
     record_every: int = 1
     label: str | None = None
     max_steps: int | None = None  # None: harness.limits.DEFAULT_MAX_STEPS
+    fmu_kind: str = "python"  # which FMUs: the Python ones or the native (C) ones (conventions.FMU_KINDS)
 
     def resolved(self, params: StageParameters) -> RunSpec:
         """Defaults filled in and checked (each error names the option and the value)."""
+        if self.fmu_kind not in FMU_KINDS:
+            raise HarnessError(f"--fmu-kind {self.fmu_kind!r} is not one of {', '.join(FMU_KINDS)}")
         if self.controller not in CONTROLLERS:
             raise HarnessError(f"--controller {self.controller!r} is not one of dmpc, pid")
         if self.pid_tuning not in PID_TUNINGS:
@@ -115,7 +119,7 @@ def build_system(
     spec = spec.resolved(p)
     reference = reference_for(spec, p)
     duration = spec.duration_s if spec.duration_s is not None else reference.duration_s
-    fmu_dir = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+    fmu_dir = (Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()) / FMU_KINDS[spec.fmu_kind]
     plant = Component("plant", fmu_dir / "StagePlant.fmu", {"seed": int(spec.seed)})
     if spec.controller == "none":
         return SystemDescription(
