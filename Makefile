@@ -1,5 +1,6 @@
 # stage6dof — two commands on a fresh machine: `make run` and `make test`.
 PY_BOOT ?= python3
+APT_INSTALL := DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends
 VENV    := .venv
 PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
@@ -7,7 +8,7 @@ FMU_DIR := build/fmus
 FMU_STAMP := $(FMU_DIR)/.built
 FMU_SOURCES := $(shell find plant_model controller fmus -type f \( -name '*.py' -o -name '*.toml' -o -name '*.c' -o -name '*.h' \) 2>/dev/null)
 
-.PHONY: run test test-slow fmus bench lint lock clean venv
+.PHONY: run test test-slow fmus bench lint lock clean venv native-tools wine-tools
 
 venv: $(STAMP)
 
@@ -24,7 +25,18 @@ lock: $(STAMP)
 	$(VENV)/bin/uv pip compile pyproject.toml requirements-build.in --extra dev --extra sweep \
 		--generate-hashes --python-version 3.11 --python-platform x86_64-manylinux_2_28 -o requirements.lock
 
-$(FMU_STAMP): $(STAMP) $(FMU_SOURCES)
+# Debian's mingw-w64 builds the native FMUs' win64 binaries (wine runs them in the slow
+# tier). Installed when missing and possible; without it the win64 binaries are left out
+# and the tests that need them skip, naming what is missing.
+native-tools:
+	@command -v x86_64-w64-mingw32-gcc >/dev/null 2>&1 || $(APT_INSTALL) gcc-mingw-w64-x86-64 || \
+		echo "note: mingw-w64 could not be installed: native FMUs without win64 binaries"
+
+wine-tools:
+	@command -v wine >/dev/null 2>&1 || $(APT_INSTALL) wine64 wine || \
+		echo "note: wine could not be installed: the win64 host tests will skip"
+
+$(FMU_STAMP): $(STAMP) $(FMU_SOURCES) | native-tools
 	$(PY) -m stage6dof.fmus.build --out $(FMU_DIR)
 	touch $(FMU_STAMP)
 
@@ -36,7 +48,7 @@ run: $(FMU_STAMP)
 test: $(FMU_STAMP) lint
 	$(PY) -m pytest -q
 
-test-slow: $(FMU_STAMP)
+test-slow: $(FMU_STAMP) | wine-tools
 	$(PY) -m pytest -q -m slow
 
 bench: $(FMU_STAMP)
