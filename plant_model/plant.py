@@ -170,7 +170,7 @@ class StagePlant:
         values += list(self._bufs[self._cur].zx) + list(self._h)
         for name, value in zip(names, values, strict=True):
             if not math.isfinite(value):
-                return f"{name} = {value!r}"
+                return f"{name} = {float(value)!r}"
         return None
 
     # ---------------------------------------------------------------- set-up

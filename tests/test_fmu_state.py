@@ -280,3 +280,23 @@ def test_random_mutations_of_a_state_under_valgrind(cases, tmp_path):
     )
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-4000:]
     assert "mutations: 10000" in run.stdout
+
+
+def test_a_non_finite_plant_state_is_named_at_the_next_step(cases):
+    """A sound container whose plant state holds a NaN (crafted, CRC recomputed): the next
+    step is fmi2Error naming the plant and the first non-finite quantity, not a NaN output."""
+    case = cases["StagePlant"]
+    good, _, inst = case.first_run()
+    try:
+        body = bytearray(good[:-4])
+        at = body.find(b"model.x") + len("model.x")
+        ndim = body[at + 1]
+        data = at + 2 + 8 * ndim + 8  # type, ndim, dims, byte length
+        struct.pack_into("<d", body, data, float("nan"))
+        assert inst.set_state_bytes(_with_crc(bytes(body))) == OK, inst.messages()
+        inst.time = K * case_step(case)
+        inst.log.clear()
+        assert inst.do_step(case_step(case)) == ERROR
+        assert "StagePlant: non-finite x (true pose) = nan" in inst.messages(), inst.messages()
+    finally:
+        inst.free()
