@@ -17,59 +17,28 @@ monotonically from its start to its end value (the plant's Bouc-Wen relies on it
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 from .parameters import StageParameters
 
-__all__ = ["Amplifier", "clip_command"]
-
-
-def clip_command(volts: Sequence[float], v_min: float, v_max: float) -> list[float]:
-    """Clip six commanded voltages to the amplifier range (plain floats)."""
-    return [v_min if v < v_min else (v_max if v > v_max else v) for v in volts]
+__all__ = ["Amplifier"]
 
 
 class Amplifier:
-    """Six amplifier channels; state: low-pass states ``lp`` and outputs ``out`` (V)."""
+    """Six amplifier channels: their constants, per-step coefficients and the channel law.
 
-    __slots__ = ("enabled", "v_min", "v_max", "cutoff_hz", "slew", "lp", "out", "_cache")
+    The plant keeps the channel state (low-pass states, outputs) and applies the law of
+    this module in its fused step; :meth:`coefficients` supplies the sub-step's low-pass
+    factor and slew steps to the plant's step plan.
+    """
+
+    __slots__ = ("enabled", "v_min", "v_max", "cutoff_hz", "slew")
 
     def __init__(self, p: StageParameters) -> None:
         self.enabled = bool(p.amplifier)
         self.v_min, self.v_max = float(p.V_min), float(p.V_max)
         self.cutoff_hz = float(p.amp_cutoff_hz)
         self.slew = tuple(float(s) for s in p.slew_rates)
-        self.lp = [float(p.V_bias)] * 6
-        self.out = [float(p.V_bias)] * 6
-        self._cache: dict[float, tuple[float, tuple[float, ...]]] = {}
 
     def coefficients(self, dt: float) -> tuple[float, tuple[float, ...]]:
-        """(e^(−2π f_c dt), per-leg slew step slew_i·dt) for step dt, cached."""
-        co = self._cache.get(dt)
-        if co is None:
-            co = (math.exp(-2.0 * math.pi * self.cutoff_hz * dt), tuple(s * dt for s in self.slew))
-            self._cache[dt] = co
-        return co
-
-    def step(self, command: Sequence[float], dt: float) -> list[float]:
-        """Advance by ``dt`` with ``command`` held; returns (and stores) the new outputs."""
-        lo, hi = self.v_min, self.v_max
-        cmd = clip_command(command, lo, hi)
-        if not self.enabled:
-            self.lp = list(cmd)
-            self.out = cmd
-            return cmd
-        a, ds = self.coefficients(dt)
-        lp = [c + (l_ - c) * a for c, l_ in zip(cmd, self.lp, strict=True)]
-        out = []
-        for v, target, d in zip(self.out, lp, ds, strict=True):
-            dv = target - v
-            if dv > d:
-                dv = d
-            elif dv < -d:
-                dv = -d
-            v = v + dv
-            out.append(lo if v < lo else (hi if v > hi else v))
-        self.lp = lp
-        self.out = out
-        return out
+        """(e^(−2π f_c dt), per-leg slew step slew_i·dt) for a sub-step dt."""
+        return math.exp(-2.0 * math.pi * self.cutoff_hz * dt), tuple(s * dt for s in self.slew)

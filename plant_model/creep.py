@@ -5,62 +5,18 @@ The input is the leg's voltage-equivalent drive about home (the hysteretic
 drive plus the four lag states ``c_i`` (``τ_i c_i' = w_i u − c_i``). The states start at
 steady state at V_b, i.e. 0. DC gain ``1 + Σ w_i`` (1.04, deliberate).
 
-Two equivalent forms:
-
-- :class:`Creep`: the lags alone, discretised exactly for an input held over a step
-  (``c ← c e^(−dt/τ) + w (1 − e^(−dt/τ)) u``, coefficients cached per dt).
-- :func:`creep_state_space`: the same lags as a continuous LTI block, which the plant
-  appends to the structure's state so that one exact ZOH covers both (the structure then
-  sees ``u + Σ c_i(t)`` with ``c_i(t)`` evolving inside the step, not a held value).
+:func:`creep_state_space` gives the lags as a continuous LTI block, which the plant
+appends to the structure's state so that one exact ZOH covers both (the structure then
+sees ``u + Σ c_i(t)`` with ``c_i(t)`` evolving inside the step, not a held value).
 """
 
 from __future__ import annotations
-
-import math
-from collections.abc import Sequence
 
 import numpy as np
 
 from .parameters import StageParameters
 
-__all__ = ["Creep", "creep_state_space"]
-
-
-class Creep:
-    """Six legs × len(τ) first-order lags, exact for a drive held over each step."""
-
-    def __init__(self, tau: Sequence[float], weight: Sequence[float], legs: int = 6) -> None:
-        if len(tau) != len(weight):
-            raise ValueError(f"creep_tau has {len(tau)} entries but creep_weight has {len(weight)}")
-        self.tau = tuple(float(t) for t in tau)
-        self.weight = tuple(float(w) for w in weight)
-        self.legs = legs
-        self.state = np.zeros((legs, len(self.tau)))
-        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-
-    @classmethod
-    def from_params(cls, p: StageParameters) -> Creep:
-        return cls(p.creep_tau, p.creep_weight)
-
-    def coefficients(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """(e^(−dt/τ_i), w_i (1 − e^(−dt/τ_i))) for step dt, cached."""
-        co = self._cache.get(dt)
-        if co is None:
-            a = np.array([math.exp(-dt / t) for t in self.tau])
-            b = np.array([-w * math.expm1(-dt / t) for t, w in zip(self.tau, self.weight, strict=True)])
-            co = (a, b)
-            self._cache[dt] = co
-        return co
-
-    def output(self, u: Sequence[float] | np.ndarray) -> np.ndarray:
-        """Creep-filtered drive ``u + Σ_i c_i`` for the current states."""
-        return np.asarray(u, dtype=float) + self.state.sum(axis=1)
-
-    def step(self, u: Sequence[float] | np.ndarray, dt: float) -> np.ndarray:
-        """Advance the lags by ``dt`` with ``u`` held; returns the new states (legs × lags)."""
-        a, b = self.coefficients(dt)
-        self.state = self.state * a + np.outer(np.asarray(u, dtype=float), b)
-        return self.state
+__all__ = ["creep_state_space"]
 
 
 def creep_state_space(p: StageParameters, legs: int = 6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

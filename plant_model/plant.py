@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from .amplifier import Amplifier
 from .bouc_wen import BoucWenCoefficients, advance_h, initial_state, loop_gain
 from .conventions import POSE_AXES
 from .creep import creep_state_space
@@ -124,8 +125,7 @@ class StagePlant:
             self.h0 = initial_state(self.bw, self.v_min, self.v_bias)
         else:
             self.kappa, self.h0 = 1.0, 0.0
-        self._two_pi_fc = 2.0 * math.pi * float(p.amp_cutoff_hz)
-        self._slew = tuple(float(s) for s in p.slew_rates)
+        self.amp = Amplifier(p)
         # continuous LTI block: structure (12) + creep lags (6·n_lags), input: drive u (6)
         A_c, B_c = self.dynamics.continuous
         if self.creep:
@@ -139,13 +139,7 @@ class StagePlant:
         else:
             self._A, self._B = A_c, B_c
         self.n_states = self._A.shape[0]
-        # measurement rows: (I + E) q (scaled to LSB units when quantising) and σ on the noise inputs
-        self._meas_scale = 1.0 / self.sensors.lsb if self.sensors.quantisation else np.ones(6)
-        self._lsb = self.sensors.lsb
         self._noise = bool(p.noise)
-        self._quant = self.sensors.quantisation
-        self._code_min = np.full(6, self.sensors.code_min)
-        self._code_max = np.full(6, self.sensors.code_max)
         self._plans: dict[float, _StepPlan] = {}
         self._check_discrete_model()
         self.seed = int(seed)
@@ -197,15 +191,12 @@ class StagePlant:
         Ad, Bd = self._zoh(dt)
         ns = self.n_states
         F = np.ascontiguousarray(np.hstack([Ad, Bd]))  # ns × (ns + 6)
-        scale = self._meas_scale[:, None]
-        meas = self.sensors.mis @ F[:6]  # (I + E) q at the sub-step's end
-        noise_cols = np.diag(self.sensors.sigma)
+        meas_rows, noise_cols = self.sensors.plan_rows(F[:6])  # the sample at the sub-step's end
         F_out = np.zeros((ns + 6, ns + 12))
         F_out[:ns, : ns + 6] = F
-        F_out[ns:, : ns + 6] = scale * meas
-        F_out[ns:, ns + 6 :] = scale * noise_cols
-        a = math.exp(-self._two_pi_fc * dt)
-        ds = tuple(s * dt for s in self._slew)
+        F_out[ns:, : ns + 6] = meas_rows
+        F_out[ns:, ns + 6 :] = noise_cols
+        a, ds = self.amp.coefficients(dt)
         plan = _StepPlan(n_sub, dt, F, np.ascontiguousarray(F_out), a, ds)
         if len(self._plans) >= _CACHE_MAX:
             self._plans.clear()
@@ -232,7 +223,7 @@ class StagePlant:
         y = np.zeros(6)  # (I + E) q at home
         if self._noise:
             y = y + self.sensors.sigma * self._next_noise()
-        self._meas = self._quantise(y * self._meas_scale)
+        self._meas = self.sensors.quantise(y * self.sensors.scale)
 
     def _next_noise(self) -> np.ndarray:
         k = self._nk
@@ -241,16 +232,6 @@ class StagePlant:
             k = 0
         self._nk = k + 1
         return self._nblock[k]
-
-    def _quantise(self, y_scaled: np.ndarray) -> np.ndarray:
-        """Measurement in LSB units → rounded codes (clipped) × LSB; identity when quantisation is off."""
-        if not self._quant:
-            return np.array(y_scaled, dtype=float)
-        codes = np.rint(y_scaled)
-        np.minimum(codes, self._code_max, out=codes)
-        np.maximum(codes, self._code_min, out=codes)
-        np.multiply(codes, self._lsb, out=codes)
-        return codes
 
     def snapshot(self) -> dict[str, Any]:
         """Deep copy of every state (structure + creep, h, amplifier, noise stream, measurement, time)."""
@@ -348,73 +329,99 @@ class StagePlant:
         plan = self._plans.get(step_s)
         if plan is None:
             plan = self._plan(step_s)
-        lo, hi, vb = self.v_min, self.v_max, self.v_bias
+        if self.amplifier:
+            self._substeps_amplified(plan, cmd)
+        else:
+            self._substeps_held(plan, cmd)
+        meas = self._sample(plan)
+        self.time += step_s
+        return self._bufs[self._cur].q.copy(), meas.copy()
+
+    def _substeps_held(self, plan: _StepPlan, cmd: list[float]) -> None:
+        """Amplifier off: the clipped command holds over the whole step (V and h jump at its start)."""
+        lo, hi, vb, hyst, kappa, h0, bw = (
+            self.v_min,
+            self.v_max,
+            self.v_bias,
+            self.hysteresis,
+            self.kappa,
+            self.h0,
+            self.bw,
+        )
+        lp, vv, hh, uu = self._lp, self._v, self._h, self._u
+        for i in range(6):
+            v1 = cmd[i]
+            if v1 < lo:  # the command is clipped to the amplifier's input range
+                v1 = lo
+            elif v1 > hi:
+                v1 = hi
+            if hyst:
+                h = advance_h(hh[i], v1 - vv[i], bw)
+                hh[i] = h
+                uu[i] = kappa * ((v1 - vb) - (h - h0))
+            else:
+                uu[i] = v1 - vb
+            vv[i] = lp[i] = v1
+        bufs, cur, F = self._bufs, self._cur, plan.F
+        for _ in range(plan.n - 1):
+            b = bufs[cur]
+            b.zu[...] = uu
+            cur ^= 1
+            np.dot(F, b.zs, out=bufs[cur].zx)
+        bufs[cur].zu[...] = uu
+        self._cur = cur
+
+    def _substeps_amplified(self, plan: _StepPlan, cmd: list[float]) -> None:
+        """Per sub-step: the amplifier law with the plan's coefficients (:mod:`.amplifier`: low-pass,
+        slew limit, clip; the voltage moves monotonically), Bouc-Wen along it, the trapezoid drive,
+        the fused ZOH product (all but the last sub-step's, which :meth:`_sample` does)."""
+        lo, hi, vb, a, ds = self.v_min, self.v_max, self.v_bias, plan.a, plan.ds
         hyst, kappa, h0, bw = self.hysteresis, self.kappa, self.h0, self.bw
         lp, vv, hh, uu = self._lp, self._v, self._h, self._u
-        bufs, cur = self._bufs, self._cur
-        dot, F = np.dot, plan.F
-        if not self.amplifier:
-            # the clipped command holds over the whole step: V (and h) jump at its start
+        bufs, cur, F = self._bufs, self._cur, plan.F
+        drive = [0.0] * 6
+        last = plan.n - 1
+        for k in range(plan.n):
             for i in range(6):
-                v1 = cmd[i]
-                if v1 < lo:
+                c = cmd[i]
+                if c < lo:  # the command is clipped to the amplifier's input range first
+                    c = lo
+                elif c > hi:
+                    c = hi
+                target = c + (lp[i] - c) * a  # low-pass, exact for the held command
+                lp[i] = target
+                v0 = vv[i]
+                d = ds[i]
+                dv = target - v0
+                if dv > d:  # slew limit
+                    dv = d
+                elif dv < -d:
+                    dv = -d
+                v1 = v0 + dv
+                if v1 < lo:  # clip (a no-op for a clipped command; kept as the spec's last stage)
                     v1 = lo
                 elif v1 > hi:
                     v1 = hi
-                if hyst:
-                    h = advance_h(hh[i], v1 - vv[i], bw)
-                    hh[i] = h
-                    uu[i] = kappa * ((v1 - vb) - (h - h0))
-                else:
-                    uu[i] = v1 - vb
                 vv[i] = v1
-                lp[i] = v1
-            for _ in range(plan.n - 1):
-                b = bufs[cur]
-                b.zu[...] = uu
+                if hyst:
+                    h = advance_h(hh[i], v1 - v0, bw)
+                    hh[i] = h
+                    un = kappa * ((v1 - vb) - (h - h0))
+                else:
+                    un = v1 - vb
+                drive[i] = 0.5 * (uu[i] + un)  # drive held over the sub-step: start/end average
+                uu[i] = un
+            b = bufs[cur]
+            b.zu[...] = drive
+            if k < last:
                 cur ^= 1
-                dot(F, b.zs, out=bufs[cur].zx)
-            bufs[cur].zu[...] = uu
-        else:
-            a, ds = plan.a, plan.ds
-            drive = [0.0] * 6
-            last = plan.n - 1
-            for k in range(plan.n):
-                for i in range(6):
-                    c = cmd[i]
-                    if c < lo:  # the command is clipped to the amplifier's range first
-                        c = lo
-                    elif c > hi:
-                        c = hi
-                    target = c + (lp[i] - c) * a  # low-pass, exact for the held command
-                    lp[i] = target
-                    v0 = vv[i]
-                    d = ds[i]
-                    dv = target - v0
-                    if dv > d:  # slew limit
-                        dv = d
-                    elif dv < -d:
-                        dv = -d
-                    v1 = v0 + dv
-                    if v1 < lo:  # clip (a no-op for a clipped command; kept as the spec's last stage)
-                        v1 = lo
-                    elif v1 > hi:
-                        v1 = hi
-                    vv[i] = v1
-                    if hyst:
-                        h = advance_h(hh[i], v1 - v0, bw)
-                        hh[i] = h
-                        un = kappa * ((v1 - vb) - (h - h0))
-                    else:
-                        un = v1 - vb
-                    drive[i] = 0.5 * (uu[i] + un)  # drive held over the sub-step: start/end average
-                    uu[i] = un
-                b = bufs[cur]
-                b.zu[...] = drive
-                if k < last:
-                    cur ^= 1
-                    dot(F, b.zs, out=bufs[cur].zx)
-        b = bufs[cur]
+                np.dot(F, b.zs, out=bufs[cur].zx)
+        self._cur = cur
+
+    def _sample(self, plan: _StepPlan) -> np.ndarray:
+        """The last sub-step's product with the sensors' rows fused in: the state at the step's end
+        and its measured sample (misalignment, one noise sample, the quantiser: :mod:`.sensors`)."""
+        b = self._bufs[self._cur]
         if self._noise:
             k = self._nk
             if k == NOISE_BLOCK:
@@ -422,17 +429,8 @@ class StagePlant:
                 k = 0
             self._nk = k + 1
             b.zn[...] = self._nblock[k]
-        cur ^= 1
-        nb = bufs[cur]
-        dot(plan.F_out, b.z, out=nb.zs)  # [x at t + step_s; the scaled measurement in the u slot]
-        self._cur = cur
-        if self._quant:
-            meas = np.rint(nb.zu)
-            np.minimum(meas, self._code_max, out=meas)
-            np.maximum(meas, self._code_min, out=meas)
-            np.multiply(meas, self._lsb, out=meas)
-        else:
-            meas = nb.zu.copy()
-        self._meas = meas
-        self.time += step_s
-        return nb.q.copy(), meas.copy()
+        self._cur ^= 1
+        nb = self._bufs[self._cur]
+        np.dot(plan.F_out, b.z, out=nb.zs)  # [x at t + step_s; the scaled measurement in the u slot]
+        self._meas = self.sensors.quantise(nb.zu)
+        return self._meas

@@ -15,7 +15,9 @@ Pipeline, pose order (x, y, α, θx, θy, z), all about home:
   over ±``quant_half_range`` about home: LSB = 2·half_range / 2^bits, codes clipped to
   −2^(bits−1) … 2^(bits−1) − 1 (spec: 0.305 nm, 6.1 nrad, 3.05 nrad).
 
-Each effect has its switch (``misalignment``, ``noise``, ``quantisation``).
+Each effect has its switch (``misalignment``, ``noise``, ``quantisation``). The plant
+fuses the pipeline's linear part into its step plan (:meth:`Sensors.plan_rows`) and
+quantises the result (:meth:`Sensors.quantise`).
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ def misalignment_matrix(p: StageParameters) -> np.ndarray:
 
 
 class Sensors:
-    """The measurement pipeline's constants and a reference implementation of it."""
+    """The measurement pipeline's constants, the rows it adds to the plant's step plan, its quantiser."""
 
     def __init__(self, p: StageParameters) -> None:
         self.mis = misalignment_matrix(p)
@@ -53,21 +55,28 @@ class Sensors:
         self.noise = bool(p.noise)
         self.quantisation = bool(p.quantisation)
         self.lsb = 2.0 * np.asarray(p.quant_half_range, dtype=float) / 2.0**p.quant_bits
-        self.code_min = -(2.0 ** (p.quant_bits - 1))
-        self.code_max = 2.0 ** (p.quant_bits - 1) - 1.0
+        self.code_min = np.full(6, -(2.0 ** (p.quant_bits - 1)))
+        self.code_max = np.full(6, 2.0 ** (p.quant_bits - 1) - 1.0)
+        # the sample is formed in LSB units when quantising (one rounding, then × LSB)
+        self.scale = 1.0 / self.lsb if self.quantisation else np.ones(6)
 
-    def quantise(self, y: np.ndarray) -> np.ndarray:
-        """Round to the nearest LSB about home, clipped to the code range (identity if off)."""
+    def plan_rows(self, pose_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The sample's rows in a step plan: scaled (I + E) times the pose rows, scaled σ on the noise.
+
+        ``pose_rows`` (6 × n) give the pose at the sub-step's end from the plan's input vector.
+        """
+        scale = self.scale[:, None]
+        return scale * (self.mis @ pose_rows), scale * np.diag(self.sigma)
+
+    def quantise(self, y_scaled: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """A sample formed by the plan rows → rounded codes (clipped) × LSB; a copy when quantisation is off."""
         if not self.quantisation:
-            return np.array(y, dtype=float)
-        codes = np.clip(np.rint(np.asarray(y, dtype=float) / self.lsb), self.code_min, self.code_max)
-        return codes * self.lsb
-
-    def measure(self, q_true: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-        """One output sample of the pipeline; draws six normals from ``rng`` when noise is on."""
-        y = self.mis @ np.asarray(q_true, dtype=float)
-        if self.noise:
-            if rng is None:
-                raise ValueError("sensor noise is on: an rng is required")
-            y = y + self.sigma * rng.standard_normal(6)
-        return self.quantise(y)
+            if out is None:
+                return np.array(y_scaled, dtype=float)
+            out[...] = y_scaled
+            return out
+        codes = np.rint(y_scaled) if out is None else np.rint(y_scaled, out)
+        np.minimum(codes, self.code_max, out=codes)
+        np.maximum(codes, self.code_min, out=codes)
+        np.multiply(codes, self.lsb, out=codes)
+        return codes

@@ -241,26 +241,34 @@ def test_creep_grows_slowly() -> None:
     assert lin * 1.02 < d_late < lin * 1.04
 
 
-def test_components_agree_with_the_plant() -> None:
-    """The standalone Amplifier and Creep classes describe what the plant does inline."""
+def test_the_plant_applies_the_amplifier_and_creep_laws() -> None:
+    """The plant's fused step applies the amplifier law (spec §4: clip, low-pass, slew, clip) with
+    the coefficients :class:`Amplifier` supplies, and the creep lags exactly for a held drive."""
     from stage6dof.plant_model.amplifier import Amplifier
-    from stage6dof.plant_model.creep import Creep
 
     p = P.with_values(noise=False)
     pl, amp = StagePlant(p), Amplifier(p)
+    a, ds = amp.coefficients(1e-4)
+    assert a == pytest.approx(np.exp(-2 * np.pi * p.amp_cutoff_hz * 1e-4), rel=1e-15)
+    lp, out = [p.V_bias] * 6, [p.V_bias] * 6
     rng = np.random.default_rng(8)
     for _ in range(300):
         v = 50 + 40 * rng.standard_normal(6)
         pl.step(v, 1e-4)
-        out = amp.step(v, 1e-4)
+        c = np.clip(v, p.V_min, p.V_max)
+        lp = c + (np.asarray(lp) - c) * a
+        out = np.clip(np.asarray(out) + np.clip(lp - out, -np.asarray(ds), ds), p.V_min, p.V_max)
         np.testing.assert_array_equal(pl.pea_voltages, out)
     # creep with a held drive (amplifier and hysteresis off): the fused ZOH's lag states
     p = P.with_values(noise=False, amplifier=False, hysteresis=False)
-    pl, cr = StagePlant(p), Creep.from_params(p)
+    pl = StagePlant(p)
+    tau, w = np.asarray(p.creep_tau), np.asarray(p.creep_weight)
+    lags = np.zeros((6, tau.size))
     for _ in range(200):
         v = 50 + 40 * rng.standard_normal(6)
         pl.step(v, 1e-4)
-        cr.step(np.clip(v, 0, 100) - 50.0, 1e-4)
-    states = pl.snapshot()["x"][12:].reshape(6, len(P.creep_tau))
-    np.testing.assert_allclose(states, cr.state, rtol=1e-9, atol=1e-15)
-    assert np.max(np.abs(cr.state)) > 1e-4
+        u = np.clip(v, 0, 100) - 50.0
+        lags = lags * np.exp(-1e-4 / tau) - np.outer(u, w * np.expm1(-1e-4 / tau))
+    states = pl.snapshot()["x"][12:].reshape(6, tau.size)
+    np.testing.assert_allclose(states, lags, rtol=1e-9, atol=1e-15)
+    assert np.max(np.abs(lags)) > 1e-4
