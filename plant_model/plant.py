@@ -1,7 +1,7 @@
 """The simulated stage: amplifiers → Bouc-Wen PEAs → creep → linear dynamics → sensors.
 
 Spec MODEL.md §2 (eq 11 about home), §4 (realism); INTERFACES.md §1 (any positive step,
-sub-steps of at most ``max_substep_s``), §4 (seeds). API: docs/interfaces-internal.md.
+sub-steps of at most ``max_substep_s``), §4 (seeds).
 
 Per leg the linear structure is driven by the voltage-equivalent deviation from home
 
