@@ -14,7 +14,6 @@ our binary's guarantees (state machine, GUID check, clean teardown).
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 import tempfile
@@ -23,8 +22,9 @@ from importlib import metadata
 from pathlib import Path
 
 from ..plant_model.conventions import FMU_PACKAGE, VERSION, fmu_dir
-from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
+from ..plant_model.parameters import DEFAULT_PARAMETER_FILE
 from . import archive, binary
+from .pid_gains import pid_gains_file
 
 __all__ = ["FmuSpec", "FMUS", "build_fmu", "build_all", "main"]
 
@@ -116,26 +116,6 @@ def requirements_text() -> str:
     """Pinned Python packages the host must provide (``resources/requirements.txt``)."""
     lines = [f"{name}=={metadata.version(name)}" for name in RUNTIME_REQUIREMENTS]
     return "# Python packages the FMU's host interpreter must provide\n" + "\n".join(lines) + "\n"
-
-
-def pid_gains_file(folder: Path, parameter_file: Path) -> Path:
-    """The margins-rule PID gains of the nominal loop (delay 0), computed once at build time."""
-    from ..controller.pid import PID
-    from ..controller.settings import PIDSettings
-    from .adapters.controllers import PID_GAINS_FILE
-
-    params = load_parameters(parameter_file)
-    pid = PID(params, PIDSettings.from_parameters(params))
-    path = folder / PID_GAINS_FILE
-    record = {
-        "parameter_file_sha256": file_sha256(parameter_file),
-        "sample_time": params.sample_time,
-        "loop_delay_samples": 0,
-        "tuning": "margins",
-        "k_i": [float(k) for k in pid.k_i],
-    }
-    path.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
-    return path
 
 
 def _pythonfmu_build(spec: FmuSpec, staging: Path, parameter_file: Path) -> dict[str, bytes]:

@@ -33,6 +33,7 @@ from ..plant_model import codegen as plant_codegen
 from ..plant_model.conventions import VERSION
 from ..plant_model.parameters import StageParameters, load_parameters
 from . import archive
+from .pid_gains import pid_gains_file
 
 __all__ = ["NativeSpec", "NATIVE", "build_native_fmu", "mingw", "CFLAGS"]
 
@@ -258,6 +259,4 @@ def build_native_fmu(spec: NativeSpec, out_dir: Path, parameter_file: Path) -> P
 def _prepare_resources(spec: NativeSpec, resources: Path, parameter_file: Path) -> None:
     """What the adapter reads at instantiation besides the parameter file (the PID's gains)."""
     if spec.name == "PID":
-        from .build import pid_gains_file
-
         pid_gains_file(resources, parameter_file)

@@ -148,7 +148,7 @@ def _summary(metrics: dict, out: Path) -> str:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .jsonio import write_json
     from .master import Master
-    from .system import load_system
+    from .system_io import load_system
 
     desc = load_system(args.system)
     out = output_folder(args.out)
@@ -205,7 +205,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_export_ssp(args: argparse.Namespace) -> int:
-    from .ssp import export_ssp
+    from .scenarios import export_ssp
 
     path = export_ssp(
         output_file(args.out),

@@ -9,6 +9,7 @@ plant alone, its inputs driven by the stroke voltages of spec §3.
 from __future__ import annotations
 
 import math
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -21,9 +22,18 @@ from ..plant_model.conventions import fmu_dir as default_fmu_dir
 from ..plant_model.parameters import StageParameters, load_parameters
 from .errors import HarnessError
 from .limits import DEFAULT_MAX_STEPS, step_limit_problem
+from .ssp import system_to_ssd
 from .system import Component, SystemDescription
 
-__all__ = ["RunSpec", "CONTROLLERS", "build_system", "reference_for", "input_functions", "REPORT_CONTROLLERS"]
+__all__ = [
+    "RunSpec",
+    "CONTROLLERS",
+    "build_system",
+    "reference_for",
+    "input_functions",
+    "REPORT_CONTROLLERS",
+    "export_ssp",
+]
 
 CONTROLLERS = ("dmpc", "pid", "none")
 PID_TUNINGS = {"margins": 1, "paper": 2}
@@ -170,3 +180,24 @@ REPORT_CONTROLLERS: tuple[RunSpec, ...] = (
     RunSpec("e1", "dmpc", preview=0, label="dmpc-paper"),
     RunSpec("e1", "dmpc", preview=None, label="dmpc-preview"),
 )
+
+
+def export_ssp(
+    out: Path,
+    fmu_dir: Path | None = None,
+    controller: str = "dmpc",
+    scenario: str = "e5",
+    preview: int = 0,
+    stop_s: float = 1.0,
+    seed: int = 0,
+) -> Path:
+    """Write the closed loop Trajectory → controller → StagePlant as an SSP 1.0 archive."""
+    spec = RunSpec(scenario, controller, preview=preview if controller == "dmpc" else 0, duration_s=stop_s, seed=seed)
+    desc = build_system(spec, load_parameters(), fmu_dir)
+    names = {c.name: Path(c.fmu).name for c in desc.components}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", system_to_ssd(desc, names))
+        for c in desc.components:
+            z.write(c.fmu, f"resources/{names[c.name]}")
+    return out

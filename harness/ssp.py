@@ -20,12 +20,10 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmpy import read_model_description
 
-from ..plant_model.parameters import load_parameters
 from .errors import SystemError_
-from .scenarios import RunSpec, build_system
 from .system import Component, Connection, SystemDescription, check_system
 
-__all__ = ["export_ssp", "system_to_ssd", "parameter_set", "load_ssp"]
+__all__ = ["system_to_ssd", "parameter_set", "load_ssp"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -110,27 +108,6 @@ def system_to_ssd(desc: SystemDescription, fmu_names: dict[str, str]) -> bytes:
     SubElement(info, _q("osp", "FixedStepMaster"), {"description": "FixedStepAlgorithm", "stepSize": repr(desc.step_s)})
     SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(desc.stop_s)})
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, encoding="utf-8")
-
-
-def export_ssp(
-    out: Path,
-    fmu_dir: Path | None = None,
-    controller: str = "dmpc",
-    scenario: str = "e5",
-    preview: int = 0,
-    stop_s: float = 1.0,
-    seed: int = 0,
-) -> Path:
-    """Write the closed loop Trajectory → controller → StagePlant as an SSP 1.0 archive."""
-    spec = RunSpec(scenario, controller, preview=preview if controller == "dmpc" else 0, duration_s=stop_s, seed=seed)
-    desc = build_system(spec, load_parameters(), fmu_dir)
-    names = {c.name: Path(c.fmu).name for c in desc.components}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", system_to_ssd(desc, names))
-        for c in desc.components:
-            z.write(c.fmu, f"resources/{names[c.name]}")
-    return out
 
 
 def parameter_set(desc: SystemDescription) -> Any:

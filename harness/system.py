@@ -45,7 +45,6 @@ __all__ = [
     "Component",
     "Connection",
     "SystemDescription",
-    "load_system",
     "check_system",
     "CheckedSystem",
     "COUPLINGS",
@@ -109,22 +108,6 @@ class SystemDescription:
         )
         self.component(name)
         return replace(self, components=comps)
-
-
-def load_system(path: str | Path) -> SystemDescription:
-    """Read a system description: TOML (:mod:`harness.system_file`), or SSP (``.ssp`` or ``.ssd``).
-
-    FMU paths are relative to the file. Unknown sections and keys, wrong types, an
-    unreadable, non-UTF-8 or empty file are refused naming the file and the item.
-    """
-    file = Path(path)
-    if file.suffix.lower() in (".ssp", ".ssd"):
-        from .ssp import load_ssp
-
-        return load_ssp(file)
-    from .system_file import load_system_toml
-
-    return load_system_toml(file)
 
 
 @dataclass

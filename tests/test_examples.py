@@ -10,7 +10,7 @@ from pathlib import Path
 
 from stage6dof.harness.master import Master
 from stage6dof.harness.sweep.spec import load_sweep
-from stage6dof.harness.system import load_system
+from stage6dof.harness.system_io import load_system
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"

@@ -15,8 +15,8 @@ from fmpy import read_model_description
 
 from stage6dof.controller.references import AXES
 from stage6dof.harness.master import Master
-from stage6dof.harness.scenarios import RunSpec, build_system
-from stage6dof.harness.ssp import export_ssp, parameter_set
+from stage6dof.harness.scenarios import RunSpec, build_system, export_ssp
+from stage6dof.harness.ssp import parameter_set
 from stage6dof.plant_model.parameters import load_parameters
 from tests.loops import direct_run, master_run, rel_err, split_rows
 
@@ -126,7 +126,7 @@ def test_ssp_runs_in_fmpy_and_equals_master_jacobi_started_at_zero(fmu_dir, ssp_
 
 def test_master_runs_an_ssp_file_as_its_system_description(fmu_dir, ssp_file):
     """``stage6dof simulate loop.ssp``: the master reads the .ssp (Jacobi, as SSP tools do)."""
-    from stage6dof.harness.system import load_system
+    from stage6dof.harness.system_io import load_system
 
     desc = load_system(ssp_file)
     assert desc.coupling == "jacobi" and desc.step_s == pytest.approx(1e-4)

@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from stage6dof.harness.errors import SystemError_
-from stage6dof.harness.system import check_system, load_system
+from stage6dof.harness.system import check_system
+from stage6dof.harness.system_io import load_system
 
 ROOT = Path(__file__).resolve().parent.parent
 

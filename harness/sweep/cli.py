@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..limits import MAX_STEPS_HELP, max_steps_option
 
-__all__ = ["add_parser", "main"]
+__all__ = ["add_parser"]
 
 
 def _sigterm(signum: int, frame: object) -> None:  # signal handler signature
@@ -87,14 +87,3 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
     return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m stage6dof.harness.sweep.cli`` (the same as ``stage6dof sweep``)."""
-    from ..cli import main as stage6dof_main
-
-    return stage6dof_main(["sweep", *(argv if argv is not None else sys.argv[1:])])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
