@@ -26,7 +26,7 @@ from ..plant_model.conventions import FMU_PACKAGE, VERSION, fmu_dir
 from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
 from . import archive, binary
 
-__all__ = ["FmuSpec", "FMUS", "build_fmu", "build_all", "main"]
+__all__ = ["FmuSpec", "FMUS", "build_fmu", "build_all", "build_native", "build_fmi3", "main"]
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 RUNTIME_REQUIREMENTS = ("numpy", "scipy", "osqp")
@@ -204,10 +204,19 @@ def build_native(out_dir: Path | None = None, parameter_file: Path = DEFAULT_PAR
     return [native.build_native_fmu(spec, out, Path(parameter_file)) for spec in native.NATIVE.values()]
 
 
+def build_fmi3(out_dir: Path | None = None, parameter_file: Path = DEFAULT_PARAMETER_FILE) -> list[Path]:
+    """The native FMUs as FMI 3.0 FMUs (:mod:`.fmi3`) into ``out_dir`` (default: the fmi3 FMU folder)."""
+    from . import fmi3, native
+
+    out = Path(out_dir) if out_dir is not None else fmu_dir("fmi3")
+    return [fmi3.build_fmi3_fmu(spec, out, Path(parameter_file)) for spec in native.NATIVE.values()]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m stage6dof.fmus.build", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: stage6dof where)")
-    parser.add_argument("--kind", choices=("all", "python", "native"), default="all", help="which FMUs (default all)")
+    kinds = ("all", "python", "native", "fmi3")
+    parser.add_argument("--kind", choices=kinds, default="all", help="which FMUs (default all)")
     parser.add_argument(
         "--pythonfmu-binary", action="store_true", help="keep pythonfmu's own binaries (for benchmarks only)"
     )
@@ -217,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
         paths += build_all(args.out, use_our_binary=not args.pythonfmu_binary)
     if args.kind in ("all", "native"):
         paths += build_native(args.out / "native" if args.out else None)
+    if args.kind in ("all", "fmi3"):
+        paths += build_fmi3(args.out / "fmi3" if args.out else None)
     for path in paths:
         print(path)
     return 0

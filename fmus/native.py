@@ -153,8 +153,10 @@ def _separate_sources(spec: NativeSpec) -> list[str]:
 # sources, binaries, archive
 
 
-def unity_source(spec: NativeSpec) -> str:
-    names = [spec.model_file, *GLUE_SOURCES[:3], "s6d_format.c", *(p.name for p in spec.algorithms), GLUE_SOURCES[3]]
+def unity_source(spec: NativeSpec, glue: Sequence[str] = (GLUE_SOURCES[3],)) -> str:
+    """``<Model>.c``: every source in one translation unit, ending with ``glue`` (the FMI glue:
+    s6d_fmi2.c here; the FMI 3.0 build's variable map and s6d_fmi3.c, :mod:`.fmi3`)."""
+    names = [spec.model_file, *GLUE_SOURCES[:3], "s6d_format.c", *(p.name for p in spec.algorithms), *glue]
     lines = [f"/* {spec.name}: every source of this FMU in one translation unit (written by stage6dof). */",
              "#define S6D_UNITY 1", f'#include "{GUID_HEADER}"', *(f'#include "{n}"' for n in names), ""]  # fmt: skip
     return "\n".join(lines)
@@ -187,7 +189,9 @@ def compile_binary(sources: Path, spec: NativeSpec, out: Path, compiler: str = "
     """The shared library of a staged ``sources/`` folder (linux64 .so, or win64 .dll with mingw)."""
     files = [sources / f"{spec.name}.c", *(sources / n for n in _separate_sources(spec))]
     pic = [] if "mingw" in compiler else ["-fPIC", "-fvisibility=hidden"]
-    link = ["-static-libgcc"] if "mingw" in compiler else []
+    # reproducible DLLs: no PE time stamp, no image base hashed from the (temporary) output path
+    mingw_link = ["-static-libgcc", "-Wl,--no-insert-timestamp", "-Wl,--disable-auto-image-base"]
+    link = mingw_link if "mingw" in compiler else []
     cmd = [compiler, *CFLAGS, *pic, "-shared", f"-I{sources}", *map(str, files), "-o", str(out), *link, "-lm"]
     out.parent.mkdir(parents=True, exist_ok=True)
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)

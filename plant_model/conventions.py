@@ -49,7 +49,7 @@ FMI_TYPES: dict[str, type] = {"Real": float, "Integer": int, "Boolean": bool, "S
 
 FMU_NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
 # Kind → sub-folder of the FMU folder.
-FMU_KINDS: dict[str, str] = {"python": "", "native": "native"}
+FMU_KINDS: dict[str, str] = {"python": "", "native": "native", "fmi3": "fmi3"}
 
 FMU_DIR_ENV = "STAGE6DOF_FMU_DIR"
 

@@ -1,0 +1,1188 @@
+/* FMI 3.0 co-simulation glue: entry points, state machine, instantiation token, logging,
+ * FMU state and array variables, over the same model hooks as the FMI 2.0 glue (s6d_model.h).
+ *
+ * Shaped like s6d_fmi2.c (and Reference-FMUs' src/fmi3Functions.c): every entry point begins
+ * with one guard (G3_BEGIN) that checks the instance and that the call is allowed in its
+ * current state — FMI 3.0 §2.3 (common states) and §4.2 (co-simulation), with INTERFACES.md
+ * §1's error state: after fmi3Error only fmi3SetFMUState, fmi3Reset and fmi3FreeInstance —
+ * plus fmi3DeserializeFMUState to make the state that recovers it, fmi3FreeFMUState and
+ * fmi3SetDebugLogging — are accepted. A call the state forbids returns fmi3Error with a log
+ * line naming the call and the state, and the instance enters the error state.
+ *
+ * The states: Instantiated, Initialization Mode, Step Mode, Terminated, error, fatal. There
+ * is no Event Mode (hasEventMode is false: fmi3InstantiateCoSimulation refuses
+ * eventModeUsed), no Intermediate Update Mode (providesIntermediateUpdate is false: it
+ * refuses requiredIntermediateVariables; fmi3DoStep never returns early), no
+ * Configuration Mode (no structural parameters) and no clocks.
+ *
+ * Variables: the map header (s6d_fmi3_map.h, <Model>_fmi3_map.h, included before this file)
+ * gives each FMI 3.0 value reference its FMI 2.0 ones, so an array V[6] is V_1 … V_6 for the
+ * hooks; nValues must equal the sum of the sizes of the variables named. A set is handed to
+ * the hooks in one call (up to G3_CHUNK values), which check every value before storing any.
+ *
+ * Compile with S6D_FMU_GUID defined (the model description's instantiationToken, compiled in
+ * by the build through s6d_fmu_guid.h): fmi3InstantiateCoSimulation refuses another token
+ * and resources whose fmu_guid.txt names another FMU.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi3Functions.h"
+#include "s6d_fmi3_map.h"
+#include "s6d_model.h"
+#include "s6d_state.h"
+
+#ifndef S6D_FMU_GUID
+#error "S6D_FMU_GUID must be defined: the build compiles the model description's instantiationToken in"
+#endif
+#ifndef S6D_FMI3_NVARS
+#error "the FMU's <Model>_fmi3_map.h must be included before s6d_fmi3.c"
+#endif
+
+#define G3_MAGIC 0x53364733u       /* "S6G3" */
+#define G3_STATE_MAGIC 0x53365333u /* "S6S3" */
+#define G3_DEAD_MAGIC 0xdeadbeefu
+#define G3_GUID_FILE "fmu_guid.txt"
+/* |t − current time| above this many times max(|current time|, h) is another time. */
+#define G3_TIME_TOLERANCE 1e-9
+/* Values handed to a set hook in one call (no allocation per call). */
+#define G3_CHUNK 64
+
+/* The instance's states (FMI 3.0 §2.3, §4.2). */
+enum {
+    G3_INSTANTIATED = 1 << 0,
+    G3_INIT_MODE = 1 << 1,
+    G3_STEP_MODE = 1 << 2,
+    G3_TERMINATED = 1 << 3,
+    G3_ERROR_STATE = 1 << 4,
+    G3_FATAL_STATE = 1 << 5
+};
+
+#define G3_ALIVE (G3_INSTANTIATED | G3_INIT_MODE | G3_STEP_MODE | G3_TERMINATED)
+#define G3_MASK_SetDebugLogging (G3_ALIVE | G3_ERROR_STATE)
+#define G3_MASK_EnterInitializationMode G3_INSTANTIATED
+#define G3_MASK_ExitInitializationMode G3_INIT_MODE
+#define G3_MASK_Terminate G3_STEP_MODE
+#define G3_MASK_Reset (G3_ALIVE | G3_ERROR_STATE)
+#define G3_MASK_Get G3_ALIVE /* in Instantiated: the start values (FMI 3.0 §2.3, Instantiated) */
+#define G3_MASK_Set (G3_INSTANTIATED | G3_INIT_MODE | G3_STEP_MODE)
+#define G3_MASK_Dependencies G3_ALIVE
+#define G3_MASK_Derivatives (G3_INIT_MODE | G3_STEP_MODE | G3_TERMINATED)
+#define G3_MASK_OutputDerivatives (G3_STEP_MODE | G3_TERMINATED)
+#define G3_MASK_GetFMUState G3_ALIVE
+#define G3_MASK_SetFMUState (G3_ALIVE | G3_ERROR_STATE)
+#define G3_MASK_FreeFMUState (G3_ALIVE | G3_ERROR_STATE)
+#define G3_MASK_SerializeFMUState G3_ALIVE
+#define G3_MASK_DeserializeFMUState (G3_ALIVE | G3_ERROR_STATE)
+#define G3_MASK_DoStep G3_STEP_MODE
+#define G3_MASK_Never 0
+
+typedef struct {
+    uint32_t magic;
+    fmi3LogMessageCallback log_message; /* may be NULL: then nothing is logged */
+    fmi3InstanceEnvironment env;
+    char *instance_name;
+    char *resources;
+    int logging_on;
+    char **categories;
+    size_t ncategories;
+    int mode;
+    double time;
+    int stop_defined;
+    double stop_time;
+    s6d_host host;
+    void *model;
+    s6d_state_records *records; /* scratch for reading a state: no allocation at set time */
+} G3Instance;
+
+typedef struct {
+    uint32_t magic;
+    unsigned char *bytes;
+    size_t size;
+} G3State;
+
+/* --- logging -------------------------------------------------------------------------- */
+
+static const char *g3_mode_name(int mode)
+{
+    switch (mode) {
+    case G3_INSTANTIATED: return "instantiated";
+    case G3_INIT_MODE: return "initialization mode";
+    case G3_STEP_MODE: return "step mode";
+    case G3_TERMINATED: return "terminated";
+    case G3_ERROR_STATE: return "error";
+    case G3_FATAL_STATE: return "fatal";
+    }
+    return "unknown";
+}
+
+/* FMI 3.0's logMessage reads #<vr># as a variable reference: every '#' of ours is doubled. */
+static void g3_raw_log(fmi3LogMessageCallback log_message, fmi3InstanceEnvironment env, fmi3Status st,
+                       const char *category, const char *msg)
+{
+    char esc[2048];
+    size_t j = 0;
+    for (const char *p = msg; *p && j + 2 < sizeof esc; ++p) {
+        esc[j++] = *p;
+        if (*p == '#') {
+            esc[j++] = '#';
+        }
+    }
+    esc[j] = '\0';
+    if (log_message != NULL) {
+        log_message(env, st, category ? category : "", esc);
+    }
+}
+
+static int g3_category_on(const G3Instance *g, const char *category)
+{
+    if (!g->logging_on) {
+        return 0;
+    }
+    for (size_t i = 0; i < g->ncategories; ++i) {
+        if (category != NULL && strcmp(g->categories[i], category) == 0) {
+            return 1;
+        }
+    }
+    return g->ncategories == 0;
+}
+
+static void g3_log(G3Instance *g, fmi3Status st, const char *category, const char *fmt, ...)
+{
+    if (st == fmi3OK && !g3_category_on(g, category)) {
+        return;
+    }
+    char msg[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    g3_raw_log(g->log_message, g->env, st, category, msg);
+}
+
+static void g3_model_log(void *glue, s6d_model_status status, const char *category, const char *message)
+{
+    static const fmi3Status map[] = {fmi3OK, fmi3Warning, fmi3Discard, fmi3Error, fmi3Fatal};
+    G3Instance *g = glue;
+    fmi3Status st = (status >= S6D_MODEL_OK && status <= S6D_MODEL_FATAL) ? map[status] : fmi3Error;
+    g3_log(g, st, category, "%s", message);
+}
+
+/* --- the guard ------------------------------------------------------------------------ */
+
+static G3Instance *g3_of(fmi3Instance instance)
+{
+    G3Instance *g = instance;
+    return (g != NULL && g->magic == G3_MAGIC) ? g : NULL;
+}
+
+/* 1 if `call` is allowed in the instance's state; else fmi3Error's log line and the error state. */
+static int g3_allowed(G3Instance *g, int mask, const char *call, const char *why)
+{
+    if (g->mode & mask) {
+        return 1;
+    }
+    g3_log(g, fmi3Error, "logStatusError", "%s: not allowed in state '%s' (FMI 3.0 state machine%s%s)%s", call,
+           g3_mode_name(g->mode), why ? ": " : "", why ? why : "",
+           g->mode == G3_ERROR_STATE ? "; after an error only fmi3SetFMUState, fmi3Reset or fmi3FreeInstance" : "");
+    if (g->mode != G3_FATAL_STATE) {
+        g->mode = G3_ERROR_STATE;
+    }
+    return 0;
+}
+
+#define G3_BEGIN_WHY(call, mask, why)                                                                             \
+    G3Instance *g = g3_of(instance);                                                                               \
+    if (g == NULL) {                                                                                               \
+        return fmi3Error;                                                                                          \
+    }                                                                                                              \
+    if (!g3_allowed(g, (mask), (call), (why))) {                                                                   \
+        return fmi3Error;                                                                                          \
+    }
+
+#define G3_BEGIN(call, mask) G3_BEGIN_WHY(call, mask, NULL)
+
+/* A call this FMU never accepts (its model description declares none of what it needs). */
+#define G3_NEVER(call, why)                                                                                        \
+    G3_BEGIN_WHY(call, G3_MASK_Never, why)                                                                         \
+    return fmi3Error;
+
+/* An argument error: logged, and the instance is in the error state. */
+static fmi3Status g3_refuse(G3Instance *g, const char *fmt, ...)
+{
+    char msg[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    g3_raw_log(g->log_message, g->env, fmi3Error, "logStatusError", msg);
+    g->mode = G3_ERROR_STATE;
+    return fmi3Error;
+}
+
+/* The model's status as the call's: an error puts the instance into the error state. */
+static fmi3Status g3_finish(G3Instance *g, s6d_model_status st)
+{
+    switch (st) {
+    case S6D_MODEL_OK: return fmi3OK;
+    case S6D_MODEL_WARNING: return fmi3Warning;
+    case S6D_MODEL_DISCARD: return fmi3Discard;
+    case S6D_MODEL_FATAL: g->mode = G3_FATAL_STATE; return fmi3Fatal;
+    case S6D_MODEL_ERROR: break;
+    }
+    g->mode = G3_ERROR_STATE;
+    return fmi3Error;
+}
+
+#define G3_NEED(cond, call, what)                                                                                  \
+    do {                                                                                                           \
+        if (!(cond)) {                                                                                             \
+            return g3_refuse(g, "%s: %s", (call), (what));                                                         \
+        }                                                                                                          \
+    } while (0)
+
+/* --- instantiation -------------------------------------------------------------------- */
+
+/* The resources folder of FMI 3.0's resourcePath (a path with a trailing separator), new. */
+static char *g3_resource_dir(const char *path)
+{
+    size_t n = strlen(path);
+    while (n > 1 && (path[n - 1] == '/' || path[n - 1] == '\\')) {
+        --n;
+    }
+    char *out = malloc(n + 1);
+    if (out != NULL) {
+        memcpy(out, path, n);
+        out[n] = '\0';
+    }
+    return out;
+}
+
+/* 1 when resources/fmu_guid.txt holds this binary's token (another FMU's resources: 0). */
+static int g3_resources_are_ours(const char *resources, char *found, size_t nfound)
+{
+    char path[4096];
+    snprintf(path, sizeof path, "%s/%s", resources, G3_GUID_FILE);
+    snprintf(found, nfound, "no readable %s", G3_GUID_FILE);
+    FILE *f = fopen(path, "r");
+    if (f == NULL) {
+        return 0;
+    }
+    char line[256] = {0};
+    char *r = fgets(line, sizeof line, f);
+    fclose(f);
+    if (r == NULL) {
+        return 0;
+    }
+    line[strcspn(line, "\r\n")] = '\0';
+    snprintf(found, nfound, "%s", line);
+    return strcmp(line, S6D_FMU_GUID) == 0;
+}
+
+static void g3_free_instance(G3Instance *g)
+{
+    for (size_t i = 0; i < g->ncategories; ++i) {
+        free(g->categories[i]);
+    }
+    free(g->categories);
+    free(g->instance_name);
+    free(g->resources);
+    free(g->records);
+    g->magic = G3_DEAD_MAGIC;
+    free(g);
+}
+
+static const char *g3_check_instantiate(fmi3String token, fmi3String resourcePath, fmi3Boolean eventModeUsed,
+                                        size_t nRequiredIntermediateVariables)
+{
+    if (token == NULL || strcmp(token, S6D_FMU_GUID) != 0) {
+        return "the instantiationToken is not this binary's";
+    }
+    if (resourcePath == NULL) {
+        return "resourcePath is NULL (the FMU reads its resources folder)";
+    }
+    if (eventModeUsed) {
+        return "eventModeUsed is true, but this FMU has no Event Mode (hasEventMode is false)";
+    }
+    if (nRequiredIntermediateVariables > 0) {
+        return "requiredIntermediateVariables is not empty, but this FMU has no intermediate update "
+               "(providesIntermediateUpdate is false)";
+    }
+    return NULL;
+}
+
+/* A new instance in state Instantiated, or NULL after logging why. */
+static G3Instance *g3_new_instance(const char *name, const char *resourcePath, int visible, int loggingOn,
+                                   fmi3InstanceEnvironment env, fmi3LogMessageCallback log_message)
+{
+    G3Instance *g = calloc(1, sizeof *g);
+    if (g == NULL) {
+        return NULL;
+    }
+    g->magic = G3_MAGIC;
+    g->log_message = log_message;
+    g->env = env;
+    g->instance_name = malloc(strlen(name) + 1);
+    g->resources = g3_resource_dir(resourcePath);
+    g->records = malloc(sizeof *g->records);
+    g->logging_on = loggingOn ? 1 : 0;
+    if (g->instance_name == NULL || g->resources == NULL || g->records == NULL) {
+        g3_raw_log(log_message, env, fmi3Error, "logStatusError", "fmi3InstantiateCoSimulation: out of memory");
+        g3_free_instance(g);
+        return NULL;
+    }
+    strcpy(g->instance_name, name);
+    char found[300];
+    if (!g3_resources_are_ours(g->resources, found, sizeof found)) {
+        g3_log(g, fmi3Error, "logStatusError", "fmi3InstantiateCoSimulation: the resources at %s are not this FMU's "
+               "(%s says %s, this binary is %s)", g->resources, G3_GUID_FILE, found, S6D_FMU_GUID);
+        g3_free_instance(g);
+        return NULL;
+    }
+    g->host = (s6d_host){g, g->instance_name, g->resources, visible, g3_model_log};
+    g->model = s6d_model_instantiate(&g->host);
+    if (g->model == NULL) {
+        g3_free_instance(g);
+        return NULL;
+    }
+    g->mode = G3_INSTANTIATED;
+    return g;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate)
+{
+    /* earlyReturnAllowed only permits an early return, which this FMU never makes. */
+    (void)earlyReturnAllowed, (void)requiredIntermediateVariables, (void)intermediateUpdate;
+    const char *bad = g3_check_instantiate(instantiationToken, resourcePath, eventModeUsed,
+                                           nRequiredIntermediateVariables);
+    if (bad != NULL) {
+        char msg[768];
+        snprintf(msg, sizeof msg, "fmi3InstantiateCoSimulation: %s (instantiationToken given %s, this binary %s)",
+                 bad, instantiationToken ? instantiationToken : "(null)", S6D_FMU_GUID);
+        g3_raw_log(logMessage, instanceEnvironment, fmi3Error, "logStatusError", msg);
+        return NULL;
+    }
+    return g3_new_instance(instanceName ? instanceName : "", resourcePath, visible ? 1 : 0, loggingOn ? 1 : 0,
+                           instanceEnvironment, logMessage);
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage)
+{
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
+    g3_raw_log(logMessage, instanceEnvironment, fmi3Error, "logStatusError",
+               "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                               fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption)
+{
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
+    (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
+    g3_raw_log(logMessage, instanceEnvironment, fmi3Error, "logStatusError",
+               "fmi3InstantiateScheduledExecution: this FMU supports co-simulation only");
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance instance)
+{
+    G3Instance *g = g3_of(instance);
+    if (g == NULL) {
+        return;
+    }
+    s6d_model_free(g->model);
+    g3_free_instance(g);
+}
+
+/* --- version, logging ----------------------------------------------------------------- */
+
+const char *fmi3GetVersion(void)
+{
+    return fmi3Version;
+}
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[])
+{
+    G3_BEGIN("fmi3SetDebugLogging", G3_MASK_SetDebugLogging)
+    G3_NEED(nCategories == 0 || categories != NULL, "fmi3SetDebugLogging", "categories is NULL");
+    for (size_t i = 0; i < g->ncategories; ++i) {
+        free(g->categories[i]);
+    }
+    free(g->categories);
+    g->categories = NULL;
+    g->ncategories = 0;
+    g->logging_on = loggingOn ? 1 : 0;
+    if (nCategories > 0) {
+        g->categories = calloc(nCategories, sizeof *g->categories);
+        for (size_t i = 0; g->categories != NULL && i < nCategories; ++i) {
+            if (categories[i] != NULL && (g->categories[g->ncategories] = malloc(strlen(categories[i]) + 1))) {
+                strcpy(g->categories[g->ncategories++], categories[i]);
+            }
+        }
+    }
+    return fmi3OK;
+}
+
+/* --- initialisation, termination, reset ----------------------------------------------- */
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                       fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
+{
+    G3_BEGIN("fmi3EnterInitializationMode", G3_MASK_EnterInitializationMode)
+    if (toleranceDefined && !(isfinite(tolerance) && tolerance >= 0)) {
+        return g3_refuse(g, "fmi3EnterInitializationMode: tolerance = %g must be finite and >= 0", tolerance);
+    }
+    if (!(isfinite(startTime) && startTime >= 0)) {
+        return g3_refuse(g, "fmi3EnterInitializationMode: startTime = %g must be finite and >= 0", startTime);
+    }
+    if (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime)) {
+        return g3_refuse(g, "fmi3EnterInitializationMode: stopTime = %g must be finite and >= startTime = %g",
+                         stopTime, startTime);
+    }
+    fmi3Status st = g3_finish(g, s6d_model_setup(g->model, startTime, stopTimeDefined ? 1 : 0, stopTime));
+    if (st <= fmi3Warning) {
+        fmi3Status st2 = g3_finish(g, s6d_model_enter_init(g->model));
+        st = st2 > st ? st2 : st;
+    }
+    if (st <= fmi3Warning) {
+        g->time = startTime;
+        g->stop_defined = stopTimeDefined ? 1 : 0;
+        g->stop_time = stopTime;
+        g->mode = G3_INIT_MODE;
+    }
+    return st;
+}
+
+/* Co-simulation without Event Mode: initialisation ends in Step Mode (FMI 3.0 §2.3). */
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
+{
+    G3_BEGIN("fmi3ExitInitializationMode", G3_MASK_ExitInitializationMode)
+    fmi3Status st = g3_finish(g, s6d_model_exit_init(g->model));
+    if (st <= fmi3Warning) {
+        g->mode = G3_STEP_MODE;
+    }
+    return st;
+}
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance)
+{
+    G3_NEVER("fmi3EnterEventMode", "this FMU has no Event Mode (hasEventMode is false)")
+}
+
+fmi3Status fmi3Terminate(fmi3Instance instance)
+{
+    G3_BEGIN("fmi3Terminate", G3_MASK_Terminate)
+    fmi3Status st = g3_finish(g, s6d_model_terminate(g->model));
+    if (st <= fmi3Warning) {
+        g->mode = G3_TERMINATED;
+    }
+    return st;
+}
+
+fmi3Status fmi3Reset(fmi3Instance instance)
+{
+    G3_BEGIN("fmi3Reset", G3_MASK_Reset)
+    fmi3Status st = g3_finish(g, s6d_model_reset(g->model));
+    if (st <= fmi3Warning) {
+        g->mode = G3_INSTANTIATED;
+        g->time = 0.0;
+        g->stop_defined = 0;
+    }
+    return st;
+}
+
+/* --- values: checks --------------------------------------------------------------------- */
+
+/* The FMI 3.0 types: ours (s6d_fmi3_type), then those no variable of ours has. */
+enum { G3_FLOAT32 = 5, G3_INT8, G3_UINT8, G3_INT16, G3_UINT16, G3_UINT32, G3_INT64, G3_UINT64, G3_BINARY };
+static const char *const G3_TYPE_NAMES[] = {"?", "Float64", "Int32", "Boolean", "String", "Float32", "Int8",
+                                            "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64", "Binary"};
+
+/* 1 when every value reference names a variable of `type` (for a set: not `time`) and the
+ * variables' sizes sum to nValues; else 0 after refusing the call. */
+static int g3_refs_ok(G3Instance *g, const char *call, int type, int set, const fmi3ValueReference vr[], size_t nvr,
+                      const void *values, size_t nValues)
+{
+    if ((nvr > 0 && vr == NULL) || (nValues > 0 && values == NULL)) {
+        g3_refuse(g, "%s: valueReferences or values is NULL", call);
+        return 0;
+    }
+    size_t total = 0;
+    for (size_t i = 0; i < nvr; ++i) {
+        if (vr[i] >= S6D_FMI3_NVARS) {
+            g3_refuse(g, "%s: value reference %u is not a variable of this FMU", call, (unsigned)vr[i]);
+            return 0;
+        }
+        const s6d_fmi3_var *v = &S6D_FMI3_VARS[vr[i]];
+        if ((int)v->type != type) {
+            g3_refuse(g, "%s: %s (value reference %u) has type %s, not %s", call, v->name, (unsigned)vr[i],
+                      G3_TYPE_NAMES[v->type], G3_TYPE_NAMES[type]);
+            return 0;
+        }
+        if (set && vr[i] == S6D_FMI3_TIME_VR) {
+            g3_refuse(g, "%s: time (value reference %u) is the independent variable: only fmi3DoStep advances it",
+                      call, (unsigned)vr[i]);
+            return 0;
+        }
+        total += v->size;
+    }
+    if (total != nValues) {
+        g3_refuse(g, "%s: nValues = %zu, but the %zu variable(s) given have %zu value(s)", call, nValues, nvr, total);
+        return 0;
+    }
+    return 1;
+}
+
+#define G3_VALUES(call, mask, type, set)                                                                           \
+    G3_BEGIN(call, mask)                                                                                           \
+    if (!g3_refs_ok(g, (call), (type), (set), valueReferences, nValueReferences, values, nValues)) {               \
+        return fmi3Error;                                                                                          \
+    }
+
+/* Where a set stands in the elements of its variables. */
+typedef struct {
+    size_t var, elem;
+} g3_cursor;
+
+/* The FMI 2.0 value references of the next (up to G3_CHUNK) elements; how many. */
+static size_t g3_next(const fmi3ValueReference vr[], size_t nvr, g3_cursor *c, unsigned out[G3_CHUNK])
+{
+    size_t n = 0;
+    while (n < G3_CHUNK && c->var < nvr) {
+        const s6d_fmi3_var *v = &S6D_FMI3_VARS[vr[c->var]];
+        if (c->elem < v->size) {
+            out[n++] = S6D_FMI3_FMI2_VRS[v->first + c->elem++];
+        } else {
+            c->var++;
+            c->elem = 0;
+        }
+    }
+    return n;
+}
+
+/* --- values: the four types of our variables ------------------------------------------ */
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Float64 values[], size_t nValues)
+{
+    G3_VALUES("fmi3GetFloat64", G3_MASK_Get, S6D_FMI3_FLOAT64, 0)
+    size_t at = 0;
+    for (size_t i = 0; i < nValueReferences; ++i) {
+        const s6d_fmi3_var *v = &S6D_FMI3_VARS[valueReferences[i]];
+        if (valueReferences[i] == S6D_FMI3_TIME_VR) {
+            values[at] = g->time;
+        } else {
+            s6d_model_status ms = s6d_model_get_float64(g->model, &S6D_FMI3_FMI2_VRS[v->first], v->size, values + at);
+            if (ms != S6D_MODEL_OK) {
+                return g3_finish(g, ms);
+            }
+        }
+        at += v->size;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues)
+{
+    G3_VALUES("fmi3SetFloat64", G3_MASK_Set, S6D_FMI3_FLOAT64, 1)
+    g3_cursor c = {0, 0};
+    unsigned vrs[G3_CHUNK];
+    size_t done = 0, n;
+    while ((n = g3_next(valueReferences, nValueReferences, &c, vrs)) > 0) {
+        s6d_model_status ms = s6d_model_set_float64(g->model, vrs, n, values + done);
+        if (ms != S6D_MODEL_OK) {
+            return g3_finish(g, ms);
+        }
+        done += n;
+    }
+    return fmi3OK;
+}
+
+/* Int32 and Boolean values one element at a time: the hooks take ints. */
+static fmi3Status g3_get_ints(G3Instance *g, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 *ints,
+                              fmi3Boolean *bools)
+{
+    size_t at = 0;
+    for (size_t i = 0; i < nvr; ++i) {
+        const s6d_fmi3_var *v = &S6D_FMI3_VARS[vr[i]];
+        for (unsigned k = 0; k < v->size; ++k, ++at) {
+            int x = 0;
+            const unsigned *one = &S6D_FMI3_FMI2_VRS[v->first + k];
+            s6d_model_status ms = ints ? s6d_model_get_int32(g->model, one, 1, &x)
+                                       : s6d_model_get_bool(g->model, one, 1, &x);
+            if (ms != S6D_MODEL_OK) {
+                return g3_finish(g, ms);
+            }
+            if (ints) {
+                ints[at] = (fmi3Int32)x;
+            } else {
+                bools[at] = x ? fmi3True : fmi3False;
+            }
+        }
+    }
+    return fmi3OK;
+}
+
+static fmi3Status g3_set_ints(G3Instance *g, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 *ints,
+                              const fmi3Boolean *bools)
+{
+    g3_cursor c = {0, 0};
+    unsigned vrs[G3_CHUNK];
+    int x[G3_CHUNK];
+    size_t done = 0, n;
+    while ((n = g3_next(vr, nvr, &c, vrs)) > 0) {
+        for (size_t j = 0; j < n; ++j) {
+            x[j] = ints ? (int)ints[done + j] : (bools[done + j] ? 1 : 0);
+        }
+        s6d_model_status ms = ints ? s6d_model_set_int32(g->model, vrs, n, x) : s6d_model_set_bool(g->model, vrs, n, x);
+        if (ms != S6D_MODEL_OK) {
+            return g3_finish(g, ms);
+        }
+        done += n;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                        fmi3Int32 values[], size_t nValues)
+{
+    G3_VALUES("fmi3GetInt32", G3_MASK_Get, S6D_FMI3_INT32, 0)
+    return g3_get_ints(g, valueReferences, nValueReferences, values, NULL);
+}
+
+fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                        const fmi3Int32 values[], size_t nValues)
+{
+    G3_VALUES("fmi3SetInt32", G3_MASK_Set, S6D_FMI3_INT32, 1)
+    return g3_set_ints(g, valueReferences, nValueReferences, values, NULL);
+}
+
+fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Boolean values[], size_t nValues)
+{
+    G3_VALUES("fmi3GetBoolean", G3_MASK_Get, S6D_FMI3_BOOLEAN, 0)
+    return g3_get_ints(g, valueReferences, nValueReferences, NULL, values);
+}
+
+fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Boolean values[], size_t nValues)
+{
+    G3_VALUES("fmi3SetBoolean", G3_MASK_Set, S6D_FMI3_BOOLEAN, 1)
+    return g3_set_ints(g, valueReferences, nValueReferences, NULL, values);
+}
+
+/* The strings stay valid until the next call on this instance. */
+fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                         fmi3String values[], size_t nValues)
+{
+    G3_VALUES("fmi3GetString", G3_MASK_Get, S6D_FMI3_STRING, 0)
+    size_t at = 0;
+    for (size_t i = 0; i < nValueReferences; ++i) {
+        const s6d_fmi3_var *v = &S6D_FMI3_VARS[valueReferences[i]];
+        s6d_model_status ms = s6d_model_get_string(g->model, &S6D_FMI3_FMI2_VRS[v->first], v->size, values + at);
+        if (ms != S6D_MODEL_OK) {
+            return g3_finish(g, ms);
+        }
+        at += v->size;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                         const fmi3String values[], size_t nValues)
+{
+    G3_VALUES("fmi3SetString", G3_MASK_Set, S6D_FMI3_STRING, 1)
+    for (size_t i = 0; i < nValues; ++i) {
+        if (values[i] == NULL) {
+            return g3_refuse(g, "fmi3SetString: values[%zu] is NULL", i);
+        }
+    }
+    g3_cursor c = {0, 0};
+    unsigned vrs[G3_CHUNK];
+    size_t done = 0, n;
+    while ((n = g3_next(valueReferences, nValueReferences, &c, vrs)) > 0) {
+        s6d_model_status ms = s6d_model_set_string(g->model, vrs, n, values + done);
+        if (ms != S6D_MODEL_OK) {
+            return g3_finish(g, ms);
+        }
+        done += n;
+    }
+    return fmi3OK;
+}
+
+/* --- values: the types no variable of ours has (only an empty list is accepted) -------- */
+
+#define G3_NO_SUCH_TYPE(get_or_set, T, ctype, mask, code)                                                          \
+    fmi3Status fmi3##get_or_set##T(fmi3Instance instance, const fmi3ValueReference valueReferences[],             \
+                                   size_t nValueReferences, ctype values[], size_t nValues)                        \
+    {                                                                                                              \
+        G3_VALUES("fmi3" #get_or_set #T, mask, code, 0)                                                            \
+        return fmi3OK;                                                                                             \
+    }
+
+G3_NO_SUCH_TYPE(Get, Float32, fmi3Float32, G3_MASK_Get, G3_FLOAT32)
+G3_NO_SUCH_TYPE(Get, Int8, fmi3Int8, G3_MASK_Get, G3_INT8)
+G3_NO_SUCH_TYPE(Get, UInt8, fmi3UInt8, G3_MASK_Get, G3_UINT8)
+G3_NO_SUCH_TYPE(Get, Int16, fmi3Int16, G3_MASK_Get, G3_INT16)
+G3_NO_SUCH_TYPE(Get, UInt16, fmi3UInt16, G3_MASK_Get, G3_UINT16)
+G3_NO_SUCH_TYPE(Get, UInt32, fmi3UInt32, G3_MASK_Get, G3_UINT32)
+G3_NO_SUCH_TYPE(Get, Int64, fmi3Int64, G3_MASK_Get, G3_INT64)
+G3_NO_SUCH_TYPE(Get, UInt64, fmi3UInt64, G3_MASK_Get, G3_UINT64)
+G3_NO_SUCH_TYPE(Set, Float32, const fmi3Float32, G3_MASK_Set, G3_FLOAT32)
+G3_NO_SUCH_TYPE(Set, Int8, const fmi3Int8, G3_MASK_Set, G3_INT8)
+G3_NO_SUCH_TYPE(Set, UInt8, const fmi3UInt8, G3_MASK_Set, G3_UINT8)
+G3_NO_SUCH_TYPE(Set, Int16, const fmi3Int16, G3_MASK_Set, G3_INT16)
+G3_NO_SUCH_TYPE(Set, UInt16, const fmi3UInt16, G3_MASK_Set, G3_UINT16)
+G3_NO_SUCH_TYPE(Set, UInt32, const fmi3UInt32, G3_MASK_Set, G3_UINT32)
+G3_NO_SUCH_TYPE(Set, Int64, const fmi3Int64, G3_MASK_Set, G3_INT64)
+G3_NO_SUCH_TYPE(Set, UInt64, const fmi3UInt64, G3_MASK_Set, G3_UINT64)
+
+fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                         size_t valueSizes[], fmi3Binary values[], size_t nValues)
+{
+    (void)valueSizes;
+    G3_VALUES("fmi3GetBinary", G3_MASK_Get, G3_BINARY, 0)
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                         const size_t valueSizes[], const fmi3Binary values[], size_t nValues)
+{
+    (void)valueSizes;
+    G3_VALUES("fmi3SetBinary", G3_MASK_Set, G3_BINARY, 1)
+    return fmi3OK;
+}
+
+/* --- stepping ------------------------------------------------------------------------- */
+
+/* One communication step. No events (eventModeUsed is false), no early return: the output
+ * arguments say so, and lastSuccessfulTime is t + h after a step made (FMI 3.0 §4.2.1). */
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
+                      fmi3Float64 *lastSuccessfulTime)
+{
+    (void)noSetFMUStatePriorToCurrentPoint;
+    G3_BEGIN("fmi3DoStep", G3_MASK_DoStep)
+    G3_NEED(eventHandlingNeeded != NULL && terminateSimulation != NULL && earlyReturn != NULL &&
+                lastSuccessfulTime != NULL, "fmi3DoStep",
+            "eventHandlingNeeded, terminateSimulation, earlyReturn or lastSuccessfulTime is NULL");
+    *eventHandlingNeeded = fmi3False;
+    *terminateSimulation = fmi3False;
+    *earlyReturn = fmi3False;
+    *lastSuccessfulTime = g->time;
+    const double t = currentCommunicationPoint, h = communicationStepSize;
+    if (!(isfinite(h) && h > 0)) {
+        return g3_refuse(g, "fmi3DoStep: communicationStepSize = %g must be finite and > 0", h);
+    }
+    if (!isfinite(t) || fabs(t - g->time) > G3_TIME_TOLERANCE * fmax(fabs(g->time), h)) {
+        return g3_refuse(g, "fmi3DoStep: currentCommunicationPoint = %.17g is not the instance's current time %.17g",
+                         t, g->time);
+    }
+    if (g->stop_defined && t + h > g->stop_time + G3_TIME_TOLERANCE * fmax(fabs(g->stop_time), h)) {
+        return g3_refuse(g, "fmi3DoStep: the step to %.17g passes stopTime = %.17g", t + h, g->stop_time);
+    }
+    fmi3Status st = g3_finish(g, s6d_model_do_step(g->model, t, h));
+    if (st <= fmi3Warning) {
+        g->time = t + h;
+    } else if (st == fmi3Discard) {
+        *terminateSimulation = fmi3True; /* the model cannot go on from here */
+    }
+    *lastSuccessfulTime = g->time;
+    return st;
+}
+
+/* --- FMU state ------------------------------------------------------------------------ */
+
+/* The container's mode codes (s6d_state.h); 4 (step failed) is FMI 2.0's only. */
+static const int G3_MODES[] = {0, G3_INSTANTIATED, G3_INIT_MODE, G3_STEP_MODE, 0, G3_TERMINATED};
+
+static unsigned g3_mode_code(int mode)
+{
+    for (unsigned i = 1; i < sizeof G3_MODES / sizeof G3_MODES[0]; ++i) {
+        if (G3_MODES[i] == mode) {
+            return i;
+        }
+    }
+    return 0;
+}
+
+static G3State *g3_state_of(fmi3FMUState s)
+{
+    G3State *st = s;
+    return (st != NULL && st->magic == G3_STATE_MAGIC) ? st : NULL;
+}
+
+/* Stores `bytes` (taken) in *slot: a new state, or the existing one overwritten. */
+static int g3_store(fmi3FMUState *slot, unsigned char *bytes, size_t size)
+{
+    G3State *s = g3_state_of(*slot);
+    if (s == NULL) {
+        s = malloc(sizeof *s);
+        if (s == NULL) {
+            free(bytes);
+            return -1;
+        }
+        s->magic = G3_STATE_MAGIC;
+        *slot = s;
+    } else {
+        free(s->bytes);
+    }
+    s->bytes = bytes;
+    s->size = size;
+    return 0;
+}
+
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
+{
+    G3_BEGIN("fmi3GetFMUState", G3_MASK_GetFMUState)
+    G3_NEED(FMUState != NULL, "fmi3GetFMUState", "FMUState is NULL");
+    G3_NEED(*FMUState == NULL || g3_state_of(*FMUState) != NULL, "fmi3GetFMUState", "*FMUState is not a state of ours");
+    s6d_state_header h;
+    snprintf(h.guid, sizeof h.guid, "%s", S6D_FMU_GUID);
+    h.time = g->time;
+    h.mode = g3_mode_code(g->mode);
+    s6d_state_writer w;
+    s6d_state_begin(&w, &h);
+    s6d_model_status ms = s6d_model_save_state(g->model, &w);
+    if (ms >= S6D_MODEL_ERROR || s6d_state_end(&w) != 0) {
+        s6d_state_writer_free(&w);
+        return ms >= S6D_MODEL_ERROR ? g3_finish(g, ms) : g3_refuse(g, "fmi3GetFMUState: the state exceeds its bounds");
+    }
+    if (g3_store(FMUState, w.buf, w.len) != 0) {
+        return g3_refuse(g, "fmi3GetFMUState: out of memory");
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
+{
+    G3_BEGIN("fmi3SetFMUState", G3_MASK_SetFMUState)
+    G3State *s = g3_state_of(FMUState);
+    G3_NEED(s != NULL, "fmi3SetFMUState", "FMUState is NULL or not a state of ours");
+    s6d_state_header h;
+    char why[512];
+    if (s6d_state_parse(s->bytes, s->size, S6D_FMU_GUID, &h, g->records, why, sizeof why) != 0) {
+        return g3_refuse(g, "fmi3SetFMUState: state refused, nothing changed: %s", why);
+    }
+    if (G3_MODES[h.mode] == 0) {
+        return g3_refuse(g, "fmi3SetFMUState: state refused, nothing changed: mode %u (step failed) is no state of "
+                         "an FMI 3.0 instance", h.mode);
+    }
+    fmi3Status st = g3_finish(g, s6d_model_load_state(g->model, g->records));
+    if (st <= fmi3Warning) {
+        g->time = h.time;
+        g->mode = G3_MODES[h.mode];
+    }
+    return st;
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
+{
+    G3_BEGIN("fmi3FreeFMUState", G3_MASK_FreeFMUState)
+    if (FMUState == NULL || *FMUState == NULL) {
+        return fmi3OK;
+    }
+    G3State *s = g3_state_of(*FMUState);
+    G3_NEED(s != NULL, "fmi3FreeFMUState", "not a state of ours");
+    free(s->bytes);
+    s->magic = G3_DEAD_MAGIC;
+    free(s);
+    *FMUState = NULL;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
+{
+    G3_BEGIN("fmi3SerializedFMUStateSize", G3_MASK_SerializeFMUState)
+    G3State *s = g3_state_of(FMUState);
+    G3_NEED(s != NULL && size != NULL, "fmi3SerializedFMUStateSize", "FMUState or size is NULL or foreign");
+    *size = s->size;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
+                                 size_t size)
+{
+    G3_BEGIN("fmi3SerializeFMUState", G3_MASK_SerializeFMUState)
+    G3State *s = g3_state_of(FMUState);
+    G3_NEED(s != NULL && serializedState != NULL, "fmi3SerializeFMUState", "FMUState or buffer is NULL or foreign");
+    if (size < s->size) {
+        return g3_refuse(g, "fmi3SerializeFMUState: a buffer of %zu bytes, the state needs %zu", size, s->size);
+    }
+    memcpy(serializedState, s->bytes, s->size);
+    return fmi3OK;
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
+                                   fmi3FMUState *FMUState)
+{
+    G3_BEGIN("fmi3DeserializeFMUState", G3_MASK_DeserializeFMUState)
+    G3_NEED(FMUState != NULL && (serializedState != NULL || size == 0), "fmi3DeserializeFMUState",
+            "FMUState or serializedState is NULL");
+    G3_NEED(*FMUState == NULL || g3_state_of(*FMUState) != NULL, "fmi3DeserializeFMUState",
+            "*FMUState is not a state of ours");
+    s6d_state_header h;
+    char why[512];
+    if (s6d_state_parse(serializedState, size, S6D_FMU_GUID, &h, g->records, why, sizeof why) != 0) {
+        return g3_refuse(g, "fmi3DeserializeFMUState: state refused: %s", why);
+    }
+    unsigned char *copy = malloc(size ? size : 1);
+    if (copy == NULL) {
+        return g3_refuse(g, "fmi3DeserializeFMUState: out of memory for %zu bytes", size);
+    }
+    memcpy(copy, serializedState, size);
+    if (g3_store(FMUState, copy, size) != 0) {
+        return g3_refuse(g, "fmi3DeserializeFMUState: out of memory");
+    }
+    return fmi3OK;
+}
+
+/* --- what the model description declares absent: allowed by state, refused ----------- */
+
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference valueReference,
+                                               size_t *nDependencies)
+{
+    (void)valueReference, (void)nDependencies;
+    G3_BEGIN("fmi3GetNumberOfVariableDependencies", G3_MASK_Dependencies)
+    return g3_refuse(g, "fmi3GetNumberOfVariableDependencies: not provided (providesPerElementDependencies is false; "
+                     "the model description lists every output with dependencies=\"\")");
+}
+
+fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
+                                       size_t elementIndicesOfDependent[], fmi3ValueReference independents[],
+                                       size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[],
+                                       size_t nDependencies)
+{
+    (void)dependent, (void)elementIndicesOfDependent, (void)independents, (void)elementIndicesOfIndependents;
+    (void)dependencyKinds, (void)nDependencies;
+    G3_BEGIN("fmi3GetVariableDependencies", G3_MASK_Dependencies)
+    return g3_refuse(g, "fmi3GetVariableDependencies: not provided (providesPerElementDependencies is false)");
+}
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                        size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity)
+{
+    (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed, (void)sensitivity;
+    (void)nSensitivity;
+    G3_BEGIN("fmi3GetDirectionalDerivative", G3_MASK_Derivatives)
+    return g3_refuse(g, "fmi3GetDirectionalDerivative: not provided (providesDirectionalDerivatives is false)");
+}
+
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                    const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                    size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity)
+{
+    (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed, (void)sensitivity;
+    (void)nSensitivity;
+    G3_BEGIN("fmi3GetAdjointDerivative", G3_MASK_Derivatives)
+    return g3_refuse(g, "fmi3GetAdjointDerivative: not provided (providesAdjointDerivatives is false)");
+}
+
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                    size_t nValueReferences, const fmi3Int32 orders[], fmi3Float64 values[],
+                                    size_t nValues)
+{
+    (void)valueReferences, (void)nValueReferences, (void)orders, (void)values, (void)nValues;
+    G3_BEGIN("fmi3GetOutputDerivatives", G3_MASK_OutputDerivatives)
+    return g3_refuse(g, "fmi3GetOutputDerivatives: not provided (maxOutputDerivativeOrder is 0)");
+}
+
+/* --- what no state of this FMU allows (no Event or Configuration Mode, no clocks, ------
+ * --- co-simulation only) ------------------------------------------------------------------ */
+
+#define G3_NO_EVENT_MODE "this FMU has no Event Mode (hasEventMode is false)"
+#define G3_NO_CLOCKS "this FMU has no clocks"
+#define G3_CS_ONLY "this FMU supports co-simulation only"
+
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance)
+{
+    G3_NEVER("fmi3EnterConfigurationMode", "this FMU has no structural parameters")
+}
+
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance)
+{
+    G3_NEVER("fmi3ExitConfigurationMode", "this FMU has no structural parameters")
+}
+
+fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                        fmi3Clock values[])
+{
+    (void)valueReferences, (void)nValueReferences, (void)values;
+    G3_NEVER("fmi3GetClock", G3_NO_CLOCKS)
+}
+
+fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                        const fmi3Clock values[])
+{
+    (void)valueReferences, (void)nValueReferences, (void)values;
+    G3_NEVER("fmi3SetClock", G3_NO_CLOCKS)
+}
+
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[])
+{
+    (void)valueReferences, (void)nValueReferences, (void)intervals, (void)qualifiers;
+    G3_NEVER("fmi3GetIntervalDecimal", G3_NO_CLOCKS)
+}
+
+fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, fmi3UInt64 counters[], fmi3UInt64 resolutions[],
+                                   fmi3IntervalQualifier qualifiers[])
+{
+    (void)valueReferences, (void)nValueReferences, (void)counters, (void)resolutions, (void)qualifiers;
+    G3_NEVER("fmi3GetIntervalFraction", G3_NO_CLOCKS)
+}
+
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, fmi3Float64 shifts[])
+{
+    (void)valueReferences, (void)nValueReferences, (void)shifts;
+    G3_NEVER("fmi3GetShiftDecimal", G3_NO_CLOCKS)
+}
+
+fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, fmi3UInt64 counters[], fmi3UInt64 resolutions[])
+{
+    (void)valueReferences, (void)nValueReferences, (void)counters, (void)resolutions;
+    G3_NEVER("fmi3GetShiftFraction", G3_NO_CLOCKS)
+}
+
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, const fmi3Float64 intervals[])
+{
+    (void)valueReferences, (void)nValueReferences, (void)intervals;
+    G3_NEVER("fmi3SetIntervalDecimal", G3_NO_CLOCKS)
+}
+
+fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, const fmi3UInt64 counters[],
+                                   const fmi3UInt64 resolutions[])
+{
+    (void)valueReferences, (void)nValueReferences, (void)counters, (void)resolutions;
+    G3_NEVER("fmi3SetIntervalFraction", G3_NO_CLOCKS)
+}
+
+fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, const fmi3Float64 shifts[])
+{
+    (void)valueReferences, (void)nValueReferences, (void)shifts;
+    G3_NEVER("fmi3SetShiftDecimal", G3_NO_CLOCKS)
+}
+
+fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
+{
+    (void)valueReferences, (void)nValueReferences, (void)counters, (void)resolutions;
+    G3_NEVER("fmi3SetShiftFraction", G3_NO_CLOCKS)
+}
+
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance)
+{
+    G3_NEVER("fmi3EvaluateDiscreteStates", G3_NO_EVENT_MODE)
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
+                                    fmi3Float64 *nextEventTime)
+{
+    (void)discreteStatesNeedUpdate, (void)terminateSimulation, (void)nominalsOfContinuousStatesChanged;
+    (void)valuesOfContinuousStatesChanged, (void)nextEventTimeDefined, (void)nextEventTime;
+    G3_NEVER("fmi3UpdateDiscreteStates", G3_NO_EVENT_MODE)
+}
+
+fmi3Status fmi3EnterStepMode(fmi3Instance instance)
+{
+    G3_NEVER("fmi3EnterStepMode", "this FMU has no Event Mode: fmi3ExitInitializationMode enters Step Mode")
+}
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
+{
+    G3_NEVER("fmi3EnterContinuousTimeMode", G3_CS_ONLY)
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
+{
+    (void)noSetFMUStatePriorToCurrentPoint, (void)enterEventMode, (void)terminateSimulation;
+    G3_NEVER("fmi3CompletedIntegratorStep", G3_CS_ONLY)
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
+{
+    (void)time;
+    G3_NEVER("fmi3SetTime", G3_CS_ONLY)
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates)
+{
+    (void)continuousStates, (void)nContinuousStates;
+    G3_NEVER("fmi3SetContinuousStates", G3_CS_ONLY)
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nContinuousStates)
+{
+    (void)derivatives, (void)nContinuousStates;
+    G3_NEVER("fmi3GetContinuousStateDerivatives", G3_CS_ONLY)
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators)
+{
+    (void)eventIndicators, (void)nEventIndicators;
+    G3_NEVER("fmi3GetEventIndicators", G3_CS_ONLY)
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates)
+{
+    (void)continuousStates, (void)nContinuousStates;
+    G3_NEVER("fmi3GetContinuousStates", G3_CS_ONLY)
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates)
+{
+    (void)nominals, (void)nContinuousStates;
+    G3_NEVER("fmi3GetNominalsOfContinuousStates", G3_CS_ONLY)
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)
+{
+    (void)nEventIndicators;
+    G3_NEVER("fmi3GetNumberOfEventIndicators", G3_CS_ONLY)
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates)
+{
+    (void)nContinuousStates;
+    G3_NEVER("fmi3GetNumberOfContinuousStates", G3_CS_ONLY)
+}
+
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
+                                      fmi3Float64 activationTime)
+{
+    (void)clockReference, (void)activationTime;
+    G3_NEVER("fmi3ActivateModelPartition", G3_CS_ONLY)
+}
