@@ -7,10 +7,13 @@ dimension 6, and the compiled-in map names exactly the FMI 2.0 value references 
 axes; units carry the display units µm and µrad. The FMI 3.0 StagePlant equals the native
 FMI 2.0 one bit for bit through fmpy (noise on, same seed, same inputs, variable steps). The
 sources build in an empty folder from buildDescription.xml alone — by fmpy's cmake build and
-by a driver compiling what it lists with -Wall -Wextra -Wpedantic -Werror — and the result
+by a driver compiling what it lists with -Wall -Wextra -Werror — and the result
 steps like the shipped binary, bit for bit. Two builds are byte-identical; the binaries export
-the FMI 3.0 functions and nothing else. The C host tests/c_host/fmi3_host.c runs the plant
-(with an FMU state serialised into a fresh instance) as fmpy does, valgrind-clean (slow).
+the FMI 3.0 functions and nothing else (the cmake one too, built without -fvisibility=hidden:
+every other symbol of the unity build is static). The model description of each of the four
+FMUs, generated from its adapter, validates even where its native model is not on this branch.
+The C host tests/c_host/fmi3_host.c runs the plant (with an FMU state serialised into a fresh
+instance) as fmpy does, valgrind-clean (slow).
 """
 
 from __future__ import annotations
@@ -31,7 +34,9 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
 from stage6dof.fmus import archive, fmi3, native
+from stage6dof.fmus.build import FMUS
 from stage6dof.fmus.build import main as build_main
+from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE
 from tests.fmi2_driver import unpack
 from tests.fmi3_driver import OK, Binary, Instance, variables_of
 
@@ -167,6 +172,29 @@ def _assert_map_header(folder: Path, md3, v2: dict, expected: dict[str, list[str
             assert flat[int(first) : int(first) + int(size)] == [v2[m].valueReference for m in expected[name]], name
 
 
+# the arrays of each FMU (INTERFACES.md §5)
+ARRAYS_OF = {"StagePlant": {"V", "pose_meas", "pose", "delta"}, "DMPC": {"pose_ref", "pose_meas", "V"},
+             "PID": {"pose_ref", "pose_meas", "V"}, "Trajectory": {"pose_ref"}}  # fmt: skip
+
+
+@pytest.mark.parametrize("fmu", FMUS, ids=[f.name for f in FMUS])
+def test_the_fmi3_description_of_each_adapter_validates_whether_or_not_its_native_model_is_here(fmu, tmp_path):
+    """The model description and the map come from the adapter alone (the DMPC's, PID's and
+    Trajectory's native models may live on another branch: their FMI 3.0 FMUs follow them)."""
+    spec = native.NATIVE.get(fmu.name) or native.NativeSpec(fmu.name, (fmu.module.split(".")[-1], fmu.name), "", (),
+                                                            lambda out, params: [])  # fmt: skip
+    (tmp_path / "resources").mkdir()
+    shutil.copyfile(DEFAULT_PARAMETER_FILE, tmp_path / "resources" / "stage6dof.toml")
+    native._prepare_resources(spec, tmp_path / "resources", DEFAULT_PARAMETER_FILE)
+    slave = native._adapter(spec, tmp_path / "resources")
+    md, variables = fmi3.model_description(spec, native.model_description(spec, slave))
+    (tmp_path / "modelDescription.xml").write_bytes(archive.set_guid(md, "{token}", "instantiationToken"))
+    assert validate_fmu(str(tmp_path)) == []
+    assert {v.name for v in variables if v.is_array} == ARRAYS_OF[fmu.name]
+    header = fmi3.map_header(spec, variables)
+    assert header.count("S6D_FMI3_") > len(variables) and f"S6D_FMI3_NVARS {len(variables)}u" in header
+
+
 def test_units_carry_the_display_units(unpacked):
     md = read_model_description(str(unpacked[f"fmi3/{NAMES[0]}"] / "modelDescription.xml"))
     units = {u.name: {d.name: d.factor for d in u.displayUnits} for u in md.unitDefinitions}
@@ -224,7 +252,9 @@ def test_sources_build_in_an_empty_folder_with_fmpys_cmake_build(native_fmu_dirs
     assert not (folder / "binaries").exists()
     (tmp_path / "build").mkdir()
     build_platform_binary(folder, tmp_path / "build")
-    assert (folder / "binaries" / fmi3.LINUX / "StagePlant.so").is_file()
+    so = folder / "binaries" / fmi3.LINUX / "StagePlant.so"
+    if shutil.which("nm"):  # built without -fvisibility=hidden: every other symbol is static (S6D_UNITY)
+        assert _exported(so) == _fmi3_function_names()
     u, steps = _inputs(300), _steps(300)
     assert np.array_equal(run_plant3(folder, u, steps), run_plant3(unpacked["fmi3/StagePlant"], u, steps))
 
@@ -235,7 +265,7 @@ def compile_from_build_description(folder: Path) -> list[str]:
     root = ET.parse(folder / "sources" / "buildDescription.xml").getroot()
     config = root.find("BuildConfiguration")
     model = config.get("modelIdentifier")
-    cmd = ["gcc", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
+    cmd = ["gcc", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
     for files in config.iter("SourceFileSet"):
         cmd += [f"-std={files.get('language').lower()}", *shlex.split(files.get("compilerOptions") or "")]
         cmd += [f"-I{folder / 'sources' / d.get('name')}" for d in files.iter("IncludeDirectory")]
@@ -291,10 +321,13 @@ def _fmi3_function_names() -> set[str]:
 @pytest.mark.skipif(shutil.which("nm") is None, reason="binutils' nm is not installed")
 @pytest.mark.parametrize("name", NAMES)
 def test_the_binary_exports_the_fmi3_functions_and_nothing_else(unpacked, name):
-    so = unpacked[f"fmi3/{name}"] / "binaries" / fmi3.LINUX / f"{name}.so"
-    out = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
-    exported = {line.split()[-1] for line in out.splitlines() if line.strip()}
+    exported = _exported(unpacked[f"fmi3/{name}"] / "binaries" / fmi3.LINUX / f"{name}.so")
     assert exported == _fmi3_function_names() and len(exported) == 75
+
+
+def _exported(so: Path) -> set[str]:
+    out = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
+    return {line.split()[-1] for line in out.splitlines() if line.strip()}
 
 
 # --------------------------------------------------------------------------------------

@@ -395,8 +395,9 @@ K, N = 25, 80
 def _first_run(subject: Subject) -> tuple[bytes, np.ndarray, Instance, np.ndarray]:
     """Steps 0 … K−1, the state at K, then K … N−1 (with the live instance and the inputs)."""
     v = subject.vars
-    u = (50.0 + 30.0 * np.random.default_rng(7).standard_normal((N, 6)) if not v.real_in_is_parameter
-         else np.zeros((N, 0)))  # fmt: skip
+    noise = np.random.default_rng(7).standard_normal((N, 0 if v.real_in_is_parameter else v.sizes[v.real_in]))
+    volts = next(x.unit == "V" for x in subject.md.modelVariables if x.valueReference == v.real_in)
+    u = 50.0 + 30.0 * noise if volts else 1e-6 * noise  # voltages, or a pose (a reference of a few µm)
     inst = subject.instance()
     if v.int32 is not None and "seed" in v.by_name:  # noise on with a seed of its own: the state carries the stream
         assert inst.f("SetInt32", vrs(v.by_name["seed"]), 1, (c_int32 * 1)(3), 1) == OK
