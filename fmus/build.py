@@ -18,6 +18,8 @@ import json
 import shutil
 import sys
 import tempfile
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -196,12 +198,24 @@ def build_all(
     return [build_fmu(spec, out, use_our_binary, parameter_file) for spec in FMUS]
 
 
-def build_native(out_dir: Path | None = None, parameter_file: Path = DEFAULT_PARAMETER_FILE) -> list[Path]:
-    """Build every native FMU (:data:`native.NATIVE`) into ``out_dir`` (default: the native FMU folder)."""
+def build_native(
+    out_dir: Path | None = None, parameter_file: Path = DEFAULT_PARAMETER_FILE, settings: Sequence[str] = ()
+) -> list[Path]:
+    """Build every native FMU (:data:`native.NATIVE`) into ``out_dir`` (default: the native FMU folder).
+
+    ``settings``: ``NAME=VALUE`` items of ``--set``, what the native FMUs fix at generation
+    (:func:`native.parse_settings`; the fmus/native.py docstring lists them).
+    """
     from . import native
 
+    generation = native.parse_settings(settings)
+    native.check_generation(native.Inputs(Path(parameter_file), load_parameters(parameter_file), generation))
     out = Path(out_dir) if out_dir is not None else fmu_dir("native")
-    return [native.build_native_fmu(spec, out, Path(parameter_file)) for spec in native.NATIVE.values()]
+    # Two at a time: the PID's margins search (Python, ~35 s) runs while the others compile.
+    specs = sorted(native.NATIVE.values(), key=lambda s: s.name != "PID")
+    with ThreadPoolExecutor(2) as pool:
+        jobs = {s.name: pool.submit(native.build_native_fmu, s, out, Path(parameter_file), generation) for s in specs}
+        return [jobs[name].result() for name in native.NATIVE]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -211,12 +225,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--pythonfmu-binary", action="store_true", help="keep pythonfmu's own binaries (for benchmarks only)"
     )
+    parser.add_argument(
+        "--set",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="NAME=VALUE",
+        help="with --kind native: what the native FMUs fix at generation — Np, Nc, loop_delay_samples, sample_time, "
+        "preview_samples_max, parameter_overrides (DMPC: fixed; PID: added to its margins-gains grid)",
+    )
     args = parser.parse_args(argv)
+    if args.set and args.kind != "native":
+        parser.error("--set applies to the native FMUs: use it with --kind native")
+    if args.set:
+        from . import native
+
+        try:  # a bad --set item or value: one line, no traceback
+            generation = native.parse_settings(args.set)
+            native.check_generation(native.Inputs(DEFAULT_PARAMETER_FILE, load_parameters(), generation))
+        except ValueError as exc:
+            parser.error(str(exc))
     paths = []
     if args.kind in ("all", "python"):
         paths += build_all(args.out, use_our_binary=not args.pythonfmu_binary)
     if args.kind in ("all", "native"):
-        paths += build_native(args.out / "native" if args.out else None)
+        paths += build_native(args.out / "native" if args.out else None, settings=args.set)
     for path in paths:
         print(path)
     return 0

@@ -14,8 +14,8 @@ FMU_DIR = fmu_dir_in_use()
 SOURCES = ("plant_model", "controller", "fmus")
 
 
-def _stale() -> bool:
-    fmus = [FMU_DIR / f"{n}.fmu" for n in FMU_NAMES]
+def _stale(folder: Path = FMU_DIR) -> bool:
+    fmus = [folder / f"{n}.fmu" for n in FMU_NAMES]
     if not all(f.exists() for f in fmus):
         return True
     built = min(f.stat().st_mtime for f in fmus)
@@ -36,3 +36,14 @@ def fmu_dir() -> Path:
 
         build_all(FMU_DIR)
     return FMU_DIR
+
+
+@pytest.fixture(scope="session")
+def native_fmu_dir() -> Path:
+    """build/fmus/native with the four native FMUs, rebuilt when a library, adapter or C source is newer."""
+    folder = fmu_dir_in_use("native")
+    if _stale(folder):
+        from stage6dof.fmus.build import build_native
+
+        build_native(folder)
+    return folder

@@ -1,6 +1,7 @@
 """The FMI 2.0 state machine, call by call, in every state (FMI 2.0 §4.2.4; INTERFACES.md §1, §5).
 
-For each of the four FMUs and for a tiny C model behind the same glue
+For each of the four FMUs, Python and native (``native/<Model>``: the C twins behind the
+same glue, fmus/native.py), and for a tiny C model behind that glue
 (tests/fixtures/c_model/counter_model.c), an instance is brought to each state —
 instantiated, initialisation mode, step mode, terminated, error — and every call is made
 with valid arguments: what the standard forbids in that state returns fmi2Error with a
@@ -28,6 +29,7 @@ C_DIR = ROOT / "fmus" / "c"
 FIXTURE = ROOT / "tests" / "fixtures" / "c_model" / "counter_model.c"
 COUNTER_GUID = "{c0ffee00-0000-4000-8000-000000000001}"
 
+FMUS = ("StagePlant", "DMPC", "PID", "Trajectory")
 STATES = ("instantiated", "initialization mode", "step mode", "terminated", "error")
 ALL = set(STATES)
 ALIVE = ALL - {"error"}
@@ -91,7 +93,7 @@ class Subject:
 
     def __init__(self, name: str, folder: Path, guid: str, variables: Callable[[], object]) -> None:
         self.name, self.folder, self.guid = name, folder, guid
-        self.binary = Binary(folder / "binaries" / "linux64" / f"{name}.so")
+        self.binary = Binary(folder / "binaries" / "linux64" / f"{name.split('/')[-1]}.so")
         self.vars = variables()
         self._good_state: bytes | None = None
 
@@ -126,13 +128,15 @@ class Subject:
 
 
 @pytest.fixture(scope="module")
-def subjects(fmu_dir, tmp_path_factory) -> dict[str, Subject]:
+def subjects(fmu_dir, native_fmu_dir, tmp_path_factory) -> dict[str, Subject]:
     tmp = tmp_path_factory.mktemp("conformance")
     out = {}
-    for name in ("StagePlant", "DMPC", "PID", "Trajectory"):
-        folder = unpack(fmu_dir / f"{name}.fmu", tmp / name)
-        guid = read_model_description(str(folder / "modelDescription.xml")).guid
-        out[name] = Subject(name, folder, guid, lambda f=folder: variables_of(f))
+    for prefix, where in (("", fmu_dir), ("native/", native_fmu_dir)):
+        for model in FMUS:
+            name = prefix + model
+            folder = unpack(where / f"{model}.fmu", tmp / name)
+            guid = read_model_description(str(folder / "modelDescription.xml")).guid
+            out[name] = Subject(name, folder, guid, lambda f=folder: variables_of(f))
     if shutil.which("gcc"):
         from tests.fmi2_driver import Variables
 
@@ -211,7 +215,7 @@ def _with_state(subject: Subject, inst: Instance, call: str) -> int:
 # the table
 
 
-@pytest.mark.parametrize("name", ["StagePlant", "DMPC", "PID", "Trajectory", "Counter"])
+@pytest.mark.parametrize("name", [*FMUS, *(f"native/{m}" for m in FMUS), "Counter"])
 def test_every_call_in_every_state(subjects, name):
     if name not in subjects:
         pytest.skip("gcc is not installed: the C fixture model cannot be built")
@@ -245,7 +249,7 @@ def test_every_call_in_every_state(subjects, name):
     assert not failures, f"{len(failures)} cases:\n" + "\n".join(failures)
 
 
-@pytest.mark.parametrize("name", ["StagePlant", "Counter"])
+@pytest.mark.parametrize("name", ["StagePlant", "native/DMPC", "Counter"])
 def test_a_refused_call_leaves_the_error_state_only_by_a_state_or_reset(subjects, name):
     if name not in subjects:
         pytest.skip("gcc is not installed")
