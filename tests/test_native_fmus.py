@@ -31,7 +31,8 @@ from stage6dof.controller.codegen import OSQP_WARNING_FLAGS, write_dmpc_sources
 from stage6dof.controller.dmpc import DMPC
 from stage6dof.controller.references import scenario_reference
 from stage6dof.controller.settings import DMPCSettings
-from stage6dof.fmus import native
+from stage6dof.fmus import native, native_osqp
+from stage6dof.fmus.build import main as build_main
 from stage6dof.plant_model.conventions import FMU_NAMES, POSE_MEAS, POSE_REF, POSE_TRUE, VOLTAGES
 from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE, load_parameters
 from stage6dof.plant_model.plant import StagePlant
@@ -285,13 +286,25 @@ def test_dmpc_replays_like_python(fmus, recordings, case, bounds):
         assert not qp.any()
 
 
-@pytest.mark.parametrize("case", ["E1", "E5"])
-def test_pid_replays_like_python(fmus, recordings, case):
+PID_CASES = {
+    "margins": {},
+    "paper": {"tuning": 2},
+    "margins-delay1": {"loop_delay_samples": 1},  # the generated grid's gains; the Python searches them (~9 s)
+    "given-gains": None,  # half the margins rule's: k_i_1 … k_i_6 set win over the tuning
+}
+
+
+@pytest.mark.parametrize(("case", "tuning"), [("E1", "margins"), *(("E5", t) for t in PID_CASES)])
+def test_pid_replays_like_python(fmus, recordings, case, tuning):
     rec = recordings[case]
     inputs = {**columns(POSE_REF, rec.refs), **columns(POSE_MEAS, rec.meas)}
-    py, nat = run_both(fmus, "PID", inputs, VOLTAGES)
+    values = PID_CASES[tuning]
+    if values is None:
+        starts = {v.name: v.start for v in fmus["python", "PID"].md.modelVariables}
+        values = {f"k_i_{i}": 0.5 * float(starts[f"k_i_{i}"]) for i in range(1, 7)}
+    py, nat = run_both(fmus, "PID", inputs, VOLTAGES, values)
     assert np.ptp(py, axis=0).max() > 0.1  # the loops acted
-    assert_scaled_close(py, nat, f"PID {case}")
+    assert_scaled_close(py, nat, f"PID {case} {tuning}")
 
 
 TRAJECTORY_CASES = {
@@ -348,7 +361,7 @@ FIXED = [
     ({"Np": 30}, "Np = 30 is fixed at 40", "Np=30"),
     ({"Nc": 3}, "Nc = 3 is fixed at 4", "Nc=3"),
     ({"loop_delay_samples": 1}, "loop_delay_samples = 1 is fixed at 0", "loop_delay_samples=1"),
-    ({"sample_time": 2e-4}, "sample_time = 0.0002 is fixed at 0.0001", "sample_time=0.0002"),
+    ({"sample_time": 2e-4}, "sample_time = 0.0002 s is fixed at 0.0001 s", "sample_time=0.0002"),
     ({"parameter_overrides": "zeta = 0.02"}, "parameter_overrides = 'zeta = 0.02' is fixed at ''",
      "parameter_overrides='zeta = 0.02'"),
     ({"Np": 30, "Nc": 3}, "Np = 30 is fixed at 40, Nc = 3 is fixed at 4", "Np=30 Nc=3"),
@@ -379,19 +392,33 @@ def test_pid_without_generated_gains_refused_with_the_command(fmus):
     assert msg.endswith(f"{native.SET_COMMAND} parameter_overrides='zeta = 0.02'")
 
 
-@pytest.mark.parametrize("name", ["DMPC", "PID"])
-def test_controllers_refuse_another_step_at_every_step(fmus, recordings, name):
-    inputs = dmpc_inputs(recordings["E1"])
+STEP_RULES = {
+    "DMPC": ({}, "communication step 0.0002 s differs from sample_time = 0.0001 s; set sample_time"),
+    "PID": ({}, "communication step 0.0002 s differs from sample_time = 0.0001 s; set sample_time"),
+    "Trajectory": ({"lead_samples": 10}, "communication step 0.0002 s differs from sample_time = 0.0001 s with "
+                   "lead_samples > 0"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", list(STEP_RULES))
+def test_another_step_refused_at_every_step(fmus, recordings, name):
+    """The controllers, and the Trajectory when it leads, take only sample_time: at the fourth step too."""
+    values, want = STEP_RULES[name]
+    inputs = dmpc_inputs(recordings["E1"]) if name != "Trajectory" else {}
     for kind in ("python", "native"):
         fmu = fmus[kind, name]
-        inst = started(fmu)
+        inst = started(fmu, values)
         s = Stepper(fmu, inst, tuple(inputs), ())
         for k in range(3):
             assert s.step([inputs[n][k] for n in inputs], 1e-4) == OK
         assert s.step([inputs[n][3] for n in inputs], 2e-4) == ERROR
-        want = "communication step 0.0002 s differs from sample_time = 0.0001 s"
-        assert want in inst.messages(), inst.messages()
+        assert want in inst.log[-1][2], inst.messages()
+        if kind == "native":
+            assert inst.log[-1][2].startswith(f"{name}: ")
         inst.free()
+    inst = started(fmus["native", "Trajectory"])  # no lead: any step
+    assert inst.do_step(1e-4) == OK and inst.do_step(3e-4) == OK and inst.do_step(5e-5) == OK
+    inst.free()
 
 
 INPUTS = {"StagePlant": ("V_3", float("inf")), "DMPC": ("x_meas", float("nan")), "PID": ("theta_y_ref", float("-inf"))}
@@ -607,11 +634,20 @@ def test_set_generates_the_dmpc_the_message_asks_for(fmus, recordings, tmp_path)
      (["Np=3"], "'Nc' = 4 must not exceed 'Np' = 3"),
      (["parameter_overrides=nope = 1"], "unknown parameter 'nope'")],
 )  # fmt: skip
-def test_set_refuses_what_cannot_be_generated(items, needle):
+def test_set_refuses_what_cannot_be_generated(items, needle, capsys):
     with pytest.raises(ValueError, match="--set") as exc:
         generation = native.parse_settings(items)
         native.check_generation(native.Inputs(DEFAULT_PARAMETER_FILE, load_parameters(), generation))
     assert needle in str(exc.value)
+    with pytest.raises(SystemExit) as stop:  # the command line: one line, before anything is built
+        build_main(["--kind", "native", "--out", "unused", "--set", *items])
+    assert stop.value.code == 2 and needle in capsys.readouterr().err
+
+
+def test_set_is_for_the_native_build_only(capsys):
+    with pytest.raises(SystemExit) as stop:
+        build_main(["--set", "Np=30"])
+    assert stop.value.code == 2 and "--set applies to the native FMUs" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------ step time (measured, not asserted)
@@ -649,3 +685,21 @@ def test_ns_per_do_step_measured(fmus, recordings):
                 MEASURED[f"DMPC {kind}: median ns per doStep, OSQP"] = float(np.median(ns[qp]))
             else:
                 MEASURED[f"{name} {kind}: median ns per doStep"] = float(np.median(ns))
+
+
+def test_staged_osqp_is_the_same_from_the_same_inputs(params, tmp_path):
+    """OSQP's time stamp is dropped (a native FMU is reproducible), every external symbol is renamed."""
+    staged = []
+    for i in range(2):
+        gen = write_dmpc_sources(tmp_path / f"gen{i}", params, DMPCSettings.from_parameters(params, Np=10, Nc=2))
+        out = tmp_path / f"sources{i}"
+        out.mkdir()
+        listed = native_osqp.stage_osqp(gen, out, "DMPC_")
+        staged.append({p.name: p.read_bytes() for p in sorted(out.iterdir())})
+        time.sleep(1.1 * (i == 0))  # codegen's stamp has seconds
+    assert staged[0] == staged[1]
+    assert not any(b"autogenerated by OSQP on" in text for text in staged[0].values())
+    names = staged[0][native_osqp.NAMES_HEADER].decode()
+    assert "#define osqp_solve DMPC_osqp_solve" in names
+    assert "#define s6d_dmpc_ws_solver DMPC_s6d_dmpc_ws_solver" in names
+    assert sorted(listed) == sorted(n for n in staged[0] if n.endswith(".c"))

@@ -49,21 +49,23 @@ static void dmpcfmu_append(char *buf, size_t n, const char *text)
 }
 
 /* One fixed parameter: a mismatch is added to `what` ("Np = 30 is fixed at 40") and to
- * `set` (" Np=30"). */
-static void dmpcfmu_fixed(const char *name, double value, double fixed, int integer, char *what, char *set, size_t n)
+ * `set` (" Np=30"); `unit` follows a Real's values (an Integer has none). */
+static void dmpcfmu_fixed(const char *name, double value, double fixed, const char *unit, char *what, char *set,
+                          size_t n)
 {
     char a[S6D_FORMAT_MAX], b[S6D_FORMAT_MAX], item[2 * S6D_FORMAT_MAX + 64];
     if (value == fixed) {
         return;
     }
-    if (integer) {
+    if (unit == NULL) {
         snprintf(a, sizeof a, "%.0f", value);
         snprintf(b, sizeof b, "%.0f", fixed);
+        unit = "";
     } else {
         s6d_format_repr(value, a);
         s6d_format_repr(fixed, b);
     }
-    snprintf(item, sizeof item, "%s%s = %s is fixed at %s", what[0] ? ", " : "", name, a, b);
+    snprintf(item, sizeof item, "%s%s = %s%s is fixed at %s%s", what[0] ? ", " : "", name, a, unit, b, unit);
     dmpcfmu_append(what, n, item);
     snprintf(item, sizeof item, " %s=%s", name, a);
     dmpcfmu_append(set, n, item);
@@ -76,11 +78,11 @@ static int dmpcfmu_check_generation(const s6d_table *t, s6d_error *err)
     char what[256] = "", set[256] = "", item[S6D_FORMAT_MAX + 96];
     const char *text = t->str[S6D_VR_parameter_overrides];
     const double *v = t->num;
-    dmpcfmu_fixed("Np", v[S6D_VR_Np], S6D_DMPC_NP, 1, what, set, sizeof what);
-    dmpcfmu_fixed("Nc", v[S6D_VR_Nc], S6D_DMPC_NC, 1, what, set, sizeof what);
-    dmpcfmu_fixed("loop_delay_samples", v[S6D_VR_loop_delay_samples], S6D_DMPC_LOOP_DELAY_SAMPLES, 1, what, set,
+    dmpcfmu_fixed("Np", v[S6D_VR_Np], S6D_DMPC_NP, NULL, what, set, sizeof what);
+    dmpcfmu_fixed("Nc", v[S6D_VR_Nc], S6D_DMPC_NC, NULL, what, set, sizeof what);
+    dmpcfmu_fixed("loop_delay_samples", v[S6D_VR_loop_delay_samples], S6D_DMPC_LOOP_DELAY_SAMPLES, NULL, what, set,
                   sizeof what);
-    dmpcfmu_fixed("sample_time", v[S6D_VR_sample_time], S6D_DMPC_SAMPLE_TIME, 0, what, set, sizeof what);
+    dmpcfmu_fixed("sample_time", v[S6D_VR_sample_time], S6D_DMPC_SAMPLE_TIME, " s", what, set, sizeof what);
     if (strcmp(text, S6D_DMPC_FMU_OVERRIDES) != 0) {
         snprintf(item, sizeof item, "%sparameter_overrides = '%.40s%s' is fixed at '%s'", what[0] ? ", " : "", text,
                  strlen(text) > 40 ? "..." : "", S6D_DMPC_FMU_OVERRIDES);
