@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -296,53 +297,63 @@ def map_header(spec: native.NativeSpec, variables: list[Fmi3Variable]) -> str:
     )
 
 
-def build_description(spec: native.NativeSpec) -> bytes:
+def build_description(spec: native.NativeSpec, separate: Sequence[str]) -> bytes:
     """``sources/buildDescription.xml`` (FMI 3.0 §2.6): the unity file, any separate source, libm."""
     root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
     bc = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": spec.name})
     files = ET.SubElement(bc, "SourceFileSet", {"language": "C99", "compilerOptions": COMPILER_OPTIONS})
-    for name in (f"{spec.name}.c", *native._separate_sources(spec)):
+    for name in (f"{spec.name}.c", *separate):
         ET.SubElement(files, "SourceFile", {"name": name})
     ET.SubElement(bc, "Library", {"name": "m", "external": "true", "description": "the C math library (libm)"})
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
-def _stage_sources(spec: native.NativeSpec, sources: Path, parameter_file: Path, slave, variables) -> None:
-    """The native FMU's sources with the FMI 3.0 glue in place of the FMI 2.0 one."""
-    native._stage_sources(spec, load_parameters(parameter_file), sources)
+def _unity_glue(spec: native.NativeSpec) -> tuple[str, ...]:
+    return f"{spec.name}_fmi3_map.h", "s6d_fmi3.c"
+
+
+def _stage_sources(spec: native.NativeSpec, sources: Path, inputs: native.Inputs, slave, variables) -> list[str]:
+    """The native FMU's sources with the FMI 3.0 glue in place of the FMI 2.0 one; returns the separate ones."""
+    native._stage_sources(spec, inputs, sources)
     for name in FMI2_GLUE:
         (sources / name).unlink()
     for name in FMI3_GLUE:
         shutil.copyfile(native.GLUE / name, sources / name)
-    map_name = f"{spec.name}_fmi3_map.h"
-    (sources / map_name).write_text(map_header(spec, variables), encoding="utf-8")
-    (sources / f"{spec.name}.c").write_text(native.unity_source(spec, (map_name, "s6d_fmi3.c")), encoding="utf-8")
+    glue = _unity_glue(spec)
+    (sources / glue[0]).write_text(map_header(spec, variables), encoding="utf-8")
+    (sources / f"{spec.name}.c").write_text(native.unity_source(spec, glue=glue), encoding="utf-8")
     (sources / f"{spec.name}_vars.h").write_text(native.vars_header(spec, slave), encoding="utf-8")
-    (sources / "buildDescription.xml").write_bytes(build_description(spec))
+    separate = native.separate_sources(spec, sources, glue)
+    (sources / "buildDescription.xml").write_bytes(build_description(spec, separate))
+    return separate
 
 
 # --------------------------------------------------------------------------------------
 # the FMU
 
 
-def build_fmi3_fmu(spec: native.NativeSpec, out_dir: Path, parameter_file: Path) -> Path:
+def build_fmi3_fmu(
+    spec: native.NativeSpec, out_dir: Path, parameter_file: Path, generation: native.Generation | None = None
+) -> Path:
     """Build ``out_dir/<name>.fmu`` (FMI 3.0) from ``parameter_file``; returns its path."""
+    inputs = native.Inputs(Path(parameter_file), load_parameters(parameter_file), generation or native.Generation())
     with tempfile.TemporaryDirectory(prefix=f"s6d_fmi3_{spec.name}_") as tmp:
         root = Path(tmp) / "fmu"
         resources = root / "resources"
         resources.mkdir(parents=True)
         shutil.copyfile(parameter_file, resources / "stage6dof.toml")
         native._prepare_resources(spec, resources, parameter_file)
-        slave = native._adapter(spec, resources)
-        md, variables = model_description(spec, native.model_description(spec, slave))
+        slave = native._adapter(spec, resources, spec.fixed(inputs))
         sources = root / "sources"
-        _stage_sources(spec, sources, Path(parameter_file), slave, variables)
+        md, variables = model_description(spec, native.model_description(spec, slave, inputs, ()))
+        _stage_sources(spec, sources, inputs, slave, variables)
         guid = archive.content_guid(md, native._members_of(root))
         (sources / native.GUID_HEADER).write_text(f'#define S6D_FMU_GUID "{guid}"\n', encoding="utf-8")
         (resources / "fmu_guid.txt").write_text(guid + "\n", encoding="utf-8")
         (root / "modelDescription.xml").write_bytes(archive.set_guid(md, guid, "instantiationToken"))
-        native.compile_binary(sources, spec, root / "binaries" / LINUX / f"{spec.name}.so")
+        glue = _unity_glue(spec)
+        native.compile_binary(sources, spec, root / "binaries" / LINUX / f"{spec.name}.so", glue=glue)
         if native.mingw():
-            native.compile_binary(sources, spec, root / "binaries" / WINDOWS / f"{spec.name}.dll", native.mingw())
+            native.compile_binary(sources, spec, root / "binaries" / WINDOWS / f"{spec.name}.dll", native.mingw(), glue)
         return archive.write_fmu(Path(out_dir) / f"{spec.name}.fmu", native._members_of(root))

@@ -14,8 +14,8 @@ FMU_DIR = fmu_dir_in_use()
 SOURCES = ("plant_model", "controller", "fmus")
 
 
-def _stale() -> bool:
-    fmus = [FMU_DIR / f"{n}.fmu" for n in FMU_NAMES]
+def _stale(folder: Path = FMU_DIR) -> bool:
+    fmus = [folder / f"{n}.fmu" for n in FMU_NAMES]
     if not all(f.exists() for f in fmus):
         return True
     built = min(f.stat().st_mtime for f in fmus)
@@ -38,32 +38,29 @@ def fmu_dir() -> Path:
     return FMU_DIR
 
 
-def _fresh(folder: Path, names: tuple[str, ...]) -> bool:
-    fmus = [folder / f"{n}.fmu" for n in names]
-    if not all(f.exists() for f in fmus):
-        return False
-    newest = max(
-        p.stat().st_mtime
-        for s in SOURCES
-        for p in (ROOT / s).rglob("*")
-        if p.is_file() and "__pycache__" not in p.parts
-    )
-    return newest <= min(f.stat().st_mtime for f in fmus)
+@pytest.fixture(scope="session")
+def native_fmu_dir() -> Path:
+    """build/fmus/native with the four native FMUs, rebuilt when a library, adapter or C source is newer."""
+    folder = fmu_dir_in_use("native")
+    if _stale(folder):
+        from stage6dof.fmus.build import build_native
+
+        build_native(folder)
+    return folder
 
 
 @pytest.fixture(scope="session")
-def native_fmu_dirs(tmp_path_factory) -> dict[str, Path]:
-    """{"native": folder, "fmi3": folder} of the native FMI 2.0 and FMI 3.0 FMUs: build/fmus/… when
-    newer than every source, else built here (every FMU of fmus.native.NATIVE)."""
-    from stage6dof.fmus import native
-    from stage6dof.fmus.build import build_fmi3, build_native
+def fmi3_fmu_dir() -> Path:
+    """build/fmus/fmi3 with the FMI 3.0 FMUs, rebuilt when a library, adapter or C source is newer."""
+    folder = fmu_dir_in_use("fmi3")
+    if _stale(folder):
+        from stage6dof.fmus.build import build_fmi3
 
-    names = tuple(native.NATIVE)
-    out = {}
-    for kind, build in (("native", build_native), ("fmi3", build_fmi3)):
-        folder = fmu_dir_in_use(kind)
-        if not _fresh(folder, names):
-            folder = tmp_path_factory.mktemp(f"{kind}_fmus")
-            build(folder)
-        out[kind] = folder
-    return out
+        build_fmi3(folder)
+    return folder
+
+
+@pytest.fixture(scope="session")
+def native_fmu_dirs(native_fmu_dir, fmi3_fmu_dir) -> dict[str, Path]:
+    """{"native": folder, "fmi3": folder} of the native FMI 2.0 and FMI 3.0 FMUs."""
+    return {"native": native_fmu_dir, "fmi3": fmi3_fmu_dir}
