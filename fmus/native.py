@@ -437,9 +437,13 @@ def _stage_sources(spec: NativeSpec, inputs: Inputs, sources: Path) -> list[str]
     for path in (*COMMON, *spec.algorithms, *_headers_of(spec.algorithms)):
         shutil.copyfile(path, sources / path.name)
     spec.generate(sources, inputs)
-    prelude = [native_osqp.NAMES_HEADER] if (sources / native_osqp.NAMES_HEADER).exists() else []
-    (sources / f"{spec.name}.c").write_text(unity_source(spec, prelude), encoding="utf-8")
+    (sources / f"{spec.name}.c").write_text(unity_source(spec, unity_prelude(sources)), encoding="utf-8")
     return separate_sources(spec, sources)
+
+
+def unity_prelude(sources: Path) -> list[str]:
+    """Headers the unity file includes first: the renaming of the DMPC's OSQP symbols, if staged."""
+    return [native_osqp.NAMES_HEADER] if (sources / native_osqp.NAMES_HEADER).exists() else []
 
 
 def _headers_of(sources: Sequence[Path]) -> list[Path]:
