@@ -99,8 +99,10 @@ def _drain(link: Link, expect: int, timeout: float = 2.0) -> None:
 
 def test_link_counts_lost_duplicate_out_of_order_and_malformed() -> None:
     sch = Schedule(1e-4)
-    link = Link(("127.0.0.1", 0), ("127.0.0.1", _free_port()), Codec(2, 2), sch)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind(("127.0.0.1", 0))
+    # synchronised by its first two datagrams (resync_after=2): the counts of one in-window stretch
+    link = Link(("127.0.0.1", 0), tx.getsockname(), Codec(2, 2), sch, resync_after=2)
     try:
         dst = link.bound
         seqs = [0, 1, 2, 4, 3, 3, 6, 7, 9]  # 5 and 8 lost; 3 out of order, then duplicate
@@ -112,15 +114,16 @@ def test_link_counts_lost_duplicate_out_of_order_and_malformed() -> None:
         assert link.newest_seq == 9 and link.newest[7] == 9.0  # the newest, never a malformed one
         assert link.duplicate == 1 and link.out_of_order == 1 and link.lost == 2
         assert link.malformed == {"short": 1, "magic": 1, "version": 0, "count": 1, "length": 0, "header": 0, "nan": 1}
-        assert link.fresh == 7
+        assert link.fresh == 6  # 0 and 1 synchronise the link together (one fresh), then 2, 4, 6, 7, 9
     finally:
         tx.close()
         link.close()
 
 
 def test_link_first_datagram_with_wrong_version_raises() -> None:
-    link = Link(("127.0.0.1", 0), ("127.0.0.1", _free_port()), Codec(2, 2), Schedule(1e-4))
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind(("127.0.0.1", 0))
+    link = Link(("127.0.0.1", 0), tx.getsockname(), Codec(2, 2), Schedule(1e-4))
     try:
         tx.sendto(encode([1.0, 2.0], version=3), link.bound)
         with pytest.raises(ProtocolMismatchError, match="version 3"):

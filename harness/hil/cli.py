@@ -2,7 +2,8 @@
 
 Picked up by :mod:`harness.cli` through :func:`add_parser`. Exit status: 0 when the run
 completed or the peer stopped it, 3 when it ended in the watchdog's safe state, 130 on
-Ctrl-C/SIGTERM, 2 on a user error (bad option, protocol mismatch, FMU failure).
+Ctrl-C/SIGTERM, 2 on a user error (bad option, protocol mismatch, FMU failure) or an
+error in the run (after the safe-state path; the statistics say ``error`` and why).
 """
 
 from __future__ import annotations
@@ -68,8 +69,11 @@ def _summary(s: dict) -> str:
         lines.append(
             f"  datagrams sent {d['sent']}, received {d['received']}: lost {d['lost']}, "
             f"late {d['late']}, duplicate {d['duplicate']}, out-of-order {d['out_of_order']}, "
-            f"malformed {d['malformed']}"
+            f"out-of-window {d['out_of_window']}, malformed {d['malformed']}, "
+            f"from other addresses {d['foreign']}"
         )
+    if s.get("record_error"):
+        lines.append(f"  {s['record_error']}")
     for e in s.get("safe_state_events", []):
         lines.append(f"  t = {e['time_s']:.4f} s: {e['event']} ({e['reason']})")
     tr = s.get("tracking") or {}
@@ -90,6 +94,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         print("stage6dof hil: interrupted before the run started", file=sys.stderr)
         return 130
     print(_summary(stats), flush=True)
+    if stats["status"] == "error":
+        print(f"stage6dof hil: error: {stats.get('reason')}", file=sys.stderr, flush=True)
     return EXIT.get(stats["status"], 1)
 
 

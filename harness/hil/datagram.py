@@ -15,6 +15,15 @@
 without allocating more than the tuple ``struct`` returns. A datagram is *malformed*
 for one of :data:`MALFORMED_REASONS`; the peer's *first* datagram with a wrong version or
 count is not malformed but a :class:`ProtocolMismatchError` (the bridge stops, §7).
+
+Header fields are validated like the values (§7): sequence number and echo finite,
+integral, ≥ 0 (echo ≥ −1) and below 2^53 (:data:`COUNTER_LIMIT`, the largest range in
+which a float64 holds every integer); sender time finite, ≥ 0 and below 2^53 s (so that
+its nanoseconds are a plain integer); status one of the four codes; count integral and
+equal to the receive list's length. A bad header field is reason ``header``, and
+:attr:`Codec.header_fields` says which field (``seq``, ``echo``, ``time``, ``status``).
+Nothing here raises on any input: every comparison is on floats, an integer conversion
+only happens after the range check.
 """
 
 from __future__ import annotations
@@ -35,6 +44,9 @@ __all__ = [
     "STOPPED",
     "STATUS_NAMES",
     "MALFORMED_REASONS",
+    "HEADER_FIELDS",
+    "COUNTER_LIMIT",
+    "TIME_LIMIT_S",
     "ProtocolMismatchError",
     "Codec",
     "encode",
@@ -46,8 +58,12 @@ HEADER = 7  # doubles before the values
 RUNNING, HOLDING, RAMPING, STOPPED = 0, 1, 2, 3
 STATUS_NAMES = {RUNNING: "running", HOLDING: "holding", RAMPING: "ramping to safe state", STOPPED: "stopped"}
 # short: fewer bytes than the header or than the declared count needs (or not a multiple of 8);
-# length: more bytes than the declared count; header: seq/echo/time/status not valid numbers.
+# length: more bytes than the declared count; header: seq/echo/time/status out of their ranges
+# (HEADER_FIELDS says which); nan: a value that is NaN or ±inf.
 MALFORMED_REASONS = ("short", "magic", "version", "count", "length", "header", "nan")
+HEADER_FIELDS = ("seq", "echo", "time", "status")
+COUNTER_LIMIT = float(2**53)  # sequence numbers and echo: integral, 0 (−1 echo) … 2^53 − 1
+TIME_LIMIT_S = float(2**53)  # sender time, s: 0 … below 2^53
 
 _HEAD = struct.Struct(f"<{HEADER}d")
 
@@ -67,6 +83,7 @@ class Codec:
         self.in_size = self._in.size
         self.out_buf = bytearray(self.out_size)
         self.out_view = memoryview(self.out_buf)
+        self.header_fields = dict.fromkeys(HEADER_FIELDS, 0)  # reason "header", by field
 
     def pack(self, seq: int, echo: int, time_s: float, status: int, values: Sequence[float]) -> memoryview:
         """Our datagram in the preallocated buffer (valid until the next call)."""
@@ -76,7 +93,8 @@ class Codec:
     def check(self, buf: bytes | bytearray | memoryview, nbytes: int) -> tuple[str | None, tuple]:
         """(None, fields) for a good datagram, else (reason, ()) with a :data:`MALFORMED_REASONS` entry.
 
-        ``fields`` is the whole unpacked tuple: header at 0 … 6, the values from 7.
+        ``fields`` is the whole unpacked tuple: header at 0 … 6, the values from 7. For
+        reason ``header`` the bad field is counted in :attr:`header_fields`.
         """
         if nbytes < _HEAD.size or nbytes % 8:
             return "short", ()
@@ -89,10 +107,11 @@ class Codec:
             return "count", ()
         if nbytes != self.in_size:
             return ("short" if nbytes < self.in_size else "length"), ()
+        bad = _bad_header_field(head)
+        if bad is not None:
+            self.header_fields[bad] += 1
+            return "header", ()
         fields = self._in.unpack_from(buf, 0)
-        seq, echo, t, status = fields[2], fields[3], fields[4], fields[5]
-        if not (seq >= 0 and seq == int(seq) and echo >= -1 and math.isfinite(t) and status in STATUS_NAMES):
-            return ("nan" if seq != seq or t != t or status != status or echo != echo else "header"), ()
         isfinite = math.isfinite
         for i in range(HEADER, HEADER + self.n_recv):
             if not isfinite(fields[i]):
@@ -100,26 +119,53 @@ class Codec:
         return None, fields
 
     def first_check(self, buf: bytes | bytearray | memoryview, nbytes: int, peer: str) -> None:
-        """Raise :class:`ProtocolMismatchError` if the peer's first datagram has a wrong version or count."""
+        """Raise :class:`ProtocolMismatchError` if the peer's first datagram has a wrong version or count.
+
+        Only a datagram that *is* a §7 datagram of another kind counts: our magic, and an
+        integral version other than ours, or an integral count other than ours that its
+        length agrees with. Anything else (NaN, ±inf, fractions, a length that contradicts
+        the count) is merely malformed: counted and dropped by :meth:`check`.
+        """
         if nbytes < _HEAD.size:
             return
         head = _HEAD.unpack_from(buf, 0)
         if head[0] != MAGIC:
             return
         if head[1] != VERSION:
+            if not _counter(head[1], 0.0):
+                return
             raise ProtocolMismatchError(
                 f"peer {peer} speaks HIL protocol version {_num(head[1])}, this bridge speaks version {VERSION} "
                 "(INTERFACES.md §7); stopping"
             )
-        if head[6] != self.n_recv:
+        n = head[6]
+        if n != self.n_recv and _counter(n, 0.0) and nbytes == 8 * (HEADER + int(n)):
             raise ProtocolMismatchError(
-                f"peer {peer} sends {_num(head[6])} values per datagram, this bridge receives {self.n_recv} "
+                f"peer {peer} sends {_num(n)} values per datagram, this bridge receives {self.n_recv} "
                 "(its receive signal list); the two signal lists disagree; stopping"
             )
 
 
+def _counter(x: float, low: float) -> bool:
+    """``x`` is an integral float in ``low`` … 2^53 − 1 (NaN and ±inf fail the range test)."""
+    return low <= x < COUNTER_LIMIT and x == math.floor(x)
+
+
+def _bad_header_field(head: tuple) -> str | None:
+    """The first of seq, echo, time, status (§7 indices 2-5) outside its range, or None."""
+    if not _counter(head[2], 0.0):
+        return "seq"
+    if not _counter(head[3], -1.0):
+        return "echo"
+    if not 0.0 <= head[4] < TIME_LIMIT_S:
+        return "time"
+    if head[5] not in STATUS_NAMES:  # 0.0 … 3.0 hash like 0 … 3; NaN, inf, 0.5 are not keys
+        return "status"
+    return None
+
+
 def _num(x: float) -> str:
-    return str(int(x)) if math.isfinite(x) and x == int(x) else repr(x)
+    return str(int(x)) if abs(x) < COUNTER_LIMIT and x == math.floor(x) else repr(x)
 
 
 def encode(

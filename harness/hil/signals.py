@@ -8,6 +8,7 @@ datagram order. Defaults: the controller side receives ``x_meas … z_meas`` and
 
 from __future__ import annotations
 
+import difflib
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +34,7 @@ CONTROLLER, PLANT = "controller", "plant"
 POSE_MEAS: tuple[str, ...] = tuple(f"{a}_meas" for a in AXES)
 POSE_REF: tuple[str, ...] = tuple(f"{a}_ref" for a in AXES)
 VOLTAGES: tuple[str, ...] = tuple(f"V_{i}" for i in range(1, 7))
+KEYS = ("receive", "send")  # the keys of a signal-list file
 
 
 @dataclass(frozen=True)
@@ -76,7 +78,8 @@ def load_signals(path: str | Path | None, side: str, model: ModelDescription, fm
 
     Every ``receive`` name must be a Real input (on the controller side not one of the
     reference inputs, which the bridge sets itself), every ``send`` name a Real output;
-    no name twice. Errors name the file, the list and the signal.
+    no name twice; no key but ``receive`` and ``send``. Errors are one line naming the
+    file, the key or list and the signal (with the closest valid name, if any).
     """
     if path is None:
         lists = default_signals(side)
@@ -87,38 +90,65 @@ def load_signals(path: str | Path | None, side: str, model: ModelDescription, fm
         try:
             data = tomllib.loads(file.read_text(encoding="utf-8"))
         except OSError as exc:
-            raise HarnessError(f"{origin}: cannot read signal list: {exc.strerror}") from exc
+            raise HarnessError(f"{origin}: cannot read signal list: {exc.strerror or exc}") from exc
+        except UnicodeDecodeError as exc:
+            raise HarnessError(f"{origin}: not UTF-8 text (byte {exc.start}): not a TOML signal list") from exc
         except tomllib.TOMLDecodeError as exc:
             raise HarnessError(f"{origin}: not valid TOML: {exc}") from exc
-        unknown = sorted(set(data) - {"receive", "send"})
-        if unknown:
-            raise HarnessError(f"{origin}: unknown key(s) {unknown}; a signal list has 'receive' and 'send'")
+        for key in data:
+            if key not in KEYS:
+                raise HarnessError(
+                    f"{origin}: unknown key {key!r}{_did_you_mean(key, KEYS)}; a signal list has {_keys()}"
+                )
         defaults = default_signals(side)
         lists = SignalLists(
             _names(data.get("receive", list(defaults.receive)), origin, "receive"),
             _names(data.get("send", list(defaults.send)), origin, "send"),
         )
     ins, outs = _io(model)
+    real_ins = sorted(n for n, v in ins.items() if v.type == "Real" and not (side == CONTROLLER and n in POSE_REF))
+    real_outs = sorted(n for n, v in outs.items() if v.type == "Real")
     for name in lists.receive:
-        v = ins.get(name)
-        if v is None or v.type != "Real":
-            raise HarnessError(
-                f"{origin}: receive signal {name!r} is not a Real input of {fmu} (inputs: {sorted(ins)})"
-            )
         if side == CONTROLLER and name in POSE_REF:
             raise HarnessError(f"{origin}: receive signal {name!r}: the controller side sets the reference itself")
-    for name in lists.send:
-        v = outs.get(name)
-        if v is None or v.type != "Real":
+        if name not in real_ins:
             raise HarnessError(
-                f"{origin}: send signal {name!r} is not a Real output of {fmu} (outputs: {sorted(outs)})"
+                f"{origin}: receive signal {name!r} is not a Real input of {fmu}{_did_you_mean(name, real_ins)} "
+                f"(inputs: {', '.join(real_ins)})"
+            )
+    for name in lists.send:
+        if name not in real_outs:
+            raise HarnessError(
+                f"{origin}: send signal {name!r} is not a Real output of {fmu}{_did_you_mean(name, real_outs)} "
+                f"(outputs: {', '.join(real_outs)})"
             )
     return lists
 
 
+def _did_you_mean(word: str, choices: object) -> str:
+    close = difflib.get_close_matches(str(word), list(choices), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _keys() -> str:
+    return " and ".join(repr(k) for k in KEYS)
+
+
+def _short(value: object, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 def _names(value: object, origin: str, key: str) -> tuple[str, ...]:
-    if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
-        raise HarnessError(f"{origin}: {key!r} must be a list of signal names, got {value!r}")
+    if not isinstance(value, list):
+        raise HarnessError(
+            f"{origin}: {key!r} must be a list of signal names, got {type(value).__name__} {_short(value)}"
+        )
+    for x in value:
+        if not isinstance(x, str):
+            raise HarnessError(
+                f"{origin}: {key!r} must be a list of signal names; item {_short(x)} is {type(x).__name__}"
+            )
     if not value:
         raise HarnessError(f"{origin}: {key!r} is empty; a datagram carries at least one value")
     dup = sorted({x for x in value if value.count(x) > 1})

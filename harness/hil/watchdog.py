@@ -12,9 +12,9 @@ controller side
        last output. If valid datagrams return during the hold, the bridge recovers
        (back to running, event ``recovered``).
     2. after ``hold_periods`` more periods (wall time) without a valid datagram: **ramping** (status
-       2): every voltage of the send list (``V_1 … V_6``) moves towards the bias V_bias
-       (50 V, parameter file) by at most the DMPC's Δu bound of its leg per sample
-       (``du_max_in`` legs 1-3, ``du_max_out`` legs 4-6). No recovery once the ramp has
+       2): every voltage of the send list (``V_1 … V_6``) moves towards its bias by at most
+       the Δu bound of its leg per sample (``du_max_in`` legs 1-3, ``du_max_out`` legs 4-6),
+       both taken from the FMU (:mod:`harness.hil.limits`). No recovery once the ramp has
        started: the link was gone for the whole hold, so the bridge finishes the ramp.
     3. **stopped** (status 3) when every voltage is at the bias: the bridge sends
        ``stopped`` and ends the run.
@@ -26,11 +26,15 @@ plant side
     ``hold_periods`` periods of hold it stops (safe-state event ``stopped``). A peer that
     reports ``stopped`` ends the plant's run normally (no safe-state event).
 
+An error of the bridge itself (:meth:`Watchdog.fail`) sends the controller to the ramp
+and stops the plant, whatever the state.
+
 Every transition is an event ``{time_s, period, event, reason}`` in the statistics.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 from .datagram import HOLDING, RAMPING, RUNNING, STOPPED
@@ -40,23 +44,35 @@ __all__ = ["Watchdog", "Ramp"]
 
 
 class Ramp:
-    """Moves selected slots of a value buffer to ``target`` by at most ``step[i]`` per call."""
+    """Moves selected slots of a value buffer to their targets by at most ``steps[i]`` per call.
 
-    def __init__(self, slots: Sequence[int], target: float, steps: Sequence[float]) -> None:
+    ``target``: one value for every slot, or one per slot (the bias of each voltage).
+    """
+
+    def __init__(self, slots: Sequence[int], target: float | Sequence[float], steps: Sequence[float]) -> None:
         if len(slots) != len(steps):
             raise ValueError(f"{len(slots)} ramp slots but {len(steps)} step bounds")
+        targets = [float(target)] * len(slots) if isinstance(target, int | float) else [float(t) for t in target]
+        if len(targets) != len(slots):
+            raise ValueError(f"{len(slots)} ramp slots but {len(targets)} targets")
         for s in steps:
-            if not s > 0:
-                raise ValueError(f"ramp step bound {s!r} must be > 0 V")
+            if not (s > 0 and math.isfinite(s)):
+                raise ValueError(f"ramp step bound {s!r} must be a finite value > 0 V")
+        for t in targets:
+            if not math.isfinite(t):
+                raise ValueError(f"ramp target {t!r} must be finite")
         self.slots = list(slots)
-        self.target = float(target)
+        self.targets = targets
+        self.target = targets[0] if targets else 0.0
         self.steps = [float(s) for s in steps]
 
     def advance(self, buf) -> bool:
-        """One sample of the ramp on ``buf``; True when every slot is at the target."""
+        """One sample of the ramp on ``buf``; True when every slot is at its target.
+
+        A slot that is not a finite number (an FMU output gone bad) is set to its target.
+        """
         done = True
-        tgt = self.target
-        for i, du in zip(self.slots, self.steps, strict=True):
+        for i, tgt, du in zip(self.slots, self.targets, self.steps, strict=True):
             v = buf[i]
             d = tgt - v
             if d > du:
@@ -143,3 +159,19 @@ class Watchdog:
         if self.ramp is None or self.ramp.advance(buf):
             self.state, self.finished = STOPPED, True
             self._event(period, "stopped", "every voltage at the bias")
+
+    def fail(self, period: int, reason: str) -> None:
+        """The bridge failed (an exception in its loop): controller to the ramp, plant stopped."""
+        if self.finished:
+            return
+        if self.side == CONTROLLER and self.ramp is not None:
+            if self.state != RAMPING:
+                self._start_ramp(period, reason)
+        else:
+            self.state, self.finished = STOPPED, True
+            self._event(period, "stopped", reason)
+
+    def abandon(self, period: int, reason: str) -> None:
+        """The ramp itself cannot go on: stopped where it is."""
+        self.state, self.finished = STOPPED, True
+        self._event(period, "stopped", reason)
