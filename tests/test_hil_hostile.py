@@ -51,6 +51,7 @@ from stage6dof.plant_model.parameters import parse_parameters
 from tests.test_hil_loop import _finish, _free_ports, _Proc, _serve
 
 INF, NAN = math.inf, math.nan
+QUIET = "100000"  # watchdog and hold periods (10 s): a loaded machine's stalls of the test peer never fire them
 BIG = 2.0**53  # the first number a counter may not reach
 BAD_HEADERS: list[tuple[str, float]] = [  # (field, value): each makes a datagram malformed, reason "header"
     *[("seq", v) for v in (NAN, INF, -INF, 1e300, 1e19, BIG, -1.0, -1e-300, 1.5)],
@@ -370,7 +371,7 @@ def plant_run(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
         "--record",
         str(trace),
         "--watchdog-periods",
-        "20000",
+        QUIET,
     )
     bias, bad = [50.0] * 6, [100.0] * 6
     rounds = 2
@@ -438,6 +439,9 @@ def test_plant_bridge_applies_none_of_the_hostile_datagrams(plant_run: dict) -> 
     assert peer_seq.max() <= plant_run["stop"][-1] and np.all(np.diff(peer_seq) >= 0)
 
 
+RUN_PERIODS = 1500  # the controller runs at least this long before the peer's stop
+
+
 @pytest.fixture(scope="module")
 def controller_run(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
     """A DMPC bridge fed by a crafted plant: forged first datagram, hostile datagrams, then the plant's stop."""
@@ -451,7 +455,7 @@ def controller_run(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> d
         cp,
         peer.port,
         *("--scenario", "e5", "--duration", "30", "--stats", str(stats), "--record", str(trace)),
-        *("--watchdog-periods", "20000", "--hold-periods", "20000", "--start-after", "100"),
+        *("--watchdog-periods", QUIET, "--hold-periods", QUIET, "--start-after", "100"),
     )
     zero, bad = [0.0] * 6, [1.0] * 6
     rounds = 2
@@ -465,9 +469,12 @@ def controller_run(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> d
             assert ctrl.poll() is None, "".join(ctrl.err)
         assert any(d["status"] == RUNNING for d in peer.got), "the controller bridge did not start running"
         peer.stop_stream()
+        first = max(d["seq"] for d in peer.got if d["status"] == RUNNING)
         sent = _hostile_rounds(peer, zero, bad, rounds)
-        peer.stream(zero)
-        time.sleep(0.3)
+        peer.stream(zero)  # until the controller has run RUN_PERIODS periods, however slow the machine
+        end = time.monotonic() + 60
+        while time.monotonic() < end and max(d["seq"] for d in peer.got) < first + RUN_PERIODS:
+            peer.listen()
         peer.stop_stream()
         stop = [peer.good(zero, status=STOPPED) for _ in range(3)]
         rc, out, err = _finish(ctrl, 60)
@@ -500,11 +507,11 @@ def test_controller_bridge_survives_hostile_datagrams_and_ramps_on_the_real_stop
 def test_controller_bridge_applies_none_of_the_hostile_datagrams(controller_run: dict) -> None:
     cols, rows = controller_run["trace"]
     poses = rows[:, [c.startswith("recv.") for c in cols]]
-    assert poses.shape[1] == 6 and len(rows) > 500
+    assert poses.shape[1] == 6 and len(rows) >= RUN_PERIODS
     assert np.all(poses == 0.0), "a hostile datagram's pose was applied"
     status = rows[:, cols.index("status")]
     ramp = np.nonzero(status >= 2)[0]
-    assert ramp.size and ramp[0] > 500, "the forged first stop sent the controller to the ramp"
+    assert ramp.size and ramp[0] >= RUN_PERIODS, "the forged first stop sent the controller to the ramp"
 
 
 def test_a_flood_of_garbage_leaves_exact_counts_and_loses_no_valid_datagram(fmu_dir: Path, tmp_path: Path) -> None:
@@ -517,7 +524,7 @@ def test_a_flood_of_garbage_leaves_exact_counts_and_loses_no_valid_datagram(fmu_
         fmu_dir / "StagePlant.fmu",
         pp,
         peer.port,
-        *("--duration", "60", "--stats", str(stats), "--watchdog-periods", "20000"),
+        *("--duration", "60", "--stats", str(stats), "--watchdog-periods", QUIET),
     )
     bias, bad = [50.0] * 6, [100.0] * 6
     n_garbage, every, chunk = 50_000, 20, 500
@@ -595,7 +602,7 @@ def _failing_bridge(fmu: Path, tmp: Path, *extra: str) -> tuple[int, str, str, d
     peer.dst = ("127.0.0.1", port)
     cmd = [sys.executable, "-c", _PATCH, "hil", "serve", "--fmu", str(fmu), "--connect-timeout", "60"]
     cmd += ["--bind", f"127.0.0.1:{port}", "--peer", f"127.0.0.1:{peer.port}", "--stats", str(tmp / "stats.json")]
-    cmd += ["--record", str(tmp / "trace.csv"), "--watchdog-periods", "20000", "--hold-periods", "20000", *extra]
+    cmd += ["--record", str(tmp / "trace.csv"), "--watchdog-periods", QUIET, "--hold-periods", QUIET, *extra]
     proc = _Proc(cmd)
     try:
         peer.wait_for_bridge(proc)
@@ -658,7 +665,7 @@ def test_the_pid_bridge_runs_with_limits_from_its_own_parameter_file(fmu_dir: Pa
         cp,
         peer.port,
         *("--scenario", "e5", "--duration", "0.5", "--stats", str(stats)),
-        *("--watchdog-periods", "20000", "--hold-periods", "20000", "--start-after", "100"),
+        *("--watchdog-periods", QUIET, "--hold-periods", QUIET, "--start-after", "100"),
     )
     try:
         end = time.monotonic() + 90
