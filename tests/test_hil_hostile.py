@@ -199,6 +199,15 @@ def test_isolated_duplicates_and_reorderings_never_resynchronise() -> None:
     assert sq.out_of_order == 99 and sq.duplicate == 99
 
 
+def test_a_forged_number_inside_the_window_is_overtaken_by_the_real_peer() -> None:
+    sq = SequenceTracker(window=1000, resync_after=5)
+    for s in range(5):
+        sq.take(s)
+    assert sq.take(900) == NEWEST  # forged, but in the window: indistinguishable from a burst of loss
+    codes = [sq.take(s) for s in range(5, 10)]
+    assert codes == [OUT_OF_ORDER] * 4 + [NEWEST] and sq.newest == 9 and sq.resyncs == 1
+
+
 @pytest.mark.parametrize("newest", [50, 50_000])  # the restarted peer lands behind the newest, or out of window
 def test_a_restarted_peer_resynchronises(newest: int) -> None:
     sq = SequenceTracker(window=1000, resync_after=5)
