@@ -390,7 +390,10 @@ def plant_run(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
         for _ in range(50):
             peer.good(bias)
             time.sleep(0.002)
-        peer.listen()
+        end = time.monotonic() + 30  # a loaded machine: keep the link alive until the bridge says running
+        while time.monotonic() < end and not any(d["status"] == RUNNING for d in peer.got):
+            peer.listen()
+            peer.good(bias)
         assert any(d["status"] == RUNNING for d in peer.got), "the plant bridge did not start running"
         sent = _hostile_rounds(peer, bias, bad, rounds)
         for _ in range(30):

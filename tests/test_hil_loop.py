@@ -398,10 +398,13 @@ def test_malformed_datagrams_are_counted_and_never_applied(fmu_dir: Path, tmp_pa
             peer.listen()
             assert plant.poll() is None, "".join(plant.err)
         assert peer.got, "the plant bridge never answered"
-        for _ in range(50):  # link up: the bridge starts on our first running datagram
+        for _ in range(50):  # link up: the bridge synchronises on our first datagrams and starts running
             peer.good(dst, bias)
             time.sleep(0.002)
-        peer.listen()
+        end = time.monotonic() + 30  # a loaded machine: keep the link alive until the bridge says running
+        while time.monotonic() < end and not any(d["status"] == RUNNING for d in peer.got):
+            peer.listen()
+            peer.good(dst, bias)
         assert any(d["status"] == RUNNING for d in peer.got), "the plant bridge did not start running"
         crafted = {
             "short": encode([100.0] * 6, seq=10_000)[:60],
