@@ -52,6 +52,10 @@ __all__ = [
     "static_leg_voltages",
     "load_reference_csv",
     "validate",
+    "smoothstep5",
+    "ramp_in",
+    "start_offsets",
+    "START_OFFSET_SIGMAS",
 ]
 
 AXES: tuple[str, ...] = ("x", "y", "alpha", "theta_x", "theta_y", "z")
@@ -61,6 +65,9 @@ _IX = {a: i for i, a in enumerate(AXES)}
 E1_AXES: tuple[int, ...] = (_IX["x"], _IX["y"], _IX["z"])
 # Relative tolerance of the stroke/voltage checks (rounding at the exact extremes, E2).
 _BOUND_RTOL = 1e-9
+# A reference's first pose this many sensor-noise σ (MODEL.md §4) away from the stage's
+# initial pose (home) on an axis "starts away from the stage" (the harness warns).
+START_OFFSET_SIGMAS = 3.0
 
 
 class ReferenceError(ValueError):  # the project's name (shadows the weakref builtin)
@@ -614,3 +621,65 @@ def transformed(
         kind="tracking" if reference.kind in ("tracking", "segments") else reference.kind,
         scenario=reference.scenario,
     )
+
+
+# ---------------------------------------------------------------------------------
+# starting away from the stage: ramp-in
+
+
+def smoothstep5(u: np.ndarray) -> np.ndarray:
+    """The quintic smoothstep s(u) = 10u³ − 15u⁴ + 6u⁵ on [0, 1], 0 below, 1 above.
+
+    s(0) = 0, s(1) = 1 and s', s'' vanish at both ends: a blend with it starts and ends
+    without a jump in position, velocity or acceleration.
+    """
+    v = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+    return v * v * v * (10.0 + v * (-15.0 + 6.0 * v))
+
+
+def ramp_in(reference: Reference, ramp_s: float, start_pose: tuple[float, ...] = (0.0,) * 6) -> Reference:
+    """``reference`` blended in from ``start_pose`` (default home, MODEL.md §0) over ``ramp_s``.
+
+    r_S(t) = p₀ + s(t / S) · (r(t) − p₀), s = :func:`smoothstep5`: p₀ at t ≤ 0, r(t)
+    itself from t = S on, and in between a blend with continuous position, velocity
+    and acceleration at both ends (r being smooth). The Trajectory FMU (parameter
+    ``ramp_in_s``) and the direct loop use this function; a lead (INTERFACES.md §2)
+    reads the blended reference ahead. Scoring compares with the raw ``reference``
+    from S on. ``ramp_s`` = 0 returns ``reference`` itself.
+    """
+    if not (math.isfinite(ramp_s) and ramp_s >= 0):
+        raise ReferenceError(f"ramp-in time must be a finite number >= 0 s, got {ramp_s!r}")
+    if ramp_s == 0:
+        return reference
+    p0 = np.asarray(start_pose, dtype=float).reshape(1, 6)
+    base = reference.function
+
+    def f(t: np.ndarray) -> np.ndarray:
+        r = np.asarray(base(t), dtype=float).reshape(-1, 6)
+        w = smoothstep5(t / ramp_s).reshape(-1, 1)
+        return p0 + w * (r - p0)
+
+    return Reference(
+        name=f"{reference.name} (ramp-in {ramp_s:g} s)",
+        duration_s=reference.duration_s,
+        period_s=reference.period_s,
+        moving_axes=reference.moving_axes,
+        function=f,
+        kind=reference.kind,
+        scenario=reference.scenario,
+    )
+
+
+def start_offsets(
+    reference: Reference, params: StageParameters, start_pose: tuple[float, ...] = (0.0,) * 6
+) -> tuple[dict[str, float], tuple[str, ...]]:
+    """r(0) − the stage's initial pose per axis, and the axes where it exceeds 3σ of the sensor noise.
+
+    σ per axis is the parameter file's ``noise_sigma`` (MODEL.md §4); the threshold is
+    :data:`START_OFFSET_SIGMAS` σ.
+    """
+    offset = reference(0.0) - np.asarray(start_pose, dtype=float)
+    limit = START_OFFSET_SIGMAS * np.asarray(params.noise_sigma, dtype=float)
+    offsets = {a: float(offset[j]) for j, a in enumerate(AXES)}
+    away = tuple(a for j, a in enumerate(AXES) if abs(offset[j]) > limit[j])
+    return offsets, away

@@ -20,6 +20,7 @@ from .sweep import cli as sweep_cli
 __all__ = ["main", "build_parser"]
 
 USER_ERRORS = (HarnessError, ReferenceError, ParameterError, FileNotFoundError)
+FORMAT_CHOICES = ("csv", "arrow", "parquet")  # harness.timeseries.FORMATS
 
 
 def _fmu_dir(args: argparse.Namespace) -> Path | None:
@@ -49,6 +50,7 @@ def _spec_from(args: argparse.Namespace):
         seed=args.seed,
         window_start_s=args.window_start,
         record_every=args.record_every,
+        ramp_in_s=args.ramp_in,
     )
 
 
@@ -57,7 +59,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     spec = _spec_from(args)
     out = Path(args.out) if args.out else Path("results") / "runs" / f"{args.scenario}-{args.controller}"
-    metrics = run_scenario(spec, out, fmu_dir=_fmu_dir(args), progress=not args.quiet, realtime=args.realtime)
+    metrics = run_scenario(
+        spec, out, fmu_dir=_fmu_dir(args), progress=not args.quiet, realtime=args.realtime, record_format=args.format
+    )
     if metrics["status"] != "ok":
         print(
             f"stage6dof run: {metrics['error']} (results up to t = {metrics['sim_time_s']:.6g} s in {out})",
@@ -89,11 +93,18 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .jsonio import write_json
     from .master import Master
     from .system import load_system
+    from .timeseries import timeseries_path
 
     desc = load_system(args.system)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    master = Master(desc, record_every=args.record_every, out_csv=out / "timeseries.csv", progress=not args.quiet)
+    master = Master(
+        desc,
+        record_every=args.record_every,
+        out_csv=timeseries_path(out, args.format),
+        record_format=args.format,
+        progress=not args.quiet,
+    )
     result = master.run()
     write_json(
         out / "metrics.json",
@@ -179,6 +190,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     p.add_argument("--window-start", type=float, default=None, help="error window start, s (default: 1st period)")
     p.add_argument("--record-every", type=int, default=1, help="record every N-th step")
+    p.add_argument(
+        "--format",
+        choices=FORMAT_CHOICES,
+        default="csv",
+        help="time-series file: csv (timeseries.csv, default), arrow (timeseries.arrows, IPC stream), parquet",
+    )
+    p.add_argument(
+        "--ramp-in",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="blend the reference in from home over S s (Trajectory's ramp_in_s); the error is scored from S on",
+    )
     p.add_argument("--out", default=None, help="output folder")
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
     p.add_argument("--realtime", action="store_true", help="pace the loop to wall-clock time")
@@ -193,6 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("system", help="system description: TOML (see harness/system.py), .ssp or .ssd")
     p.add_argument("--out", default="results/simulate")
     p.add_argument("--record-every", type=int, default=1)
+    p.add_argument("--format", choices=FORMAT_CHOICES, default="csv", help="time-series file format")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_simulate)
 

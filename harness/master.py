@@ -12,6 +12,9 @@
   FMU's log. The FMUs' folders are removed, also on error.
 - Rows are recorded at t_0 and after every ``record_every``-th step: row k holds the
   outputs at t_k (so a controller's V at t_{k+1} is the u(k) it applied over [t_k, t_k+1)).
+  A row is a copy of the output buffers into the recorder's preallocated block
+  (:mod:`harness.recorder`); full blocks go to the file writer and the other sinks in
+  the recorder's writer thread.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from typing import Any
 
 from .errors import FmuCallError, HarnessError
 from .fmu_instance import FmuInstance
-from .recorder import CsvRecorder
+from .recorder import Recorder, Source
 from .system import CheckedSystem, SystemDescription, check_system
 
 __all__ = ["RunResult", "Master", "InstancePool", "run_system"]
@@ -76,7 +79,7 @@ class RunResult:
     failed_component: str | None = None
     failed_call: str | None = None
     log: list[str] = field(default_factory=list)
-    recorder: CsvRecorder | None = field(default=None, repr=False)
+    recorder: Recorder | None = field(default=None, repr=False)
     guids: dict[str, str] = field(default_factory=dict)
 
     def rows(self) -> Any:
@@ -129,12 +132,18 @@ class Master:
         inputs: dict[str, Callable[[float], float]] | None = None,
         start_inputs: str = "copy",
         pool: InstancePool | None = None,
+        record_format: str | None = None,
+        sinks: Sequence[Any] = (),
+        keep_rows: bool | None = None,
     ) -> None:
         self.checked = system if isinstance(system, CheckedSystem) else check_system(system)
         if record_every < 1:
             raise HarnessError(f"record_every must be >= 1, got {record_every!r}")
         self.record_every = int(record_every)
-        self.out_csv = Path(out_csv) if out_csv is not None else None
+        self.out_csv = Path(out_csv) if out_csv is not None else None  # the time-series file, any format
+        self.record_format = record_format  # csv | arrow | parquet (default: from the file name)
+        self.sinks = list(sinks)  # more block sinks (a streaming scorer …), harness.recorder
+        self.keep_rows = (self.out_csv is None) if keep_rows is None else bool(keep_rows)
         self.progress = progress
         self.realtime = realtime
         self.on_step = on_step
@@ -177,7 +186,7 @@ class Master:
         desc = self.checked.description
         t_setup = time.perf_counter()
         instances: dict[str, FmuInstance] = {}
-        recorder: CsvRecorder | None = None
+        recorder: Recorder | None = None
         steps_done = 0
         wall = 0.0
         setup_s: float | None = None
@@ -202,9 +211,8 @@ class Master:
             wired, record_plan = self._wire(instances)
             for w in wired.values():
                 w.fetch()
-            recorder = CsvRecorder(self.out_csv, self.record)
-            sample = self._sampler(wired, record_plan)
-            recorder.append(sample(t0))
+            recorder, sample = self._recorder(wired, record_plan)
+            sample(t0)
             if self.start_inputs == "zero":  # fmpy's SSP simulator: every connected input 0 at the first step
                 for w in wired.values():
                     for i in range(len(w.out_buf)):
@@ -298,50 +306,57 @@ class Master:
             wired[tc].slow_inputs.append((t.type, t.valueReference, wired[sc], s.type, s.valueReference))
         return wired, record_plan
 
-    @staticmethod
-    def _sampler(wired: dict[str, _Wired], plan: list) -> Callable[[float], list[float]]:
-        """One recorded row (time first): Reals from the output buffers; Integers/Booleans in one call per FMU."""
+    def _recorder(self, wired: dict[str, _Wired], plan: list) -> tuple[Recorder, Callable[[float], None]]:
+        """The run's recorder and its row capture ``sample(t)`` (time first, then ``self.record``).
+
+        Reals are copied straight from the components' output buffers; Integers and
+        Booleans are fetched into one buffer per FMU and kind (one call each) first.
+        """
         discrete: dict[tuple[str, str], list[int]] = {}
         for kind, comp, vr in plan:
             if kind != "real":
                 discrete.setdefault((comp, "Boolean" if kind == "Boolean" else "Integer"), []).append(vr)
         fetchers = []
-        buffers: dict[tuple[str, str], tuple[ctypes.Array, list[int]]] = {}
+        int_bufs: dict[tuple[str, str], ctypes.Array] = {}
         for (comp, kind), vrs in discrete.items():
             vr_arr, buf = FmuInstance.arrays(vrs, ctypes.c_int)
-            buffers[(comp, kind)] = (buf, vrs)
+            int_bufs[(comp, kind)] = buf
             fetchers.append((wired[comp].inst.get_int, kind, vr_arr, buf))
-        sources: list[tuple[ctypes.Array, int]] = []
-        for kind, comp, idx in plan:
+        placed: dict[int, tuple[ctypes.Array, list[tuple[int, int]]]] = {}
+        for col, (kind, comp, idx) in enumerate(plan, start=1):
             if kind == "real":
-                sources.append((wired[comp].out_buf, idx))
+                buf, i = wired[comp].out_buf, idx
             else:
-                buf, vrs = buffers[(comp, "Boolean" if kind == "Boolean" else "Integer")]
-                sources.append((buf, vrs.index(idx)))
-        # consecutive entries of one buffer → one slice (ctypes slices are lists, made in C)
-        segments: list[tuple[ctypes.Array, int, int]] = []
-        for buf, i in sources:
-            if segments and segments[-1][0] is buf and segments[-1][2] == i:
-                segments[-1] = (buf, segments[-1][1], i + 1)
-            else:
-                segments.append((buf, i, i + 1))
+                key = (comp, "Boolean" if kind == "Boolean" else "Integer")
+                buf, i = int_bufs[key], discrete[key].index(idx)
+            placed.setdefault(id(buf), (buf, []))[1].append((i, col))
+        recorder = Recorder(
+            self.record,
+            path=self.out_csv,
+            fmt=self.record_format,
+            sinks=self.sinks,
+            keep=self.keep_rows,
+            sources=[Source(buf, cols) for buf, cols in placed.values()],
+        )
+        capture = recorder.capture
+        if not recorder.active:
+            return recorder, _no_row
+        if not fetchers:
+            return recorder, capture
 
-        def sample(t: float) -> list[float]:
+        def sample(t: float) -> None:
             for get, kind, vr_arr, buf in fetchers:
                 get(kind, vr_arr, buf)
-            row = [t]
-            for buf, a, b in segments:
-                row += buf[a:b]
-            return row
+            capture(t)
 
-        return sample
+        return recorder, sample
 
     def _loop(
         self,
         desc: SystemDescription,
         wired: dict[str, _Wired],
-        recorder: CsvRecorder,
-        sample: Callable[[float], list[float]],
+        recorder: Recorder,
+        sample: Callable[[float], None],
         n_steps: int,
         t0: float,
         h: float,
@@ -371,7 +386,7 @@ class Master:
                         w.inst.do_step(t, h)
                         w.fetch()
                 if (k + 1) % every == 0:
-                    recorder.append(sample(t0 + (k + 1) * h))
+                    sample(t0 + (k + 1) * h)
                 if bar is not None and k % 1000 == 999:
                     bar.update(1000)
                 if on_step is not None and on_step(k, t + h) is False:
@@ -391,6 +406,10 @@ class Master:
             if bar is not None:
                 bar.close()
         return k, time.perf_counter() - wall_start
+
+
+def _no_row(t: float) -> None:
+    """The capture of a run that records nothing."""
 
 
 def _progress(total: int) -> Any:

@@ -40,9 +40,13 @@ def _load(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rows[:, 0], rows[:, meas], rows[:, true]
 
 
-def run_plots(out: Path, reference: Reference, spec: object) -> list[Path]:
-    """Write the run's plots into ``out``; returns their paths."""
-    t, ym, yt = _load(out)
+def run_plots(out: Path, reference: Reference, spec: object, data: tuple[np.ndarray, ...] | None = None) -> list[Path]:
+    """Write the run's plots into ``out``; returns their paths.
+
+    ``data`` = (t, measured pose, true pose), e.g. the recorder's thinned copy; without
+    it they are read from ``out/timeseries.csv``.
+    """
+    t, ym, yt = data if data is not None else _load(out)
     r = reference.sample(t)
     axes = list(reference.moving_axes) or [0, 1, 5]
     files = []

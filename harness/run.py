@@ -1,26 +1,73 @@
 """One harness run: build the system, co-simulate through the FMUs, score, write the files.
 
-``DIR/timeseries.csv`` (streamed by the master), ``DIR/metrics.json`` (issue 4's keys,
-SI units, provenance of INTERFACES.md §6) and the plots. A failing run still writes
-both files: the rows up to the failure and ``status: "error"`` with the reason.
+``DIR/timeseries.csv`` (or ``.arrows`` / ``.parquet`` with ``record_format``, written
+block by block by the master's recorder), ``DIR/metrics.json`` (issue 4's keys, SI
+units, provenance of INTERFACES.md §6) and the plots. The scores come from the blocks
+the recorder hands the scorer during the run (:class:`harness.scoring.BlockScorer`), the
+plots from a thinned copy kept beside it: neither reads the file back. A failing run
+still writes both files: the rows up to the failure and ``status: "error"`` with the
+reason.
+
+A CSV reference whose first pose lies more than 3σ of the sensor noise (MODEL.md §4)
+from the stage's initial pose (home) on some axis gets one line on stderr naming the
+axes and offsets (unless a window start or a ramp-in was given); ``metrics.json`` holds
+the offsets (``reference_start_offset``, ``reference_start_offset_axes``).
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from ..controller.references import ReferenceError
+from ..controller.references import Reference, ReferenceError, start_offsets
 from ..plant_model.parameters import ParameterError, StageParameters, load_parameters
 from .errors import HarnessError
 from .jsonio import write_json
 from .master import Master
 from .provenance import provenance
-from .scenarios import RunSpec, build_system, input_functions, reference_for
-from .scoring import score_csv
+from .recorder import KeepRows
+from .scenarios import RunSpec, build_system, input_functions, reference_for, score_window
+from .scoring import BlockScorer, pose_columns
+from .timeseries import FORMATS, timeseries_path
 
-__all__ = ["run_scenario"]
+__all__ = ["run_scenario", "start_offset_note"]
+
+PLOT_POINTS = 20_000  # the plots' thinned copy: at most about this many rows
+
+
+def start_offset_note(offsets: dict[str, float], axes: tuple[str, ...]) -> str:
+    """The one-line warning for a reference that starts away from the stage."""
+    parts = ", ".join(f"{a} by {offsets[a] * 1e6:.3g} {'µm' if a in ('x', 'y', 'z') else 'µrad'}" for a in axes)
+    return (
+        f"note: the reference starts away from the stage's initial pose (home) on {parts} "
+        "(more than 3σ of the sensor noise); the error is scored from t = 0, so this start "
+        "transient is in it — use --window-start S to score from S, or --ramp-in S to blend in"
+    )
+
+
+def _error_metrics(spec: RunSpec, exc: Exception, t_start: float) -> dict[str, Any]:
+    return {
+        "scenario": spec.scenario,
+        "controller": spec.name,
+        "status": "error",
+        "error": str(exc),
+        "steps": 0,
+        "sim_time_s": 0.0,
+        "wall_s": 0.0,
+        "setup_s": time.perf_counter() - t_start,
+        "axes": {},
+    }
+
+
+def _offsets(spec: RunSpec, reference: Reference, p: StageParameters) -> dict[str, Any]:
+    if spec.scenario != "reference":
+        return {}
+    offsets, away = start_offsets(reference, p)
+    if away and spec.window_start_s is None and not spec.ramp_in_s:
+        print(start_offset_note(offsets, away), file=sys.stderr, flush=True)
+    return {"reference_start_offset": offsets, "reference_start_offset_axes": list(away)}
 
 
 def run_scenario(
@@ -31,6 +78,7 @@ def run_scenario(
     progress: bool = False,
     plots: bool = True,
     realtime: bool = False,
+    record_format: str = "csv",
 ) -> dict[str, Any]:
     """Run one scenario through the FMUs; returns the metrics dict (also on error)."""
     out = Path(out_dir)
@@ -38,37 +86,49 @@ def run_scenario(
     p = params if params is not None else load_parameters()
     t_start = time.perf_counter()
     try:
+        if record_format not in FORMATS:
+            raise HarnessError(f"--format {record_format!r} is not one of {', '.join(FORMATS)}")
         spec = spec.resolved(p)
         reference = reference_for(spec, p)
         system = build_system(spec, p, fmu_dir)
+        window = score_window(spec.window_start_s, reference, spec.ramp_in_s)
         master = Master(
             system,
             record_every=spec.record_every,
-            out_csv=out / "timeseries.csv",
+            out_csv=timeseries_path(out, record_format),
+            record_format=record_format,
             progress=progress,
             realtime=realtime,
             inputs=input_functions(spec, p),
         )
+        columns = ["time", *master.record]
+        scorer = BlockScorer(reference, columns, window)
+        meas, true = pose_columns(columns)
+        rows = int(round(system.stop_s / system.step_s)) // spec.record_every + 1
+        thin = KeepRows([0, *meas, *true], stride=max(1, rows // PLOT_POINTS))
+        master.sinks += [scorer, thin]
+        extra = _offsets(spec, reference, p)
     except (HarnessError, ReferenceError, ParameterError) as exc:
-        metrics = {
-            "scenario": spec.scenario,
-            "controller": spec.name,
-            "status": "error",
-            "error": str(exc),
-            "steps": 0,
-            "sim_time_s": 0.0,
-            "wall_s": 0.0,
-            "setup_s": time.perf_counter() - t_start,
-            "axes": {},
-        }
-        write_json(out / "metrics.json", metrics)
+        write_json(out / "metrics.json", _error_metrics(spec, exc, t_start))
         raise
     result = master.run()
-    scores: dict[str, Any] = {"axes": {}, "window_start_s": spec.window_start_s, "reason": None}
+    scores: dict[str, Any] = {"axes": {}, "window_start_s": window, "reason": None}
     if result.steps > 0 or result.status == "ok":
-        scores = score_csv(reference, out / "timeseries.csv", spec.window_start_s)
+        scores = scorer.result()
         scores.pop("scenario", None)
-    metrics: dict[str, Any] = {
+    metrics = _metrics(spec, reference, result, scores, record_format)
+    metrics.update(extra)
+    write_json(out / "metrics.json", metrics)
+    if plots and result.steps > 0:
+        from .plots import run_plots
+
+        kept = thin.array(1 + len(meas) + len(true))
+        run_plots(out, reference, spec, data=(kept[:, 0], kept[:, 1:7], kept[:, 7:13]))
+    return metrics
+
+
+def _metrics(spec: RunSpec, reference: Reference, result: Any, scores: dict, record_format: str) -> dict[str, Any]:
+    return {
         "scenario": spec.scenario,
         "reference": reference.name,
         "controller": spec.name,
@@ -88,13 +148,8 @@ def run_scenario(
         "setup_s": result.setup_s,
         "real_time_factor": (result.sim_time_s / result.wall_s) if result.wall_s > 0 else None,
         "record_every": spec.record_every,
+        "timeseries": FORMATS[record_format],
+        "ramp_in_s": spec.ramp_in_s,
         **scores,
         "provenance": provenance(spec.seed, result.guids),
     }
-    metrics["status"] = result.status
-    write_json(out / "metrics.json", metrics)
-    if plots and result.steps > 0:
-        from .plots import run_plots
-
-        run_plots(out, reference, spec)
-    return metrics

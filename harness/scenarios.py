@@ -8,6 +8,7 @@ plant alone, its inputs driven by the stroke voltages of spec §3.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -20,9 +21,18 @@ from ..plant_model.parameters import StageParameters, load_parameters
 from .errors import HarnessError
 from .system import Component, SystemDescription
 
-__all__ = ["RunSpec", "CONTROLLERS", "build_system", "reference_for", "input_functions", "REPORT_CONTROLLERS"]
+__all__ = [
+    "RunSpec",
+    "CONTROLLERS",
+    "build_system",
+    "reference_for",
+    "input_functions",
+    "score_window",
+    "REPORT_CONTROLLERS",
+]
 
 CONTROLLERS = ("dmpc", "pid", "none")
+TRACKING = (4, 5, 7, 8, 9, 10)  # the experiments scored as tracking (a ramp-in applies to these)
 PID_TUNINGS = {"margins": 1, "paper": 2}
 
 
@@ -42,6 +52,7 @@ class RunSpec:
     window_start_s: float | None = None
     record_every: int = 1
     label: str | None = None
+    ramp_in_s: float = 0.0  # Trajectory's ramp_in_s: blend in from home; scored from then on
 
     def resolved(self, params: StageParameters) -> RunSpec:
         """Defaults filled in and checked (each error names the option and the value)."""
@@ -66,6 +77,12 @@ class RunSpec:
             raise HarnessError(f"--record-every {self.record_every} must be >= 1")
         if self.duration_s is not None and not self.duration_s > 0:
             raise HarnessError(f"--duration {self.duration_s} must be > 0")
+        if not (math.isfinite(self.ramp_in_s) and self.ramp_in_s >= 0):
+            raise HarnessError(f"--ramp-in {self.ramp_in_s} must be a finite number >= 0 s")
+        if self.ramp_in_s and (controller == "none" or self.scenario != "reference" and number not in TRACKING):
+            raise HarnessError(
+                f"--ramp-in {self.ramp_in_s:g}: only for tracking references (a CSV reference, E4, E5, E7 … E10)"
+            )
         step = self.step_s if self.step_s is not None else params.sample_time
         if not step > 0:
             raise HarnessError(f"--step {step} must be > 0")
@@ -89,6 +106,15 @@ def reference_for(spec: RunSpec, params: StageParameters) -> Reference:
     return scenario_reference(spec.scenario, params)
 
 
+def score_window(window_start_s: float | None, reference: Reference, ramp_in_s: float = 0.0) -> float | None:
+    """Where the error window starts: ``window_start_s`` (None: the scoring default, the
+    first period), and never before the end of a ramp-in (INTERFACES.md §6)."""
+    if not ramp_in_s:
+        return window_start_s
+    w = window_start_s if window_start_s is not None else float(reference.period_s or 0.0)
+    return max(float(w), float(ramp_in_s))
+
+
 def build_system(
     spec: RunSpec, params: StageParameters | None = None, fmu_dir: Path | None = None
 ) -> SystemDescription:
@@ -105,6 +131,8 @@ def build_system(
     traj_params: dict = {"scenario": scenario, "lead_samples": int(spec.preview), "sample_time": spec.step_s}
     if scenario == 0:
         traj_params["reference_csv"] = str(Path(spec.reference_csv).resolve())
+    if spec.ramp_in_s:
+        traj_params["ramp_in_s"] = float(spec.ramp_in_s)
     trajectory = Component("trajectory", fmu_dir / "Trajectory.fmu", traj_params)
     if spec.controller == "dmpc":
         ctrl = Component(

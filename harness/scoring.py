@@ -1,9 +1,12 @@
-"""Score a recorded run (timeseries.csv or in-memory rows) with :mod:`harness.metrics`.
+"""Score a recorded run with :mod:`harness.metrics`: as its blocks arrive, in memory, or from a file.
 
 The master's rows hold the FMUs' outputs at t_k; the reference r(t_k) comes from the
 reference library at the same times (never the led output the controller read,
-INTERFACES.md §2). Tracking runs are scored in chunks, so a minute at 10 kHz is scored
-with flat memory (the same formulas as :func:`harness.metrics.axis_errors`).
+INTERFACES.md §2). :class:`BlockScorer` is a recorder sink (:mod:`harness.recorder`):
+it scores the blocks the recorder hands it, never reading the file back. Tracking runs
+are accumulated block by block, so a minute at 10 kHz is scored with flat memory (the
+formulas of :func:`harness.metrics.axis_errors`, sums of squares added per block); the
+other kinds keep the time and pose columns and are scored whole at the end.
 """
 
 from __future__ import annotations
@@ -16,10 +19,10 @@ import numpy as np
 
 from ..controller.references import AXES, Reference
 from .metrics import score
+from .recorder import KeepRows
+from .timeseries import iter_blocks
 
-__all__ = ["score_rows", "score_csv", "pose_columns"]
-
-CHUNK_ROWS = 10_000
+__all__ = ["BlockScorer", "score_rows", "score_csv", "pose_columns"]
 
 
 def pose_columns(columns: list[str], plant: str = "plant") -> tuple[list[int], list[int]]:
@@ -40,73 +43,111 @@ def score_rows(reference: Reference, columns: list[str], rows: np.ndarray, windo
     return score(reference, arrays, window_start)
 
 
-def _chunks(path: Path, ncols: int):
-    with path.open(encoding="utf-8") as f:
-        f.readline()
-        while True:
-            lines = [line for _, line in zip(range(CHUNK_ROWS), f, strict=False)]
-            if not lines:
-                return
-            yield np.loadtxt(lines, delimiter=",", ndmin=2).reshape(-1, ncols)
+class _Tracking:
+    """Running max / sum of squares / range per axis of a tracking reference."""
 
+    def __init__(self, reference: Reference, meas: list[int], true: list[int], window_start: float) -> None:
+        self.reference, self.meas, self.true, self.w = reference, meas, true, window_start
+        self.n = 0
+        self.t_last: float | None = None
+        self.acc = {
+            a: {"n": 0, "max_m": 0.0, "ss_m": 0.0, "max_t": 0.0, "ss_t": 0.0, "lo": math.inf, "hi": -math.inf}
+            for a in AXES
+        }
 
-def score_csv(reference: Reference, path: str | Path, window_start: float | None) -> dict[str, Any]:
-    """Score a timeseries.csv; tracking references in chunks, the others whole."""
-    p = Path(path)
-    with p.open(encoding="utf-8") as f:
-        columns = f.readline().strip().split(",")
-    if reference.kind != "tracking":
-        from .recorder import read_timeseries
-
-        cols, rows = read_timeseries(p)
-        return score_rows(reference, cols, rows, window_start)
-    meas, true = pose_columns(columns)
-    w = float(window_start if window_start is not None else (reference.period_s or 0.0))
-    n = 0
-    acc = {
-        a: {"n": 0, "max_m": 0.0, "ss_m": 0.0, "max_t": 0.0, "ss_t": 0.0, "lo": math.inf, "hi": -math.inf} for a in AXES
-    }
-    t_last = None
-    for rows in _chunks(p, len(columns)):
+    def write(self, rows: np.ndarray) -> None:
+        if not rows.shape[0]:
+            return
         t = rows[:, 0]
-        r = reference.sample(t)
-        mask = t >= w
-        n += t.size
-        t_last = t[-1]
+        r = self.reference.sample(t)
+        mask = t >= self.w
+        self.n += t.size
+        self.t_last = float(t[-1])
         for j, a in enumerate(AXES):
-            s = acc[a]
+            s = self.acc[a]
             s["lo"], s["hi"] = min(s["lo"], float(r[:, j].min())), max(s["hi"], float(r[:, j].max()))
             if mask.any():
-                em = np.abs(r[mask, j] - rows[mask, meas[j]])
-                et = np.abs(r[mask, j] - rows[mask, true[j]])
+                em = np.abs(r[mask, j] - rows[mask, self.meas[j]])
+                et = np.abs(r[mask, j] - rows[mask, self.true[j]])
                 s["n"] += int(mask.sum())
                 s["max_m"], s["max_t"] = max(s["max_m"], float(em.max())), max(s["max_t"], float(et.max()))
                 s["ss_m"] += float(np.sum(em**2))
                 s["ss_t"] += float(np.sum(et**2))
-    axes: dict[str, dict[str, float | None]] = {}
-    reasons = []
-    for j, a in enumerate(AXES):
-        s = acc[a]
-        ptp = (s["hi"] - s["lo"]) if n else 0.0
-        entry: dict[str, float | None] = dict.fromkeys(
-            (
-                "max_error",
-                "rms_error",
-                "range",
-                "max_error_pct",
-                "max_error_true",
-                "max_error_true_pct",
-                "rms_error_true",
-            )
-        )
-        entry["range"] = float(ptp)
-        if s["n"]:
-            entry["max_error"], entry["rms_error"] = s["max_m"], math.sqrt(s["ss_m"] / s["n"])
-            entry["max_error_true"], entry["rms_error_true"] = s["max_t"], math.sqrt(s["ss_t"] / s["n"])
-            if j in reference.moving_axes and ptp > 0:
-                entry["max_error_pct"] = 100.0 * s["max_m"] / ptp
-                entry["max_error_true_pct"] = 100.0 * s["max_t"] / ptp
+
+    def result(self) -> dict[str, Any]:
+        axes: dict[str, dict[str, float | None]] = {}
+        reasons = []
+        for j, a in enumerate(AXES):
+            s = self.acc[a]
+            ptp = (s["hi"] - s["lo"]) if self.n else 0.0
+            entry: dict[str, float | None] = dict.fromkeys(_ENTRIES)
+            entry["range"] = float(ptp)
+            if s["n"]:
+                entry["max_error"], entry["rms_error"] = s["max_m"], math.sqrt(s["ss_m"] / s["n"])
+                entry["max_error_true"], entry["rms_error_true"] = s["max_t"], math.sqrt(s["ss_t"] / s["n"])
+                if j in self.reference.moving_axes and ptp > 0:
+                    entry["max_error_pct"] = 100.0 * s["max_m"] / ptp
+                    entry["max_error_true_pct"] = 100.0 * s["max_t"] / ptp
+            else:
+                end = f"{self.t_last} s" if self.t_last is not None else "no samples"
+                reasons.append(f"{a}: no sample in the error window t ≥ {self.w:g} s (run ends at {end})")
+            axes[a] = entry
+        return {
+            "scenario": self.reference.name,
+            "window_start_s": self.w,
+            "axes": axes,
+            "reason": "; ".join(reasons) or None,
+        }
+
+
+_ENTRIES = (
+    "max_error",
+    "rms_error",
+    "range",
+    "max_error_pct",
+    "max_error_true",
+    "max_error_true_pct",
+    "rms_error_true",
+)
+
+
+class BlockScorer:
+    """A recorder sink that scores the run from the blocks it is handed (INTERFACES.md §6).
+
+    ``window_start`` None: the reference's first period (0 without one), as
+    :func:`harness.metrics.score`. :meth:`result` after the recorder is closed.
+    """
+
+    def __init__(self, reference: Reference, columns: list[str], window_start: float | None) -> None:
+        self.reference = reference
+        self.window_start = window_start
+        meas, true = pose_columns(columns)
+        self._columns = ["time", *(columns[i] for i in meas), *(columns[i] for i in true)]
+        if reference.kind == "tracking":
+            w = float(window_start if window_start is not None else (reference.period_s or 0.0))
+            self._sink: Any = _Tracking(reference, meas, true, w)
         else:
-            reasons.append(f"{a}: no sample in the error window t ≥ {w:g} s (run ends at {t_last} s)")
-        axes[a] = entry
-    return {"scenario": reference.name, "window_start_s": w, "axes": axes, "reason": "; ".join(reasons) or None}
+            self._sink = KeepRows([0, *meas, *true])
+
+    def write(self, block: np.ndarray) -> None:
+        self._sink.write(block)
+
+    def close(self) -> None:
+        return None
+
+    def result(self) -> dict[str, Any]:
+        if isinstance(self._sink, _Tracking):
+            return self._sink.result()
+        return score_rows(self.reference, self._columns, self._sink.array(len(self._columns)), self.window_start)
+
+
+def score_csv(reference: Reference, path: str | Path, window_start: float | None) -> dict[str, Any]:
+    """Score a recorded time-series file (CSV, Arrow stream or Parquet) block by block."""
+    scorer: BlockScorer | None = None
+    for columns, block in iter_blocks(Path(path)):
+        if scorer is None:
+            scorer = BlockScorer(reference, columns, window_start)
+        scorer.write(block)
+    if scorer is None:
+        raise ValueError(f"{path}: no recorded rows to score")
+    return scorer.result()

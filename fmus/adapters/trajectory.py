@@ -2,7 +2,9 @@
 
 Outputs ``x_ref … z_ref``. With ``lead_samples`` = L it outputs r(t_k + L·Ts) at step k,
 for a previewing controller (INTERFACES.md §2). ``scenario`` k is experiment Ek, 0 the
-CSV file named by ``reference_csv``.
+CSV file named by ``reference_csv``. ``ramp_in_s`` = S > 0 blends the reference in from
+home over its first S seconds (:func:`controller.references.ramp_in`, a quintic
+smoothstep), before the lead: the controller previews the blended reference.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from typing import Any
 import numpy as np
 from pythonfmu import Fmi2Causality
 
-from ...controller.references import load_reference_csv, scenario_reference, transformed
+from ...controller.references import load_reference_csv, ramp_in, scenario_reference, transformed
 from ...plant_model.parameters import load_parameters
 from .base import AdapterSlave, FmuInputError
 
@@ -76,6 +78,15 @@ class Trajectory(AdapterSlave):
             minimum=1e-7,
             description="the sample the lead counts in; the communication step must equal it when lead_samples > 0",
         )
+        self.vr_ramp = self.add(
+            "real",
+            "ramp_in_s",
+            P,
+            0.0,
+            unit="s",
+            minimum=0.0,
+            description="blend the reference in from home over this time (quintic smoothstep; 0 = off)",
+        )
         self.vr_ref = self.add_pose("_ref", O, "task-space reference")
         self._refs = slice(self.vr_ref[0], self.vr_ref[-1] + 1)
         self._start = 0.0
@@ -96,7 +107,8 @@ class Trajectory(AdapterSlave):
             base = load_reference_csv(v[self.vr_csv], self.nominal)
         else:
             base = scenario_reference(k, self.nominal)
-        return transformed(base, v[self.vr_amp], v[self.vr_freq], tuple(v[vr] for vr in self.vr_centre))
+        shaped = transformed(base, v[self.vr_amp], v[self.vr_freq], tuple(v[vr] for vr in self.vr_centre))
+        return ramp_in(shaped, float(v[self.vr_ramp]))
 
     def _emit(self, t: float) -> None:
         """Outputs for communication point ``t``, led by L samples (INTERFACES §2).

@@ -3,9 +3,10 @@
 :func:`execute` builds the run's system with :func:`harness.scenarios.build_system`,
 passes the plant's values as ``parameter_overrides`` (inline TOML; the realism switches
 as the plant FMU's Boolean parameters, which the FMU applies after the overrides) and
-the controller's FMU parameters, runs it with :class:`harness.master.Master` keeping only
-the plant's pose columns in memory, and scores it with
-:func:`harness.scoring.score_rows`. It never raises for a failing run: the row carries
+the controller's FMU parameters, runs it with :class:`harness.master.Master` recording
+only the plant's pose columns, scored as the recorder hands over its blocks
+(:class:`harness.scoring.BlockScorer`; from the end of a ramp-in on, against the raw
+reference). It never raises for a failing run: the row carries
 ``status = "error"`` and the reason. Worker processes hold one Python FMU set each
 (one GIL per process).
 """
@@ -38,7 +39,11 @@ def overrides_toml(plant: dict[str, Any]) -> str:
 
 
 def worker_init() -> None:
-    """Worker set-up: Ctrl-C is the parent's to handle; die with the parent (Linux)."""
+    """Worker set-up: one BLAS thread (:mod:`harness.blas`); Ctrl-C is the parent's to handle;
+    die with the parent (Linux)."""
+    from ..blas import pin
+
+    pin()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         import ctypes
@@ -108,8 +113,8 @@ def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
     }
     try:
         from ..master import Master
-        from ..scenarios import RunSpec, build_system
-        from ..scoring import score_rows
+        from ..scenarios import RunSpec, build_system, score_window
+        from ..scoring import BlockScorer
 
         p = _nominal()
         spec = RunSpec(
@@ -122,6 +127,7 @@ def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
             coupling=task.coupling,
             seed=task.seed,
             window_start_s=task.window_start_s,
+            ramp_in_s=task.ramp_in_s,
         )
         plant = dict(task.plant)
         system = build_system(spec, p, Path(fmu_dir))
@@ -133,7 +139,10 @@ def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
             system = system.with_parameters("plant", **plant_params)
         if task.controller_params:
             system = system.with_parameters("controller", **dict(task.controller_params))
-        result = Master(system, record=RECORD, out_csv=None, pool=_pool()).run()
+        reference = _reference(task.scenario, task.reference_csv)
+        window = score_window(task.window_start_s, reference, task.ramp_in_s)
+        scorer = BlockScorer(reference, ["time", *RECORD], window)
+        result = Master(system, record=RECORD, keep_rows=False, sinks=[scorer], pool=_pool()).run()
         row.update(
             status=result.status,
             error=result.error,
@@ -143,9 +152,7 @@ def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
             sim_wall_s=result.wall_s,
         )
         if result.status == "ok":
-            scores = score_rows(
-                _reference(task.scenario, task.reference_csv), result.columns, result.rows(), task.window_start_s
-            )
+            scores = scorer.result()
             row.update(_metrics(scores))
             row["note"] = scores.get("reason")
     except Exception as exc:  # one failing run is a row, never the end of the sweep

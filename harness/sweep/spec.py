@@ -7,6 +7,7 @@ A sweep file (TOML)::
     scenarios = ["e5"]           # or scenario = "e5"; E1, E4 … E10, or "reference" + reference_csv
     duration_s = 2.0             # default: the scenario's own length
     window_start_s = 1.0         # default: the scenario's first period (INTERFACES.md §6)
+    ramp_in_s = 0.2              # CSV/tracking references: blend in from home, scored from then on
     coupling = "gauss-seidel"    # or "jacobi"
     seed = 0                     # noise seed when neither [grid] nor [monte_carlo] varies it
 
@@ -131,6 +132,7 @@ class RunInputs:
     plant: tuple[tuple[str, Any], ...]
     seed: int
     draw: int | None
+    ramp_in_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -382,6 +384,7 @@ class _Header:
     window_start_s: float | None
     coupling: str
     seed: int
+    ramp_in_s: float = 0.0
 
 
 def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParameters) -> _Header:
@@ -390,7 +393,17 @@ def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParamete
     _check_keys(
         "[sweep]",
         sw,
-        {"name", "scenario", "scenarios", "duration_s", "window_start_s", "coupling", "seed", "reference_csv"},
+        {
+            "name",
+            "scenario",
+            "scenarios",
+            "duration_s",
+            "window_start_s",
+            "ramp_in_s",
+            "coupling",
+            "seed",
+            "reference_csv",
+        },
     )
     name = sw.get("name", default_name)
     if not isinstance(name, str) or not name:
@@ -431,7 +444,15 @@ def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParamete
     if coupling not in ("gauss-seidel", "jacobi"):
         raise _fail(f"[sweep] coupling = {coupling!r} is not one of gauss-seidel, jacobi")
     seed = _int("[sweep] seed", sw.get("seed", 0), 0)
-    return _Header(name, tuple(scenarios), ref_csv, duration, window, coupling, seed)
+    ramp = _float("[sweep] ramp_in_s", sw["ramp_in_s"]) if "ramp_in_s" in sw else 0.0
+    if ramp < 0:
+        raise _fail(f"[sweep] ramp_in_s = {ramp!r} must be >= 0")
+    if ramp and (bad := [c for c, ref in scenarios if ref.kind != "tracking"]):
+        raise _fail(
+            f"[sweep] ramp_in_s = {ramp!r}: only for tracking references (a CSV reference, E4, E5, E7 … E10), "
+            f"not {bad[0]}"
+        )
+    return _Header(name, tuple(scenarios), ref_csv, duration, window, coupling, seed, ramp)
 
 
 def _parse_controllers(entries: Any, nominal: StageParameters, fmu_dir: Path) -> list[ControllerSpec]:
@@ -562,6 +583,10 @@ def _parse(
         win = head.window_start_s if head.window_start_s is not None else float(reference.period_s or 0.0)
         if win >= dur:
             raise _fail(f"[sweep] window_start_s = {win:g} s leaves no error window in a {dur:g} s run of {scen_name}")
+        if head.ramp_in_s >= dur:
+            raise _fail(
+                f"[sweep] ramp_in_s = {head.ramp_in_s:g} s leaves no error window in a {dur:g} s run of {scen_name}"
+            )
         csv = head.reference_csv if scen_name == "reference" else None
         for d, plant_d, seed_d in draws:
             for point in plant_points:
@@ -589,6 +614,8 @@ def _parse(
                             "plant": dict(sorted(plant.items())),
                             "seed": seed,
                         }
+                        if head.ramp_in_s:  # only then: the runs without keep their ids
+                            identity["ramp_in_s"] = head.ramp_in_s
                         rid = run_id_of(identity)
                         if rid in seen:
                             raise _fail(
@@ -613,6 +640,7 @@ def _parse(
                                 tuple(sorted(plant.items())),
                                 int(seed),
                                 d,
+                                head.ramp_in_s,
                             )
                         )
     ctrl_cols: list[str] = []
