@@ -14,6 +14,10 @@ mean where a run's wall time is what counts):
    (skipped with ``--quick``).
 5. Issue 3's table: one set/doStep/get per FMU in fmpy and in the C host, our binary and
    pythonfmu's (bench/bench_fmus.py).
+6. Recording (bench/bench_recorder.py): the path of ``stage6dof run e5 --controller dmpc
+   --duration 3`` end to end (loop, closing the recorder, scoring), every output recorded
+   to CSV / Arrow / Parquet / memory, beside the same master recording nothing; µs per
+   recorded row per format, also for the recorder alone. Target: recording adds ≤ 10 %.
 
 Every ratio is formed from figures measured in this one run (the machine is shared and
 noisy). Never a timed assertion: the exit code is 0 whether or not a target is met.
@@ -197,6 +201,23 @@ def _fmu_rows(res: dict) -> list[Row]:
     return rows
 
 
+def _recorder_rows(res: dict) -> list[Row]:
+    rows = []
+    e2e = res["end_to_end"]["variants"]
+    for name, r in e2e.items():
+        note = f"CPU {r['cpu_us_per_step']:.1f} µs/step"
+        if name != "nothing":
+            note = (
+                f"+{r['overhead_pct']:.1f} % vs nothing; {r['us_per_row']:.2f} µs/row "
+                f"(CPU {r['cpu_us_per_row']:.2f}); " + note
+            )
+        label = "E5 3 s, record nothing" if name == "nothing" else f"E5 3 s, every output → {name}"
+        rows.append(_row("6 record", label, mean=r["us_per_step"], note=note))
+    for name, us in res["recorder"]["us_per_row"].items():
+        rows.append(_row("6 record", f"recorder alone, 34 columns: {name}", mean=us, note="µs per row"))
+    return rows
+
+
 def _fmt(x: float | None) -> str:
     return "—" if x is None else f"{x:.1f}" if x < 1000 else f"{x:.0f}"
 
@@ -235,6 +256,13 @@ def print_table(rows: list[Row], results: dict) -> None:
             f"{t['relative_budget_us']:.1f} µs: {mst:.1f} µs → {'MET' if t['relative_ok'] else 'NOT MET'} "
             f"(master − floor = {t['master_minus_floor_over_direct']:.2f} × direct)"
         )
+    rec = results["sections"].get("recorder")
+    if rec:
+        t = rec["end_to_end"]["target"]
+        print(
+            f"target: recording every output to a file adds ≤ {t['overhead_pct']:.0f} % end to end: worst "
+            f"{t['worst_file_overhead_pct']:.1f} % → {'MET' if t['ok'] else 'NOT MET'}"
+        )
     mem = results["sections"].get("memory")
     if mem:
         a, b = mem["run_1s"], mem["run_60s"]
@@ -257,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     sys.path.insert(0, str(ROOT))
-    from bench import bench_dmpc, bench_fmus, bench_loop, bench_plant
+    from bench import bench_dmpc, bench_fmus, bench_loop, bench_plant, bench_recorder
 
     results: dict[str, Any] = {"machine": machine(), "quick": args.quick, "sections": {}, "seconds": {}}
     steps: list[tuple[str, Any]] = [
@@ -265,6 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         ("plant", lambda: bench_plant.run(steps=20000)),
         ("loop", lambda: bench_loop.run(duration_s=3.0, preview=10, repeats=2)),
         ("fmus", lambda: bench_fmus.run(steps=5000, repeats=2)),
+        ("recorder", lambda: bench_recorder.run(duration_s=3.0, repeats=2)),
     ]
     if not args.quick:
         steps.append(("memory", memory))
@@ -277,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     sec = results["sections"]
     rows = _dmpc_rows(sec["dmpc"])
     rows.append(_row("2 plant", "StagePlant.step, all effects on", sec["plant"]))
-    rows += _loop_rows(sec["loop"]) + _fmu_rows(sec["fmus"])
+    rows += _loop_rows(sec["loop"]) + _fmu_rows(sec["fmus"]) + _recorder_rows(sec["recorder"])
     results["table"] = rows
     args.out.write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
     print_table(rows, results)

@@ -23,6 +23,11 @@ Spec MODEL.md §0 (pose order, every reference centred on home), §3 (strokes), 
   (x towards z), constant speed along the edges, one lap per ``e9_lap_s``.
 - Periodic references (E4 … E10 except E10's fixed 7.5 s) run ``tracking_periods``
   periods; E10's z ramp holds after ``e10_duration_s``.
+- A reference that starts away from the stage (a CSV file whose first pose is not home):
+  :func:`start_offsets` measures the offset against 3σ of the sensor noise (MODEL.md §4);
+  :func:`ramp_in` blends it in from home over S seconds with the quintic smoothstep
+  :func:`smoothstep5` — the one implementation the Trajectory FMU (``ramp_in_s``) and
+  the direct loop share.
 """
 
 from __future__ import annotations

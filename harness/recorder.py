@@ -4,8 +4,8 @@ Off the hot path (INTERFACES.md §6: every step by default, a minute at 10 kHz i
 600 000 rows):
 
 - A row is captured by copying the master's ctypes output buffers whole into the
-  current block (one ``memmove`` per buffer, no Python object per row or value) and the
-  time into a time column. :meth:`Recorder.append` takes a ready row instead.
+  current block (one numpy row assignment per buffer from a zero-copy view of it, no
+  Python object per row or value) and the time into a time column. :meth:`Recorder.append` takes a ready row instead.
 - When a block of :data:`BLOCK_ROWS` rows is full it is assembled into the recorded
   column order (float64, Fortran order: each column contiguous) and handed to the
   sinks — file writers of :mod:`harness.timeseries`, the streaming scorer of
@@ -37,7 +37,6 @@ __all__ = ["BLOCK_ROWS", "QUEUE_BLOCKS", "BlockSink", "Source", "Recorder", "Kee
 
 BLOCK_ROWS = 4096
 QUEUE_BLOCKS = 2
-_memmove = ctypes.memmove
 _CTYPE_DTYPES = {ctypes.c_double: np.float64, ctypes.c_int: np.int32}
 
 
@@ -116,9 +115,9 @@ class Recorder:
         self._sources = list(sources) if sources is not None else [self._row_source(len(columns))]
         self._times = np.empty(self.block_rows)
         self._raw = [np.empty((self.block_rows, len(s.buffer)), dtype=s.dtype) for s in self._sources]
+        # (block, zero-copy numpy view of the buffer): a row is ``block[i] = view`` per source
         self._copies = [
-            (raw.ctypes.data, raw.strides[0], ctypes.addressof(s.buffer), ctypes.sizeof(s.buffer))
-            for raw, s in zip(self._raw, self._sources, strict=True)
+            (raw, np.frombuffer(s.buffer, dtype=s.dtype)) for raw, s in zip(self._raw, self._sources, strict=True)
         ]
         self._i = 0
         self._error: BaseException | None = None
@@ -138,8 +137,8 @@ class Recorder:
         """One row: the time and a copy of every source buffer as it is now."""
         i = self._i
         self._times[i] = t
-        for dst, stride, src, nbytes in self._copies:
-            _memmove(dst + i * stride, src, nbytes)
+        for raw, view in self._copies:
+            raw[i] = view
         i += 1
         self._i = i
         if i == self.block_rows:

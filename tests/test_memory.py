@@ -1,4 +1,8 @@
-"""A minute at 10 kHz keeps memory flat: peak RSS within 50 MB of a 1 s run (issue 4; slow)."""
+"""A minute at 10 kHz keeps memory flat, whatever the format: peak RSS within 50 MB of a 1 s run (slow).
+
+Every output recorded every step (600 001 rows of 34 columns, ~160 MB as float64),
+written block by block to CSV, the Arrow stream or Parquet, and scored from the blocks.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +11,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from stage6dof.harness.timeseries import iter_blocks, timeseries_path
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = """
@@ -18,7 +24,7 @@ sys.exit(code)
 """
 
 
-def peak_rss_mb(fmu_dir: Path, out: Path, duration: float) -> float:
+def peak_rss_mb(fmu_dir: Path, out: Path, duration: float, fmt: str = "csv") -> float:
     proc = subprocess.run(
         [
             sys.executable,
@@ -33,6 +39,8 @@ def peak_rss_mb(fmu_dir: Path, out: Path, duration: float) -> float:
             str(out),
             "--fmu-dir",
             str(fmu_dir),
+            "--format",
+            fmt,
         ],
         capture_output=True,
         text=True,
@@ -45,10 +53,11 @@ def peak_rss_mb(fmu_dir: Path, out: Path, duration: float) -> float:
 
 
 @pytest.mark.slow
-def test_sixty_seconds_at_10khz_keeps_memory_flat(fmu_dir, tmp_path):
-    short = peak_rss_mb(fmu_dir, tmp_path / "short", 1.0)
-    long = peak_rss_mb(fmu_dir, tmp_path / "long", 60.0)
-    rows = sum(1 for _ in (tmp_path / "long" / "timeseries.csv").open()) - 1
+@pytest.mark.parametrize("fmt", ["csv", "arrow", "parquet"])
+def test_sixty_seconds_at_10khz_keeps_memory_flat(fmu_dir, tmp_path, fmt):
+    short = peak_rss_mb(fmu_dir, tmp_path / "short", 1.0, fmt)
+    long = peak_rss_mb(fmu_dir, tmp_path / "long", 60.0, fmt)
+    rows = sum(block.shape[0] for _, block in iter_blocks(timeseries_path(tmp_path / "long", fmt)))
     assert rows == 600_001
-    print(f"peak RSS: 1 s run {short:.1f} MB, 60 s run {long:.1f} MB")
+    print(f"peak RSS ({fmt}): 1 s run {short:.1f} MB, 60 s run {long:.1f} MB")
     assert long - short < 50.0
