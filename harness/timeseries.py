@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -144,17 +145,28 @@ def open_writer(path: str | Path, columns: Sequence[str], fmt: str | None = None
 
 
 # --- reading ---------------------------------------------------------------------------
-def _complete_csv(path: Path) -> pa.Buffer:
-    """The file up to and including its last newline (a killed writer's partial line dropped)."""
+def _complete_csv(path: Path) -> Any:
+    """The file as an Arrow input, up to its last newline (a killed writer's partial line dropped).
+
+    A file that ends with a newline is streamed from disk (flat memory); only a torn one
+    is memory-mapped to cut its last line.
+    """
+    with path.open("rb") as f:
+        f.seek(0, 2)
+        if f.tell() == 0:
+            return pa.BufferReader(b"")
+        f.seek(-1, 2)
+        if f.read(1) == b"\n":
+            return pa.OSFile(str(path))
     buf = pa.memory_map(str(path)).read_buffer()
     end = buf.size
     while end > 0:
         start = max(0, end - _TAIL)
         nl = buf.slice(start, end - start).to_pybytes().rfind(b"\n")
         if nl >= 0:
-            return buf.slice(0, start + nl + 1)
+            return pa.BufferReader(buf.slice(0, start + nl + 1))
         end = start
-    return buf.slice(0, 0)
+    return pa.BufferReader(b"")
 
 
 def _csv_blocks(path: Path) -> Iterator[tuple[list[str], np.ndarray]]:
@@ -168,26 +180,26 @@ def _csv_blocks(path: Path) -> Iterator[tuple[list[str], np.ndarray]]:
         column_types={c: pa.float64() for c in columns}, null_values=[], strings_can_be_null=False
     )
     read = pacsv.ReadOptions(column_names=columns, skip_rows=1, block_size=1 << 24)
-    reader = pacsv.open_csv(pa.BufferReader(data), read_options=read, convert_options=convert)
-    for batch in reader:
-        yield columns, _to_numpy(batch)
+    with data:
+        reader = pacsv.open_csv(data, read_options=read, convert_options=convert)
+        for batch in reader:
+            yield columns, _to_numpy(batch)
 
 
 def _stream_blocks(path: Path) -> Iterator[tuple[list[str], np.ndarray]]:
     """Batches of an IPC stream up to the first incomplete one (a killed writer's tail)."""
-    try:
-        reader = paipc.open_stream(pa.memory_map(str(path)))
-    except (pa.ArrowInvalid, OSError):
-        return  # not even the schema: nothing was recorded
-    columns = reader.schema.names
-    while True:
+    with pa.OSFile(str(path)) as source:
         try:
-            batch = reader.read_next_batch()
-        except StopIteration:
-            return
+            reader = paipc.open_stream(source)
         except (pa.ArrowInvalid, OSError):
-            return
-        yield columns, _to_numpy(batch)
+            return  # not even the schema: nothing was recorded
+        columns = reader.schema.names
+        while True:
+            try:
+                batch = reader.read_next_batch()
+            except (StopIteration, pa.ArrowInvalid, OSError):
+                return  # the end, or a killed writer's torn last message
+            yield columns, _to_numpy(batch)
 
 
 def _parquet_blocks(path: Path) -> Iterator[tuple[list[str], np.ndarray]]:
@@ -243,7 +255,8 @@ def _header_only(path: Path) -> list[str]:
     try:
         if fmt == "parquet" and target == path:
             return pq.ParquetFile(str(path)).schema_arrow.names
-        return paipc.open_stream(pa.memory_map(str(target))).schema.names
+        with pa.OSFile(str(target)) as source:
+            return paipc.open_stream(source).schema.names
     except (pa.ArrowInvalid, OSError):
         return []
 

@@ -15,11 +15,12 @@ import pytest
 from stage6dof.harness.timeseries import iter_blocks, timeseries_path
 
 ROOT = Path(__file__).resolve().parent.parent
+# The run's peak RSS, read by a small parent: Linux keeps a process's peak across exec, so
+# a run forked straight from this (large) test process would inherit the test's own peak.
 SCRIPT = """
-import resource, sys
-from stage6dof.harness.cli import main
-code = main(sys.argv[1:])
-print("MAXRSS_KB", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+import resource, subprocess, sys
+code = subprocess.run([sys.executable, "-m", "stage6dof.harness", *sys.argv[1:]]).returncode
+print("MAXRSS_KB", resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
 sys.exit(code)
 """
 
