@@ -4,9 +4,10 @@ One column per recorded variable (``component.variable``), ``time`` first, float
 Integer and Boolean outputs too). A writer takes whole blocks of rows (the recorder's,
 :mod:`harness.recorder`) and writes each in one bulk call:
 
-- ``csv`` → ``timeseries.csv``: header row, then the values in Arrow's CSV writer, which
-  prints every double as its shortest round-trip digit string (``50``, ``1e-7``,
-  ``0.0000013040000451301373``, ``nan``, ``inf``), so a file read back is bit-identical.
+- ``csv`` → ``timeseries.csv``: header row, then every double as its shortest round-trip
+  digits laid out as ``repr`` writes them (``50.0``, ``1e-07``, ``nan``, ``inf``;
+  :mod:`harness.csvformat`, in C; Arrow's CSV writer where that cannot be built, which
+  writes ``50``, ``1e-7``), so a file read back is bit-identical.
 - ``arrow`` → ``timeseries.arrows``: the Arrow IPC *stream* format (one record batch per
   block; ``pyarrow.ipc.open_stream``). A stream needs no footer.
 - ``parquet`` → ``timeseries.parquet``: one row group per block, its footer written at
@@ -77,17 +78,27 @@ def _batch(block: np.ndarray, schema: pa.Schema) -> pa.RecordBatch:
 
 
 class CsvWriter:
-    """``timeseries.csv``: the header at open, then one bulk write per block."""
+    """``timeseries.csv``: the header at open, then one bulk write per block.
+
+    The values are laid out as ``repr`` writes them by the C formatter of
+    :mod:`harness.csvformat`; where it cannot be built, by Arrow's CSV writer.
+    """
 
     def __init__(self, path: str | Path, columns: Sequence[str]) -> None:
+        from .csvformat import formatter
+
         self.path = Path(path)
         self.schema = _schema(columns)
+        self._format = formatter()
         self._sink = pa.OSFile(str(self.path), "wb")
         self._sink.write((",".join(columns) + "\n").encode())
         self._options = pacsv.WriteOptions(include_header=False, quoting_style="none", batch_size=1 << 16)
 
     def write(self, block: np.ndarray) -> None:
-        pacsv.write_csv(_batch(block, self.schema), self._sink, self._options)
+        if self._format is not None:
+            self._sink.write(self._format(block))
+        else:
+            pacsv.write_csv(_batch(block, self.schema), self._sink, self._options)
 
     def close(self) -> None:
         self._sink.close()

@@ -67,8 +67,30 @@ def test_one_run_to_csv_arrow_parquet_and_memory_is_the_same_array(fmu_dir, tmp_
     np.testing.assert_array_equal(memory[:, 0], np.arange(4501) * system.step_s)
 
 
-@pytest.mark.parametrize("fmt", ["csv", "arrow", "parquet"])
-def test_special_values_round_trip_bit_for_bit_across_blocks(tmp_path, fmt):
+def test_csv_values_are_written_exactly_as_repr_writes_them():
+    from stage6dof.harness.csvformat import formatter
+
+    fmt = formatter()
+    assert fmt is not None  # gcc is a requirement of the project (README)
+    rng = np.random.default_rng(3)
+    x = np.concatenate(
+        [
+            rng.integers(0, 2**64, size=60_000, dtype=np.uint64).view(np.float64),  # every kind of double
+            rng.normal(size=20_000) * 10.0 ** rng.integers(-20, 20, 20_000),
+            np.arange(-500, 500) * 0.5,
+            [0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, 1e16, 9999999999999998.0, 1e-4, 1e-5, 2.0**53, 1 / 3],
+        ]
+    )
+    x = x[: x.size - x.size % 6].reshape(-1, 6)
+    lines = bytes(fmt(x)).decode().splitlines()
+    assert lines == [",".join(map(repr, row)) for row in x.tolist()]
+
+
+@pytest.mark.parametrize("fmt", ["csv", "csv-arrow", "arrow", "parquet"])
+def test_special_values_round_trip_bit_for_bit_across_blocks(tmp_path, fmt, monkeypatch):
+    if fmt == "csv-arrow":  # the fallback where the C formatter cannot be built
+        monkeypatch.setattr("stage6dof.harness.csvformat.formatter", lambda: None)
+        fmt = "csv"
     rng = np.random.default_rng(7)
     rows = rng.normal(size=(23, 5)) * 10.0 ** rng.integers(-12, 12, size=(23, 5))
     rows[0] = [0.0, -0.0, np.nan, np.inf, -np.inf]
