@@ -317,18 +317,22 @@ class Master:
             if kind != "real":
                 discrete.setdefault((comp, "Boolean" if kind == "Boolean" else "Integer"), []).append(vr)
         fetchers = []
-        int_bufs: dict[tuple[str, str], ctypes.Array] = {}
+        ints = (ctypes.c_int * sum(len(v) for v in discrete.values()))()  # one buffer: one copy per row
+        starts: dict[tuple[str, str], int] = {}
+        offset = 0
         for (comp, kind), vrs in discrete.items():
-            vr_arr, buf = FmuInstance.arrays(vrs, ctypes.c_int)
-            int_bufs[(comp, kind)] = buf
+            starts[(comp, kind)] = offset
+            vr_arr, _ = FmuInstance.arrays(vrs, ctypes.c_int)
+            buf = (ctypes.c_int * len(vrs)).from_buffer(ints, offset * ctypes.sizeof(ctypes.c_int))
             fetchers.append((wired[comp].inst.get_int, kind, vr_arr, buf))
+            offset += len(vrs)
         placed: dict[int, tuple[ctypes.Array, list[tuple[int, int]]]] = {}
         for col, (kind, comp, idx) in enumerate(plan, start=1):
             if kind == "real":
                 buf, i = wired[comp].out_buf, idx
             else:
                 key = (comp, "Boolean" if kind == "Boolean" else "Integer")
-                buf, i = int_bufs[key], discrete[key].index(idx)
+                buf, i = ints, starts[key] + discrete[key].index(idx)
             placed.setdefault(id(buf), (buf, []))[1].append((i, col))
         recorder = Recorder(
             self.record,
