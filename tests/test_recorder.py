@@ -197,3 +197,18 @@ def _worker_blas() -> tuple[str | None, dict[str, int]]:
     from stage6dof.harness.blas import loaded_blas_threads
 
     return os.environ.get("OPENBLAS_NUM_THREADS"), loaded_blas_threads()
+
+
+def test_integer_and_boolean_outputs_land_in_their_own_columns(fmu_dir):
+    """Tight Δu bounds make the DMPC call OSQP: its Integer and Boolean outputs move."""
+    system = build_system(RunSpec("e5", "dmpc", preview=0, duration_s=0.02), load_parameters(), fmu_dir)
+    system = system.with_parameters("controller", du_max_in=0.05, du_max_out=0.05)
+    every = Master(system).run()
+    names = ("controller.solver_status", "controller.qp_iterations", "controller.bound_active")
+    rows = every.rows()
+    for name in names:
+        alone = Master(system, record=[name, "plant.x"]).run().rows()  # the same run, this column alone
+        np.testing.assert_array_equal(rows[:, every.columns.index(name)], alone[:, 1], err_msg=name)
+        np.testing.assert_array_equal(rows[:, every.columns.index("plant.x")], alone[:, 2])
+    assert set(np.unique(rows[:, every.columns.index("controller.bound_active")])) == {0.0, 1.0}
+    assert rows[:, every.columns.index("controller.qp_iterations")].max() > 1
