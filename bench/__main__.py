@@ -208,10 +208,12 @@ def _recorder_rows(res: dict) -> list[Row]:
         note = f"CPU {r['cpu_us_per_step']:.1f} µs/step"
         if name != "nothing":
             note = (
-                f"+{r['overhead_pct']:.1f} % vs nothing; {r['us_per_row']:.2f} µs/row "
-                f"(CPU {r['cpu_us_per_row']:.2f}); " + note
+                f"+{r['overhead_pct']:.1f} % vs nothing (best runs +{r['min_overhead_pct']:.1f} %); "
+                f"{r['us_per_row']:.2f} µs/row (CPU {r['cpu_us_per_row']:.2f}); " + note
             )
-        label = "E5 3 s, record nothing" if name == "nothing" else f"E5 3 s, every output → {name}"
+        label = {"nothing": "E5 3 s, record nothing", "csv-reals": "E5 3 s, Real outputs only → csv"}.get(
+            name, f"E5 3 s, every output → {name}"
+        )
         rows.append(_row("6 record", label, mean=r["us_per_step"], note=note))
     for name, us in res["recorder"]["us_per_row"].items():
         rows.append(_row("6 record", f"recorder alone, 34 columns: {name}", mean=us, note="µs per row"))

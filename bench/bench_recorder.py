@@ -11,7 +11,12 @@ only side-by-side figures are compared):
   nothing (``record=[]``). The figure is (loop + closing the recorder + scoring) /
   steps, i.e. the run's wall time without the set-up, which is the same for all; the
   process CPU time per step (writer thread included) beside it. ``overhead_pct`` is
-  against the master recording nothing; ``us_per_row`` = (variant − nothing) / rows.
+  against the master recording nothing (medians; ``min_overhead_pct`` from each
+  variant's least disturbed run); ``us_per_row`` = (variant − nothing) / rows.
+  ``csv-reals`` records the Real outputs only (31 columns): recording the DMPC's three
+  Integer/Boolean outputs costs two more FMI calls per row (fmi2GetInteger,
+  fmi2GetBoolean) into the Python slave, which the other variants pay and the master
+  recording nothing does not — the difference is that, not the recorder.
 - ``recorder``: the recorder alone on synthetic ctypes buffers of the same shape (three
   sources, 34 columns), ``rows`` captures then close: µs per recorded row for each
   format, with the writer thread and without (``threaded=False``).
@@ -30,7 +35,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-VARIANTS = ("nothing", "memory", "csv", "arrow", "parquet")
+VARIANTS = ("nothing", "memory", "csv", "arrow", "parquet", "csv-reals")
 TARGET_OVERHEAD_PCT = 10.0
 
 
@@ -44,8 +49,14 @@ def _end_to_end_once(variant: str, system: Any, reference: Any, out: Path) -> di
         master = Master(system, record=[], keep_rows=False)
         scorer = None
     else:
-        path = None if variant == "memory" else timeseries_path(out, variant)
-        master = Master(system, out_csv=path, record_format=None if path is None else variant, keep_rows=path is None)
+        fmt = variant.split("-")[0]
+        path = None if fmt == "memory" else timeseries_path(out, fmt)
+        master = Master(system, out_csv=path, record_format=None if path is None else fmt, keep_rows=path is None)
+        if variant.endswith("-reals"):  # without the DMPC's Integer/Boolean outputs: no extra FMI call per row
+            reals = [
+                r for r in master.record if master.checked.variables[r.split(".")[0]][r.split(".")[1]].type == "Real"
+            ]
+            master = Master(system, record=reals, out_csv=path, record_format=fmt)
         columns = ["time", *master.record]
         scorer = BlockScorer(reference, columns, None)
         meas, true = pose_columns(columns)
@@ -90,8 +101,12 @@ def end_to_end(duration_s: float = 3.0, repeats: int = 2) -> dict[str, Any]:
         cpu = statistics.median(r["cpu_us_per_step"] for r in rs)
         rows = rs[0]["rows"]
         steps = int(round(duration_s / system.step_s))
+        best = min(r["us_per_step"] for r in rs)
+        base_best = min(r["us_per_step"] for r in runs["nothing"])
         out["variants"][v] = {
             "us_per_step": us,
+            "min_us_per_step": best,  # the least disturbed run (a loaded machine only adds time)
+            "min_overhead_pct": 100.0 * (best - base_best) / base_best,
             "loop_us_per_step": statistics.median(r["loop_us_per_step"] for r in rs),
             "cpu_us_per_step": cpu,
             "runs_us": [r["us_per_step"] for r in rs],
