@@ -28,7 +28,7 @@ import queue
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -42,6 +42,8 @@ _CTYPE_DTYPES = {ctypes.c_double: np.float64, ctypes.c_int: np.int32}
 
 
 class BlockSink(Protocol):
+    """What the recorder hands its blocks to (a file writer, a scorer, :class:`KeepRows`)."""
+
     def write(self, block: np.ndarray) -> None: ...
 
     def close(self) -> None: ...
@@ -98,7 +100,7 @@ class Recorder:
         columns: Sequence[str],
         path: str | Path | None = None,
         fmt: str | None = None,
-        sinks: Sequence[Any] = (),
+        sinks: Sequence[BlockSink] = (),
         keep: bool = False,
         sources: Sequence[Source] | None = None,
         block_rows: int = BLOCK_ROWS,
@@ -109,10 +111,12 @@ class Recorder:
         self.block_rows = int(block_rows)
         self.count = 0
         self._kept = KeepRows() if keep else None
-        self._sinks: list[Any] = []
+        self._sinks: list[BlockSink] = []
         if self.path is not None:
             self._sinks.append(open_writer(self.path, self.columns, fmt))
-        self._sinks += [*sinks, *([self._kept] if self._kept else [])]
+        self._sinks += list(sinks)
+        if self._kept is not None:
+            self._sinks.append(self._kept)
         self._sources = list(sources) if sources is not None else [self._row_source(len(columns))]
         self._times = np.empty(self.block_rows)
         self._raw = [np.empty((self.block_rows, len(s.buffer)), dtype=s.dtype) for s in self._sources]
