@@ -68,6 +68,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
+FORMAT_CHOICES = ("csv", "arrow", "parquet")  # harness.timeseries.FORMATS
+
+
 def _fmu_dir(args: argparse.Namespace) -> Path | None:
     return Path(args.fmu_dir) if args.fmu_dir else None
 
@@ -108,6 +111,7 @@ def _spec_from(args: argparse.Namespace):
         fmu_kind=args.fmu_kind,
         record_every=args.record_every,
         max_steps=args.max_steps,
+        ramp_in_s=args.ramp_in,
     )
 
 
@@ -116,7 +120,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     spec = _spec_from(args)
     out = output_folder(args.out or Path("results") / "runs" / f"{args.scenario}-{args.controller}")
-    metrics = run_scenario(spec, out, fmu_dir=_fmu_dir(args), progress=not args.quiet, realtime=args.realtime)
+    metrics = run_scenario(
+        spec, out, fmu_dir=_fmu_dir(args), progress=not args.quiet, realtime=args.realtime, record_format=args.format
+    )
     if metrics["status"] != "ok":
         error = " ".join(str(metrics["error"]).split())
         print(
@@ -149,13 +155,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .jsonio import write_json
     from .master import Master
     from .system_io import load_system
+    from .timeseries import timeseries_path
 
     desc = load_system(args.system)
     out = output_folder(args.out)
     master = Master(
         desc,
         record_every=args.record_every,
-        out_csv=out / "timeseries.csv",
+        out_csv=timeseries_path(out, args.format),
+        record_format=args.format,
         progress=not args.quiet,
         max_steps=args.max_steps,
     )
@@ -258,6 +266,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     p.add_argument("--window-start", type=float, default=None, help="error window start, s (default: 1st period)")
     p.add_argument("--record-every", type=int, default=1, help="record every N-th step")
+    p.add_argument(
+        "--format",
+        choices=FORMAT_CHOICES,
+        default="csv",
+        help="time-series file: csv (timeseries.csv, default), arrow (timeseries.arrows, IPC stream), parquet",
+    )
+    p.add_argument(
+        "--ramp-in",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="blend the reference in from home over S s (Trajectory's ramp_in_s); the error is scored from S on",
+    )
     p.add_argument("--out", default=None, help="output folder")
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
     p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default="python", help="which FMUs (default python)")
@@ -277,6 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-steps", type=max_steps_option, default=None, help=MAX_STEPS_HELP + "; overrides [system] max_steps"
     )
+    p.add_argument("--format", choices=FORMAT_CHOICES, default="csv", help="time-series file format")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_simulate)
 

@@ -31,11 +31,13 @@ __all__ = [
     "build_system",
     "reference_for",
     "input_functions",
+    "score_window",
     "REPORT_CONTROLLERS",
     "export_ssp",
 ]
 
 CONTROLLERS = ("dmpc", "pid", "none")
+TRACKING = (4, 5, 7, 8, 9, 10)  # the experiments scored as tracking (a ramp-in applies to these)
 PID_TUNINGS = {"margins": 1, "paper": 2}
 
 
@@ -57,6 +59,7 @@ class RunSpec:
     label: str | None = None
     max_steps: int | None = None  # None: harness.limits.DEFAULT_MAX_STEPS
     fmu_kind: str = "python"  # which FMUs: the Python ones or the native (C) ones (conventions.FMU_KINDS)
+    ramp_in_s: float = 0.0  # Trajectory's ramp_in_s: blend in from home; scored from then on
 
     def resolved(self, params: StageParameters) -> RunSpec:
         """Defaults filled in and checked (each error names the option and the value)."""
@@ -83,6 +86,12 @@ class RunSpec:
             raise HarnessError(f"--record-every {self.record_every} must be >= 1")
         if not 0 <= self.seed < 2**31:
             raise HarnessError(f"--seed {self.seed} must lie in 0 … 2**31 - 1 (the plant's Integer seed)")
+        if not (math.isfinite(self.ramp_in_s) and self.ramp_in_s >= 0):
+            raise HarnessError(f"--ramp-in {self.ramp_in_s} must be a finite number >= 0 s")
+        if self.ramp_in_s and (controller == "none" or self.scenario != "reference" and number not in TRACKING):
+            raise HarnessError(
+                f"--ramp-in {self.ramp_in_s:g}: only for tracking references (a CSV reference, E4, E5, E7 … E10)"
+            )
         step = self.step_s if self.step_s is not None else params.sample_time
         if not (math.isfinite(step) and step > 0):
             raise HarnessError(f"--step {step} must be a positive number of seconds")
@@ -121,6 +130,15 @@ def reference_for(spec: RunSpec, params: StageParameters) -> Reference:
     return scenario_reference(spec.scenario, params)
 
 
+def score_window(window_start_s: float | None, reference: Reference, ramp_in_s: float = 0.0) -> float | None:
+    """Where the error window starts: ``window_start_s`` (None: the scoring default, the
+    first period), and never before the end of a ramp-in (INTERFACES.md §6)."""
+    if not ramp_in_s:
+        return window_start_s
+    w = window_start_s if window_start_s is not None else float(reference.period_s or 0.0)
+    return max(float(w), float(ramp_in_s))
+
+
 def build_system(
     spec: RunSpec, params: StageParameters | None = None, fmu_dir: Path | None = None
 ) -> SystemDescription:
@@ -139,6 +157,8 @@ def build_system(
     traj_params: dict = {"scenario": scenario, "lead_samples": int(spec.preview), "sample_time": spec.step_s}
     if scenario == 0:
         traj_params["reference_csv"] = str(Path(spec.reference_csv).resolve())
+    if spec.ramp_in_s:
+        traj_params["ramp_in_s"] = float(spec.ramp_in_s)
     trajectory = Component("trajectory", fmu_dir / "Trajectory.fmu", traj_params)
     if spec.controller == "dmpc":
         ctrl = Component(

@@ -1,4 +1,8 @@
-"""A minute at 10 kHz keeps memory flat: peak RSS within 50 MB of a 1 s run (issue 4; slow)."""
+"""A minute at 10 kHz keeps memory flat, whatever the format: peak RSS within 50 MB of a 1 s run (slow).
+
+Every output recorded every step (600 001 rows of 34 columns, ~160 MB as float64),
+written block by block to CSV, the Arrow stream or Parquet, and scored from the blocks.
+"""
 
 from __future__ import annotations
 
@@ -8,17 +12,20 @@ from pathlib import Path
 
 import pytest
 
+from stage6dof.harness.timeseries import iter_blocks, timeseries_path
+
 ROOT = Path(__file__).resolve().parent.parent
+# The run's peak RSS, read by a small parent: Linux keeps a process's peak across exec, so
+# a run forked straight from this (large) test process would inherit the test's own peak.
 SCRIPT = """
-import resource, sys
-from stage6dof.harness.cli import main
-code = main(sys.argv[1:])
-print("MAXRSS_KB", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+import resource, subprocess, sys
+code = subprocess.run([sys.executable, "-m", "stage6dof.harness", *sys.argv[1:]]).returncode
+print("MAXRSS_KB", resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
 sys.exit(code)
 """
 
 
-def peak_rss_mb(fmu_dir: Path, out: Path, duration: float) -> float:
+def peak_rss_mb(fmu_dir: Path, out: Path, duration: float, fmt: str = "csv") -> float:
     proc = subprocess.run(
         [
             sys.executable,
@@ -33,6 +40,8 @@ def peak_rss_mb(fmu_dir: Path, out: Path, duration: float) -> float:
             str(out),
             "--fmu-dir",
             str(fmu_dir),
+            "--format",
+            fmt,
         ],
         capture_output=True,
         text=True,
@@ -45,10 +54,11 @@ def peak_rss_mb(fmu_dir: Path, out: Path, duration: float) -> float:
 
 
 @pytest.mark.slow
-def test_sixty_seconds_at_10khz_keeps_memory_flat(fmu_dir, tmp_path):
-    short = peak_rss_mb(fmu_dir, tmp_path / "short", 1.0)
-    long = peak_rss_mb(fmu_dir, tmp_path / "long", 60.0)
-    rows = sum(1 for _ in (tmp_path / "long" / "timeseries.csv").open()) - 1
+@pytest.mark.parametrize("fmt", ["csv", "arrow", "parquet"])
+def test_sixty_seconds_at_10khz_keeps_memory_flat(fmu_dir, tmp_path, fmt):
+    short = peak_rss_mb(fmu_dir, tmp_path / "short", 1.0, fmt)
+    long = peak_rss_mb(fmu_dir, tmp_path / "long", 60.0, fmt)
+    rows = sum(block.shape[0] for _, block in iter_blocks(timeseries_path(tmp_path / "long", fmt)))
     assert rows == 600_001
-    print(f"peak RSS: 1 s run {short:.1f} MB, 60 s run {long:.1f} MB")
+    print(f"peak RSS ({fmt}): 1 s run {short:.1f} MB, 60 s run {long:.1f} MB")
     assert long - short < 50.0
