@@ -690,10 +690,7 @@ def test_the_pid_bridge_runs_with_limits_from_its_own_parameter_file(fmu_dir: Pa
         peer.close()
         if ctrl.poll() is None:
             ctrl.kill()
-    if rc == 2 and "fmi2GetFMUstate" in err:
-        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
-        pytest.xfail("PID.fmu cannot get its FMU state yet (fixed with the FMU state, not in the bridge)")
-    assert rc == 0, f"{out}\n{err}"
+    assert rc == 0, f"{out}\n{err}"  # the bridge takes the PID's FMU state at start
     s = _stats(stats)
     assert s["status"] == "completed" and s["steps"] == 5000
     with zipfile.ZipFile(fmu_dir / "PID.fmu") as z:
