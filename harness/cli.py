@@ -45,7 +45,7 @@ def _is_user_error(exc: BaseException) -> bool:
     return False
 
 
-FMU_KIND_CHOICES = ("python", "native")
+FMU_KIND_CHOICES = ("python", "native", "fmi3")
 
 
 class _VersionAction(argparse.Action):

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import FmuCallError, HarnessError, SystemError_
+from .fmu3_instance import Fmu3Instance
 from .fmu_instance import FmuInstance
 from .limits import max_steps_value, step_limit_problem
 from .recorder import Recorder, Source
@@ -50,7 +51,7 @@ class InstancePool:
 
     def take(self, name: str, fmu: Path, model: Any) -> FmuInstance:
         free = self._free.get((name, str(fmu)))
-        return free.pop() if free else FmuInstance(name, fmu, model)
+        return free.pop() if free else open_instance(name, fmu, model)
 
     def give_back(self, name: str, fmu: Path, inst: FmuInstance) -> None:
         try:
@@ -92,13 +93,19 @@ class RunResult:
         return self.recorder.rows()
 
 
+def open_instance(name: str, fmu: Path, model: Any) -> FmuInstance | Fmu3Instance:
+    """An instance of the FMU's FMI version (2.0 or 3.0), with the master's hot path."""
+    cls = Fmu3Instance if str(model.fmiVersion).startswith("3") else FmuInstance
+    return cls(name, fmu, model)
+
+
 class _Wired:
     """One component's hot-path arrays: inputs with their sources, outputs fetched each step."""
 
     def __init__(self, inst: FmuInstance, in_vrs: list[int], out_vrs: list[int]) -> None:
         self.inst = inst
-        self.in_vr, self.in_buf = FmuInstance.arrays(in_vrs)
-        self.out_vr, self.out_buf = FmuInstance.arrays(out_vrs)
+        self.in_vr, self.in_buf = inst.arrays(in_vrs)
+        self.out_vr, self.out_buf = inst.arrays(out_vrs)
         self.sources: list[tuple[int, ctypes.Array, int]] = []  # (input slot, source buffer, source slot)
         self.functions: list[tuple[int, Callable[[float], float]]] = []  # (input slot, f(t_k))
         self.slow_inputs: list[tuple[str, int, _Wired, str, int]] = []
@@ -208,7 +215,9 @@ class Master:
             for c in desc.components:
                 model = self.checked.models[c.name]
                 instances[c.name] = (
-                    self.pool.take(c.name, c.fmu, model) if self.pool is not None else FmuInstance(c.name, c.fmu, model)
+                    self.pool.take(c.name, c.fmu, model)
+                    if self.pool is not None
+                    else open_instance(c.name, c.fmu, model)
                 )
             for c in desc.components:
                 inst = instances[c.name]
@@ -332,7 +341,7 @@ class Master:
         offset = 0
         for (comp, kind), vrs in discrete.items():
             starts[(comp, kind)] = offset
-            vr_arr, _ = FmuInstance.arrays(vrs, ctypes.c_int)
+            vr_arr, _ = wired[comp].inst.arrays(vrs, ctypes.c_int)
             buf = (ctypes.c_int * len(vrs)).from_buffer(ints, offset * ctypes.sizeof(ctypes.c_int))
             fetchers.append((wired[comp].inst.get_int, kind, vr_arr, buf))
             offset += len(vrs)

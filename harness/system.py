@@ -38,6 +38,7 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 from .errors import SystemError_
+from .fmi3_view import scalar_view
 from .limits import DEFAULT_MAX_STEPS, max_steps_value, step_limit_problem
 from .userfiles import suggestion
 
@@ -199,14 +200,18 @@ def _read_models(
         except Exception as exc:  # fmpy raises plain exceptions for bad files
             problems.append(f"component {c.name!r}: {str(fmu)!r} is not a readable FMU ({exc})")
             continue
-        if md.fmiVersion != "2.0" or md.coSimulation is None:
-            problems.append(f"component {c.name!r}: {fmu} is not an FMI 2.0 co-simulation FMU")
+        if md.fmiVersion not in ("2.0", "3.0") or md.coSimulation is None:
+            problems.append(f"component {c.name!r}: {fmu} is not an FMI 2.0 or 3.0 co-simulation FMU")
             continue
-        if problem := binary_problem(fmu, md.coSimulation.modelIdentifier):
+        if problem := binary_problem(fmu, md.coSimulation.modelIdentifier, md.fmiVersion):
             problems.append(f"component {c.name!r}: {fmu} {problem}")
             continue
+        try:
+            variables[c.name] = scalar_variables(md)
+        except ValueError as exc:
+            problems.append(f"component {c.name!r}: {fmu}: {exc}")
+            continue
         models[c.name] = md
-        variables[c.name] = {v.name: v for v in md.modelVariables}
         problems += _check_parameters(c, variables[c.name])
     return models, variables
 
@@ -311,13 +316,21 @@ _ELF_MACHINES = {"x86_64": 62, "amd64": 62, "aarch64": 183, "arm64": 183, "i686"
 _MACHO = (b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe", b"\xca\xfe\xba\xbe")
 
 
-def binary_problem(fmu: str | Path, model_identifier: str) -> str | None:
+def scalar_variables(md: ModelDescription) -> dict[str, ScalarVariable]:
+    """The FMU's variables by name; an FMI 3.0 array's elements as scalars (:mod:`.fmi3_view`)."""
+    if md.fmiVersion == "3.0":
+        return scalar_view(md)[0]
+    return {v.name: v for v in md.modelVariables}
+
+
+def binary_problem(fmu: str | Path, model_identifier: str, fmi_version: str = "2.0") -> str | None:
     """Why the FMU's binary for this platform cannot load (missing, not a shared library of
     this platform, another machine's), or None. fmpy would fail at instantiation otherwise.
     """
-    from fmpy import platform, sharedLibraryExtension
+    from fmpy import platform, platform_tuple, sharedLibraryExtension
 
-    member = f"binaries/{platform}/{model_identifier}{sharedLibraryExtension}"
+    folder = platform_tuple if fmi_version == "3.0" else platform
+    member = f"binaries/{folder}/{model_identifier}{sharedLibraryExtension}"
     try:
         with zipfile.ZipFile(fmu) as z:
             names = z.namelist()

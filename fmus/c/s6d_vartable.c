@@ -160,22 +160,22 @@ S6D_API int s6d_table_check(const s6d_table *t, unsigned vr, double value, s6d_e
         table_fail(err, "%s is a fixed parameter: set it before initialisation", v->name);
         return -1;
     }
-    table_value_text(v, value, a);
-    if (v->type == S6D_VAR_REAL && !isfinite(value)) {
-        table_fail(err, "%s%s = %s is not a finite number", v->causality == S6D_CAUS_INPUT ? "input " : "", v->name, a);
-        return -1;
+    int finite = v->type != S6D_VAR_REAL || isfinite(value);
+    int below = v->has_min && value < v->min, above = v->has_max && value > v->max;
+    if (finite && !below && !above) {
+        return 0; /* the hot path: no message formatted */
     }
-    if (v->has_min && value < v->min) {
+    table_value_text(v, value, a);
+    if (!finite) {
+        table_fail(err, "%s%s = %s is not a finite number", v->causality == S6D_CAUS_INPUT ? "input " : "", v->name, a);
+    } else if (below) {
         table_value_text(v, v->min, b);
         table_fail(err, "%s = %s is below its minimum %s", v->name, a, b);
-        return -1;
-    }
-    if (v->has_max && value > v->max) {
+    } else {
         table_value_text(v, v->max, b);
         table_fail(err, "%s = %s is above its maximum %s", v->name, a, b);
-        return -1;
     }
-    return 0;
+    return -1;
 }
 
 S6D_API s6d_model_status s6d_table_get(const s6d_table *t, const s6d_host *h, s6d_var_type type, const unsigned vr[],
