@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -599,9 +600,33 @@ def _check_bounds(poses: np.ndarray, params: StageParameters, where: Callable[[i
         )
 
 
+_LINE_END = re.compile(rb"[\r\n]")
+
+
+def _raw_lines(fh: BinaryIO, limit: int) -> Iterator[bytes]:
+    """The file's lines with their ends (\\n, \\r\\n or a lone \\r); a line over ``limit`` bytes ends it."""
+    pending = b""
+    while True:
+        chunk = fh.read(1 << 16)
+        data, start = pending + chunk, 0
+        while (m := _LINE_END.search(data, start)) is not None:
+            j = m.start()
+            if data[j] == 13 and j + 1 == len(data) and chunk:
+                break  # a \r at the end of what was read: a \n may follow
+            end = j + 2 if data[j : j + 2] == b"\r\n" else j + 1
+            yield data[start:end]
+            start = end
+        pending = data[start:]
+        if len(pending) > limit or not chunk:
+            if pending:
+                yield pending
+            if len(pending) > limit or not chunk:
+                return
+
+
 def _decoded_lines(fh: BinaryIO, origin: str) -> Iterator[str]:
     """The file's lines as UTF-8 text (a BOM dropped), each at most CSV_MAX_LINE bytes long."""
-    for n, raw in enumerate(iter(lambda: fh.readline(CSV_MAX_LINE + 1), b""), start=1):
+    for n, raw in enumerate(_raw_lines(fh, CSV_MAX_LINE), start=1):
         if len(raw) > CSV_MAX_LINE:
             raise ReferenceError(
                 f"{origin}, line {n}: longer than {CSV_MAX_LINE} characters (a reference row is 7 numbers)"

@@ -36,7 +36,7 @@ from fmpy.validation import validate_fmu
 from stage6dof.fmus import archive, fmi3, native
 from stage6dof.fmus.build import FMUS
 from stage6dof.fmus.build import main as build_main
-from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE
+from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE, load_parameters
 from tests.fmi2_driver import unpack
 from tests.fmi3_driver import OK, Binary, Instance, variables_of
 
@@ -198,16 +198,14 @@ ARRAYS_OF = {
 
 @pytest.mark.parametrize("fmu", FMUS, ids=[f.name for f in FMUS])
 def test_the_fmi3_description_of_each_adapter_validates_whether_or_not_its_native_model_is_here(fmu, tmp_path):
-    """The model description and the map come from the adapter alone (the DMPC's, PID's and
-    Trajectory's native models may live on another branch: their FMI 3.0 FMUs follow them)."""
-    spec = native.NATIVE.get(fmu.name) or native.NativeSpec(
-        fmu.name, (fmu.module.split(".")[-1], fmu.name), "", (), lambda out, params: []
-    )
+    """The model description and the map come from the adapter and the native spec alone."""
+    spec = native.NATIVE[fmu.name]
+    inputs = native.Inputs(DEFAULT_PARAMETER_FILE, load_parameters(), native.Generation())
     (tmp_path / "resources").mkdir()
     shutil.copyfile(DEFAULT_PARAMETER_FILE, tmp_path / "resources" / "stage6dof.toml")
     native._prepare_resources(spec, tmp_path / "resources", DEFAULT_PARAMETER_FILE)
-    slave = native._adapter(spec, tmp_path / "resources")
-    md, variables = fmi3.model_description(spec, native.model_description(spec, slave))
+    slave = native._adapter(spec, tmp_path / "resources", spec.fixed(inputs))
+    md, variables = fmi3.model_description(spec, native.model_description(spec, slave, inputs, ()))
     (tmp_path / "modelDescription.xml").write_bytes(archive.set_guid(md, "{token}", "instantiationToken"))
     assert validate_fmu(str(tmp_path)) == []
     assert {v.name for v in variables if v.is_array} == ARRAYS_OF[fmu.name]

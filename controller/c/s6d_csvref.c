@@ -13,6 +13,17 @@
 #include "s6d_format.h"
 #include "s6d_trajectory_config.h"
 
+/* The reason a file cannot be read, in the Python loader's words (a folder is named so). */
+static const char *csvref_reason(int code)
+{
+#ifdef EISDIR
+    if (code == EISDIR) {
+        return "it is a folder";
+    }
+#endif
+    return strerror(code);
+}
+
 /* The columns in references.py's CSV_COLUMNS order; index 1 + j is pose coordinate j. */
 static const char *const CSVREF_COLUMNS[7] = {"time", "x", "y", "alpha", "theta_x", "theta_y", "z"};
 #define CSVREF_EXPECTED "('time', 'x', 'y', 'alpha', 'theta_x', 'theta_y', 'z')"
@@ -272,7 +283,7 @@ static int csvref_next_row(csvref_reader *rd)
         }
     }
     if (ferror(rd->file)) {
-        csvref_fail(rd, "%s: cannot read reference file: %s", rd->path, strerror(errno));
+        csvref_fail(rd, "%s: cannot read reference file: %s", rd->path, csvref_reason(errno));
         return -1;
     }
     return 0;
@@ -615,7 +626,7 @@ S6D_API int s6d_csvref_load(s6d_csvref *ref, const char *path, s6d_error *err)
     rd.ref = ref;
     rd.file = fopen(path, "rb");
     if (rd.file == NULL) {
-        return csvref_fail(&rd, "%s: cannot read reference file: %s", path, strerror(errno));
+        return csvref_fail(&rd, "%s: cannot read reference file: %s", path, csvref_reason(errno));
     }
     status = csvref_read(&rd);
     fclose(rd.file);

@@ -84,6 +84,9 @@ class AdapterSlave(Fmi2Slave):
         # and of our C layer, which reads and writes ``_values`` directly for these)
         self._real_vars: list[bool] = []
         self._real_inputs: list[bool] = []
+        # per value reference: 2 an Integer, 3 a Boolean (else 0): our C layer reads those from
+        # ``_values`` directly too (the recorder reads the DMPC's status outputs every step)
+        self._table_kinds: list[int] = []
         self._steps = 0
         self._initialized = False
 
@@ -137,6 +140,7 @@ class AdapterSlave(Fmi2Slave):
         self._checks.append(self._make_check(kind, name, causality, minimum, maximum))
         self._real_vars.append(kind == "real")
         self._real_inputs.append(kind == "real" and causality == Fmi2Causality.input)
+        self._table_kinds.append({"integer": 2, "boolean": 3}.get(kind, 0))
         return vr
 
     def add_pose(self, suffix: str, causality: Fmi2Causality, description: str) -> list[int]:

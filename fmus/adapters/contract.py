@@ -24,11 +24,14 @@ class SlaveContract(Protocol):
     that ``vr`` is a Real variable and ``_real_inputs[vr]`` that it is a Real input: the C
     layer reads and writes those entries directly (finite values only) and calls
     ``get_real``/``set_real`` for anything else, which check and name the variable.
+    ``_table_kinds[vr]`` is 2 for an Integer and 3 for a Boolean variable (0 otherwise): Integer
+    and Boolean gets of those entries read ``_values`` directly too.
     """
 
     _values: list[Any]
     _real_vars: list[bool]
     _real_inputs: list[bool]
+    _table_kinds: list[int]
 
     def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None: ...
     def enter_initialization_mode(self) -> None: ...

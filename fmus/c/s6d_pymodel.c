@@ -42,6 +42,8 @@
 
 #define TABLE_REAL 1u
 #define TABLE_REAL_INPUT 2u
+#define TABLE_INTEGER 4u
+#define TABLE_BOOLEAN 8u
 
 typedef struct {
     s6d_host host;
@@ -281,13 +283,17 @@ static void bind_value_table(PyModel *m)
     PyObject *values = PyObject_GetAttrString(m->slave, "_values");
     PyObject *reals = values ? PyObject_GetAttrString(m->slave, "_real_vars") : NULL;
     PyObject *inputs = reals ? PyObject_GetAttrString(m->slave, "_real_inputs") : NULL;
+    PyObject *kinds = inputs ? PyObject_GetAttrString(m->slave, "_table_kinds") : NULL;
     PyErr_Clear();
     Py_ssize_t n = list_of(values, -1) ? PyList_GET_SIZE(values) : -1;
     if (n >= 0 && list_of(reals, n) && list_of(inputs, n) && (m->table_flags = calloc((size_t)n + 1, 1)) != NULL) {
+        int with_kinds = list_of(kinds, n);
         for (Py_ssize_t i = 0; i < n; ++i) {
+            long kind = with_kinds ? PyLong_AsLong(PyList_GET_ITEM(kinds, i)) : 0;
             m->table_flags[i] = (unsigned char)((PyObject_IsTrue(PyList_GET_ITEM(reals, i)) == 1 ? TABLE_REAL : 0) |
                                                 (PyObject_IsTrue(PyList_GET_ITEM(inputs, i)) == 1 ? TABLE_REAL_INPUT
-                                                                                                   : 0));
+                                                                                                   : 0) |
+                                                (kind == 2 ? TABLE_INTEGER : kind == 3 ? TABLE_BOOLEAN : 0));
         }
         PyErr_Clear();
         m->table = values;
@@ -297,6 +303,7 @@ static void bind_value_table(PyModel *m)
     Py_XDECREF(values);
     Py_XDECREF(reals);
     Py_XDECREF(inputs);
+    Py_XDECREF(kinds);
 }
 
 /* 1 when every vr is a table entry with all of `flags` (and the table kept its size). */
@@ -597,9 +604,30 @@ s6d_model_status s6d_model_set_float64(void *model, const unsigned vr[], size_t 
     WITH_GIL(set_float64(model, vr, n, value))
 }
 
+/* Integer or Boolean values straight from the value table (no Python call); 0 if not covered. */
+static int table_ints(PyModel *m, const unsigned vr[], size_t n, int value[], int as_bool)
+{
+    if (!table_covers(m, vr, n, as_bool ? TABLE_BOOLEAN : TABLE_INTEGER)) {
+        return 0;
+    }
+    for (size_t i = 0; i < n; ++i) {
+        PyObject *o = PyList_GET_ITEM(m->table, (Py_ssize_t)vr[i]);
+        long v = as_bool ? PyObject_IsTrue(o) : PyLong_AsLong(o);
+        if ((v == -1 && PyErr_Occurred()) || (!as_bool && (v < INT32_MIN || v > INT32_MAX))) {
+            PyErr_Clear();
+            return 0; /* the slave's own get names the problem */
+        }
+        value[i] = (int)v;
+    }
+    return 1;
+}
+
 static s6d_model_status get_int(PyModel *m, const char *method, const char *call, const unsigned vr[], size_t n,
                                 int value[], int as_bool)
 {
+    if (table_ints(m, vr, n, value, as_bool)) {
+        return S6D_MODEL_OK;
+    }
     PyObject *t = get_values(m, NULL, method, vr, n);
     for (size_t i = 0; t != NULL && i < n; ++i) {
         PyObject *o = PyTuple_GET_ITEM(t, (Py_ssize_t)i);
