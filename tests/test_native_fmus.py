@@ -314,6 +314,7 @@ TRAJECTORY_CASES = {
     "E5-lead10": ({"scenario": 5, "lead_samples": 10}, 0.0),
     "E5-lead10-start0.25": ({"scenario": 5, "lead_samples": 10}, 0.25),
     "E8-scaled": ({"scenario": 8, "amplitude_scale": 0.5, "frequency_scale": 3.0, "y_centre": 1e-6}, 0.0),
+    "E5-ramp-in-lead10": ({"scenario": 5, "lead_samples": 10, "ramp_in_s": 0.2, "x_centre": 2e-7}, 0.0),
 }
 
 

@@ -161,6 +161,7 @@ class TrajParams(C.Structure):
         ("centre", D6),
         ("lead_samples", C.c_long),
         ("sample_time", C.c_double),
+        ("ramp_in_s", C.c_double),
     ]
 
 
@@ -177,6 +178,7 @@ class Traj(C.Structure):
         ("centre", D6),
         ("lead_samples", C.c_long),
         ("sample_time", C.c_double),
+        ("ramp_in_s", C.c_double),
         ("csv", CsvRef),
         ("t0", C.c_double),
         ("h", C.c_double),

@@ -176,6 +176,10 @@ static int traj_check_params(const s6d_trajectory_params *p, s6d_error *err)
         s6d_format_repr(p->sample_time, s);
         return traj_fail(err, "sample_time = %s s must be a finite number > 0", s);
     }
+    if (!(isfinite(p->ramp_in_s) && p->ramp_in_s >= 0.0)) {
+        s6d_format_repr(p->ramp_in_s, s);
+        return traj_fail(err, "ramp-in time must be a finite number >= 0 s, got %s", s);
+    }
     if (p->scenario == 0 && (p->reference_csv == NULL || p->reference_csv[0] == '\0')) {
         return traj_fail(err, "scenario = 0 (CSV) needs reference_csv, which is empty");
     }
@@ -194,6 +198,7 @@ S6D_API void s6d_trajectory_default_params(s6d_trajectory_params *p)
     }
     p->lead_samples = 0;
     p->sample_time = S6D_TRAJ_NOMINAL_SAMPLE_TIME;
+    p->ramp_in_s = 0.0;
 }
 
 S6D_API int s6d_trajectory_init(s6d_trajectory *tr, const s6d_trajectory_params *p, s6d_error *err)
@@ -217,6 +222,7 @@ S6D_API int s6d_trajectory_init(s6d_trajectory *tr, const s6d_trajectory_params 
     }
     tr->lead_samples = p->lead_samples;
     tr->sample_time = p->sample_time;
+    tr->ramp_in_s = p->ramp_in_s;
     s6d_trajectory_start(tr, 0.0);
     return S6D_OK;
 }
@@ -259,10 +265,16 @@ S6D_API void s6d_trajectory_reference(const s6d_trajectory *tr, double t, double
     } else {
         TRAJ_SCENARIOS[tr->scenario](tb, base);
     }
-    /* A ramp-in from the initial pose (ramp_in_s) would blend `base` here, before the lead
-     * (the callers choose t, the lead included). */
     for (i = 0; i < 6; ++i) {
         r[i] = tr->identity ? base[i] : tr->centre[i] + tr->amplitude_scale * base[i];
+    }
+    if (tr->ramp_in_s > 0.0) { /* references.ramp_in: p0 + s(t/S)(r − p0), p0 home, s the quintic smoothstep */
+        double u = t / tr->ramp_in_s;
+        double v = u < 0.0 ? 0.0 : (u > 1.0 ? 1.0 : u);
+        double w = v * v * v * (10.0 + v * (-15.0 + 6.0 * v));
+        for (i = 0; i < 6; ++i) {
+            r[i] = 0.0 + w * (r[i] - 0.0);
+        }
     }
 }
 

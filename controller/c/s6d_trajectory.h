@@ -30,6 +30,7 @@ typedef struct {
     double centre[6];          /* finite, SI: added to the reference */
     long lead_samples;         /* L >= 0 */
     double sample_time;        /* s, > 0: the sample the lead counts in */
+    double ramp_in_s;          /* s, >= 0: blend in from home over this time (0: off) */
 } s6d_trajectory_params;
 
 typedef struct {
@@ -39,6 +40,7 @@ typedef struct {
     double amplitude_scale, frequency_scale, centre[6];
     long lead_samples;
     double sample_time;
+    double ramp_in_s;
     s6d_csvref csv;            /* scenario 0: the samples (allocated at init) */
     /* state (s6d_trajectory_fields) */
     double t0;                 /* start time (fmi2SetupExperiment) */

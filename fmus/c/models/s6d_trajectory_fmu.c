@@ -40,6 +40,7 @@ static int trajfmu_build(void *alg, const s6d_table *t, double start_time, s6d_e
     memcpy(p.centre, &v[S6D_VR_x_centre], sizeof p.centre);
     p.lead_samples = (long)v[S6D_VR_lead_samples];
     p.sample_time = v[S6D_VR_sample_time];
+    p.ramp_in_s = v[S6D_VR_ramp_in_s];
     if (s6d_trajectory_init(&m->tr, &p, err) != S6D_OK) {
         s6d_error_prefix(err, "Trajectory: ");
         return S6D_ERROR;
