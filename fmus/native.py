@@ -76,12 +76,15 @@ GUID_HEADER = "s6d_fmu_guid.h"
 # What the native FMUs' messages tell the user to run (followed by NAME=VALUE …).
 SET_COMMAND = "python -m stage6dof.fmus.build --kind native --out DIR --set"
 # The glue, in the unity file's order after the model file: its hooks, the value table,
-# the state container, the FMI functions last.
-GLUE_SOURCES = ("s6d_native.c", "s6d_vartable.c", "s6d_state.c", "s6d_fmi2.c")
+# the state container, what the FMI 2.0 and 3.0 glues share, the FMI functions last.
+MODEL_GLUE = ("s6d_native.c", "s6d_vartable.c", "s6d_state.c", "s6d_glue.c")
+FMI2_GLUE = ("s6d_fmi2.c",)
+GLUE_SOURCES = MODEL_GLUE + FMI2_GLUE
 GLUE_HEADERS = (
     "s6d_native.h",
     "s6d_vartable.h",
     "s6d_state.h",
+    "s6d_glue.h",
     "s6d_model.h",
     "fmi2Functions.h",
     "fmi2FunctionTypes.h",
@@ -401,11 +404,8 @@ def model_description(spec: NativeSpec, slave: Any, inputs: Inputs, separate: Se
 # sources, binaries, archive
 
 
-FMI2_GLUE = (GLUE_SOURCES[3],)
-
-
 def _unity_names(spec: NativeSpec, glue: Sequence[str] = FMI2_GLUE) -> list[str]:
-    return [spec.model_file, *GLUE_SOURCES[:3], "s6d_format.c", *(p.name for p in spec.algorithms), *glue]
+    return [spec.model_file, *MODEL_GLUE, "s6d_format.c", *(p.name for p in spec.algorithms), *glue]
 
 
 def unity_source(spec: NativeSpec, prelude: Sequence[str] = (), glue: Sequence[str] = FMI2_GLUE) -> str:

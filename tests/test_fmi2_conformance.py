@@ -81,7 +81,7 @@ def _counter_fmu(tmp: Path) -> Path:
     so.parent.mkdir(parents=True)
     flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
     includes = [f'-DS6D_FMU_GUID="{COUNTER_GUID}"', f"-I{C_DIR}", f"-I{ROOT / 'plant_model' / 'c'}"]
-    files = [str(C_DIR / "s6d_fmi2.c"), str(C_DIR / "s6d_state.c"), str(FIXTURE)]
+    files = [str(C_DIR / n) for n in ("s6d_fmi2.c", "s6d_glue.c", "s6d_state.c")] + [str(FIXTURE)]
     cmd = ["gcc", *flags, *includes, *files, "-o", str(so), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
@@ -311,4 +311,4 @@ def test_null_and_foreign_pointers_do_not_crash(subjects):
 
 def test_the_binary_is_built_from_the_glue_and_the_python_hooks():
     names = [p.name for p in fmu_binary.SOURCES]
-    assert names == ["s6d_fmi2.c", "s6d_state.c", "s6d_pymodel.c"]
+    assert names == ["s6d_fmi2.c", "s6d_glue.c", "s6d_state.c", "s6d_pymodel.c"]

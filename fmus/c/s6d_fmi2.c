@@ -21,6 +21,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "s6d_glue.h"
 #include "s6d_model.h"
 #include "s6d_state.h"
 
@@ -29,9 +30,7 @@
 #endif
 
 #define GLUE_MAGIC 0x53364447u  /* "S6DG" */
-#define STATE_MAGIC 0x53364453u /* "S6DS" */
 #define DEAD_MAGIC 0xdeadbeefu
-#define GUID_FILE "fmu_guid.txt"
 /* |t − current time| above this many times max(|current time|, h) is another time. */
 #define TIME_TOLERANCE 1e-9
 
@@ -79,12 +78,6 @@ typedef struct {
     void *model;
     s6d_state_records *records; /* scratch for reading a state: no allocation at set time */
 } Glue;
-
-typedef struct {
-    uint32_t magic;
-    unsigned char *bytes;
-    size_t size;
-} State;
 
 /* --- logging -------------------------------------------------------------------------- */
 
@@ -265,27 +258,6 @@ static char *glue_uri_to_path(const char *uri)
     return out;
 }
 
-/* 1 when resources/fmu_guid.txt holds this binary's GUID (another FMU's resources: 0). */
-static int glue_resources_are_ours(const char *resources, char *found, size_t nfound)
-{
-    char path[4096];
-    snprintf(path, sizeof path, "%s/%s", resources, GUID_FILE);
-    snprintf(found, nfound, "no readable %s", GUID_FILE);
-    FILE *f = fopen(path, "r");
-    if (f == NULL) {
-        return 0;
-    }
-    char line[256] = {0};
-    char *r = fgets(line, sizeof line, f);
-    fclose(f);
-    if (r == NULL) {
-        return 0;
-    }
-    line[strcspn(line, "\r\n")] = '\0';
-    snprintf(found, nfound, "%s", line);
-    return strcmp(line, S6D_FMU_GUID) == 0;
-}
-
 static void glue_free_glue(Glue *g)
 {
     for (size_t i = 0; i < g->ncategories; ++i) {
@@ -346,9 +318,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     strcpy(g->instance_name, name);
-    if (!glue_resources_are_ours(g->resources, found, sizeof found)) {
+    if (!s6d_glue_resources_are_ours(g->resources, S6D_FMU_GUID, found, sizeof found)) {
         glue_log(g, fmi2Error, "logStatusError", "fmi2Instantiate: the resources at %s are not this FMU's "
-                 "(%s says %s, this binary is %s)", g->resources, GUID_FILE, found, S6D_FMU_GUID);
+                 "(%s says %s, this binary is %s)", g->resources, S6D_GUID_FILE, found, S6D_FMU_GUID);
         glue_free_glue(g);
         return NULL;
     }
@@ -652,57 +624,20 @@ static unsigned glue_mode_code(int mode)
     return 0;
 }
 
-static State *glue_state_of(fmi2FMUstate s)
-{
-    State *st = s;
-    return (st != NULL && st->magic == STATE_MAGIC) ? st : NULL;
-}
-
-static State *glue_new_state(unsigned char *bytes, size_t size)
-{
-    State *s = malloc(sizeof *s);
-    if (s == NULL) {
-        free(bytes);
-        return NULL;
-    }
-    s->magic = STATE_MAGIC;
-    s->bytes = bytes;
-    s->size = size;
-    return s;
-}
-
-/* Stores `bytes` (taken) in *slot: a new State, or the existing one overwritten. */
-static int glue_store(fmi2FMUstate *slot, unsigned char *bytes, size_t size)
-{
-    State *s = glue_state_of(*slot);
-    if (s != NULL) {
-        free(s->bytes);
-        s->bytes = bytes;
-        s->size = size;
-        return 0;
-    }
-    s = glue_new_state(bytes, size);
-    *slot = s;
-    return s != NULL ? 0 : -1;
-}
-
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     BEGIN("fmi2GetFMUstate", MASK_GetFMUstate)
     NEED(FMUstate != NULL, "fmi2GetFMUstate", "FMUstate is NULL");
-    NEED(*FMUstate == NULL || glue_state_of(*FMUstate) != NULL, "fmi2GetFMUstate", "*FMUstate is not a state of ours");
-    s6d_state_header h;
-    snprintf(h.guid, sizeof h.guid, "%s", S6D_FMU_GUID);
-    h.time = g->time;
-    h.mode = glue_mode_code(g->mode);
-    s6d_state_writer w;
-    s6d_state_begin(&w, &h);
-    s6d_model_status ms = s6d_model_save_state(g->model, &w);
-    if (ms >= S6D_MODEL_ERROR || s6d_state_end(&w) != 0) {
-        s6d_state_writer_free(&w);
-        return ms >= S6D_MODEL_ERROR ? glue_finish(g, ms) : glue_refuse(g, "fmi2GetFMUstate: the state exceeds its bounds");
+    NEED(*FMUstate == NULL || s6d_glue_state_of(*FMUstate) != NULL, "fmi2GetFMUstate",
+         "*FMUstate is not a state of ours");
+    unsigned char *bytes;
+    size_t size;
+    int bounds;
+    s6d_model_status ms = s6d_glue_save(g->model, S6D_FMU_GUID, g->time, glue_mode_code(g->mode), &bytes, &size, &bounds);
+    if (bytes == NULL) {
+        return bounds ? glue_refuse(g, "fmi2GetFMUstate: the state exceeds its bounds") : glue_finish(g, ms);
     }
-    if (glue_store(FMUstate, w.buf, w.len) != 0) {
+    if (s6d_glue_store(FMUstate, bytes, size) != 0) {
         return glue_refuse(g, "fmi2GetFMUstate: out of memory");
     }
     return fmi2OK;
@@ -711,7 +646,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
     BEGIN("fmi2SetFMUstate", MASK_SetFMUstate)
-    State *s = glue_state_of(FMUstate);
+    s6d_glue_state *s = s6d_glue_state_of(FMUstate);
     NEED(s != NULL, "fmi2SetFMUstate", "FMUstate is NULL or not a state of ours");
     s6d_state_header h;
     char why[512];
@@ -733,19 +668,14 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     if (FMUstate == NULL || *FMUstate == NULL) {
         return fmi2OK;
     }
-    State *s = glue_state_of(*FMUstate);
-    NEED(s != NULL, "fmi2FreeFMUstate", "not a state of ours");
-    free(s->bytes);
-    s->magic = DEAD_MAGIC;
-    free(s);
-    *FMUstate = NULL;
+    NEED(s6d_glue_free_state(FMUstate) == 0, "fmi2FreeFMUstate", "not a state of ours");
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
     BEGIN("fmi2SerializedFMUstateSize", MASK_SerializeFMUstate)
-    State *s = glue_state_of(FMUstate);
+    s6d_glue_state *s = s6d_glue_state_of(FMUstate);
     NEED(s != NULL && size != NULL, "fmi2SerializedFMUstateSize", "FMUstate or size is NULL or foreign");
     *size = s->size;
     return fmi2OK;
@@ -754,7 +684,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
 {
     BEGIN("fmi2SerializeFMUstate", MASK_SerializeFMUstate)
-    State *s = glue_state_of(FMUstate);
+    s6d_glue_state *s = s6d_glue_state_of(FMUstate);
     NEED(s != NULL && serializedState != NULL, "fmi2SerializeFMUstate", "FMUstate or buffer is NULL or foreign");
     if (size < s->size) {
         return glue_refuse(g, "fmi2SerializeFMUstate: a buffer of %zu bytes, the state needs %zu", size, s->size);
@@ -769,7 +699,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     BEGIN("fmi2DeSerializeFMUstate", MASK_DeSerializeFMUstate)
     NEED(FMUstate != NULL && (serializedState != NULL || size == 0), "fmi2DeSerializeFMUstate",
          "FMUstate or serializedState is NULL");
-    NEED(*FMUstate == NULL || glue_state_of(*FMUstate) != NULL, "fmi2DeSerializeFMUstate",
+    NEED(*FMUstate == NULL || s6d_glue_state_of(*FMUstate) != NULL, "fmi2DeSerializeFMUstate",
          "*FMUstate is not a state of ours");
     s6d_state_header h;
     char why[512];
@@ -777,12 +707,11 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     if (s6d_state_parse(bytes, size, S6D_FMU_GUID, &h, g->records, why, sizeof why) != 0) {
         return glue_refuse(g, "fmi2DeSerializeFMUstate: state refused: %s", why);
     }
-    unsigned char *copy = malloc(size);
+    unsigned char *copy = s6d_glue_copy(bytes, size);
     if (copy == NULL) {
         return glue_refuse(g, "fmi2DeSerializeFMUstate: out of memory for %zu bytes", size);
     }
-    memcpy(copy, bytes, size);
-    if (glue_store(FMUstate, copy, size) != 0) {
+    if (s6d_glue_store(FMUstate, copy, size) != 0) {
         return glue_refuse(g, "fmi2DeSerializeFMUstate: out of memory");
     }
     return fmi2OK;

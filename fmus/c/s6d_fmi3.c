@@ -33,6 +33,7 @@
 
 #include "fmi3Functions.h"
 #include "s6d_fmi3_map.h"
+#include "s6d_glue.h"
 #include "s6d_model.h"
 #include "s6d_state.h"
 
@@ -44,9 +45,7 @@
 #endif
 
 #define G3_MAGIC 0x53364733u       /* "S6G3" */
-#define G3_STATE_MAGIC 0x53365333u /* "S6S3" */
 #define G3_DEAD_MAGIC 0xdeadbeefu
-#define G3_GUID_FILE "fmu_guid.txt"
 /* |t − current time| above this many times max(|current time|, h) is another time. */
 #define G3_TIME_TOLERANCE 1e-9
 /* Values handed to a set hook in one call (no allocation per call). */
@@ -98,12 +97,6 @@ typedef struct {
     void *model;
     s6d_state_records *records; /* scratch for reading a state: no allocation at set time */
 } G3Instance;
-
-typedef struct {
-    uint32_t magic;
-    unsigned char *bytes;
-    size_t size;
-} G3State;
 
 /* --- logging -------------------------------------------------------------------------- */
 
@@ -262,27 +255,6 @@ static char *g3_resource_dir(const char *path)
     return out;
 }
 
-/* 1 when resources/fmu_guid.txt holds this binary's token (another FMU's resources: 0). */
-static int g3_resources_are_ours(const char *resources, char *found, size_t nfound)
-{
-    char path[4096];
-    snprintf(path, sizeof path, "%s/%s", resources, G3_GUID_FILE);
-    snprintf(found, nfound, "no readable %s", G3_GUID_FILE);
-    FILE *f = fopen(path, "r");
-    if (f == NULL) {
-        return 0;
-    }
-    char line[256] = {0};
-    char *r = fgets(line, sizeof line, f);
-    fclose(f);
-    if (r == NULL) {
-        return 0;
-    }
-    line[strcspn(line, "\r\n")] = '\0';
-    snprintf(found, nfound, "%s", line);
-    return strcmp(line, S6D_FMU_GUID) == 0;
-}
-
 static void g3_free_instance(G3Instance *g)
 {
     for (size_t i = 0; i < g->ncategories; ++i) {
@@ -337,9 +309,9 @@ static G3Instance *g3_new_instance(const char *name, const char *resourcePath, i
     }
     strcpy(g->instance_name, name);
     char found[300];
-    if (!g3_resources_are_ours(g->resources, found, sizeof found)) {
+    if (!s6d_glue_resources_are_ours(g->resources, S6D_FMU_GUID, found, sizeof found)) {
         g3_log(g, fmi3Error, "logStatusError", "fmi3InstantiateCoSimulation: the resources at %s are not this FMU's "
-               "(%s says %s, this binary is %s)", g->resources, G3_GUID_FILE, found, S6D_FMU_GUID);
+               "(%s says %s, this binary is %s)", g->resources, S6D_GUID_FILE, found, S6D_FMU_GUID);
         g3_free_instance(g);
         return NULL;
     }
@@ -827,49 +799,19 @@ static unsigned g3_mode_code(int mode)
     return 0;
 }
 
-static G3State *g3_state_of(fmi3FMUState s)
-{
-    G3State *st = s;
-    return (st != NULL && st->magic == G3_STATE_MAGIC) ? st : NULL;
-}
-
-/* Stores `bytes` (taken) in *slot: a new state, or the existing one overwritten. */
-static int g3_store(fmi3FMUState *slot, unsigned char *bytes, size_t size)
-{
-    G3State *s = g3_state_of(*slot);
-    if (s == NULL) {
-        s = malloc(sizeof *s);
-        if (s == NULL) {
-            free(bytes);
-            return -1;
-        }
-        s->magic = G3_STATE_MAGIC;
-        *slot = s;
-    } else {
-        free(s->bytes);
-    }
-    s->bytes = bytes;
-    s->size = size;
-    return 0;
-}
-
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
     G3_BEGIN("fmi3GetFMUState", G3_MASK_GetFMUState)
     G3_NEED(FMUState != NULL, "fmi3GetFMUState", "FMUState is NULL");
-    G3_NEED(*FMUState == NULL || g3_state_of(*FMUState) != NULL, "fmi3GetFMUState", "*FMUState is not a state of ours");
-    s6d_state_header h;
-    snprintf(h.guid, sizeof h.guid, "%s", S6D_FMU_GUID);
-    h.time = g->time;
-    h.mode = g3_mode_code(g->mode);
-    s6d_state_writer w;
-    s6d_state_begin(&w, &h);
-    s6d_model_status ms = s6d_model_save_state(g->model, &w);
-    if (ms >= S6D_MODEL_ERROR || s6d_state_end(&w) != 0) {
-        s6d_state_writer_free(&w);
-        return ms >= S6D_MODEL_ERROR ? g3_finish(g, ms) : g3_refuse(g, "fmi3GetFMUState: the state exceeds its bounds");
+    G3_NEED(*FMUState == NULL || s6d_glue_state_of(*FMUState) != NULL, "fmi3GetFMUState", "*FMUState is not a state of ours");
+    unsigned char *bytes;
+    size_t size;
+    int bounds;
+    s6d_model_status ms = s6d_glue_save(g->model, S6D_FMU_GUID, g->time, g3_mode_code(g->mode), &bytes, &size, &bounds);
+    if (bytes == NULL) {
+        return bounds ? g3_refuse(g, "fmi3GetFMUState: the state exceeds its bounds") : g3_finish(g, ms);
     }
-    if (g3_store(FMUState, w.buf, w.len) != 0) {
+    if (s6d_glue_store(FMUState, bytes, size) != 0) {
         return g3_refuse(g, "fmi3GetFMUState: out of memory");
     }
     return fmi3OK;
@@ -878,7 +820,7 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 {
     G3_BEGIN("fmi3SetFMUState", G3_MASK_SetFMUState)
-    G3State *s = g3_state_of(FMUState);
+    s6d_glue_state *s = s6d_glue_state_of(FMUState);
     G3_NEED(s != NULL, "fmi3SetFMUState", "FMUState is NULL or not a state of ours");
     s6d_state_header h;
     char why[512];
@@ -903,19 +845,14 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
     if (FMUState == NULL || *FMUState == NULL) {
         return fmi3OK;
     }
-    G3State *s = g3_state_of(*FMUState);
-    G3_NEED(s != NULL, "fmi3FreeFMUState", "not a state of ours");
-    free(s->bytes);
-    s->magic = G3_DEAD_MAGIC;
-    free(s);
-    *FMUState = NULL;
+    G3_NEED(s6d_glue_free_state(FMUState) == 0, "fmi3FreeFMUState", "not a state of ours");
     return fmi3OK;
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
 {
     G3_BEGIN("fmi3SerializedFMUStateSize", G3_MASK_SerializeFMUState)
-    G3State *s = g3_state_of(FMUState);
+    s6d_glue_state *s = s6d_glue_state_of(FMUState);
     G3_NEED(s != NULL && size != NULL, "fmi3SerializedFMUStateSize", "FMUState or size is NULL or foreign");
     *size = s->size;
     return fmi3OK;
@@ -925,7 +862,7 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, f
                                  size_t size)
 {
     G3_BEGIN("fmi3SerializeFMUState", G3_MASK_SerializeFMUState)
-    G3State *s = g3_state_of(FMUState);
+    s6d_glue_state *s = s6d_glue_state_of(FMUState);
     G3_NEED(s != NULL && serializedState != NULL, "fmi3SerializeFMUState", "FMUState or buffer is NULL or foreign");
     if (size < s->size) {
         return g3_refuse(g, "fmi3SerializeFMUState: a buffer of %zu bytes, the state needs %zu", size, s->size);
@@ -940,19 +877,18 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
     G3_BEGIN("fmi3DeserializeFMUState", G3_MASK_DeserializeFMUState)
     G3_NEED(FMUState != NULL && (serializedState != NULL || size == 0), "fmi3DeserializeFMUState",
             "FMUState or serializedState is NULL");
-    G3_NEED(*FMUState == NULL || g3_state_of(*FMUState) != NULL, "fmi3DeserializeFMUState",
+    G3_NEED(*FMUState == NULL || s6d_glue_state_of(*FMUState) != NULL, "fmi3DeserializeFMUState",
             "*FMUState is not a state of ours");
     s6d_state_header h;
     char why[512];
     if (s6d_state_parse(serializedState, size, S6D_FMU_GUID, &h, g->records, why, sizeof why) != 0) {
         return g3_refuse(g, "fmi3DeserializeFMUState: state refused: %s", why);
     }
-    unsigned char *copy = malloc(size ? size : 1);
+    unsigned char *copy = s6d_glue_copy(serializedState, size);
     if (copy == NULL) {
         return g3_refuse(g, "fmi3DeserializeFMUState: out of memory for %zu bytes", size);
     }
-    memcpy(copy, serializedState, size);
-    if (g3_store(FMUState, copy, size) != 0) {
+    if (s6d_glue_store(FMUState, copy, size) != 0) {
         return g3_refuse(g, "fmi3DeserializeFMUState: out of memory");
     }
     return fmi3OK;
