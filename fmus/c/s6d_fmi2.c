@@ -13,6 +13,7 @@
  * build): fmi2Instantiate refuses another GUID, and resources whose fmu_guid.txt names
  * another FMU. For a source FMU define FMI2_FUNCTION_PREFIX=<modelIdentifier>_.
  */
+#include <ctype.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -229,7 +230,7 @@ static int glue_hexval(char ch)
     return -1;
 }
 
-/* "file:///a/b%20c/" → "/a/b c" (new string), NULL if not a file URI. */
+/* "file:///a/b%20c/" → "/a/b c" (Windows: "file:///C:/a" → "C:/a"; new string), NULL if not a file URI. */
 static char *glue_uri_to_path(const char *uri)
 {
     const char *p = uri;
@@ -262,6 +263,12 @@ static char *glue_uri_to_path(const char *uri)
         --j;
     }
     out[j] = '\0';
+#ifdef _WIN32
+    /* "file:///C:/a" → "/C:/a" above; Windows opens "C:/a" */
+    if (j >= 3 && out[0] == '/' && isalpha((unsigned char)out[1]) && out[2] == ':') {
+        memmove(out, out + 1, j);
+    }
+#endif
     return out;
 }
 

@@ -160,17 +160,20 @@ S6D_API int s6d_table_check(const s6d_table *t, unsigned vr, double value, s6d_e
         table_fail(err, "%s is a fixed parameter: set it before initialisation", v->name);
         return -1;
     }
-    table_value_text(v, value, a);
+    /* the texts only on failure: this check runs on every input of every step */
     if (v->type == S6D_VAR_REAL && !isfinite(value)) {
+        table_value_text(v, value, a);
         table_fail(err, "%s%s = %s is not a finite number", v->causality == S6D_CAUS_INPUT ? "input " : "", v->name, a);
         return -1;
     }
     if (v->has_min && value < v->min) {
+        table_value_text(v, value, a);
         table_value_text(v, v->min, b);
         table_fail(err, "%s = %s is below its minimum %s", v->name, a, b);
         return -1;
     }
     if (v->has_max && value > v->max) {
+        table_value_text(v, value, a);
         table_value_text(v, v->max, b);
         table_fail(err, "%s = %s is above its maximum %s", v->name, a, b);
         return -1;

@@ -1,11 +1,21 @@
 /*
  * fmi_host.c - a small generic FMI 2.0 co-simulation host (C, dlopen).
  *
- * Usage:  fmi_host [-q] [-t] [-l] PLAN [PLAN ...]
+ * Usage:  fmi_host [-q] [-t] [-l] [-s] [-m] [-o FILE] PLAN [PLAN ...]
  *   -q  do not print the outputs (benchmarking)
  *   -l  instantiate with loggingOn = fmi2True (debug logging)
  *   -t  print the stepping loop's wall time to stderr as
  *       "TIMING steps=<N> fmus=<M> seconds=<s> us_per_step=<us>"
+ *   -s  start values: after initialisation every plan's outputs are read, so a link
+ *       takes the initial output at step 0 (as our master and libcosim copy the connected
+ *       outputs into the inputs before the first step); the step lines' values are then
+ *       used only for inputs without a link
+ *   -m  (Linux) print every file mapped into the process to stderr after initialisation,
+ *       one "MAP <path>" line each (/proc/self/maps): which libraries the FMUs pulled in
+ *   -o FILE  record: one row of float64 (native byte order) per step into FILE, time
+ *       t_k+1 first, then every plan's outputs in plan order (real, integer, boolean);
+ *       with -s also a first row at t_0; the file is written through a 1 MiB buffer,
+ *       and "RECORD columns=<C> rows=<R>" goes to stderr
  *
  * Every PLAN names one unpacked FMU.  All FMUs are loaded (dlopen), instantiated, given
  * their parameters, set up, and initialised first, in argument order, so several FMUs
@@ -34,6 +44,8 @@
  *     string <vr> <value without blanks>
  *     inputs <vr> <vr> ...                              real input value references
  *     outputs <vr> <vr> ...                             real output value references
+ *     integer_outputs <vr> ...                          optional: Integer outputs (printed
+ *     boolean_outputs <vr> ...                          and recorded after the reals)
  *     link <input pos> <plan index> <output pos>        optional: input at position
  *                 <input pos> (0-based, in the inputs list) takes the latest value of
  *                 output <output pos> of plan <plan index> (from the same step if that
@@ -44,23 +56,188 @@
  *                 lines with the single token "-")
  *
  * The FMU's GUID is read from <dir>/modelDescription.xml; the binary is
- * <dir>/binaries/linux64/<modelIdentifier>.so; the resource location is
- * file://<absolute dir>/resources.
+ * <dir>/binaries/linux64/<modelIdentifier>.so (Windows: binaries/win64/<id>.dll); the
+ * resource location is file://<absolute dir>/resources (Windows: file:///C:/...).
  *
  * Build: gcc -O2 -Wall -Wextra -I<dir with fmi2Functions.h> fmi_host.c -o fmi_host -ldl
+ *        x86_64-w64-mingw32-gcc -O2 -Wall -Wextra -I<dir> fmi_host.c -o fmi_host.exe
+ * The platform's calls (loading a library, absolute paths, the clock) are in the small
+ * wrapper below; the rest is C99 with stdio.
  * Run a pythonfmu FMU with LD_PRELOAD=libpython3.11.so, PYTHONHOME and PYTHONPATH set
  * (fmus/binary.py: host_env()).
  */
+#ifdef _WIN32
+#define __USE_MINGW_ANSI_STDIO 1 /* correctly rounded strtod and printf("%.17g") */
+#include <windows.h>
+#else
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <time.h>
+#endif
 #include <limits.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
 #include "fmi2Functions.h"
+
+/* --- the platform: shared libraries, absolute paths, the clock ------------------------ */
+#ifndef PATH_MAX
+#define PATH_MAX 4096
+#endif
+#ifdef _WIN32
+#define HOST_PLATFORM "win64"
+#define HOST_LIB_EXT ".dll"
+typedef HMODULE host_lib;
+
+static host_lib host_open(const char *path)
+{
+    return LoadLibraryA(path);
+}
+
+static void *host_sym(host_lib lib, const char *name)
+{
+    FARPROC f = GetProcAddress(lib, name);
+    void *p;
+    memcpy(&p, &f, sizeof p); /* a function pointer as data, without a cast warning */
+    return p;
+}
+
+static void host_close(host_lib lib)
+{
+    FreeLibrary(lib);
+}
+
+static const char *host_lib_error(char *buf, size_t n)
+{
+    snprintf(buf, n, "LoadLibrary error %lu", (unsigned long)GetLastError());
+    return buf;
+}
+
+/* The absolute path of an existing directory, '\\' turned into '/'; NULL if none. */
+static char *host_abspath(const char *in, char *out)
+{
+    DWORD n = GetFullPathNameA(in, PATH_MAX, out, NULL);
+    if (n == 0 || n >= PATH_MAX || GetFileAttributesA(out) == INVALID_FILE_ATTRIBUTES) {
+        return NULL;
+    }
+    for (char *c = out; *c; ++c) {
+        *c = *c == '\\' ? '/' : *c;
+    }
+    return out;
+}
+
+static const char *host_uri_prefix(void)
+{
+    return "file:///"; /* file:///C:/dir */
+}
+
+static double host_seconds(void)
+{
+    LARGE_INTEGER f, t;
+    QueryPerformanceFrequency(&f);
+    QueryPerformanceCounter(&t);
+    return (double)t.QuadPart / (double)f.QuadPart;
+}
+#else
+#define HOST_PLATFORM "linux64"
+#define HOST_LIB_EXT ".so"
+typedef void *host_lib;
+
+static host_lib host_open(const char *path)
+{
+    return dlopen(path, RTLD_NOW | RTLD_LOCAL);
+}
+
+static void *host_sym(host_lib lib, const char *name)
+{
+    return dlsym(lib, name);
+}
+
+static void host_close(host_lib lib)
+{
+    dlclose(lib);
+}
+
+static const char *host_lib_error(char *buf, size_t n)
+{
+    snprintf(buf, n, "%s", dlerror());
+    return buf;
+}
+
+static char *host_abspath(const char *in, char *out)
+{
+    return realpath(in, out);
+}
+
+static const char *host_uri_prefix(void)
+{
+    return "file://"; /* file:///dir */
+}
+
+static double host_seconds(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+#endif
+
+/* One line of any length into *buf (grown as needed); -1 at the end of the file. */
+static long host_read_line(char **buf, size_t *cap, FILE *f)
+{
+    size_t n = 0;
+    int ch;
+    while ((ch = fgetc(f)) != EOF) {
+        if (n + 2 > *cap) {
+            size_t c = *cap ? 2 * *cap : 256;
+            char *b = realloc(*buf, c);
+            if (b == NULL) {
+                return -1;
+            }
+            *buf = b;
+            *cap = c;
+        }
+        (*buf)[n++] = (char)ch;
+        if (ch == '\n') {
+            break;
+        }
+    }
+    if (n == 0 && ch == EOF) {
+        return -1;
+    }
+    (*buf)[n] = '\0';
+    return (long)n;
+}
+
+/* The next blank-separated token of *save (strtok_r's contract, in C99). */
+static char *host_token(char *s, char **save)
+{
+    static const char *blanks = " \t\r\n";
+    char *p = s != NULL ? s : *save;
+    if (p == NULL) {
+        return NULL;
+    }
+    p += strspn(p, blanks);
+    if (*p == '\0') {
+        *save = p;
+        return NULL;
+    }
+    char *end = p + strcspn(p, blanks);
+    if (*end != '\0') {
+        *end++ = '\0';
+    }
+    *save = end;
+    return p;
+}
+
+static char *host_strdup(const char *s)
+{
+    size_t n = strlen(s) + 1;
+    char *d = malloc(n);
+    return d != NULL ? memcpy(d, s, n) : NULL;
+}
 
 #define MAX_VR 256
 #define MAX_PARAMS 256
@@ -87,16 +264,18 @@ typedef struct {
     long nsteps_min;
     Param params[MAX_PARAMS];
     int nparams;
-    fmi2ValueReference in_vr[MAX_VR], out_vr[MAX_VR];
-    int nin, nout;
+    fmi2ValueReference in_vr[MAX_VR], out_vr[MAX_VR], int_vr[MAX_VR], bool_vr[MAX_VR];
+    int nin, nout, nint, nbool;
     Link links[MAX_VR];
     int nlinks;
     double *steps; /* nsteps x nin */
     long nsteps;
     double in[MAX_VR], out[MAX_VR];
+    fmi2Integer int_out[MAX_VR];
+    fmi2Boolean bool_out[MAX_VR];
     int have_out;
     /* runtime */
-    void *lib;
+    host_lib lib;
     fmi2Component comp;
     fmi2InstantiateTYPE *instantiate;
     fmi2FreeInstanceTYPE *free_instance;
@@ -106,6 +285,8 @@ typedef struct {
     fmi2TerminateTYPE *terminate;
     fmi2SetRealTYPE *set_real;
     fmi2GetRealTYPE *get_real;
+    fmi2GetIntegerTYPE *get_integer;
+    fmi2GetBooleanTYPE *get_boolean;
     fmi2SetIntegerTYPE *set_integer;
     fmi2SetBooleanTYPE *set_boolean;
     fmi2SetStringTYPE *set_string;
@@ -137,6 +318,25 @@ static int fail(const char *file, int line, const char *msg)
     return -1;
 }
 
+/* The value-reference list a directive fills: inputs, outputs, integer_outputs, boolean_outputs. */
+static fmi2ValueReference *vr_list(Plan *p, const char *directive)
+{
+    static const char *names[] = {"inputs", "outputs", "integer_outputs", "boolean_outputs"};
+    fmi2ValueReference *lists[] = {p->in_vr, p->out_vr, p->int_vr, p->bool_vr};
+    for (int i = 0; i < 4; ++i) {
+        if (strcmp(directive, names[i]) == 0) {
+            return lists[i];
+        }
+    }
+    return NULL;
+}
+
+static int *vr_count(Plan *p, const char *directive)
+{
+    fmi2ValueReference *list = vr_list(p, directive);
+    return list == p->in_vr ? &p->nin : list == p->out_vr ? &p->nout : list == p->int_vr ? &p->nint : &p->nbool;
+}
+
 static int parse_plan(const char *file, Plan *p, int index)
 {
     FILE *f = fopen(file, "r");
@@ -151,14 +351,14 @@ static int parse_plan(const char *file, Plan *p, int index)
     size_t cap = 0;
     int lineno = 0, in_steps = 0, rc = 0;
     long steps_cap = 0;
-    while (rc == 0 && getline(&line, &cap, f) >= 0) {
+    while (rc == 0 && host_read_line(&line, &cap, f) >= 0) {
         ++lineno;
         char *hash = strchr(line, '#');
         if (hash) {
             *hash = '\0';
         }
         char *save = NULL;
-        char *tok = strtok_r(line, " \t\r\n", &save);
+        char *tok = host_token(line, &save);
         if (tok == NULL) {
             continue;
         }
@@ -176,7 +376,7 @@ static int parse_plan(const char *file, Plan *p, int index)
             double *row = p->steps + p->nsteps * p->nin;
             int n = 0;
             if (!(p->nin == 0 && strcmp(tok, "-") == 0)) {
-                for (; tok != NULL; tok = strtok_r(NULL, " \t\r\n", &save)) {
+                for (; tok != NULL; tok = host_token(NULL, &save)) {
                     if (n >= p->nin) {
                         break;
                     }
@@ -194,12 +394,12 @@ static int parse_plan(const char *file, Plan *p, int index)
             p->nsteps++;
             continue;
         }
-        char *a1 = strtok_r(NULL, " \t\r\n", &save);
-        char *a2 = strtok_r(NULL, " \t\r\n", &save);
+        char *a1 = host_token(NULL, &save);
+        char *a2 = host_token(NULL, &save);
         if (p->dir[0] == '\0' && strcmp(tok, "fmu") != 0) {
             rc = fail(file, lineno, "the first directive must be 'fmu'");
         } else if (strcmp(tok, "fmu") == 0) {
-            if (a1 == NULL || a2 == NULL || realpath(a1, p->dir) == NULL) {
+            if (a1 == NULL || a2 == NULL || host_abspath(a1, p->dir) == NULL) {
                 rc = fail(file, lineno, "fmu <existing directory> <modelIdentifier>");
             } else {
                 snprintf(p->model_id, sizeof p->model_id, "%s", a2);
@@ -223,11 +423,10 @@ static int parse_plan(const char *file, Plan *p, int index)
             q->vr = (fmi2ValueReference)strtoul(a1, NULL, 10);
             q->r = strtod(a2, NULL);
             q->i = (int)strtol(a2, NULL, 10);
-            q->s = strdup(a2);
-        } else if (strcmp(tok, "inputs") == 0 || strcmp(tok, "outputs") == 0) {
-            int is_in = tok[0] == 'i';
-            fmi2ValueReference *vrs = is_in ? p->in_vr : p->out_vr;
-            int *n = is_in ? &p->nin : &p->nout;
+            q->s = host_strdup(a2);
+        } else if (vr_list(p, tok) != NULL) {
+            fmi2ValueReference *vrs = vr_list(p, tok);
+            int *n = vr_count(p, tok);
             *n = 0;
             for (char *t = a1; t != NULL && rc == 0;) {
                 if (*n == MAX_VR) {
@@ -235,10 +434,10 @@ static int parse_plan(const char *file, Plan *p, int index)
                     break;
                 }
                 vrs[(*n)++] = (fmi2ValueReference)strtoul(t, NULL, 10);
-                t = (t == a1) ? a2 : strtok_r(NULL, " \t\r\n", &save);
+                t = (t == a1) ? a2 : host_token(NULL, &save);
             }
         } else if (strcmp(tok, "link") == 0 && a1 && a2) {
-            char *a3 = strtok_r(NULL, " \t\r\n", &save);
+            char *a3 = host_token(NULL, &save);
             if (a3 == NULL || p->nlinks == MAX_VR) {
                 rc = fail(file, lineno, "link <input pos> <plan index> <output pos>");
             } else {
@@ -299,7 +498,7 @@ static int read_guid(Plan *p)
 
 static void *sym(Plan *p, const char *name, int *missing)
 {
-    void *s = dlsym(p->lib, name);
+    void *s = host_sym(p->lib, name);
     if (s == NULL) {
         fprintf(stderr, "fmi_host: %s: missing symbol %s\n", p->model_id, name);
         *missing = 1;
@@ -310,10 +509,11 @@ static void *sym(Plan *p, const char *name, int *missing)
 static int load(Plan *p)
 {
     char path[PATH_MAX + 300];
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", p->dir, p->model_id);
-    p->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    char why[512];
+    snprintf(path, sizeof path, "%s/binaries/" HOST_PLATFORM "/%s" HOST_LIB_EXT, p->dir, p->model_id);
+    p->lib = host_open(path);
     if (p->lib == NULL) {
-        fprintf(stderr, "fmi_host: dlopen %s: %s\n", path, dlerror());
+        fprintf(stderr, "fmi_host: loading %s: %s\n", path, host_lib_error(why, sizeof why));
         return -1;
     }
     int missing = 0;
@@ -325,6 +525,8 @@ static int load(Plan *p)
     p->terminate = (fmi2TerminateTYPE *)sym(p, "fmi2Terminate", &missing);
     p->set_real = (fmi2SetRealTYPE *)sym(p, "fmi2SetReal", &missing);
     p->get_real = (fmi2GetRealTYPE *)sym(p, "fmi2GetReal", &missing);
+    p->get_integer = (fmi2GetIntegerTYPE *)sym(p, "fmi2GetInteger", &missing);
+    p->get_boolean = (fmi2GetBooleanTYPE *)sym(p, "fmi2GetBoolean", &missing);
     p->set_integer = (fmi2SetIntegerTYPE *)sym(p, "fmi2SetInteger", &missing);
     p->set_boolean = (fmi2SetBooleanTYPE *)sym(p, "fmi2SetBoolean", &missing);
     p->set_string = (fmi2SetStringTYPE *)sym(p, "fmi2SetString", &missing);
@@ -346,7 +548,7 @@ static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL
 static int init(Plan *p, fmi2Boolean logging_on)
 {
     char uri[PATH_MAX + 32];
-    snprintf(uri, sizeof uri, "file://%s/resources", p->dir);
+    snprintf(uri, sizeof uri, "%s%s/resources", host_uri_prefix(), p->dir);
     p->comp = p->instantiate(p->instance, fmi2CoSimulation, p->guid, uri, &callbacks, fmi2False,
                              logging_on);
     if (p->comp == NULL) {
@@ -379,6 +581,35 @@ static int init(Plan *p, fmi2Boolean logging_on)
     return 0;
 }
 
+/* The plan's outputs after a step (or after initialisation, -s): reals, integers, booleans. */
+static int fetch(Plan *p)
+{
+    if ((p->nout > 0 && check(p, "fmi2GetReal", p->get_real(p->comp, p->out_vr, (size_t)p->nout, p->out))) ||
+        (p->nint > 0 &&
+         check(p, "fmi2GetInteger", p->get_integer(p->comp, p->int_vr, (size_t)p->nint, p->int_out))) ||
+        (p->nbool > 0 &&
+         check(p, "fmi2GetBoolean", p->get_boolean(p->comp, p->bool_vr, (size_t)p->nbool, p->bool_out)))) {
+        return -1;
+    }
+    p->have_out = 1;
+    return 0;
+}
+
+static void print_outputs(const Plan *p, int k, long n)
+{
+    printf("%d %ld", k, n);
+    for (int i = 0; i < p->nout; ++i) {
+        printf(" %.17g", p->out[i]);
+    }
+    for (int i = 0; i < p->nint; ++i) {
+        printf(" %d", (int)p->int_out[i]);
+    }
+    for (int i = 0; i < p->nbool; ++i) {
+        printf(" %d", p->bool_out[i] ? 1 : 0);
+    }
+    putchar('\n');
+}
+
 static int step(Plan *plans, int k, long n, int quiet)
 {
     Plan *p = &plans[k];
@@ -394,89 +625,184 @@ static int step(Plan *plans, int k, long n, int quiet)
     }
     double t = p->t_start + (double)n * p->h;
     if ((p->nin > 0 && check(p, "fmi2SetReal", p->set_real(p->comp, p->in_vr, (size_t)p->nin, p->in))) ||
-        check(p, "fmi2DoStep", p->do_step(p->comp, t, p->h, fmi2True)) ||
-        (p->nout > 0 && check(p, "fmi2GetReal", p->get_real(p->comp, p->out_vr, (size_t)p->nout, p->out)))) {
+        check(p, "fmi2DoStep", p->do_step(p->comp, t, p->h, fmi2True)) || fetch(p)) {
         return -1;
     }
-    p->have_out = 1;
     if (!quiet) {
-        printf("%d %ld", k, n);
-        for (int i = 0; i < p->nout; ++i) {
-            printf(" %.17g", p->out[i]);
-        }
-        putchar('\n');
+        print_outputs(p, k, n);
     }
     return 0;
 }
 
-int main(int argc, char **argv)
+/* -o: the record file, one row of doubles per step (time, then every plan's outputs). */
+typedef struct {
+    FILE *f;
+    char *buf;
+    double *row;
+    int columns;
+    long rows;
+} Record;
+
+static int record_open(Record *r, const char *path, const Plan *plans, int nplans)
 {
-    int quiet = 0, timing = 0, first = 1;
-    fmi2Boolean logging_on = fmi2False;
-    for (; first < argc && argv[first][0] == '-'; ++first) {
-        if (strcmp(argv[first], "-q") == 0) {
-            quiet = 1;
-        } else if (strcmp(argv[first], "-t") == 0) {
-            timing = 1;
-        } else if (strcmp(argv[first], "-l") == 0) {
-            logging_on = fmi2True;
-        } else {
-            break;
+    r->columns = 1;
+    for (int k = 0; k < nplans; ++k) {
+        r->columns += plans[k].nout + plans[k].nint + plans[k].nbool;
+    }
+    r->f = fopen(path, "wb");
+    r->buf = malloc((size_t)1 << 20);
+    r->row = malloc((size_t)r->columns * sizeof(double));
+    if (r->f == NULL || r->buf == NULL || r->row == NULL) {
+        fprintf(stderr, "fmi_host: -o %s: cannot open for writing\n", path);
+        return -1;
+    }
+    setvbuf(r->f, r->buf, _IOFBF, (size_t)1 << 20);
+    return 0;
+}
+
+static int record_row(Record *r, double t, const Plan *plans, int nplans)
+{
+    double *x = r->row;
+    *x++ = t;
+    for (int k = 0; k < nplans; ++k) {
+        const Plan *p = &plans[k];
+        memcpy(x, p->out, (size_t)p->nout * sizeof(double));
+        x += p->nout;
+        for (int i = 0; i < p->nint; ++i) {
+            *x++ = (double)p->int_out[i];
+        }
+        for (int i = 0; i < p->nbool; ++i) {
+            *x++ = p->bool_out[i] ? 1.0 : 0.0;
         }
     }
-    int nplans = argc - first;
-    if (nplans < 1 || nplans > MAX_PLANS) {
-        fprintf(stderr, "usage: %s [-q] [-t] [-l] PLAN [PLAN ...]   (at most %d plans)\n", argv[0],
-                MAX_PLANS);
-        return 2;
-    }
-    Plan *plans = calloc((size_t)nplans, sizeof *plans);
-    if (plans == NULL) {
-        return 2;
-    }
+    r->rows++;
+    return fwrite(r->row, sizeof(double), (size_t)r->columns, r->f) == (size_t)r->columns ? 0 : -1;
+}
+
+static int record_close(Record *r)
+{
     int rc = 0;
-    long nsteps = 0;
-    for (int k = 0; k < nplans && rc == 0; ++k) {
-        if (parse_plan(argv[first + k], &plans[k], k) != 0 || read_guid(&plans[k]) != 0) {
-            rc = 2;
-        } else {
-            for (int i = 0; i < plans[k].nlinks; ++i) {
-                if (plans[k].links[i].plan < 0 || plans[k].links[i].plan >= nplans) {
-                    fprintf(stderr, "fmi_host: %s: link to a plan that does not exist\n", argv[first + k]);
-                    rc = 2;
-                }
-            }
-            long n = plans[k].nsteps > plans[k].nsteps_min ? plans[k].nsteps : plans[k].nsteps_min;
-            nsteps = n > nsteps ? n : nsteps;
+    if (r->f != NULL) {
+        rc = fclose(r->f) == 0 ? 0 : -1;
+        fprintf(stderr, "RECORD columns=%d rows=%ld\n", r->columns, r->rows);
+    }
+    free(r->buf);
+    free(r->row);
+    return rc;
+}
+
+#ifdef __linux__
+/* -m: every file mapped into the process, once each, as "MAP <path>" on stderr. */
+static void print_maps(void)
+{
+    FILE *f = fopen("/proc/self/maps", "r");
+    char *line = NULL, last[PATH_MAX] = "";
+    size_t cap = 0;
+    if (f == NULL) {
+        fprintf(stderr, "fmi_host: -m: cannot read /proc/self/maps\n");
+        return;
+    }
+    while (host_read_line(&line, &cap, f) >= 0) {
+        char *path = strchr(line, '/');
+        if (path == NULL) {
+            continue;
+        }
+        path[strcspn(path, "\r\n")] = '\0';
+        if (strcmp(path, last) != 0) {
+            fprintf(stderr, "MAP %s\n", path);
+            snprintf(last, sizeof last, "%s", path);
         }
     }
-    for (int k = 0; k < nplans && rc == 0; ++k) {
-        if (load(&plans[k]) != 0 || init(&plans[k], logging_on) != 0) {
+    free(line);
+    fclose(f);
+}
+#else
+static void print_maps(void)
+{
+    fprintf(stderr, "fmi_host: -m: only on Linux (/proc/self/maps)\n");
+}
+#endif
+
+typedef struct {
+    int quiet, timing, start_values, maps;
+    fmi2Boolean logging_on;
+    const char *record;
+    int first; /* argv index of the first plan */
+} Options;
+
+static int parse_options(int argc, char **argv, Options *o)
+{
+    memset(o, 0, sizeof *o);
+    o->logging_on = fmi2False;
+    for (o->first = 1; o->first < argc && argv[o->first][0] == '-'; ++o->first) {
+        const char *a = argv[o->first];
+        if (strcmp(a, "-q") == 0) {
+            o->quiet = 1;
+        } else if (strcmp(a, "-t") == 0) {
+            o->timing = 1;
+        } else if (strcmp(a, "-l") == 0) {
+            o->logging_on = fmi2True;
+        } else if (strcmp(a, "-s") == 0) {
+            o->start_values = 1;
+        } else if (strcmp(a, "-m") == 0) {
+            o->maps = 1;
+        } else if (strcmp(a, "-o") == 0 && o->first + 1 < argc) {
+            o->record = argv[++o->first];
+        } else {
+            return -1;
+        }
+    }
+    int nplans = argc - o->first;
+    return nplans < 1 || nplans > MAX_PLANS ? -1 : 0;
+}
+
+/* Parse every plan and check its links; the step count of the run (-1 on an error). */
+static long prepare(Plan *plans, int nplans, char **files)
+{
+    long nsteps = 0;
+    for (int k = 0; k < nplans; ++k) {
+        if (parse_plan(files[k], &plans[k], k) != 0 || read_guid(&plans[k]) != 0) {
+            return -1;
+        }
+        for (int i = 0; i < plans[k].nlinks; ++i) {
+            if (plans[k].links[i].plan < 0 || plans[k].links[i].plan >= nplans) {
+                fprintf(stderr, "fmi_host: %s: link to a plan that does not exist\n", files[k]);
+                return -1;
+            }
+        }
+        long n = plans[k].nsteps > plans[k].nsteps_min ? plans[k].nsteps : plans[k].nsteps_min;
+        nsteps = n > nsteps ? n : nsteps;
+    }
+    return nsteps;
+}
+
+/* The stepping loop (lockstep, plan order), recording each step; 0 or 1 (an FMI error). */
+static int run_loop(Plan *plans, int nplans, long nsteps, const Options *o, Record *rec, double *seconds)
+{
+    int rc = 0;
+    double t0 = host_seconds();
+    for (long n = 0; n < nsteps && rc == 0; ++n) {
+        for (int k = 0; k < nplans && rc == 0; ++k) {
+            if (step(plans, k, n, o->quiet) != 0) {
+                rc = 1;
+            }
+        }
+        if (rc == 0 && rec->f != NULL && record_row(rec, plans[0].t_start + (double)(n + 1) * plans[0].h, plans,
+                                                    nplans) != 0) {
+            fprintf(stderr, "fmi_host: -o %s: write failed\n", o->record);
             rc = 1;
         }
     }
-    struct timespec t0, t1;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
-    for (long n = 0; n < nsteps && rc == 0; ++n) {
-        for (int k = 0; k < nplans && rc == 0; ++k) {
-            if (step(plans, k, n, quiet) != 0) {
-                rc = 1;
-            }
-        }
-    }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    if (timing && rc == 0) {
-        double s = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
-        fprintf(stderr, "TIMING steps=%ld fmus=%d seconds=%.6f us_per_step=%.3f\n", nsteps, nplans,
-                s, nsteps ? 1e6 * s / (double)nsteps : 0.0);
-    }
-    fflush(stdout);
+    *seconds = host_seconds() - t0;
+    return rc;
+}
+
+static int teardown(Plan *plans, int nplans, int rc)
+{
     for (int k = 0; k < nplans; ++k) {
         Plan *p = &plans[k];
-        if (p->comp != NULL) {
-            if (check(p, "fmi2Terminate", p->terminate(p->comp)) && rc == 0) {
-                rc = 1;
-            }
+        if (p->comp != NULL && check(p, "fmi2Terminate", p->terminate(p->comp)) && rc == 0) {
+            rc = 1;
         }
     }
     for (int k = 0; k < nplans; ++k) {
@@ -489,13 +815,63 @@ int main(int argc, char **argv)
     for (int k = 0; k < nplans; ++k) {
         Plan *p = &plans[k];
         if (p->lib != NULL) {
-            dlclose(p->lib);
+            host_close(p->lib);
         }
         for (int i = 0; i < p->nparams; ++i) {
             free(p->params[i].s);
         }
         free(p->steps);
     }
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    Options o;
+    if (parse_options(argc, argv, &o) != 0) {
+        fprintf(stderr, "usage: %s [-q] [-t] [-l] [-s] [-m] [-o FILE] PLAN [PLAN ...]   (at most %d plans)\n",
+                argv[0], MAX_PLANS);
+        return 2;
+    }
+    int nplans = argc - o.first;
+    Plan *plans = calloc((size_t)nplans, sizeof *plans);
+    if (plans == NULL) {
+        return 2;
+    }
+    Record rec = {NULL, NULL, NULL, 0, 0};
+    long nsteps = prepare(plans, nplans, argv + o.first);
+    int rc = nsteps < 0 ? 2 : 0;
+    for (int k = 0; k < nplans && rc == 0; ++k) {
+        if (load(&plans[k]) != 0 || init(&plans[k], o.logging_on) != 0) {
+            rc = 1;
+        }
+    }
+    for (int k = 0; k < nplans && rc == 0 && o.start_values; ++k) {
+        rc = fetch(&plans[k]) != 0 ? 1 : 0;
+    }
+    if (rc == 0 && o.maps) {
+        print_maps();
+    }
+    if (rc == 0 && o.record != NULL) {
+        rc = record_open(&rec, o.record, plans, nplans) != 0 ? 2 : 0;
+        if (rc == 0 && o.start_values && record_row(&rec, plans[0].t_start, plans, nplans) != 0) {
+            rc = 1;
+        }
+    }
+    double seconds = 0.0;
+    if (rc == 0) {
+        rc = run_loop(plans, nplans, nsteps, &o, &rec, &seconds);
+    }
+    if (o.timing && rc == 0) {
+        fprintf(stderr, "TIMING steps=%ld fmus=%d seconds=%.6f us_per_step=%.3f\n", nsteps, nplans, seconds,
+                nsteps ? 1e6 * seconds / (double)nsteps : 0.0);
+    }
+    fflush(stdout);
+    if (record_close(&rec) != 0 && rc == 0) {
+        fprintf(stderr, "fmi_host: -o %s: write failed\n", o.record);
+        rc = 1;
+    }
+    rc = teardown(plans, nplans, rc);
     free(plans);
     return rc;
 }
