@@ -1,4 +1,5 @@
-"""``stage6dof sweep SWEEP.toml [--engine local|dask] [--address tcp://HOST:PORT] [--workers N] [--out DIR]``.
+"""``stage6dof sweep SWEEP.toml [--engine local|dask] [--address tcp://HOST:PORT] [--workers N] [--out DIR]
+[--fmu-kind python|native]``.
 
 Picked up by :mod:`harness.cli` (``add_parser``). A bad sweep file is refused before
 anything runs with one line naming the entry (exit 2); Ctrl-C or SIGTERM stops the
@@ -28,7 +29,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise SweepError(f"--workers {args.workers} must be >= 1")
-    spec = load_sweep(args.sweep, fmu_dir=Path(args.fmu_dir) if args.fmu_dir else None, max_steps=args.max_steps)
+    spec = load_sweep(
+        args.sweep,
+        fmu_dir=Path(args.fmu_dir) if args.fmu_dir else None,
+        max_steps=args.max_steps,
+        fmu_kind=args.fmu_kind,
+    )
     out = Path(args.out) if args.out else Path("results") / "sweeps" / spec.name
     if out.exists() and not out.is_dir():
         output_folder(out)  # refuses it, naming --out
@@ -61,6 +67,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``sweep`` on the ``stage6dof`` command line."""
+    from ..cli import FMU_KIND_CHOICES
 
     p = subparsers.add_parser(
         "sweep",
@@ -77,6 +84,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--out", default=None, help="output folder (default results/sweeps/<name>)")
     p.add_argument(
         "--fmu-dir", default=None, help="where the FMUs are (same path on Dask workers; default: see stage6dof where)"
+    )
+    p.add_argument(
+        "--fmu-kind",
+        choices=FMU_KIND_CHOICES,
+        default=None,
+        help="which FMUs: python or native (default: [sweep] fmu_kind, else python)",
     )
     p.add_argument("--retry-failed", action="store_true", help="run the failed runs of a previous attempt again")
     p.add_argument("--dry-run", action="store_true", help="validate and count the runs, run nothing")

@@ -7,8 +7,8 @@ the controller's FMU parameters, runs it with :class:`harness.master.Master` rec
 only the plant's pose columns, scored as the recorder hands over its blocks
 (:class:`harness.scoring.BlockScorer`; from the end of a ramp-in on, against the raw
 reference). It never raises for a failing run: the row carries
-``status = "error"`` and the reason. Worker processes hold one Python FMU set each
-(one GIL per process).
+``status = "error"`` and the reason. Worker processes hold one FMU set each (one GIL
+per process), of the sweep's ``fmu_kind`` (the Python FMUs or the native ones).
 """
 
 from __future__ import annotations
@@ -129,6 +129,7 @@ def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
             window_start_s=task.window_start_s,
             max_steps=task.max_steps,
             ramp_in_s=task.ramp_in_s,
+            fmu_kind=task.fmu_kind,
         )
         plant = dict(task.plant)
         system = build_system(spec, p, Path(fmu_dir))

@@ -11,6 +11,7 @@ A sweep file (TOML)::
     ramp_in_s = 0.2              # CSV/tracking references: blend in from home, scored from then on
     coupling = "gauss-seidel"    # or "jacobi"
     seed = 0                     # noise seed when neither [grid] nor [monte_carlo] varies it
+    fmu_kind = "python"          # or "native": which FMUs run (stage6dof sweep --fmu-kind overrides)
 
     [[controllers]]
     label = "dmpc"               # names the rows (default: from type, preview, tuning)
@@ -57,6 +58,7 @@ from pathlib import Path
 from typing import Any
 
 from ...controller.references import ReferenceError, load_reference_csv, scenario_number, scenario_reference
+from ...plant_model.conventions import FMU_KINDS
 from ...plant_model.conventions import fmu_dir as default_fmu_dir
 from ...plant_model.parameters import ParameterError, StageParameters, load_parameters
 from ..errors import HarnessError
@@ -135,6 +137,7 @@ class RunInputs:
     draw: int | None
     max_steps: int = DEFAULT_MAX_STEPS  # the run's step limit (not part of its identity)
     ramp_in_s: float = 0.0
+    fmu_kind: str = "python"  # which FMUs (part of the identity unless "python")
 
 
 @dataclass(frozen=True)
@@ -153,6 +156,7 @@ class SweepSpec:
     runs: tuple[RunInputs, ...] = field(repr=False)
     controller_columns: tuple[str, ...] = ()
     plant_columns: tuple[str, ...] = ()
+    fmu_kind: str = "python"
 
 
 # --- helpers ---------------------------------------------------------------------------
@@ -266,6 +270,8 @@ def _controller_value(where: str, name: str, value: Any, meta: dict) -> Any:
             raise _fail(f"{where} parameter_overrides: {exc}") from None
     else:
         raise _fail(f"{where}: {name!r} is a {kind} parameter, which a sweep cannot vary")
+    if lo is not None and lo == hi and value != lo:  # a native FMU fixes it when it is generated
+        raise _fail(f"{where} {name} = {value!r}: this FMU fixes {name} at {lo:g} (a native FMU: generate another)")
     if lo is not None and value < lo:
         raise _fail(f"{where} {name} = {value!r} is below its minimum {lo:g}")
     if hi is not None and value > hi:
@@ -333,15 +339,24 @@ def _parse_controller(i: int, entry: Any, nominal: StageParameters, fmu_dir: Pat
 
 
 # --- the whole file --------------------------------------------------------------------
-def load_sweep(path: str | Path, fmu_dir: str | Path | None = None, max_steps: int | None = None) -> SweepSpec:
+def load_sweep(
+    path: str | Path, fmu_dir: str | Path | None = None, max_steps: int | None = None, fmu_kind: str | None = None
+) -> SweepSpec:
     """Read and validate a sweep file (see the module docstring); raises :class:`SweepError`.
 
-    ``max_steps`` (``stage6dof sweep --max-steps``) replaces the file's ``[sweep] max_steps``.
+    ``max_steps`` (``stage6dof sweep --max-steps``) replaces the file's ``[sweep] max_steps``,
+    ``fmu_kind`` (``--fmu-kind``) its ``[sweep] fmu_kind``.
     """
     file = Path(path)
     doc = read_toml(file, "sweep file", SweepError)
     return parse_sweep(
-        doc, origin=str(file), base_dir=file.parent, default_name=file.stem, fmu_dir=fmu_dir, max_steps=max_steps
+        doc,
+        origin=str(file),
+        base_dir=file.parent,
+        default_name=file.stem,
+        fmu_dir=fmu_dir,
+        max_steps=max_steps,
+        fmu_kind=fmu_kind,
     )
 
 
@@ -353,13 +368,15 @@ def parse_sweep(
     fmu_dir: str | Path | None = None,
     nominal: StageParameters | None = None,
     max_steps: int | None = None,
+    fmu_kind: str | None = None,
 ) -> SweepSpec:
-    """Validate a parsed sweep document and expand it into runs (``max_steps``: see :func:`load_sweep`)."""
+    """Validate a parsed sweep document and expand it into runs (``max_steps``, ``fmu_kind``: :func:`load_sweep`)."""
     try:
         fmu = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
-        if max_steps is not None:
+        given = {k: v for k, v in (("max_steps", max_steps), ("fmu_kind", fmu_kind)) if v is not None}
+        if given:
             sweep = doc.get("sweep", {})
-            doc = {**doc, "sweep": {**sweep, "max_steps": max_steps} if isinstance(sweep, Mapping) else sweep}
+            doc = {**doc, "sweep": {**sweep, **given} if isinstance(sweep, Mapping) else sweep}
         return _parse(doc, origin, base_dir or Path.cwd(), default_name, fmu, nominal or load_parameters())
     except SweepError as exc:
         raise SweepError(f"{origin}: {exc}") from None
@@ -378,6 +395,7 @@ class _Header:
     seed: int
     max_steps: int
     ramp_in_s: float = 0.0
+    fmu_kind: str = "python"
 
 
 HEADER_KEYS = {
@@ -391,6 +409,7 @@ HEADER_KEYS = {
     "reference_csv",
     "max_steps",
     "ramp_in_s",
+    "fmu_kind",
 }
 
 
@@ -423,7 +442,10 @@ def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParamete
             f"[sweep] ramp_in_s = {ramp!r}: only for tracking references (a CSV reference, E4, E5, E7 … E10), "
             f"not {bad[0]}"
         )
-    return _Header(name, tuple(scenarios), ref_csv, duration, window, coupling, seed, max_steps, ramp)
+    kind = sw.get("fmu_kind", "python")
+    if kind not in FMU_KINDS:
+        raise _fail(f"[sweep] fmu_kind = {kind!r} is not one of {', '.join(FMU_KINDS)}")
+    return _Header(name, tuple(scenarios), ref_csv, duration, window, coupling, seed, max_steps, ramp, kind)
 
 
 def _parse_scenarios(
@@ -576,7 +598,7 @@ def _parse(
 ) -> SweepSpec:
     _check_keys("", doc, {"sweep", "controllers", "plant", "grid", "monte_carlo"})
     head = _parse_header(doc.get("sweep", {}), base, default_name, nominal)
-    controllers = _parse_controllers(doc.get("controllers"), nominal, fmu_dir)
+    controllers = _parse_controllers(doc.get("controllers"), nominal, fmu_dir / FMU_KINDS[head.fmu_kind])
     plant_fixed, plant_axes, seed_grid = _parse_plant_grid(doc, nominal)
     samples, master_seed, dists = _parse_monte_carlo(
         doc.get("monte_carlo", {}), set(plant_fixed) | {k for k, _ in plant_axes}, seed_grid is not None, nominal
@@ -633,6 +655,8 @@ def _parse(
                         }
                         if head.ramp_in_s:  # only then: the runs without keep their ids
                             identity["ramp_in_s"] = head.ramp_in_s
+                        if head.fmu_kind != "python":  # likewise
+                            identity["fmu_kind"] = head.fmu_kind
                         rid = run_id_of(identity)
                         if rid in seen:
                             raise _fail(
@@ -659,6 +683,7 @@ def _parse(
                                 d,
                                 head.max_steps,
                                 head.ramp_in_s,
+                                head.fmu_kind,
                             )
                         )
     ctrl_cols: list[str] = []
@@ -680,6 +705,7 @@ def _parse(
         tuple(runs),
         tuple(ctrl_cols),
         tuple(plant_cols),
+        head.fmu_kind,
     )
 
 
