@@ -18,6 +18,13 @@ mean where a run's wall time is what counts):
    --duration 3`` end to end (loop, closing the recorder, scoring), every output recorded
    to CSV / Arrow / Parquet / memory, beside the same master recording nothing; µs per
    recorded row per format, also for the recorder alone. Target: recording adds ≤ 10 %.
+7. The native FMUs (bench/bench_native.py): 1 s of E5 at L = 10, recording as a user's
+   run does, in the C host, through our master, and the Python FMUs through our master,
+   with where the master's time goes; the DMPC's OSQP path in C; sweep throughput of
+   either kind on 2 local workers (1 000 runs; ``--quick``: fewer, extrapolated).
+   Targets: ≤ 2 µs / ≤ 10 µs per step, OSQP median ≤ 30 µs, p99 ≤ 100 µs.
+
+``--only NAME[,NAME]`` runs some sections (dmpc, plant, loop, fmus, recorder, native, memory).
 
 Every ratio is formed from figures measured in this one run (the machine is shared and
 noisy). Never a timed assertion: the exit code is 0 whether or not a target is met.
@@ -224,6 +231,21 @@ def _fmt(x: float | None) -> str:
     return "—" if x is None else f"{x:.1f}" if x < 1000 else f"{x:.0f}"
 
 
+def _native_rows(res: dict) -> list[Row]:
+    from bench import bench_native
+
+    return [
+        _row(
+            "7 native",
+            r["what"],
+            {k: r[k] for k in ("median_us", "p99_us", "max_us") if k in r},
+            r.get("mean_us"),
+            r["note"],
+        )
+        for r in bench_native.rows(res)
+    ]
+
+
 def print_table(rows: list[Row], results: dict) -> None:
     m = results["machine"]
     v = m["versions"]
@@ -275,6 +297,11 @@ def print_table(rows: list[Row], results: dict) -> None:
         )
     elif results.get("quick"):
         print("memory: skipped (--quick)")
+    native = results["sections"].get("native")
+    if native:
+        from bench import bench_native
+
+        print("\n".join(bench_native.summary_lines(native)))
 
 
 # --------------------------------------------------------------------------------------
@@ -284,10 +311,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench", description="run every benchmark, print one table")
     ap.add_argument("--quick", action="store_true", help="skip the 60 s memory run (section 4)")
     ap.add_argument("--out", type=Path, default=RESULTS, help="results file (default bench/results.json)")
+    ap.add_argument("--only", default=None, help="comma-separated sections to run (default: all)")
     args = ap.parse_args(argv)
 
     sys.path.insert(0, str(ROOT))
-    from bench import bench_dmpc, bench_fmus, bench_loop, bench_plant, bench_recorder
+    from bench import bench_dmpc, bench_fmus, bench_loop, bench_native, bench_plant, bench_recorder
 
     results: dict[str, Any] = {"machine": machine(), "quick": args.quick, "sections": {}, "seconds": {}}
     steps: list[tuple[str, Any]] = [
@@ -296,9 +324,16 @@ def main(argv: list[str] | None = None) -> int:
         ("loop", lambda: bench_loop.run(duration_s=3.0, preview=10, repeats=2)),
         ("fmus", lambda: bench_fmus.run(steps=5000, repeats=2)),
         ("recorder", lambda: bench_recorder.run(duration_s=3.0, repeats=2)),
+        ("native", lambda: bench_native.run(quick=args.quick)),
     ]
     if not args.quick:
         steps.append(("memory", memory))
+    if args.only:
+        wanted = {w.strip() for w in args.only.split(",")}
+        unknown = wanted - {name for name, _ in steps} - {"memory"}
+        if unknown:
+            ap.error(f"--only: no section {', '.join(sorted(unknown))}")
+        steps = [(name, fn) for name, fn in steps if name in wanted]
     for name, fn in steps:
         print(f"[bench] {name} …", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
@@ -306,9 +341,17 @@ def main(argv: list[str] | None = None) -> int:
         results["seconds"][name] = time.perf_counter() - t0
     results["machine"]["loadavg_end"] = list(os.getloadavg())
     sec = results["sections"]
-    rows = _dmpc_rows(sec["dmpc"])
-    rows.append(_row("2 plant", "StagePlant.step, all effects on", sec["plant"]))
-    rows += _loop_rows(sec["loop"]) + _fmu_rows(sec["fmus"]) + _recorder_rows(sec["recorder"])
+    rows: list[Row] = []
+    for name, make in (
+        ("dmpc", _dmpc_rows),
+        ("plant", lambda r: [_row("2 plant", "StagePlant.step, all effects on", r)]),
+        ("loop", _loop_rows),
+        ("fmus", _fmu_rows),
+        ("recorder", _recorder_rows),
+        ("native", _native_rows),
+    ):
+        if name in sec:
+            rows += make(sec[name])
     results["table"] = rows
     args.out.write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
     print_table(rows, results)

@@ -5,7 +5,8 @@
  *   -q  do not print the outputs (benchmarking)
  *   -l  instantiate with loggingOn = fmi2True (debug logging)
  *   -t  print the stepping loop's wall time to stderr as
- *       "TIMING steps=<N> fmus=<M> seconds=<s> us_per_step=<us>"
+ *       "TIMING steps=<N> fmus=<M> seconds=<s> us_per_step=<us> cpu_us_per_step=<us>"
+ *       (the CPU time is the C library's clock(): the process's, on Windows wall time)
  *   -s  start values: after initialisation every plan's outputs are read, so a link
  *       takes the initial output at step 0 (as our master and libcosim copy the connected
  *       outputs into the inputs before the first step); the step lines' values are then
@@ -72,13 +73,13 @@
 #else
 #define _GNU_SOURCE
 #include <dlfcn.h>
-#include <time.h>
 #endif
 #include <limits.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "fmi2Functions.h"
 
@@ -859,12 +860,15 @@ int main(int argc, char **argv)
         }
     }
     double seconds = 0.0;
+    clock_t cpu0 = clock();
     if (rc == 0) {
         rc = run_loop(plans, nplans, nsteps, &o, &rec, &seconds);
     }
+    double cpu = (double)(clock() - cpu0) / CLOCKS_PER_SEC;
     if (o.timing && rc == 0) {
-        fprintf(stderr, "TIMING steps=%ld fmus=%d seconds=%.6f us_per_step=%.3f\n", nsteps, nplans, seconds,
-                nsteps ? 1e6 * seconds / (double)nsteps : 0.0);
+        fprintf(stderr, "TIMING steps=%ld fmus=%d seconds=%.6f us_per_step=%.3f cpu_us_per_step=%.3f\n", nsteps,
+                nplans, seconds, nsteps ? 1e6 * seconds / (double)nsteps : 0.0,
+                nsteps ? 1e6 * cpu / (double)nsteps : 0.0);
     }
     fflush(stdout);
     if (record_close(&rec) != 0 && rc == 0) {
