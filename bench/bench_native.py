@@ -127,7 +127,8 @@ def _master_once(system: Any, record_nothing: bool) -> tuple[float, float]:
 
 
 def fmi_call_ns(calls: int = 100_000) -> float:
-    """ns per fmi2GetReal (one value) through FmuInstance's ctypes hot path, native plant."""
+    """CPU ns (this thread) per fmi2GetReal of one value through FmuInstance's ctypes hot path, native
+    plant: the least of five rounds."""
     from fmpy import read_model_description
 
     from stage6dof.harness.fmu_instance import FmuInstance
@@ -142,10 +143,13 @@ def fmi_call_ns(calls: int = 100_000) -> float:
         inst.exit_initialization()
         vr, buf = FmuInstance.arrays([next(v.valueReference for v in md.modelVariables if v.name == "x")])
         get = inst.get_real
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            get(vr, buf)
-        return (time.perf_counter() - t0) / calls * 1e9
+        best = float("inf")
+        for _ in range(5):  # the least of five: the call's cost, not the machine's other work
+            t0 = time.thread_time()
+            for _ in range(calls // 5):
+                get(vr, buf)
+            best = min(best, (time.thread_time() - t0) / (calls // 5) * 1e9)
+        return best
     finally:
         inst.close()
 
@@ -212,8 +216,8 @@ def loops(duration_s: float = 1.0, preview: int = 10, repeats: int = 3) -> dict[
             "recording_in_memory_us": med_cpu["memory"] - med_cpu["nothing"],
             "recording_user_run_wall_us": med["master_native"] - med["nothing"],
             "fmi_call_ns": call_ns,
-            "fmi_calls_per_step": 11,  # 3 × (SetReal, DoStep, GetReal) + 2 discrete fetches for the row
-            "fmi_calls_us": 11 * call_ns * 1e-3,
+            "fmi_calls_per_step": 9,  # 3 × (SetReal, DoStep, GetReal); a recorded row adds 2 discrete fetches
+            "fmi_calls_us": 9 * call_ns * 1e-3,
         },
         "targets": {
             "c_host_ok": med["c_host"] <= TARGETS["c_host_us"],
@@ -408,7 +412,11 @@ def rows(res: dict[str, Any]) -> list[dict[str, Any]]:
         out.append({"what": label, "mean_us": us[key], "note": note})
     b = lp["breakdown_native_master"]
     out.append(
-        {"what": "  one FMI call via FmuInstance (ctypes)", "mean_us": b["fmi_call_ns"] * 1e-3, "note": "11 per step"}
+        {
+            "what": "  one FMI call via FmuInstance (ctypes)",
+            "mean_us": b["fmi_call_ns"] * 1e-3,
+            "note": "CPU; 9 per step, 11 with a recorded row",
+        }
     )
     for path in ("osqp", "fast"):
         s = res["osqp"][path]
@@ -438,7 +446,7 @@ def summary_lines(res: dict[str, Any]) -> list[str]:
         f"{us['master_native']:.1f} µs → {met(lp['targets']['master_ok'])} "
         f"(Python FMUs: {us['master_python']:.1f} µs, × {us['master_python'] / us['master_native']:.1f})",
         f"  where the master's time goes (native FMUs, CPU µs/step): the FMUs {b['fmus_own_us']:.1f}, the master's "
-        f"loop in Python {b['master_loop_python_us']:.1f} (of which ~{b['fmi_calls_us']:.1f} in 11 ctypes FMI calls "
+        f"loop in Python {b['master_loop_python_us']:.1f} (~{b['fmi_calls_us']:.1f} of it the 9 ctypes FMI calls "
         f"at {b['fmi_call_ns']:.0f} ns), recording a row in memory {b['recording_in_memory_us']:.1f}; a user's "
         f"run's recording (CSV, scorer, plot copy) adds {b['recording_user_run_wall_us']:.1f} µs wall",
         f"target: DMPC's OSQP path in C median ≤ {TARGETS['osqp_median_us']:.0f} µs, p99 ≤ "

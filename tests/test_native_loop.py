@@ -16,11 +16,15 @@ in E5, from step 90 in E1). Both kinds run the same system description
 - every max-error metric (measured and true pose, per scored axis, scored from t = 0 so
   the start transient counts too) agrees within 0.01 percentage points.
 
-The module prints what it measured (pytest -s).
+``stage6dof run --fmu-kind native`` runs the native FMUs (their GUIDs in metrics.json),
+and without the option the Python ones. The module prints what it measured (pytest -s).
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -168,3 +172,24 @@ def test_every_max_error_metric_within_a_hundredth_of_a_point(runs):
             assert abs(e[key] - f[key]) <= POINTS_TOL, f"{axis} {key}: python {e[key]:.4f} %, native {f[key]:.4f} %"
     assert compared >= 4  # E1 scores X, Y, Z; E5 X, Y — measured and true
     MEASURED[f"{case.scenario}{'-tight' if case.tight else ''}: max Δ max-error metric, points"] = worst
+
+
+def _guid(fmu: Path) -> str:
+    from fmpy import read_model_description
+
+    return read_model_description(str(fmu)).guid
+
+
+@pytest.mark.parametrize("kind", [None, "native"])
+def test_cli_run_fmu_kind(kind, fmu_dir, native_fmu_dir, tmp_path):
+    """``stage6dof run e5 [--fmu-kind K]``: the run's FMUs are the kind's (default python), by their GUIDs."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "stage6dof.harness", "run", "e5", "--duration", "0.05", "--quiet", "--out", str(out)]
+    cmd += ["--fmu-dir", str(fmu_dir), *(["--fmu-kind", kind] if kind else [])]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    folder = native_fmu_dir if kind == "native" else fmu_dir
+    names = {"controller": "DMPC", "plant": "StagePlant", "trajectory": "Trajectory"}
+    assert metrics["provenance"]["fmu_guids"] == {c: _guid(folder / f"{n}.fmu") for c, n in names.items()}
+    assert metrics["status"] == "ok" and metrics["steps"] == 500

@@ -1,5 +1,5 @@
 /*
- * fmi_host.c - a small generic FMI 2.0 co-simulation host (C, dlopen).
+ * fmi_host.c - a small generic FMI 2.0 co-simulation host (C; dlopen, or LoadLibrary on Windows).
  *
  * Usage:  fmi_host [-q] [-t] [-l] [-s] [-m] [-o FILE] PLAN [PLAN ...]
  *   -q  do not print the outputs (benchmarking)
