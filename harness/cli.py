@@ -17,6 +17,7 @@ import traceback
 from pathlib import Path
 from typing import NoReturn
 
+from ..plant_model.conventions import MASTER_FMU_KINDS
 from .errors import HarnessError
 from .hil import cli as hil_cli
 from .limits import MAX_STEPS_HELP, max_steps_option
@@ -45,7 +46,7 @@ def _is_user_error(exc: BaseException) -> bool:
     return False
 
 
-FMU_KIND_CHOICES = ("python", "native")
+FMU_KIND_CHOICES = MASTER_FMU_KINDS
 
 
 class _VersionAction(argparse.Action):

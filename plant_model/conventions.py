@@ -36,6 +36,7 @@ __all__ = [
     "FMI_TYPES",
     "FMU_NAMES",
     "FMU_KINDS",
+    "MASTER_FMU_KINDS",
     "FMU_DIR_ENV",
     "fmu_dir",
     "fmu_dir_origin",
@@ -68,6 +69,8 @@ FMI_TYPES: dict[str, type] = {"Real": float, "Integer": int, "Boolean": bool, "S
 FMU_NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
 # Kind → sub-folder of the FMU folder.
 FMU_KINDS: dict[str, str] = {"python": "", "native": "native", "fmi3": "fmi3"}
+# The kinds our master runs: --fmu-kind of run, reproduce and sweep, a sweep file's fmu_kind.
+MASTER_FMU_KINDS = ("python", "native")
 
 FMU_DIR_ENV = "STAGE6DOF_FMU_DIR"
 

@@ -13,6 +13,7 @@ import signal
 import sys
 from pathlib import Path
 
+from ...plant_model.conventions import MASTER_FMU_KINDS
 from ..limits import MAX_STEPS_HELP, max_steps_option
 
 __all__ = ["add_parser"]
@@ -67,7 +68,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``sweep`` on the ``stage6dof`` command line."""
-    from ..cli import FMU_KIND_CHOICES
 
     p = subparsers.add_parser(
         "sweep",
@@ -87,7 +87,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--fmu-kind",
-        choices=FMU_KIND_CHOICES,
+        choices=MASTER_FMU_KINDS,
         default=None,
         help="which FMUs: python or native (default: [sweep] fmu_kind, else python)",
     )

@@ -58,7 +58,7 @@ from pathlib import Path
 from typing import Any
 
 from ...controller.references import ReferenceError, load_reference_csv, scenario_number, scenario_reference
-from ...plant_model.conventions import FMU_KINDS
+from ...plant_model.conventions import FMU_KINDS, MASTER_FMU_KINDS
 from ...plant_model.conventions import fmu_dir as default_fmu_dir
 from ...plant_model.parameters import ParameterError, StageParameters, load_parameters
 from ..errors import HarnessError
@@ -443,8 +443,8 @@ def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParamete
             f"not {bad[0]}"
         )
     kind = sw.get("fmu_kind", "python")
-    if kind not in FMU_KINDS:
-        raise _fail(f"[sweep] fmu_kind = {kind!r} is not one of {', '.join(FMU_KINDS)}")
+    if kind not in MASTER_FMU_KINDS:
+        raise _fail(f"[sweep] fmu_kind = {kind!r} is not one of {', '.join(MASTER_FMU_KINDS)}")
     return _Header(name, tuple(scenarios), ref_csv, duration, window, coupling, seed, max_steps, ramp, kind)
 
 
@@ -653,10 +653,7 @@ def _parse(
                             "plant": dict(sorted(plant.items())),
                             "seed": seed,
                         }
-                        if head.ramp_in_s:  # only then: the runs without keep their ids
-                            identity["ramp_in_s"] = head.ramp_in_s
-                        if head.fmu_kind != "python":  # likewise
-                            identity["fmu_kind"] = head.fmu_kind
+                        identity.update(_identity_extras(head))
                         rid = run_id_of(identity)
                         if rid in seen:
                             raise _fail(
@@ -707,6 +704,12 @@ def _parse(
         tuple(plant_cols),
         head.fmu_kind,
     )
+
+
+def _identity_extras(head: _Header) -> dict[str, Any]:
+    """A run's identity items that are set only when not their default: the runs without keep their ids."""
+    extras = {"ramp_in_s": head.ramp_in_s, "fmu_kind": head.fmu_kind if head.fmu_kind != "python" else None}
+    return {k: v for k, v in extras.items() if v}
 
 
 def _file_hash(path: str | None) -> str | None:
