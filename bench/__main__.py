@@ -9,10 +9,10 @@ mean where a run's wall time is what counts):
 2. StagePlant.step, library, every realism effect on (bench/bench_plant.py).
 3. The closed loop Trajectory → DMPC → StagePlant through our master, 3 s of E5 at
    10 kHz, beside the FMI floor (three trivial FMUs, same interface) and the direct
-   library loop (bench/bench_loop.py), with the targets of issue 5.
+   library loop (bench/bench_loop.py), with the targets of README "Benchmarks".
 4. Memory: peak RSS of ``stage6dof run e5 --duration 60`` against ``--duration 1``
    (skipped with ``--quick``).
-5. Issue 3's table: one set/doStep/get per FMU in fmpy and in the C host, our binary and
+5. The FMU table: one set/doStep/get per FMU in fmpy and in the C host, our binary and
    pythonfmu's (bench/bench_fmus.py).
 6. Recording (bench/bench_recorder.py): the path of ``stage6dof run e5 --controller dmpc
    --duration 3`` end to end (loop, closing the recorder, scoring), every output recorded

@@ -50,7 +50,7 @@ def _one(kind: str, steps: int, preview: int, force_qp: bool) -> dict:
     st = DMPCSettings.from_parameters(p, amplifier_in_model=False, preview_samples=preview, force_qp=force_qp)
     c = DMPC(p, st)
     d = StageDynamics(p).discrete(st.sample_time)
-    Ad, Bd, vb = d.Ad, d.Bd, p.V_bias
+    Ad, Bd, vb = d.Ad, d.Bd, p.actuator.V_bias
     refs = _references(kind, steps, st.sample_time)
     x = np.zeros(12)
     for r in refs[:200]:  # warm-up

@@ -1,4 +1,4 @@
-"""Benchmark (issue 3's table): one doStep with its set/get, per FMU, per host, per binary.
+"""Benchmark (README "Benchmarks", section 5): one doStep with its set/get, per FMU, per host, per binary.
 
 For each of StagePlant, DMPC, PID and Trajectory: ``fmi2SetReal`` of the real inputs,
 ``fmi2DoStep``, ``fmi2GetReal`` of the real outputs, ``steps`` times, with
@@ -35,15 +35,16 @@ from typing import Any
 
 import numpy as np
 
+from stage6dof.plant_model.conventions import FMU_NAMES, POSE_MEAS, POSE_REF, VOLTAGES
+
 ROOT = Path(__file__).resolve().parents[1]
 HOST_SRC = ROOT / "tests" / "c_host" / "fmi_host.c"
 OUR_FMUS = ROOT / "build" / "fmus"
-NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
-AXES = ("x", "y", "alpha", "theta_x", "theta_y", "z")
+NAMES = FMU_NAMES
 INPUTS = {
-    "StagePlant": [f"V_{i}" for i in range(1, 7)],
-    "DMPC": [f"{a}_ref" for a in AXES] + [f"{a}_meas" for a in AXES],
-    "PID": [f"{a}_ref" for a in AXES] + [f"{a}_meas" for a in AXES],
+    "StagePlant": list(VOLTAGES),
+    "DMPC": [*POSE_REF, *POSE_MEAS],
+    "PID": [*POSE_REF, *POSE_MEAS],
     "Trajectory": [],
 }
 PARAMS: dict[str, list[tuple[str, str, Any]]] = {  # (kind, name, value)
@@ -70,9 +71,9 @@ def _stats(t_us: np.ndarray) -> dict[str, float]:
 
 def _recorded_inputs(steps: int) -> dict[str, np.ndarray]:
     """(steps, n_inputs) per FMU, from the direct E5 loop (DMPC, preview 0, seed 0)."""
+    from stage6dof.controller.catalogue import scenario_reference
     from stage6dof.controller.closed_loop import simulate
     from stage6dof.controller.dmpc import DMPC
-    from stage6dof.controller.references import scenario_reference
     from stage6dof.controller.settings import DMPCSettings
     from stage6dof.plant_model.parameters import load_parameters
     from stage6dof.plant_model.plant import StagePlant
@@ -83,8 +84,8 @@ def _recorded_inputs(steps: int) -> dict[str, np.ndarray]:
         StagePlant(p, seed=0),
         DMPC(p, DMPCSettings.from_parameters(p)),
         ref,
-        steps * p.sample_time,
-        p.sample_time,
+        steps * p.value("sample_time"),
+        p.value("sample_time"),
         seed=0,
     )
     ctrl_in = np.hstack([res.reference, res.pose_measured])

@@ -16,7 +16,7 @@ median over the plain repeats. One extra run of each carries a timestamp hook (t
 master's ``on_step``; a wrapper of the controller in the direct loop, ~0.2 µs) for the
 per-step median / p99 / max and the process CPU time per step (on a loaded machine wall
 time can be 2× CPU time; CPU time shows what the code costs, wall time what a run
-takes). Targets (issue 5): master ≤ 25 µs/step (≥ 4× real time) and ≤ floor + 1.3 ×
+takes). Targets (README "Benchmarks"): master ≤ 25 µs/step (≥ 4× real time) and ≤ floor + 1.3 ×
 direct.
 
 ``run() -> dict``; ``python -m bench.bench_loop`` prints it. Never a timed assertion.
@@ -85,13 +85,15 @@ def build_trivial_subprocess(out_dir: Path) -> None:
 
 def trivial_system(fmu_dir: Path, duration_s: float, step_s: float) -> Any:
     from stage6dof.harness.system import Component, SystemDescription
+    from stage6dof.plant_model.conventions import GAUSS_SEIDEL
 
     comps = (
         Component("controller", fmu_dir / "TrivialController.fmu"),
         Component("plant", fmu_dir / "TrivialPlant.fmu"),
         Component("trajectory", fmu_dir / "TrivialTrajectory.fmu"),
     )
-    return SystemDescription(comps, (), step_s, duration_s, "gauss-seidel", ("controller", "plant", "trajectory"), True)
+    order = ("controller", "plant", "trajectory")
+    return SystemDescription(comps, (), step_s, duration_s, GAUSS_SEIDEL, order, True)
 
 
 # --------------------------------------------------------------------------------------
@@ -155,15 +157,15 @@ def _master_once(system: Any, hook: bool) -> tuple[float, Any, int]:
 
 
 def _direct_once(duration_s: float, preview: int, hook: bool) -> tuple[float, Any, int]:
+    from stage6dof.controller.catalogue import scenario_reference
     from stage6dof.controller.closed_loop import simulate
     from stage6dof.controller.dmpc import DMPC
-    from stage6dof.controller.references import scenario_reference
     from stage6dof.controller.settings import DMPCSettings
     from stage6dof.plant_model.parameters import load_parameters
     from stage6dof.plant_model.plant import StagePlant
 
     p = load_parameters()
-    h = p.sample_time
+    h = p.value("sample_time")
     n = int(round(duration_s / h))
     ctrl: Any = DMPC(p, DMPCSettings.from_parameters(p, preview_samples=preview))
     if hook:

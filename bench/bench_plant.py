@@ -20,7 +20,7 @@ def run(steps: int = 20000, step_s: float = 1.0e-4, overrides: str | None = None
     p = load_parameters(overrides=overrides)
     plant = StagePlant(p, seed=0)
     phase = np.arange(6) * (2 * math.pi / 6)
-    cmds = [(p.V_bias + 20.0 * np.sin(2 * math.pi * 1000.0 * k * step_s + phase)) for k in range(steps)]
+    cmds = [(p.actuator.V_bias + 20.0 * np.sin(2 * math.pi * 1000.0 * k * step_s + phase)) for k in range(steps)]
     for c in cmds[:200]:  # warm-up (plans, caches)
         plant.step(c, step_s)
     t = np.empty(steps)

@@ -78,7 +78,7 @@ def _end_to_end_once(variant: str, system: Any, reference: Any, out: Path) -> di
 
 
 def end_to_end(duration_s: float = 3.0, repeats: int = 2) -> dict[str, Any]:
-    from stage6dof.controller.references import scenario_reference
+    from stage6dof.controller.catalogue import scenario_reference
     from stage6dof.harness.scenarios import RunSpec, build_system
     from stage6dof.plant_model.parameters import load_parameters
 

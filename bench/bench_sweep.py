@@ -32,6 +32,7 @@ if str(ROOT) not in sys.path:
 from stage6dof.harness.sweep.driver import run_sweep  # noqa: E402
 from stage6dof.harness.sweep.results import read_parquet  # noqa: E402
 from stage6dof.harness.sweep.spec import parse_sweep  # noqa: E402
+from stage6dof.plant_model.conventions import FMU_NAMES  # noqa: E402
 from stage6dof.plant_model.conventions import fmu_dir as default_fmu_dir  # noqa: E402
 
 ENGINES = (("local", 1), ("local", 2), ("dask", 2))
@@ -59,7 +60,7 @@ def reuse_cost(fmu_dir: Path | None = None, repeats: int = 5) -> dict[str, dict[
         inst.terminate()
 
     out = {}
-    for name in ("StagePlant", "DMPC", "PID", "Trajectory"):
+    for name in FMU_NAMES:
         fmu = (fmu_dir or default_fmu_dir()) / f"{name}.fmu"
         md = read_model_description(str(fmu), validate=False)
         warm = FmuInstance(name, fmu, md)  # first instance: module imports, cached PID tuning

@@ -24,11 +24,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..plant_model.conventions import COUPLINGS, GAUSS_SEIDEL, JACOBI
 from .references import Reference
 
-__all__ = ["LoopResult", "simulate", "open_loop", "COUPLINGS"]
-
-COUPLINGS = ("gauss-seidel", "jacobi")
+__all__ = ["LoopResult", "simulate", "open_loop"]
 
 
 class Plant(Protocol):
@@ -61,7 +60,7 @@ class LoopResult:
     qp_iterations: np.ndarray | None = None
     bound_active: np.ndarray | None = None
     step_s: float = 0.0
-    coupling: str = "gauss-seidel"
+    coupling: str = GAUSS_SEIDEL
     lead_samples: int = 0
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -106,7 +105,7 @@ def simulate(
     reference: Reference,
     duration_s: float,
     step_s: float,
-    coupling: str = "gauss-seidel",
+    coupling: str = GAUSS_SEIDEL,
     lead_samples: int = 0,
     seed: int | None = None,
     record_every: int = 1,
@@ -131,7 +130,7 @@ def simulate(
     if seed is not None:
         plant.reset(seed)
     controller.reset()
-    jacobi = coupling == "jacobi"
+    jacobi = coupling == JACOBI
     u_prev = np.array(controller.initial_output, dtype=float).reshape(6)
     u_now = np.empty(6)
     row = 0

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..plant_model.conventions import POSE_AXES
 from ..plant_model.dynamics import StageDynamics
 from ..plant_model.parameters import (
     DEFAULT_PARAMETER_FILE,
@@ -34,9 +35,12 @@ from ..plant_model.parameters import (
     load_parameters,
     parse_overrides,
 )
-from . import references as _refs
+from .catalogue import Experiments, scenario_reference
+from .defaults import DMPCDefaults
 from .inverse_kinematics import LegSpace
 from .pid import PID
+from .reference_csv import BOUND_RTOL
+from .references import g_inverse
 from .settings import PIDSettings
 
 __all__ = ["pid_header", "trajectory_header", "write_headers", "PID_HEADER", "TRAJECTORY_HEADER", "REBUILD_COMMAND"]
@@ -122,7 +126,8 @@ def pid_header(
     ``delays`` (0 always included). Each margins search takes a few seconds.
     """
     texts = [""] + [t for t in dict.fromkeys(overrides) if t]
-    times = list(dict.fromkeys([float(params.sample_time), *map(float, sample_times)]))
+    nominal_ts = DMPCDefaults.of(params).sample_time
+    times = list(dict.fromkeys([float(nominal_ts), *map(float, sample_times)]))
     lags = list(dict.fromkeys([0, *(int(d) for d in delays)]))
     designs = [params if not t else params.with_values(**parse_overrides(t)) for t in texts]
     entries = []
@@ -135,7 +140,7 @@ def pid_header(
     lines = _preamble("S6D_PID_CONFIG_H", "PID constants", params_file) + [
         '#include "s6d_pid.h"',
         "",
-        f"#define S6D_PID_NOMINAL_SAMPLE_TIME {_c(params.sample_time)}",
+        f"#define S6D_PID_NOMINAL_SAMPLE_TIME {_c(nominal_ts)}",
         f"#define S6D_PID_REBUILD_COMMAND {_cstring(rebuild_command)}",
         f"#define S6D_PID_N_DESIGNS {len(designs)}",
         f"#define S6D_PID_N_MARGINS {len(entries)}",
@@ -161,7 +166,7 @@ def pid_header(
 
 
 # ---------------------------------------------------------------------------------
-# Trajectory (MODEL.md §6; controller/references.py)
+# Trajectory (MODEL.md §6; controller/catalogue.py, controller/reference_csv.py)
 
 
 def _define(name: str, value: float | int, note: str = "") -> str:
@@ -174,26 +179,16 @@ def _const(name: str, ctype: str, values: Sequence[float], note: str = "") -> st
     return f"{comment}static const {ctype} S6D_TRAJ_{name}[{len(values)}] = {_array(values)};"
 
 
-def trajectory_header(params: StageParameters, *, params_file: Path | None = DEFAULT_PARAMETER_FILE) -> str:
-    """``s6d_trajectory_config.h``: E1-E10 and the CSV check as :mod:`controller.references` has them.
-
-    Derived numbers are computed here with the very expressions of references.py (e.g.
-    ``2 * np.pi * f0`` before ``* t``), so the C evaluates the same floating-point steps.
-    """
-    p = params
-    e1 = _refs.scenario_reference(1, p)
-    e2 = _refs.scenario_reference(2, p)
-    ix = {a: i for i, a in enumerate(_refs.AXES)}
-    pp6 = (p.sine_pp_trans, p.sine_pp_trans, p.sine_pp_alpha, p.sine_pp_tilt, p.sine_pp_tilt, p.sine_pp_trans)
-    w8 = 2 * np.pi / p.e8_period_s
+def _experiment_lines(params: StageParameters) -> list[str]:
+    """E1 … E10 (:mod:`controller.catalogue`): sizes, times, amplitudes and frequencies."""
+    x = Experiments.of(params)
+    e1 = scenario_reference(1, params)
+    e2 = scenario_reference(2, params)
+    ix = {a: i for i, a in enumerate(POSE_AXES)}
+    pp6 = (x.sine_pp_trans, x.sine_pp_trans, x.sine_pp_alpha, x.sine_pp_tilt, x.sine_pp_tilt, x.sine_pp_trans)
+    w8 = 2 * np.pi / x.e8_period_s
     ang = 2 * np.pi * np.arange(6) / 5
-    half = StageDynamics(p).strokes() / 2
-    lines = _preamble("S6D_TRAJECTORY_CONFIG_H", "Trajectory constants", params_file) + [
-        "",
-        _define("NOMINAL_SAMPLE_TIME", p.sample_time, "s, the FMU's sample_time default"),
-        _define("PI", np.pi, "numpy's pi"),
-        _define("HALF_PI", np.pi / 2, "E8's phase, np.pi / 2"),
-        "",
+    return [
         "/* E1: per axis (x, y, z) a step of SIZE from TIME to END (StepEvent of references.py). */",
         _define("E1_SIZE", e1.steps[0].size),
         _const("E1_AXIS", "int", [s.axis for s in e1.steps]),
@@ -202,55 +197,81 @@ def trajectory_header(params: StageParameters, *, params_file: Path | None = DEF
         f"#define S6D_TRAJ_E1_N {len(e1.steps)}",
         "",
         "/* E2: per DOF e2_hold_s at +stroke/2, then at -stroke/2. */",
-        _define("E2_HOLD_S", p.e2_hold_s),
+        _define("E2_HOLD_S", x.e2_hold_s),
         _const("E2_STROKE", "double", list(e2.strokes)),
         "",
         "/* E3: per axis e3_count + 1 levels (0 first), each held e3_hold_s. */",
-        _define("E3_HOLD_S", p.e3_hold_s),
-        _define("E3_COUNT", p.e3_count),
-        _define("E3_SEGMENT_S", (p.e3_count + 1) * p.e3_hold_s, "(e3_count + 1) * e3_hold_s"),
-        _const("E3_STEP", "double", list(p.e3_steps)),
+        _define("E3_HOLD_S", x.e3_hold_s),
+        _define("E3_COUNT", x.e3_count),
+        _define("E3_SEGMENT_S", (x.e3_count + 1) * x.e3_hold_s, "(e3_count + 1) * e3_hold_s"),
+        _const("E3_STEP", "double", list(x.e3_steps)),
         "",
         "/* E4: y = AMP sin(OMEGA t); E6: axis a over [a L, (a+1) L): AMP[a] sin(OMEGA (t - a L)). */",
-        _define("SINE_OMEGA", 2 * np.pi * p.sine_freq_hz, "2 * np.pi * sine_freq_hz"),
-        _define("E4_AMP", p.sine_pp_trans / 2),
+        _define("SINE_OMEGA", 2 * np.pi * x.sine_freq_hz, "2 * np.pi * sine_freq_hz"),
+        _define("E4_AMP", x.sine_pp_trans / 2),
         f"#define S6D_TRAJ_E4_AXIS {ix['y']}",
-        _define("E6_AXIS_S", p.e6_axis_s),
+        _define("E6_AXIS_S", x.e6_axis_s),
         _const("E6_AMP", "double", list(np.array(pp6) / 2)),
         "",
         "/* E5 (x, y), E7 (y, z): RADIUS (cos, sin)(OMEGA t). */",
-        _define("CIRCLE_RADIUS", p.circle_radius),
-        _define("CIRCLE_OMEGA", 2 * np.pi * p.circle_freq_hz, "2 * np.pi * circle_freq_hz"),
+        _define("CIRCLE_RADIUS", x.circle_radius),
+        _define("CIRCLE_OMEGA", 2 * np.pi * x.circle_freq_hz, "2 * np.pi * circle_freq_hz"),
         f"#define S6D_TRAJ_E5_FIRST {ix['x']}",
         f"#define S6D_TRAJ_E5_SECOND {ix['y']}",
         f"#define S6D_TRAJ_E7_FIRST {ix['y']}",
         f"#define S6D_TRAJ_E7_SECOND {ix['z']}",
         "",
         "/* E8, eq (21): x = a sin(w t - pi/2) + b sin(8 w t - pi/2), y = a sin(w t) + b sin(8 w t). */",
-        _define("E8_SLOW_AMP", p.e8_slow_amp),
-        _define("E8_FAST_AMP", p.e8_fast_amp),
+        _define("E8_SLOW_AMP", x.e8_slow_amp),
+        _define("E8_FAST_AMP", x.e8_fast_amp),
         _define("E8_OMEGA", w8, "2 * np.pi / e8_period_s"),
         _define("E8_OMEGA8", 8 * w8, "8 * w"),
         "",
         "/* E9: pentagon in XZ, vertex 5 = vertex 0, one lap per e9_lap_s. */",
-        _define("E9_LAP_S", p.e9_lap_s),
-        _const("E9_VX", "double", list(p.e9_circumradius * np.cos(ang))),
-        _const("E9_VZ", "double", list(p.e9_circumradius * np.sin(ang))),
+        _define("E9_LAP_S", x.e9_lap_s),
+        _const("E9_VX", "double", list(x.e9_circumradius * np.cos(ang))),
+        _const("E9_VZ", "double", list(x.e9_circumradius * np.sin(ang))),
         "",
         "/* E10, eq (22): x = R sin(w t), y = -R cos(w t), z = rate clip(t, 0, T). */",
-        _define("E10_RADIUS", p.e10_radius),
-        _define("E10_OMEGA", 2 * np.pi * p.e10_freq_hz, "2 * np.pi * e10_freq_hz"),
-        _define("E10_RISE_RATE", p.e10_rise_rate),
-        _define("E10_DURATION_S", p.e10_duration_s),
-        "",
-        "/* CSV check (references.validate): |pose| <= STROKE_HALF (1 + BOUND_RTOL); static volts",
+        _define("E10_RADIUS", x.e10_radius),
+        _define("E10_OMEGA", 2 * np.pi * x.e10_freq_hz, "2 * np.pi * e10_freq_hz"),
+        _define("E10_RISE_RATE", x.e10_rise_rate),
+        _define("E10_DURATION_S", x.e10_duration_s),
+    ]
+
+
+def _csv_check_lines(params: StageParameters) -> list[str]:
+    """The CSV check of :func:`controller.reference_csv.validate`: strokes and the static inverse."""
+    half = StageDynamics(params).strokes() / 2
+    a = params.actuator
+    return [
+        "/* CSV check (reference_csv.validate): |pose| <= STROKE_HALF (1 + BOUND_RTOL); static volts",
         " * V_BIAS + G^-1 pose within V_MIN ... V_MAX (tolerance BOUND_RTOL (V_MAX - V_MIN)). */",
-        _define("BOUND_RTOL", _refs._BOUND_RTOL),
+        _define("BOUND_RTOL", BOUND_RTOL),
         _const("STROKE_HALF", "double", list(half)),
-        _const("GINV", "double", list(_refs._g_inverse(p).reshape(-1)), "G^-1, row-major"),
-        _define("V_BIAS", p.V_bias),
-        _define("V_MIN", p.V_min),
-        _define("V_MAX", p.V_max),
+        _const("GINV", "double", list(g_inverse(params).reshape(-1)), "G^-1, row-major"),
+        _define("V_BIAS", a.V_bias),
+        _define("V_MIN", a.V_min),
+        _define("V_MAX", a.V_max),
+    ]
+
+
+def trajectory_header(params: StageParameters, *, params_file: Path | None = DEFAULT_PARAMETER_FILE) -> str:
+    """``s6d_trajectory_config.h``: E1-E10 and the CSV check as the Python references have them.
+
+    Derived numbers are computed here with the very expressions of :mod:`controller.catalogue`
+    (e.g. ``2 * np.pi * f0`` before ``* t``), so the C evaluates the same floating-point steps.
+    """
+    sample_time = DMPCDefaults.of(params).sample_time
+    lines = _preamble("S6D_TRAJECTORY_CONFIG_H", "Trajectory constants", params_file) + [
+        "",
+        _define("NOMINAL_SAMPLE_TIME", sample_time, "s, the FMU's sample_time default"),
+        _define("PI", np.pi, "numpy's pi"),
+        _define("HALF_PI", np.pi / 2, "E8's phase, np.pi / 2"),
+        "",
+        *_experiment_lines(params),
+        "",
+        *_csv_check_lines(params),
         "",
         "#endif",
         "",

@@ -62,7 +62,7 @@ def design_model(
     T = dyn.T
     s = float(output_scale)
     if amplifier:
-        wc = 2 * np.pi * (params.amp_cutoff_hz if amp_cutoff_hz is None else amp_cutoff_hz)
+        wc = 2 * np.pi * (params.amplifier.amp_cutoff_hz if amp_cutoff_hz is None else amp_cutoff_hz)
         Ac, Bc = dyn.continuous
         Aa = np.zeros((18, 18))
         Aa[:12, :12] = Ac

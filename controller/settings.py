@@ -1,8 +1,9 @@
 """Controller settings: frozen, validated records built from the parameter file.
 
 Spec MODEL.md §5 (DMPC defaults, PID tunings), INTERFACES.md §1 (sample time, loop
-timing), §2 (preview), §3 (``output_scale``). Every default comes from
-:class:`plant_model.parameters.StageParameters`; ``from_parameters(params, **overrides)``
+timing), §2 (preview), §3 (``output_scale``). Every default comes from the parameter
+file: the controllers' sections through :mod:`controller.defaults`, the plant's voltage
+range and amplifier through its records; ``from_parameters(params, **overrides)``
 replaces fields by name and rejects unknown names (like osqp's ``update_settings``).
 """
 
@@ -13,6 +14,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from ..plant_model.parameters import StageParameters
+from .defaults import DMPCDefaults, PIDDefaults
 
 __all__ = ["DMPCSettings", "PIDSettings", "SettingsError"]
 
@@ -171,21 +173,22 @@ class DMPCSettings:
     @classmethod
     def from_parameters(cls, params: StageParameters, **overrides: Any) -> DMPCSettings:
         """Defaults from the parameter file's [dmpc] section, then ``overrides`` by name."""
+        d, act = DMPCDefaults.of(params), params.actuator
         base = cls(
-            sample_time=params.sample_time,
-            Np=params.Np,
-            Nc=params.Nc,
-            r_w=params.r_w,
-            u_min=(params.V_min,) * 6,
-            u_max=(params.V_max,) * 6,
-            du_max=params.du_max,
-            V_bias=params.V_bias,
-            output_scale=params.output_scale,
-            amplifier_in_model=params.amplifier,
-            amp_cutoff_hz=params.amp_cutoff_hz,
-            kf_process_std=params.kf_process_std,
-            kf_measurement_std=params.kf_measurement_std,
-            kf_state_std=params.kf_state_std,
+            sample_time=d.sample_time,
+            Np=d.Np,
+            Nc=d.Nc,
+            r_w=d.r_w,
+            u_min=(act.V_min,) * 6,
+            u_max=(act.V_max,) * 6,
+            du_max=d.du_max,
+            V_bias=act.V_bias,
+            output_scale=d.output_scale,
+            amplifier_in_model=params.realism.amplifier,
+            amp_cutoff_hz=params.amplifier.amp_cutoff_hz,
+            kf_process_std=d.kf_process_std,
+            kf_measurement_std=d.kf_measurement_std,
+            kf_state_std=d.kf_state_std,
         )
         return _apply(base, overrides)
 
@@ -273,15 +276,16 @@ class PIDSettings:
     @classmethod
     def from_parameters(cls, params: StageParameters, **overrides: Any) -> PIDSettings:
         """Defaults from the parameter file's [pid]/[dmpc] sections, then ``overrides``."""
+        pid, act = PIDDefaults.of(params), params.actuator
         base = cls(
-            sample_time=params.sample_time,
-            V_bias=params.V_bias,
-            u_min=(params.V_min,) * 6,
-            u_max=(params.V_max,) * 6,
-            phase_margin_deg=params.pid_phase_margin_deg,
-            gain_margin_db=params.pid_gain_margin_db,
-            paper_hz=params.pid_paper_hz,
-            amplifier_in_model=params.amplifier,
-            amp_cutoff_hz=params.amp_cutoff_hz,
+            sample_time=DMPCDefaults.of(params).sample_time,
+            V_bias=act.V_bias,
+            u_min=(act.V_min,) * 6,
+            u_max=(act.V_max,) * 6,
+            phase_margin_deg=pid.pid_phase_margin_deg,
+            gain_margin_db=pid.pid_gain_margin_db,
+            paper_hz=pid.pid_paper_hz,
+            amplifier_in_model=params.realism.amplifier,
+            amp_cutoff_hz=params.amplifier.amp_cutoff_hz,
         )
         return _apply(base, overrides)

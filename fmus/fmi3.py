@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from ..plant_model.conventions import DELTAS, POSE_MEAS, POSE_REF, POSE_TRUE, VERSION, VOLTAGES
+from ..plant_model.conventions import DELTAS, FMI3_TYPES, POSE_MEAS, POSE_REF, POSE_TRUE, VERSION, VOLTAGES
 from ..plant_model.parameters import load_parameters
 from . import archive, native
 from .adapters.base import UNIT_DEFINITIONS
@@ -55,7 +55,6 @@ MAP_TYPES = {
     "Boolean": "S6D_FMI3_BOOLEAN",
     "String": "S6D_FMI3_STRING",
 }
-TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 # The FMI 3.0 array variables (INTERFACES.md §5): name, its FMI 2.0 scalars in order, what it is.
 ARRAYS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     ("V", VOLTAGES, "commanded voltages of the six PEAs"),
@@ -105,7 +104,7 @@ def _scalar(sv: ET.Element) -> Fmi3Variable:
     typed = sv[0]
     return Fmi3Variable(
         sv.get("name"),
-        TYPES[typed.tag],
+        FMI3_TYPES[typed.tag],
         sv.get("causality"),
         sv.get("variability"),
         (int(sv.get("valueReference")),),

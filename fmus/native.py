@@ -46,6 +46,7 @@ from xml.etree import ElementTree as ET
 
 from ..controller import codegen as dmpc_codegen
 from ..controller import codegen_pid_trajectory as pid_traj_codegen
+from ..controller.defaults import DMPCDefaults
 from ..controller.settings import DMPCSettings
 from ..plant_model import codegen as plant_codegen
 from ..plant_model.conventions import VERSION
@@ -153,16 +154,17 @@ def dmpc_generation(inputs: Inputs) -> tuple[StageParameters, DMPCSettings]:
     """
     g, p = inputs.generation, inputs.params
     design = p.with_values(**parse_overrides(g.parameter_overrides)) if g.parameter_overrides else p
-    Np = g.Np if g.Np is not None else p.Np
+    d, a = DMPCDefaults.of(p), p.actuator
+    Np = g.Np if g.Np is not None else d.Np
     settings = DMPCSettings.from_parameters(
         design,
-        sample_time=g.sample_time if g.sample_time is not None else p.sample_time,
+        sample_time=g.sample_time if g.sample_time is not None else d.sample_time,
         Np=Np,
-        Nc=g.Nc if g.Nc is not None else p.Nc,
-        r_w=p.r_w,
-        u_min=(p.V_min,) * 6,
-        u_max=(p.V_max,) * 6,
-        du_max=(p.du_max_in,) * 3 + (p.du_max_out,) * 3,
+        Nc=g.Nc if g.Nc is not None else d.Nc,
+        r_w=d.r_w,
+        u_min=(a.V_min,) * 6,
+        u_max=(a.V_max,) * 6,
+        du_max=(d.du_max_in,) * 3 + (d.du_max_out,) * 3,
         preview_samples=g.preview_samples_max if g.preview_samples_max is not None else Np,
         loop_delay_samples=g.loop_delay_samples or 0,
     )

@@ -17,6 +17,7 @@ __all__ = ["pid_gains_file"]
 
 def pid_gains_file(folder: Path, parameter_file: Path) -> Path:
     """The margins-rule PID gains of the nominal loop (delay 0), computed once at build time."""
+    from ..controller.defaults import DMPCDefaults
     from ..controller.pid import PID
     from ..controller.settings import PIDSettings
     from .adapters.controllers import PID_GAINS_FILE
@@ -26,7 +27,7 @@ def pid_gains_file(folder: Path, parameter_file: Path) -> Path:
     path = folder / PID_GAINS_FILE
     record = {
         "parameter_file_sha256": file_sha256(parameter_file),
-        "sample_time": params.sample_time,
+        "sample_time": DMPCDefaults.of(params).sample_time,
         "loop_delay_samples": 0,
         "tuning": "margins",
         "k_i": [float(k) for k in pid.k_i],

@@ -17,6 +17,7 @@ import traceback
 from pathlib import Path
 from typing import NoReturn
 
+from ..plant_model.conventions import COUPLINGS, GAUSS_SEIDEL
 from .errors import HarnessError
 from .hil import cli as hil_cli
 from .limits import MAX_STEPS_HELP, max_steps_option
@@ -262,7 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference", help="CSV reference: time, x, y, alpha, theta_x, theta_y, z (SI, header row)")
     p.add_argument("--duration", type=float, default=None, help="simulated time, s (default: the scenario's)")
     p.add_argument("--step", type=float, default=None, help="communication step, s (default 1e-4)")
-    p.add_argument("--coupling", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
+    p.add_argument("--coupling", choices=COUPLINGS, default=GAUSS_SEIDEL)
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     p.add_argument("--window-start", type=float, default=None, help="error window start, s (default: 1st period)")
     p.add_argument("--record-every", type=int, default=1, help="record every N-th step")

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from ..plant_model.conventions import JACOBI
 from .errors import FmuCallError, HarnessError, SystemError_
 from .fmu_instance import FmuInstance
 from .limits import max_steps_value, step_limit_problem
@@ -376,7 +377,7 @@ class Master:
         h: float,
     ) -> tuple[int, float]:
         order = [wired[name] for name in self.checked.order]
-        jacobi = desc.coupling == "jacobi"
+        jacobi = desc.coupling == JACOBI
         every = self.record_every
         bar = _progress(n_steps) if self.progress else None
         on_step = self.on_step

@@ -2,7 +2,8 @@
 
 Input is plain arrays — ``t`` (N,), ``reference`` r(t_k) (N, 6), ``pose_measured`` and
 ``pose_true`` (N, 6) — from the direct loop or the FMU harness alike, plus the scenario's
-:class:`controller.references.Reference` (which says how to score it).
+:class:`controller.references.Reference` (which says how to score it) and the
+:class:`harness.policy.HarnessPolicy` (the scoring constants of the parameter file).
 
 Per axis (x, y, alpha, theta_x, theta_y, z): max and RMS of |r − y| over the window
 t ≥ window_start, for the measured and the true pose; ``range`` is the reference's
@@ -16,13 +17,13 @@ peak-to-peak over the whole recorded run on that axis and ``max_error_pct`` is
 - ``None``, never NaN, where there is nothing to score: no sample in the window
   (``reason`` says why), or ``max_error_pct`` on an axis whose reference does not move.
 - E1: ``settling_time_s`` per stepped axis — true pose, last exit from the band
-  ±``band``·|step| about the new level, linearly interpolated between the two samples
-  around it, measured from the step instant, up to ``settle_guard_s`` before the
-  reference moves again (a previewing controller starts that move early); None (with a reason) when the run ends
-  outside the band or has no sample after the step.
+  ±``e1_settle_band``·|step| about the new level, linearly interpolated between the two
+  samples around it, measured from the step instant, up to ``e1_settle_guard_s`` before
+  the reference moves again (a previewing controller starts that move early); None
+  (with a reason) when the run ends outside the band or has no sample after the step.
 - E3: ``steps_distinguishable`` per axis — step j counts when the mean of the measured
   pose over the last ``e3_window_s`` of its hold differs from step j−1's by more than
-  ``sigma_factor`` standard deviations of the measured pose in that window of step j.
+  ``e3_sigma_factor`` standard deviations of the measured pose in that window of step j.
 - E2: ``strokes`` per axis — the pose at the end of the + hold minus that at the end of
   the − hold (true and measured), against §3's stroke.
 """
@@ -34,7 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.references import AXES, Reference
+from ..controller.references import Reference
+from ..plant_model.conventions import POSE_AXES
+from .policy import HarnessPolicy, shipped_policy
 
 __all__ = ["score", "axis_errors", "settling_time", "staircase_steps", "strokes_reached"]
 
@@ -129,19 +132,25 @@ def strokes_reached(t: np.ndarray, y_meas: np.ndarray, y_true: np.ndarray, ref: 
             entry["reached_measured"] = _f(y_meas[a, seg.axis] - y_meas[b, seg.axis])
             if expected:
                 entry["ratio"] = entry["reached"] / expected
-        out[AXES[seg.axis]] = entry
+        out[POSE_AXES[seg.axis]] = entry
     return out
 
 
-def score(scenario_reference: Reference, result_arrays: Any, window_start: float | None = None) -> dict[str, Any]:
+def score(
+    scenario_reference: Reference,
+    result_arrays: Any,
+    window_start: float | None = None,
+    policy: HarnessPolicy | None = None,
+) -> dict[str, Any]:
     """All scores of one run (INTERFACES §6). ``result_arrays``: mapping or object with
     ``t``, ``reference``, ``pose_measured``, ``pose_true``.
 
     Returns ``{"scenario", "window_start_s", "axes": {AXIS: {...7 entries}}, "reason"}``
     plus ``settling_time_s`` (E1), ``steps_distinguishable`` (E3) or ``strokes`` (E2).
-    The band, window and σ factor come with the reference (from the parameter file).
+    The band, guard, window and σ factor are ``policy``'s (None: the shipped file's).
     """
     ref = scenario_reference
+    pol = policy if policy is not None else shipped_policy()
     t = _get(result_arrays, "t").reshape(-1)
     r = _get(result_arrays, "reference").reshape(t.size, 6)
     ym = _get(result_arrays, "pose_measured").reshape(t.size, 6)
@@ -151,7 +160,7 @@ def score(scenario_reference: Reference, result_arrays: Any, window_start: float
     axes: dict[str, dict[str, float | None]] = {}
     reasons: list[str] = []
     segments = {s.axis: s for s in ref.segments} if ref.kind == "segments" else {}
-    for j, name in enumerate(AXES):
+    for j, name in enumerate(POSE_AXES):
         if j in segments:
             seg = segments[j]
             in_seg = (t >= seg.t_start) & (t < seg.t_end)
@@ -178,21 +187,21 @@ def score(scenario_reference: Reference, result_arrays: Any, window_start: float
         for s in ref.steps:
             before = r[t < s.time_s, s.axis]
             level = (before[-1] if before.size else 0.0) + s.size
-            end = s.end_s - ref.settle_guard_s  # not the anticipation of the next move (preview)
-            value, reason = settling_time(t, yt[:, s.axis], s.time_s, end, level, s.size, ref.settle_band)
-            settle[AXES[s.axis]] = value
+            end = s.end_s - pol.e1_settle_guard_s  # not the anticipation of the next move (preview)
+            value, reason = settling_time(t, yt[:, s.axis], s.time_s, end, level, s.size, pol.e1_settle_band)
+            settle[POSE_AXES[s.axis]] = value
             if reason:
-                why[AXES[s.axis]] = reason
+                why[POSE_AXES[s.axis]] = reason
         out["settling_time_s"] = settle
         out["settling_reason"] = why or None
     elif ref.kind == "staircase":
         out["steps_distinguishable"] = {
-            AXES[a]: staircase_steps(
+            POSE_AXES[a]: staircase_steps(
                 t,
                 ym[:, a],
                 sorted((s for s in ref.staircase if s.axis == a), key=lambda s: s.index),
-                ref.stair_window_s,
-                ref.stair_sigma_factor,
+                pol.e3_window_s,
+                pol.e3_sigma_factor,
             )
             for a in sorted({s.axis for s in ref.staircase})
         }

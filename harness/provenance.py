@@ -27,7 +27,7 @@ def provenance(seed: int, guids: dict[str, str], parameter_file: Path = DEFAULT_
     params = load_parameters(parameter_file)
     return {
         "seed": seed,
-        "misalignment_seed": params.misalignment_seed,
+        "misalignment_seed": params.sensor.misalignment_seed,
         "parameter_file": str(parameter_file),
         "parameter_file_sha256": file_sha256(parameter_file),
         "fmu_guids": guids,

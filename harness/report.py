@@ -18,7 +18,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from ..controller.references import AXES, scenario_number, scenario_reference
+from ..controller.catalogue import scenario_number, scenario_reference
+from ..plant_model.conventions import POSE_AXES
 from ..plant_model.conventions import fmu_dir as default_fmu_dir
 from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
 from .paper import PAPER
@@ -114,7 +115,7 @@ def _fmt(x: float | None, digits: int = 2) -> str:
 
 def _scored_axes(exp: str) -> list[str]:
     ref = scenario_reference(exp)
-    return [AXES[j] for j in ref.moving_axes]
+    return [POSE_AXES[j] for j in ref.moving_axes]
 
 
 def _tracking_table(exp: str, results: dict) -> tuple[list[str], list[list[str]]]:
@@ -158,7 +159,7 @@ def _e2_table(results: dict) -> tuple[list[str], list[list[str]]]:
     strokes = m.get("strokes") or {}
     header = ["axis", "simulated (true)", "simulated (measured)", "model §3 (linear)", "paper"]
     rows = []
-    for a in AXES:
+    for a in POSE_AXES:
         s = strokes.get(a, {})
         k, u = AXIS_SCALE[a], AXIS_UNIT[a]
         rows.append(
@@ -174,16 +175,15 @@ def _e2_table(results: dict) -> tuple[list[str], list[list[str]]]:
 
 
 def _e3_table(results: dict) -> tuple[list[str], list[list[str]]]:
-    header = ["controller"] + [f"{a}" for a in AXES]
+    header = ["controller"] + [f"{a}" for a in POSE_AXES]
     rows = []
     for c in [c.label for c in REPORT_CONTROLLERS]:
         m = results.get(("e3", c))
         if m is None:
             continue
         d = m.get("steps_distinguishable") or {}
-        rows.append(
-            [CONTROLLER_TITLES[c]] + [f"{d[a]['distinguishable']}/{d[a]['total']}" if a in d else "—" for a in AXES]
-        )
+        cells = [f"{d[a]['distinguishable']}/{d[a]['total']}" if a in d else "—" for a in POSE_AXES]
+        rows.append([CONTROLLER_TITLES[c], *cells])
     return header, rows
 
 
@@ -211,10 +211,9 @@ DIFFERENCES = [
 def _assumptions() -> list[list[str]]:
     p = load_parameters()
     rows = []
-    for name, src in p.sources.items():
-        if src in ("assumed", "compromise", "fitted"):
-            v = getattr(p, name)
-            rows.append([name, str(v), p.units.get(name, ""), src, p.notes.get(name, "")])
+    for name, e in p.entries.items():
+        if e.source in ("assumed", "compromise", "fitted"):
+            rows.append([name, str(e.value), e.unit, e.source, e.note])
     return rows
 
 

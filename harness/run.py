@@ -21,11 +21,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..controller.references import Reference, ReferenceError, start_offsets
+from ..controller.references import Reference, ReferenceError
 from ..plant_model.parameters import ParameterError, StageParameters, load_parameters
 from .errors import HarnessError
 from .jsonio import write_json
 from .master import Master
+from .policy import HarnessPolicy, start_offsets
 from .provenance import provenance
 from .recorder import KeepRows
 from .scenarios import RunSpec, build_system, input_functions, reference_for, score_window
@@ -102,7 +103,8 @@ def run_scenario(
             inputs=input_functions(spec, p),
         )
         columns = ["time", *master.record]
-        scorer = BlockScorer(reference, columns, window)
+        policy = HarnessPolicy.of(p)
+        scorer = BlockScorer(reference, columns, window, policy)
         meas, true = pose_columns(columns)
         rows = int(round(system.stop_s / system.step_s)) // spec.record_every + 1
         thin = KeepRows([0, *meas, *true], stride=max(1, rows // PLOT_POINTS))
@@ -123,7 +125,7 @@ def run_scenario(
         from .plots import run_plots
 
         kept = thin.array(1 + len(meas) + len(true))
-        run_plots(out, reference, spec, data=(kept[:, 0], kept[:, 1:7], kept[:, 7:13]))
+        run_plots(out, reference, spec, data=(kept[:, 0], kept[:, 1:7], kept[:, 7:13]), policy=policy)
     return metrics
 
 

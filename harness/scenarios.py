@@ -16,12 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controller.references import Reference, load_reference_csv, scenario_number, scenario_reference
-from ..plant_model.conventions import FMU_KINDS
+from ..controller.catalogue import scenario_number, scenario_reference
+from ..controller.defaults import DMPCDefaults
+from ..controller.reference_csv import load_reference_csv
+from ..controller.references import Reference
+from ..plant_model.conventions import FMU_KINDS, GAUSS_SEIDEL
 from ..plant_model.conventions import fmu_dir as default_fmu_dir
 from ..plant_model.parameters import StageParameters, load_parameters
 from .errors import HarnessError
 from .limits import DEFAULT_MAX_STEPS, step_limit_problem
+from .policy import HarnessPolicy
 from .ssp import system_to_ssd
 from .system import Component, SystemDescription
 
@@ -52,7 +56,7 @@ class RunSpec:
     reference_csv: Path | None = None
     duration_s: float | None = None
     step_s: float | None = None
-    coupling: str = "gauss-seidel"
+    coupling: str = GAUSS_SEIDEL
     seed: int = 0
     window_start_s: float | None = None
     record_every: int = 1
@@ -75,7 +79,7 @@ class RunSpec:
         controller = "none" if number == 2 else self.controller  # E2 is open loop (spec §6)
         preview = self.preview
         if preview is None:
-            preview = params.harness_preview_samples if controller == "dmpc" else 0
+            preview = HarnessPolicy.of(params).harness_preview_samples if controller == "dmpc" else 0
         if preview < 0:
             raise HarnessError(f"--preview {preview} must be >= 0")
         if controller == "pid" and preview:
@@ -92,7 +96,7 @@ class RunSpec:
             raise HarnessError(
                 f"--ramp-in {self.ramp_in_s:g}: only for tracking references (a CSV reference, E4, E5, E7 … E10)"
             )
-        step = self.step_s if self.step_s is not None else params.sample_time
+        step = self.step_s if self.step_s is not None else DMPCDefaults.of(params).sample_time
         if not (math.isfinite(step) and step > 0):
             raise HarnessError(f"--step {step} must be a positive number of seconds")
         max_steps = self._max_steps()

@@ -17,8 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.references import AXES, Reference
+from ..controller.references import Reference
+from ..plant_model.conventions import POSE_AXES
 from .metrics import score
+from .policy import HarnessPolicy
 from .recorder import KeepRows
 from .timeseries import iter_blocks
 
@@ -28,19 +30,25 @@ __all__ = ["BlockScorer", "score_rows", "score_csv", "pose_columns"]
 def pose_columns(columns: list[str], plant: str = "plant") -> tuple[list[int], list[int]]:
     """Indices of the measured and the true pose columns of ``plant``."""
     try:
-        meas = [columns.index(f"{plant}.{a}_meas") for a in AXES]
-        true = [columns.index(f"{plant}.{a}") for a in AXES]
+        meas = [columns.index(f"{plant}.{a}_meas") for a in POSE_AXES]
+        true = [columns.index(f"{plant}.{a}") for a in POSE_AXES]
     except ValueError as exc:
         raise ValueError(f"the recorded columns lack the plant's pose ({exc})") from exc
     return meas, true
 
 
-def score_rows(reference: Reference, columns: list[str], rows: np.ndarray, window_start: float | None) -> dict:
-    """Score in-memory rows (time first)."""
+def score_rows(
+    reference: Reference,
+    columns: list[str],
+    rows: np.ndarray,
+    window_start: float | None,
+    policy: HarnessPolicy | None = None,
+) -> dict:
+    """Score in-memory rows (time first); ``policy`` as :func:`harness.metrics.score`."""
     meas, true = pose_columns(columns)
     t = rows[:, 0]
     arrays = {"t": t, "reference": reference.sample(t), "pose_measured": rows[:, meas], "pose_true": rows[:, true]}
-    return score(reference, arrays, window_start)
+    return score(reference, arrays, window_start, policy)
 
 
 class _Tracking:
@@ -52,7 +60,7 @@ class _Tracking:
         self.t_last: float | None = None
         self.acc = {
             a: {"n": 0, "max_m": 0.0, "ss_m": 0.0, "max_t": 0.0, "ss_t": 0.0, "lo": math.inf, "hi": -math.inf}
-            for a in AXES
+            for a in POSE_AXES
         }
 
     def write(self, rows: np.ndarray) -> None:
@@ -63,7 +71,7 @@ class _Tracking:
         mask = t >= self.w
         self.n += t.size
         self.t_last = float(t[-1])
-        for j, a in enumerate(AXES):
+        for j, a in enumerate(POSE_AXES):
             s = self.acc[a]
             s["lo"], s["hi"] = min(s["lo"], float(r[:, j].min())), max(s["hi"], float(r[:, j].max()))
             if mask.any():
@@ -77,7 +85,7 @@ class _Tracking:
     def result(self) -> dict[str, Any]:
         axes: dict[str, dict[str, float | None]] = {}
         reasons = []
-        for j, a in enumerate(AXES):
+        for j, a in enumerate(POSE_AXES):
             s = self.acc[a]
             ptp = (s["hi"] - s["lo"]) if self.n else 0.0
             entry: dict[str, float | None] = dict.fromkeys(_ENTRIES)
@@ -115,12 +123,20 @@ class BlockScorer:
     """A recorder sink that scores the run from the blocks it is handed (INTERFACES.md §6).
 
     ``window_start`` None: the reference's first period (0 without one), as
-    :func:`harness.metrics.score`. :meth:`result` after the recorder is closed.
+    :func:`harness.metrics.score`, and its ``policy`` (None: the shipped file's).
+    :meth:`result` after the recorder is closed.
     """
 
-    def __init__(self, reference: Reference, columns: list[str], window_start: float | None) -> None:
+    def __init__(
+        self,
+        reference: Reference,
+        columns: list[str],
+        window_start: float | None,
+        policy: HarnessPolicy | None = None,
+    ) -> None:
         self.reference = reference
         self.window_start = window_start
+        self.policy = policy
         meas, true = pose_columns(columns)
         self._columns = ["time", *(columns[i] for i in meas), *(columns[i] for i in true)]
         if reference.kind == "tracking":
@@ -138,15 +154,18 @@ class BlockScorer:
     def result(self) -> dict[str, Any]:
         if isinstance(self._sink, _Tracking):
             return self._sink.result()
-        return score_rows(self.reference, self._columns, self._sink.array(len(self._columns)), self.window_start)
+        rows = self._sink.array(len(self._columns))
+        return score_rows(self.reference, self._columns, rows, self.window_start, self.policy)
 
 
-def score_csv(reference: Reference, path: str | Path, window_start: float | None) -> dict[str, Any]:
+def score_csv(
+    reference: Reference, path: str | Path, window_start: float | None, policy: HarnessPolicy | None = None
+) -> dict[str, Any]:
     """Score a recorded time-series file (CSV, Arrow stream or Parquet) block by block."""
     scorer: BlockScorer | None = None
     for columns, block in iter_blocks(Path(path)):
         if scorer is None:
-            scorer = BlockScorer(reference, columns, window_start)
+            scorer = BlockScorer(reference, columns, window_start, policy)
         scorer.write(block)
     if scorer is None:
         raise ValueError(f"{path}: no recorded rows to score")

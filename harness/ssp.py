@@ -20,6 +20,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmpy import read_model_description
 
+from ..plant_model.conventions import FMI_VALUE_TYPES, JACOBI
 from .errors import SystemError_
 from .system import Component, Connection, SystemDescription, check_system
 
@@ -31,7 +32,6 @@ NS = {
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
 }
-_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
 
 
 def _q(prefix: str, tag: str) -> str:
@@ -64,8 +64,8 @@ def system_to_ssd(desc: SystemDescription, fmu_names: dict[str, str]) -> bytes:
     elements = SubElement(system, _q("ssd", "Elements"))
     used: dict[str, list[tuple[str, str, str]]] = {c.name: [] for c in desc.components}
     for sc, s, tc, t in checked.connections:
-        used[sc].append((s.name, "output", _TYPE[s.type]))
-        used[tc].append((t.name, "input", _TYPE[t.type]))
+        used[sc].append((s.name, "output", FMI_VALUE_TYPES[s.type]))
+        used[tc].append((t.name, "input", FMI_VALUE_TYPES[t.type]))
     for comp in desc.components:
         el = SubElement(
             elements,
@@ -89,7 +89,7 @@ def system_to_ssd(desc: SystemDescription, fmu_names: dict[str, str]) -> bytes:
             for pname, value in comp.parameters.items():
                 v = checked.variables[comp.name][pname]
                 p = SubElement(params, _q("ssv", "Parameter"), {"name": pname})
-                _value_element(p, _TYPE[v.type], value)
+                _value_element(p, FMI_VALUE_TYPES[v.type], value)
     connections = SubElement(system, _q("ssd", "Connections"))
     for sc, s, tc, t in checked.connections:
         SubElement(
@@ -121,7 +121,7 @@ def parameter_set(desc: SystemDescription) -> Any:
         types = {v.name: v.type for v in md.modelVariables}
         for name, value in comp.parameters.items():
             p = Parameter()
-            p.name, p.type, p.value = f"{comp.name}.{name}", _TYPE[types[name]], value
+            p.name, p.type, p.value = f"{comp.name}.{name}", FMI_VALUE_TYPES[types[name]], value
             pset.parameters.append(p)
     return pset
 
@@ -229,6 +229,6 @@ def load_ssp(path: Path) -> SystemDescription:
         tuple(conns),
         step_s=step,
         stop_s=stop if stop is not None else 1.0,
-        coupling="jacobi",
+        coupling=JACOBI,
         origin=str(path),
     )

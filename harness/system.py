@@ -37,6 +37,7 @@ from typing import Any
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
+from ..plant_model.conventions import COUPLINGS, FMI_VALUE_TYPES, GAUSS_SEIDEL
 from .errors import SystemError_
 from .limits import DEFAULT_MAX_STEPS, max_steps_value, step_limit_problem
 from .userfiles import suggestion
@@ -47,11 +48,9 @@ __all__ = [
     "SystemDescription",
     "check_system",
     "CheckedSystem",
-    "COUPLINGS",
 ]
 
-COUPLINGS = ("gauss-seidel", "jacobi")
-_TYPES = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
+_TYPES = FMI_VALUE_TYPES
 
 
 @dataclass(frozen=True)
@@ -89,7 +88,7 @@ class SystemDescription:
     connections: tuple[Connection, ...] = ()
     step_s: float = 1e-4
     stop_s: float = 1.0
-    coupling: str = "gauss-seidel"
+    coupling: str = GAUSS_SEIDEL
     order: tuple[str, ...] | None = None
     connect_by_name: bool = False
     max_steps: int = DEFAULT_MAX_STEPS  # stop / step above it is refused (harness.limits)
@@ -143,7 +142,7 @@ def check_system(desc: SystemDescription) -> CheckedSystem:
     problems += _check_steps(desc, models, variables)
     problems += _check_preview(desc, variables, wiring)
     order: list[str] = []
-    if desc.coupling == "gauss-seidel" and not problems:
+    if desc.coupling == GAUSS_SEIDEL and not problems:
         order, msg = _order(desc, wiring)
         if msg:
             problems.append(msg)

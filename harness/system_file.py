@@ -14,9 +14,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from ..plant_model.conventions import COUPLINGS, GAUSS_SEIDEL
 from .errors import SystemError_
 from .limits import DEFAULT_MAX_STEPS, max_steps_value
-from .system import COUPLINGS, Component, Connection, SystemDescription
+from .system import Component, Connection, SystemDescription
 from .userfiles import check_keys, read_toml
 
 __all__ = ["load_system_toml", "SECTIONS", "SYSTEM_KEYS", "COMPONENT_KEYS", "CONNECTION_KEYS"]
@@ -50,7 +51,7 @@ def _system(file: Path, doc: Mapping[str, Any]) -> dict[str, Any]:
     for key, name in (("step", "step_s"), ("stop", "stop_s")):
         if key in system:
             out[name] = _seconds(file, key, system[key])
-    coupling = system.get("coupling", "gauss-seidel")
+    coupling = system.get("coupling", GAUSS_SEIDEL)
     if coupling not in COUPLINGS:
         raise _fail(file, f"[system] coupling {coupling!r} is not one of {', '.join(COUPLINGS)}")
     out["coupling"] = coupling

@@ -34,10 +34,10 @@ class Amplifier:
     __slots__ = ("enabled", "v_min", "v_max", "cutoff_hz", "slew")
 
     def __init__(self, p: StageParameters) -> None:
-        self.enabled = bool(p.amplifier)
-        self.v_min, self.v_max = float(p.V_min), float(p.V_max)
-        self.cutoff_hz = float(p.amp_cutoff_hz)
-        self.slew = tuple(float(s) for s in p.slew_rates)
+        self.enabled = bool(p.realism.amplifier)
+        self.v_min, self.v_max = float(p.actuator.V_min), float(p.actuator.V_max)
+        self.cutoff_hz = float(p.amplifier.amp_cutoff_hz)
+        self.slew = tuple(float(s) for s in p.amplifier.slew_rates)
 
     def coefficients(self, dt: float) -> tuple[float, tuple[float, ...]]:
         """(e^(−2π f_c dt), per-leg slew step slew_i·dt) for a sub-step dt."""

@@ -58,7 +58,8 @@ class BoucWenCoefficients:
 
     @classmethod
     def from_params(cls, p: StageParameters) -> BoucWenCoefficients:
-        return cls(p.bw_alpha, p.bw_beta, p.bw_gamma)
+        h = p.hysteresis
+        return cls(h.bw_alpha, h.bw_beta, h.bw_gamma)
 
 
 def advance_h(h: float, dv: float, c: BoucWenCoefficients) -> float:
@@ -118,7 +119,7 @@ class BoucWen:
     def from_params(cls, p: StageParameters) -> BoucWen:
         """Channels settled at home: h = h_0 (a first V_min → V_bias ramp from h = 0)."""
         c = BoucWenCoefficients.from_params(p)
-        return cls(c, [initial_state(c, p.V_min, p.V_bias)] * 6)
+        return cls(c, [initial_state(c, p.actuator.V_min, p.actuator.V_bias)] * 6)
 
     def advance(self, v_from: Sequence[float], v_to: Sequence[float]) -> list[float]:
         """Advance each channel from ``v_from[i]`` to ``v_to[i]`` (monotone path); returns h."""

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Mapping
-from dataclasses import replace
 from pathlib import Path
 from types import MappingProxyType
 
@@ -56,7 +55,7 @@ def _hinge_block_modes(p: StageParameters) -> tuple[float, float]:
     dyn = StageDynamics(p, with_peas=False)
     K = dyn.stiffness(False)
     idx = [_X, _TY]
-    w2 = scipy.linalg.eigh(K[np.ix_(idx, idx)], np.diag([p.m_p, p.I_y]), eigvals_only=True)
+    w2 = scipy.linalg.eigh(K[np.ix_(idx, idx)], np.diag([p.inertia.m_p, p.inertia.I_y]), eigvals_only=True)
     f = np.sqrt(np.maximum(w2, 0.0)) / (2 * math.pi)
     return float(f[0]), float(f[1])
 
@@ -67,7 +66,7 @@ def fit_exact_rows(p: StageParameters, targets: Mapping[str, object] = TARGETS) 
     # z is decoupled (T's z column is (0,0,0,1,1,1), T_t has none): K_zz = 3 k_jz
     m_z = 3.0 * k_jz / (2 * math.pi * float(targets["mode_z_hz"])) ** 2
     # α is decoupled (T's α column r(1,1,1,0,0,0) is orthogonal to the others): K_αα = 3 r² k_ja
-    k_ja = (2 * math.pi * float(targets["mode_alpha_hz"])) ** 2 * p.I_zp / (3.0 * p.r**2)
+    k_ja = (2 * math.pi * float(targets["mode_alpha_hz"])) ** 2 * p.inertia.I_zp / (3.0 * p.geometry.r**2)
     p = p.with_values(k_jz=k_jz, m_z=m_z, k_ja=k_ja)
     # the coupled x-θy (and by symmetry y-θx) pair: solve (I_y, k_t) for the two Table I modes
     f_lo, f_hi = float(targets["mode_tilt_hz"]), float(targets["mode_xy_hz"])
@@ -78,7 +77,7 @@ def fit_exact_rows(p: StageParameters, targets: Mapping[str, object] = TARGETS) 
         return np.array([math.log(a / f_lo), math.log(b / f_hi)])
 
     sol = scipy.optimize.least_squares(
-        res, np.log([p.I_y, max(p.k_t, 1.0)]), xtol=1e-15, ftol=1e-15, gtol=1e-15, method="lm"
+        res, np.log([p.inertia.I_y, max(p.stiffness.k_t, 1.0)]), xtol=1e-15, ftol=1e-15, gtol=1e-15, method="lm"
     )
     I_xy, k_t = math.exp(sol.x[0]), math.exp(sol.x[1])
     p = p.with_values(I_x=I_xy, I_y=I_xy, k_t=k_t)
@@ -88,9 +87,10 @@ def fit_exact_rows(p: StageParameters, targets: Mapping[str, object] = TARGETS) 
     def z_err(log_kc: float) -> float:
         return math.log(StageDynamics(p.with_values(k_c_out=math.exp(log_kc))).strokes()[_Z] / z_target)
 
-    lo, hi = math.log(p.k_pzt_out * 1e-4), math.log(p.k_pzt_out * 1e4)
+    k_pzt_out = p.stiffness.k_pzt_out
+    lo, hi = math.log(k_pzt_out * 1e-4), math.log(k_pzt_out * 1e4)
     if z_err(lo) * z_err(hi) > 0:
-        raise ValueError(f"Z stroke target {z_target!r} m is out of reach with k_pzt_out = {p.k_pzt_out!r}")
+        raise ValueError(f"Z stroke target {z_target!r} m is out of reach with k_pzt_out = {k_pzt_out!r}")
     log_kc = scipy.optimize.brentq(z_err, lo, hi, xtol=1e-14, rtol=1e-15)
     return p.with_values(k_c_out=math.exp(log_kc))
 
@@ -114,21 +114,16 @@ def calibrate(
 
     def candidate(v: np.ndarray) -> StageParameters:
         r, Tz, a1, a23 = np.exp(v)
-        k_amp = (float(a1), float(a23), float(a23)) + tuple(p.k_amp[3:])
+        k_amp = (float(a1), float(a23), float(a23)) + tuple(p.actuator.k_amp[3:])
         return fit_exact_rows(p.with_values(r=float(r), Tz=float(Tz), k_amp=k_amp), targets)
 
     def res(v: np.ndarray) -> np.ndarray:
         return residuals(candidate(v), targets)[:_Z]
 
-    x0 = np.log([p.r, p.Tz, p.k_amp[0], p.k_amp[1]])
+    x0 = np.log([p.geometry.r, p.geometry.Tz, p.actuator.k_amp[0], p.actuator.k_amp[1]])
     sol = scipy.optimize.least_squares(res, x0, xtol=1e-12, ftol=1e-12, gtol=1e-12, diff_step=1e-7)
-    out = candidate(sol.x)
-    sources = dict(out.sources)
-    notes = dict(out.notes)
-    for name in ("r", "Tz", "k_amp"):
-        sources[name] = "fitted"
-        notes[name] = "least squares on the X, Y, θz, θx, θy stroke log ratios (plant_model.calibration)"
-    return replace(out, sources=sources, notes=notes)
+    note = "least squares on the X, Y, θz, θx, θy stroke log ratios (plant_model.calibration)"
+    return candidate(sol.x).with_metadata(("r", "Tz", "k_amp"), source="fitted", note=note)
 
 
 def write_calibrated(path: str | Path, base: StageParameters | None = None, fit_geometry: bool = True) -> Path:
@@ -148,9 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     write_parameter_file(p, args.out)
     s = StageDynamics(p).strokes()
     res = residuals(p)
-    print(f"r = {p.r:.6g} m, Tz = {p.Tz:.6g} m, k_amp = {', '.join(f'{a:.4g}' for a in p.k_amp)}")
-    print(f"m_z = {p.m_z:.6g} kg, I_x = I_y = {p.I_x:.6g} kg m2, k_ja = {p.k_ja:.6g} N/m, k_t = {p.k_t:.6g} N/m")
-    print(f"k_jz = {p.k_jz:.6g} N/m, k_c_out = {p.k_c_out:.6g} N/m")
+    g, i, k = p.geometry, p.inertia, p.stiffness
+    print(f"r = {g.r:.6g} m, Tz = {g.Tz:.6g} m, k_amp = {', '.join(f'{a:.4g}' for a in p.actuator.k_amp)}")
+    print(f"m_z = {i.m_z:.6g} kg, I_x = I_y = {i.I_x:.6g} kg m2, k_ja = {k.k_ja:.6g} N/m, k_t = {k.k_t:.6g} N/m")
+    print(f"k_jz = {k.k_jz:.6g} N/m, k_c_out = {k.k_c_out:.6g} N/m")
     labels = ("X µm", "Y µm", "θz µrad", "θx µrad", "θy µrad", "Z µm")
     print(
         "strokes: "

@@ -9,7 +9,8 @@ HIL bridge, the sweeps, the benchmarks and the tests all take their names from h
   installed, still knows which version built the FMU.
 - pose axes and the FMU variable names built from them (spec MODEL.md §0);
 - the coupling names of the master (INTERFACES.md §1);
-- the FMI 2.0 type names;
+- the largest reference preview (INTERFACES.md §2);
+- the FMI type names and the Python type a value of each travels as (:func:`fmi_value`);
 - the FMU kinds and the FMU folder in use (:func:`fmu_dir`).
 """
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 __all__ = [
     "VERSION",
@@ -33,7 +35,11 @@ __all__ = [
     "GAUSS_SEIDEL",
     "JACOBI",
     "COUPLINGS",
+    "PREVIEW_MAX",
     "FMI_TYPES",
+    "FMI_VALUE_TYPES",
+    "FMI3_TYPES",
+    "fmi_value",
     "FMU_NAMES",
     "FMU_KINDS",
     "FMU_DIR_ENV",
@@ -62,8 +68,29 @@ GAUSS_SEIDEL = "gauss-seidel"
 JACOBI = "jacobi"
 COUPLINGS = (GAUSS_SEIDEL, JACOBI)
 
+# The largest preview L (INTERFACES.md §2): the DMPC FMU's preview_samples and Np, the
+# Trajectory FMU's lead_samples, a sweep's preview.
+PREVIEW_MAX = 400
+
 # FMI 2.0 scalar variable types and the Python type of their values.
 FMI_TYPES: dict[str, type] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+# An FMI 2.0 variable's type → the type its values are read and written as (an
+# Enumeration travels as an Integer).
+FMI_VALUE_TYPES: dict[str, str] = {
+    "Real": "Real",
+    "Integer": "Integer",
+    "Enumeration": "Integer",
+    "Boolean": "Boolean",
+    "String": "String",
+}
+# Our FMI 2.0 variable types → the FMI 3.0 types of the same variables (INTERFACES.md §5).
+FMI3_TYPES: dict[str, str] = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+
+
+def fmi_value(fmi_type: str, value: Any) -> Any:
+    """``value`` as the Python type a variable of FMI 2.0 type ``fmi_type`` takes (float, int, bool, str)."""
+    return FMI_TYPES[FMI_VALUE_TYPES[fmi_type]](value)
+
 
 FMU_NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
 # Kind → sub-folder of the FMU folder.

@@ -25,8 +25,8 @@ def creep_state_space(p: StageParameters, legs: int = 6) -> tuple[np.ndarray, np
     State order: leg-major, ``c[leg * n + i]`` for lag i. Returns (A, B, S) with A
     (6n × 6n) diagonal ``−1/τ_i``, B (6n × 6) ``w_i/τ_i``, S (6 × 6n) the per-leg sums.
     """
-    tau = np.asarray(p.creep_tau, dtype=float)
-    w = np.asarray(p.creep_weight, dtype=float)
+    tau = np.asarray(p.creep.creep_tau, dtype=float)
+    w = np.asarray(p.creep.creep_weight, dtype=float)
     n = tau.size
     A = np.kron(np.eye(legs), np.diag(-1.0 / tau))
     B = np.kron(np.eye(legs), (w / tau).reshape(n, 1))

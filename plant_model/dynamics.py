@@ -59,18 +59,18 @@ class StageDynamics:
     @cached_property
     def M(self) -> np.ndarray:
         """Mass matrix diag(m_p, m_p, I_zp, I_x, I_y, m_z) (eq 9)."""
-        p = self.params
-        return np.diag([p.m_p, p.m_p, p.I_zp, p.I_x, p.I_y, p.m_z])
+        i = self.params.inertia
+        return np.diag([i.m_p, i.m_p, i.I_zp, i.I_x, i.I_y, i.m_z])
 
     def stiffness(self, with_peas: bool | None = None) -> np.ndarray:
         """K = Tᵀ K_L T + k_t T_tᵀ T_t with k_a = k_ja + k_s,in, k_z = k_jz + k_s,out (spec §2)."""
-        p = self.params
+        s = self.params.stiffness
         peas = self.with_peas if with_peas is None else with_peas
-        k_a = p.k_ja + (p.k_s_in if peas else 0.0)
-        k_z = p.k_jz + (p.k_s_out if peas else 0.0)
+        k_a = s.k_ja + (s.k_s_in if peas else 0.0)
+        k_z = s.k_jz + (s.k_s_out if peas else 0.0)
         K_L = np.diag([k_a, k_a, k_a, k_z, k_z, k_z])
-        Tt = radial_matrix(p)
-        return self.T.T @ K_L @ self.T + p.k_t * Tt.T @ Tt
+        Tt = radial_matrix(self.params)
+        return self.T.T @ K_L @ self.T + s.k_t * Tt.T @ Tt
 
     @cached_property
     def K(self) -> np.ndarray:
@@ -95,13 +95,13 @@ class StageDynamics:
         """Modal damping C = M Φ diag(2 ζ ω_i) Φᵀ M (spec §2)."""
         f, phi = self._modes
         w = 2 * np.pi * f
-        return self.M @ phi @ np.diag(2 * self.params.zeta * w) @ phi.T @ self.M
+        return self.M @ phi @ np.diag(2 * self.params.stiffness.zeta * w) @ phi.T @ self.M
 
     @cached_property
     def input_gain(self) -> np.ndarray:
         """diag(k_s,i k_amp,i d_e): force per volt on each leg (eq 11)."""
         p = self.params
-        return np.diag(np.array(p.k_s) * np.array(p.k_amp) * p.d_e)
+        return np.diag(np.array(p.stiffness.k_s) * np.array(p.actuator.k_amp) * p.actuator.d_e)
 
     @cached_property
     def continuous(self) -> tuple[np.ndarray, np.ndarray]:
@@ -129,7 +129,7 @@ class StageDynamics:
 
     def strokes(self) -> np.ndarray:
         """Single-DOF strokes (spec §3): 2·50 V / max_i |(G⁻¹)_ij| per pose coordinate."""
-        p = self.params
-        span = p.V_max - p.V_min
+        a = self.params.actuator
+        span = a.V_max - a.V_min
         Ginv = np.linalg.inv(self.static_gain)
         return span / np.max(np.abs(Ginv), axis=0)

@@ -16,7 +16,7 @@ _S3 = np.sqrt(3.0)
 
 def leg_matrix(p: StageParameters) -> np.ndarray:
     """Inverse kinematics ``delta = T q`` (eq 7; spec §1)."""
-    r, R, Tz = p.r, p.R, p.Tz
+    r, R, Tz = p.geometry.r, p.geometry.R, p.geometry.Tz
     return np.array(
         [
             [0.0, 1.0, r, Tz, 0.0, 0.0],
@@ -31,7 +31,7 @@ def leg_matrix(p: StageParameters) -> np.ndarray:
 
 def leg_matrix_inverse(p: StageParameters) -> np.ndarray:
     """Forward kinematics ``q = T⁻¹ delta`` in closed form (spec §1; det T = 27 R² r / 4)."""
-    r, R, Tz = p.r, p.R, p.Tz
+    r, R, Tz = p.geometry.r, p.geometry.R, p.geometry.Tz
     return np.array(
         [
             [0.0, 1 / _S3, -1 / _S3, Tz / (3 * R), Tz / (3 * R), -2 * Tz / (3 * R)],
@@ -46,7 +46,7 @@ def leg_matrix_inverse(p: StageParameters) -> np.ndarray:
 
 def radial_matrix(p: StageParameters) -> np.ndarray:
     """``T_t``: radial in-plane hinge deflections per pose (spec §2; the paper omits it)."""
-    Tz = p.Tz
+    Tz = p.geometry.Tz
     return np.array(
         [
             [1.0, 0.0, 0.0, 0.0, -Tz, 0.0],

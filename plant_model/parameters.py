@@ -1,10 +1,24 @@
-"""The stage's parameter set: one TOML file, loaded into a typed, immutable record.
+"""The stage's parameter set: one TOML file, read and validated here, held as section records.
 
 Spec MODEL.md §3 (values and sources), §4 (realism), §5 (controller defaults), §6
 (experiment references); INTERFACES.md §5 (``parameter_overrides``).
 
 Every entry of the file is an inline table ``{value, unit, source, note}``. Names are
-unique across the file's sections, so an override addresses an entry by its name alone.
+unique across the file's sections, so an override addresses an entry by its name alone
+(``k_t = 3.5e6``). This module holds the file format in one place — :data:`SCHEMA`, every
+entry's section, kind, length and check, and :data:`SOURCES` — and reads the file into a
+:class:`StageParameters`:
+
+- one frozen record per plant section (:data:`PLANT_SECTIONS`): ``p.geometry.R``,
+  ``p.stiffness.k_t``, ``p.realism.noise`` …, with the derived plant quantities on them
+  (``p.stiffness.k_s``, ``p.amplifier.slew_rates``);
+- :attr:`StageParameters.entries`: every entry of the file by name (value, unit, source,
+  note, section). The sections the plant does not use are read by the package that owns
+  them, through its own :class:`SectionRecord` (``controller.defaults``,
+  ``controller.catalogue``, ``harness.policy``): ``Record.of(params)``.
+
+Flat names keep working wherever a user gives them: :func:`load_parameters` overrides,
+:func:`parse_overrides`, :meth:`StageParameters.with_values`, :meth:`StageParameters.value`.
 """
 
 from __future__ import annotations
@@ -12,15 +26,32 @@ from __future__ import annotations
 import hashlib
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from types import MappingProxyType
+from typing import Any, ClassVar, Self
 
 __all__ = [
     "ParameterError",
     "StageParameters",
+    "SectionRecord",
+    "Entry",
+    "Spec",
+    "SCHEMA",
+    "SOURCES",
+    "PLANT_SECTIONS",
+    "GeometrySection",
+    "InertiaSection",
+    "StiffnessSection",
+    "ActuatorSection",
+    "HysteresisSection",
+    "CreepSection",
+    "AmplifierSection",
+    "SensorSection",
+    "RealismSection",
     "DEFAULT_PARAMETER_FILE",
+    "MIN_SUBSTEP_S",
     "load_parameters",
     "parse_parameters",
     "parse_overrides",
@@ -36,6 +67,7 @@ class ParameterError(ValueError):
     """A parameter file or override is malformed; the message names the field and value."""
 
 
+# --- the checks of single values (their names are the C rules, plant_model.codegen) ----
 def _positive(name: str, v: Any) -> None:
     values = v if isinstance(v, tuple) else (v,)
     for x in values:
@@ -69,121 +101,162 @@ def _any(name: str, v: Any) -> None:  # uniform checker signature
     return None
 
 
-def _spec(kind: str, check=_any, length: int | None = None) -> Any:
-    return field(metadata={"kind": kind, "check": check, "length": length})
+@dataclass(frozen=True)
+class Spec:
+    """What one entry's value must be: ``kind`` float | floats | int | bool, ``length`` of a
+    ``floats`` vector, and the ``check`` of its value."""
+
+    kind: str
+    check: Callable[[str, Any], None] = _any
+    length: int | None = None
+
+
+def _f(check: Callable[[str, Any], None] = _any) -> Spec:
+    return Spec("float", check)
+
+
+def _v(length: int, check: Callable[[str, Any], None]) -> Spec:
+    return Spec("floats", check, length)
+
+
+def _i(check: Callable[[str, Any], None]) -> Spec:
+    return Spec("int", check)
+
+
+_BOOL = Spec("bool")
+
+#: The file format: section → entry → :class:`Spec`, in file order. Vectors are in leg
+#: order (d1 … d6) or pose order (x, y, α, θx, θy, z).
+SCHEMA: Mapping[str, Mapping[str, Spec]] = MappingProxyType(
+    {
+        "geometry": {"R": _f(_positive), "r": _f(_positive), "Tz": _f(_positive)},
+        "inertia": {n: _f(_positive) for n in ("m_p", "I_zp", "m_z", "I_x", "I_y")},
+        "stiffness": {
+            "k_jz": _f(_positive),
+            "k_ja": _f(_positive),
+            "k_t": _f(_nonneg),
+            "k_pzt_in": _f(_positive),
+            "k_c_in": _f(_positive),
+            "k_pzt_out": _f(_positive),
+            "k_c_out": _f(_positive),
+            "zeta": _f(_open_unit),
+        },
+        "actuator": {"d_e": _f(_positive), "k_amp": _v(6, _positive), "V_min": _f(), "V_max": _f(), "V_bias": _f()},
+        "hysteresis": {n: _f(_nonneg) for n in ("bw_alpha", "bw_beta", "bw_gamma")},
+        "creep": {"creep_tau": _v(4, _positive), "creep_weight": _v(4, _nonneg)},
+        "amplifier": {n: _f(_positive) for n in ("amp_cutoff_hz", "slew_rate_in", "slew_rate_out")},
+        "sensor": {
+            "noise_sigma": _v(6, _nonneg),
+            "noise_sample_s": _f(_positive),
+            "quant_bits": _i(_positive),
+            "quant_half_range": _v(6, _positive),
+            "misalignment_max": _f(_nonneg),
+            "misalignment_seed": _i(_nonneg),
+        },
+        "realism": {
+            **{n: _BOOL for n in ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")},
+            "max_substep_s": _f(_substep),
+        },
+        "dmpc": {
+            "sample_time": _f(_positive),
+            "Np": _i(_positive),
+            "Nc": _i(_positive),
+            "r_w": _f(_nonneg),
+            "du_max_in": _f(_positive),
+            "du_max_out": _f(_positive),
+            "output_scale": _f(_positive),
+            "harness_preview_samples": _i(_nonneg),
+            "kf_process_std": _f(_positive),
+            "kf_measurement_std": _f(_positive),
+            "kf_state_std": _f(_positive),
+        },
+        "pid": {n: _f(_positive) for n in ("pid_phase_margin_deg", "pid_gain_margin_db", "pid_paper_hz")},
+        "experiments": {
+            "e1_step": _f(_positive),
+            "e1_step_time_s": _f(_nonneg),
+            "e1_axis_s": _f(_positive),
+            "e3_steps": _v(6, _positive),
+            "e3_hold_s": _f(_positive),
+            "e3_count": _i(_positive),
+            **{n: _f(_positive) for n in ("sine_freq_hz", "sine_pp_trans", "sine_pp_alpha", "sine_pp_tilt")},
+            **{n: _f(_positive) for n in ("e6_axis_s", "circle_radius", "circle_freq_hz")},
+            **{n: _f(_positive) for n in ("e8_slow_amp", "e8_fast_amp", "e8_period_s", "e9_circumradius", "e9_lap_s")},
+            **{n: _f(_positive) for n in ("e10_radius", "e10_freq_hz", "e10_rise_rate", "e10_duration_s")},
+            "tracking_periods": _i(_positive),
+            "e1_settle_band": _f(_open_unit),
+            "e1_settle_guard_s": _f(_nonneg),
+            "e2_hold_s": _f(_positive),
+            "e3_window_s": _f(_positive),
+            "e3_sigma_factor": _f(_positive),
+        },
+    }
+)
+
+_SPECS: dict[str, Spec] = {name: spec for entries in SCHEMA.values() for name, spec in entries.items()}
+_SECTION_OF: dict[str, str] = {name: section for section, entries in SCHEMA.items() for name in entries}
+
+
+# --- section records -------------------------------------------------------------------
+class SectionRecord:
+    """Base of a frozen record whose fields are entries of the parameter file (same names).
+
+    ``Record.of(params)`` reads them from a :class:`StageParameters`; the package that owns
+    a section declares its record (the plant's here, the controllers' and the harness's in
+    their packages).
+    """
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The file entries this record holds."""
+        return tuple(f.name for f in fields(cls))  # type: ignore[arg-type]
+
+    @classmethod
+    def of(cls, params: StageParameters) -> Self:
+        """The record's entries read from ``params``."""
+        return cls(**{n: params.value(n) for n in cls.names()})
+
+
+class _PlantSection(SectionRecord):
+    SECTION: ClassVar[str]
 
 
 @dataclass(frozen=True)
-class StageParameters:
-    """Every model constant of the stage, its actuators, sensors and controllers (SI).
+class GeometrySection(_PlantSection):
+    """[geometry], MODEL.md §1: out-of-plane pitch radius R, in-plane drive radius r, the
+    platform's height Tz above the ring centre, m."""
 
-    Vectors are tuples in leg order (d1 … d6) or pose order (x, y, α, θx, θy, z).
-    ``units``/``sources``/``notes`` keep the file's metadata per entry.
-    """
+    SECTION: ClassVar[str] = "geometry"
+    R: float
+    r: float
+    Tz: float
 
-    # geometry (§1)
-    R: float = _spec("float", _positive)
-    r: float = _spec("float", _positive)
-    Tz: float = _spec("float", _positive)
-    # inertia (§2)
-    m_p: float = _spec("float", _positive)
-    I_zp: float = _spec("float", _positive)
-    m_z: float = _spec("float", _positive)
-    I_x: float = _spec("float", _positive)
-    I_y: float = _spec("float", _positive)
-    # stiffness (§2)
-    k_jz: float = _spec("float", _positive)
-    k_ja: float = _spec("float", _positive)
-    k_t: float = _spec("float", _nonneg)
-    k_pzt_in: float = _spec("float", _positive)
-    k_c_in: float = _spec("float", _positive)
-    k_pzt_out: float = _spec("float", _positive)
-    k_c_out: float = _spec("float", _positive)
-    zeta: float = _spec("float", _open_unit)
-    # actuator (§2, §3)
-    d_e: float = _spec("float", _positive)
-    k_amp: tuple[float, ...] = _spec("floats", _positive, 6)
-    V_min: float = _spec("float")
-    V_max: float = _spec("float")
-    V_bias: float = _spec("float")
-    # hysteresis (§4)
-    bw_alpha: float = _spec("float", _nonneg)
-    bw_beta: float = _spec("float", _nonneg)
-    bw_gamma: float = _spec("float", _nonneg)
-    # creep (§4)
-    creep_tau: tuple[float, ...] = _spec("floats", _positive, 4)
-    creep_weight: tuple[float, ...] = _spec("floats", _nonneg, 4)
-    # amplifier (§4)
-    amp_cutoff_hz: float = _spec("float", _positive)
-    slew_rate_in: float = _spec("float", _positive)
-    slew_rate_out: float = _spec("float", _positive)
-    # sensor (§4)
-    noise_sigma: tuple[float, ...] = _spec("floats", _nonneg, 6)
-    noise_sample_s: float = _spec("float", _positive)
-    quant_bits: int = _spec("int", _positive)
-    quant_half_range: tuple[float, ...] = _spec("floats", _positive, 6)
-    misalignment_max: float = _spec("float", _nonneg)
-    misalignment_seed: int = _spec("int", _nonneg)
-    # realism switches (§4)
-    hysteresis: bool = _spec("bool")
-    creep: bool = _spec("bool")
-    amplifier: bool = _spec("bool")
-    noise: bool = _spec("bool")
-    quantisation: bool = _spec("bool")
-    misalignment: bool = _spec("bool")
-    max_substep_s: float = _spec("float", _substep)
-    # DMPC (§5)
-    sample_time: float = _spec("float", _positive)
-    Np: int = _spec("int", _positive)
-    Nc: int = _spec("int", _positive)
-    r_w: float = _spec("float", _nonneg)
-    du_max_in: float = _spec("float", _positive)
-    du_max_out: float = _spec("float", _positive)
-    output_scale: float = _spec("float", _positive)
-    harness_preview_samples: int = _spec("int", _nonneg)
-    kf_process_std: float = _spec("float", _positive)
-    kf_measurement_std: float = _spec("float", _positive)
-    kf_state_std: float = _spec("float", _positive)
-    # PID (§5)
-    pid_phase_margin_deg: float = _spec("float", _positive)
-    pid_gain_margin_db: float = _spec("float", _positive)
-    pid_paper_hz: float = _spec("float", _positive)
-    # experiments (§6)
-    e1_step: float = _spec("float", _positive)
-    e1_step_time_s: float = _spec("float", _nonneg)
-    e1_axis_s: float = _spec("float", _positive)
-    e3_steps: tuple[float, ...] = _spec("floats", _positive, 6)
-    e3_hold_s: float = _spec("float", _positive)
-    e3_count: int = _spec("int", _positive)
-    sine_freq_hz: float = _spec("float", _positive)
-    sine_pp_trans: float = _spec("float", _positive)
-    sine_pp_alpha: float = _spec("float", _positive)
-    sine_pp_tilt: float = _spec("float", _positive)
-    e6_axis_s: float = _spec("float", _positive)
-    circle_radius: float = _spec("float", _positive)
-    circle_freq_hz: float = _spec("float", _positive)
-    e8_slow_amp: float = _spec("float", _positive)
-    e8_fast_amp: float = _spec("float", _positive)
-    e8_period_s: float = _spec("float", _positive)
-    e9_circumradius: float = _spec("float", _positive)
-    e9_lap_s: float = _spec("float", _positive)
-    e10_radius: float = _spec("float", _positive)
-    e10_freq_hz: float = _spec("float", _positive)
-    e10_rise_rate: float = _spec("float", _positive)
-    e10_duration_s: float = _spec("float", _positive)
-    tracking_periods: int = _spec("int", _positive)
-    e1_settle_band: float = _spec("float", _open_unit)
-    e1_settle_guard_s: float = _spec("float", _nonneg)
-    e2_hold_s: float = _spec("float", _positive)
-    e3_window_s: float = _spec("float", _positive)
-    e3_sigma_factor: float = _spec("float", _positive)
-    # metadata, not model values
-    units: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
-    sources: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
-    notes: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
-    sections: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
 
-    # derived quantities (spec §2, §3) ---------------------------------------------
+@dataclass(frozen=True)
+class InertiaSection(_PlantSection):
+    """[inertia], MODEL.md §2: masses (kg) and moments of inertia (kg m²)."""
+
+    SECTION: ClassVar[str] = "inertia"
+    m_p: float
+    I_zp: float
+    m_z: float
+    I_x: float
+    I_y: float
+
+
+@dataclass(frozen=True)
+class StiffnessSection(_PlantSection):
+    """[stiffness], MODEL.md §2: hinge, PEA and contact stiffnesses (N/m), modal damping."""
+
+    SECTION: ClassVar[str] = "stiffness"
+    k_jz: float
+    k_ja: float
+    k_t: float
+    k_pzt_in: float
+    k_c_in: float
+    k_pzt_out: float
+    k_c_out: float
+    zeta: float
+
     @property
     def k_s_in(self) -> float:
         """PEA in series with its contact, in-plane: k_pzt k_c/(k_pzt + k_c) (eq 10)."""
@@ -199,117 +272,293 @@ class StageParameters:
         """Per-leg series PEA stiffness, legs 1-3 in-plane, 4-6 out-of-plane."""
         return (self.k_s_in,) * 3 + (self.k_s_out,) * 3
 
+
+@dataclass(frozen=True)
+class ActuatorSection(_PlantSection):
+    """[actuator], MODEL.md §2-§3: PEA gain d_e (m/V), per-channel stroke efficiency k_amp,
+    the amplifier's output range V_min … V_max and the home bias V_bias, V."""
+
+    SECTION: ClassVar[str] = "actuator"
+    d_e: float
+    k_amp: tuple[float, ...]
+    V_min: float
+    V_max: float
+    V_bias: float
+
+
+@dataclass(frozen=True)
+class HysteresisSection(_PlantSection):
+    """[hysteresis], MODEL.md §4: the Bouc-Wen coefficients (voltage domain)."""
+
+    SECTION: ClassVar[str] = "hysteresis"
+    bw_alpha: float
+    bw_beta: float
+    bw_gamma: float
+
+
+@dataclass(frozen=True)
+class CreepSection(_PlantSection):
+    """[creep], MODEL.md §4: time constants (s) and weights of 1 + Σ w_i/(τ_i s + 1)."""
+
+    SECTION: ClassVar[str] = "creep"
+    creep_tau: tuple[float, ...]
+    creep_weight: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class AmplifierSection(_PlantSection):
+    """[amplifier], MODEL.md §4: low-pass cut-off (Hz) and slew limits (V/s)."""
+
+    SECTION: ClassVar[str] = "amplifier"
+    amp_cutoff_hz: float
+    slew_rate_in: float
+    slew_rate_out: float
+
     @property
     def slew_rates(self) -> tuple[float, ...]:
         """Per-leg amplifier slew limit, V/s."""
         return (self.slew_rate_in,) * 3 + (self.slew_rate_out,) * 3
 
-    @property
-    def du_max(self) -> tuple[float, ...]:
-        """Per-leg DMPC move bound |Δu|, V per sample."""
-        return (self.du_max_in,) * 3 + (self.du_max_out,) * 3
 
-    def with_values(self, **values: Any) -> StageParameters:
-        """A copy with some entries replaced, validated like the file."""
-        data = {f.name: getattr(self, f.name) for f in _value_fields()}
-        for name, v in values.items():
-            if name not in data:
-                raise ParameterError(f"unknown parameter {name!r}")
-            data[name] = _coerce(name, v)
-        out = replace(self, **{k: data[k] for k in values})
-        _check_all(out)
-        return out
+@dataclass(frozen=True)
+class SensorSection(_PlantSection):
+    """[sensor], MODEL.md §4: white noise, quantiser, fixed misalignment (pose order)."""
+
+    SECTION: ClassVar[str] = "sensor"
+    noise_sigma: tuple[float, ...]
+    noise_sample_s: float
+    quant_bits: int
+    quant_half_range: tuple[float, ...]
+    misalignment_max: float
+    misalignment_seed: int
+
+
+@dataclass(frozen=True)
+class RealismSection(_PlantSection):
+    """[realism], MODEL.md §4: one switch per effect, and the longest internal sub-step (s)."""
+
+    SECTION: ClassVar[str] = "realism"
+    hysteresis: bool
+    creep: bool
+    amplifier: bool
+    noise: bool
+    quantisation: bool
+    misalignment: bool
+    max_substep_s: float
+
+
+_PLANT_RECORDS: tuple[type[_PlantSection], ...] = (
+    GeometrySection,
+    InertiaSection,
+    StiffnessSection,
+    ActuatorSection,
+    HysteresisSection,
+    CreepSection,
+    AmplifierSection,
+    SensorSection,
+    RealismSection,
+)
+#: The file's sections the plant reads (each one record of :class:`StageParameters`).
+PLANT_SECTIONS: tuple[str, ...] = tuple(r.SECTION for r in _PLANT_RECORDS)
+
+for _record in _PLANT_RECORDS:  # the records mirror the schema (a schema error, at import)
+    if _record.names() != tuple(SCHEMA[_record.SECTION]):
+        raise AssertionError(f"{_record.__name__} does not hold the entries of [{_record.SECTION}]")
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One entry of the parameter file: its (validated) value and its metadata."""
+
+    value: Any
+    unit: str
+    source: str
+    note: str
+    section: str
+
+
+@dataclass(frozen=True, eq=False)
+class StageParameters:
+    """Every model constant of the stage, its actuators, sensors and controllers (SI).
+
+    The plant's sections as records (``p.stiffness.k_t``); every entry of the file, with
+    its unit, source, note and section, in :attr:`entries` (``p.value("Np")``). Built by
+    :func:`load_parameters` / :func:`parse_parameters`; copies by :meth:`with_values`.
+    Equal (and hashed) by the values of all entries, metadata aside.
+    """
+
+    geometry: GeometrySection
+    inertia: InertiaSection
+    stiffness: StiffnessSection
+    actuator: ActuatorSection
+    hysteresis: HysteresisSection
+    creep: CreepSection
+    amplifier: AmplifierSection
+    sensor: SensorSection
+    realism: RealismSection
+    _entries: dict[str, Entry] = field(repr=False)
+
+    # --- flat access by the file's names ------------------------------------------------
+    @property
+    def entries(self) -> Mapping[str, Entry]:
+        """Every entry of the file by name, in file order (read-only)."""
+        return MappingProxyType(self._entries)
+
+    def value(self, name: str) -> Any:
+        """The value of entry ``name`` (any section)."""
+        try:
+            return self._entries[name].value
+        except KeyError:
+            raise ParameterError(f"unknown parameter {name!r}") from None
 
     def value_dict(self) -> dict[str, Any]:
-        """All model values by name (metadata excluded)."""
-        return {f.name: getattr(self, f.name) for f in _value_fields()}
+        """All values by name, in file order (metadata excluded)."""
+        return {n: e.value for n, e in self._entries.items()}
 
+    @property
+    def units(self) -> Mapping[str, str]:
+        return {n: e.unit for n, e in self._entries.items()}
 
-def _value_fields() -> list:
-    return [f for f in fields(StageParameters) if "kind" in f.metadata]
+    @property
+    def sources(self) -> Mapping[str, str]:
+        return {n: e.source for n, e in self._entries.items()}
 
+    @property
+    def notes(self) -> Mapping[str, str]:
+        return {n: e.note for n, e in self._entries.items()}
 
-_FIELDS = {f.name: f for f in _value_fields()}
+    @property
+    def sections(self) -> Mapping[str, str]:
+        return {n: e.section for n, e in self._entries.items()}
+
+    # --- copies -------------------------------------------------------------------------
+    def with_values(self, **values: Any) -> StageParameters:
+        """A copy with some entries (any section, by flat name) replaced, validated like the file."""
+        entries = dict(self._entries)
+        for name, v in values.items():
+            if name not in entries:
+                raise ParameterError(f"unknown parameter {name!r}")
+            entries[name] = replace(entries[name], value=_coerce(name, v))
+        return _assemble(entries)
+
+    def with_metadata(self, names: Iterable[str], *, source: str, note: str) -> StageParameters:
+        """A copy whose entries ``names`` carry ``source`` and ``note`` (calibration)."""
+        if source not in SOURCES:
+            raise ParameterError(f"source {source!r} is not one of {SOURCES}")
+        entries = dict(self._entries)
+        for name in names:
+            if name not in entries:
+                raise ParameterError(f"unknown parameter {name!r}")
+            entries[name] = replace(entries[name], source=source, note=note)
+        return _assemble(entries)
+
+    # --- value semantics ----------------------------------------------------------------
+    def _key(self) -> tuple[tuple[str, Any], ...]:
+        return tuple((n, e.value) for n, e in self._entries.items())
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, StageParameters):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    def __getattr__(self, name: str) -> Any:
+        """A flat name read as an attribute names where it lives (only reached on a miss)."""
+        if name.startswith("_") or name not in _SECTION_OF:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        section = _SECTION_OF[name]
+        where = f"p.{section}.{name}" if section in PLANT_SECTIONS else f"the [{section}] record's .{name}"
+        raise AttributeError(f"StageParameters has no attribute {name!r}: read {where} or p.value({name!r})")
+
 
 # Relative to this file (not importlib.resources by package name): the FMUs carry the
 # library under a prefixed package name (spec INTERFACES.md §5).
 DEFAULT_PARAMETER_FILE: Path = Path(__file__).resolve().parent / "data" / "stage6dof.toml"
 
 
+def _number(name: str, x: Any) -> float:
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        raise ParameterError(f"parameter {name!r} must be a number, got {x!r}")
+    if not math.isfinite(x):
+        raise ParameterError(f"parameter {name!r} must be finite, got {x!r}")
+    return float(x)
+
+
 def _coerce(name: str, value: Any) -> Any:
-    meta = _FIELDS[name].metadata
-    kind, length = meta["kind"], meta["length"]
-
-    def number(x: Any) -> float:
-        if isinstance(x, bool) or not isinstance(x, int | float):
-            raise ParameterError(f"parameter {name!r} must be a number, got {x!r}")
-        if not math.isfinite(x):
-            raise ParameterError(f"parameter {name!r} must be finite, got {x!r}")
-        return float(x)
-
-    if kind == "float":
-        v: Any = number(value)
-    elif kind == "int":
+    """``value`` as entry ``name``'s kind (float, tuple of floats, int, bool), checked."""
+    spec = _SPECS[name]
+    if spec.kind == "float":
+        v: Any = _number(name, value)
+    elif spec.kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise ParameterError(f"parameter {name!r} must be an integer, got {value!r}")
         v = int(value)
-    elif kind == "bool":
+    elif spec.kind == "bool":
         if not isinstance(value, bool):
             raise ParameterError(f"parameter {name!r} must be true or false, got {value!r}")
         v = value
-    elif kind == "floats":
-        if not isinstance(value, list | tuple) or len(value) != length:
-            raise ParameterError(f"parameter {name!r} must be a list of {length} numbers, got {value!r}")
-        v = tuple(number(x) for x in value)
+    elif spec.kind == "floats":
+        if not isinstance(value, list | tuple) or len(value) != spec.length:
+            raise ParameterError(f"parameter {name!r} must be a list of {spec.length} numbers, got {value!r}")
+        v = tuple(_number(name, x) for x in value)
     else:  # pragma: no cover - schema error
-        raise AssertionError(kind)
-    meta["check"](name, v)
+        raise AssertionError(spec.kind)
+    spec.check(name, v)
     return v
 
 
-def _check_all(p: StageParameters) -> None:
-    """Cross-field checks (voltage range, horizons)."""
-    if not p.V_min < p.V_max:
-        raise ParameterError(f"voltage range V_min={p.V_min!r} .. V_max={p.V_max!r} is empty or reversed")
-    if not p.V_min <= p.V_bias <= p.V_max:
-        raise ParameterError(f"parameter 'V_bias' = {p.V_bias!r} lies outside V_min..V_max = {p.V_min}..{p.V_max}")
-    if p.Nc > p.Np:
-        raise ParameterError(f"parameter 'Nc' = {p.Nc} must not exceed 'Np' = {p.Np}")
-    if p.quant_bits > 52:
-        raise ParameterError(f"parameter 'quant_bits' = {p.quant_bits} must be at most 52")
+def _check_all(values: Mapping[str, Any]) -> None:
+    """Cross-entry checks (voltage range, horizons, quantiser)."""
+    v_min, v_max, v_bias = values["V_min"], values["V_max"], values["V_bias"]
+    if not v_min < v_max:
+        raise ParameterError(f"voltage range V_min={v_min!r} .. V_max={v_max!r} is empty or reversed")
+    if not v_min <= v_bias <= v_max:
+        raise ParameterError(f"parameter 'V_bias' = {v_bias!r} lies outside V_min..V_max = {v_min}..{v_max}")
+    if values["Nc"] > values["Np"]:
+        raise ParameterError(f"parameter 'Nc' = {values['Nc']} must not exceed 'Np' = {values['Np']}")
+    if values["quant_bits"] > 52:
+        raise ParameterError(f"parameter 'quant_bits' = {values['quant_bits']} must be at most 52")
+
+
+def _assemble(entries: dict[str, Entry]) -> StageParameters:
+    """The record of a complete set of validated entries (cross-entry checks first)."""
+    values = {n: e.value for n, e in entries.items()}
+    _check_all(values)
+    ordered = {n: entries[n] for n in _SPECS}
+    records = {r.SECTION: r(**{n: values[n] for n in r.names()}) for r in _PLANT_RECORDS}
+    return StageParameters(**records, _entries=ordered)
+
+
+def _entry(origin: str, section: str, name: str, entry: Any, seen: Mapping[str, Entry]) -> Entry:
+    if name not in _SPECS:
+        raise ParameterError(f"{origin}: unknown parameter {name!r} in section [{section}]")
+    if name in seen:
+        raise ParameterError(f"{origin}: parameter {name!r} given twice")
+    if _SECTION_OF[name] != section:
+        raise ParameterError(f"{origin}: parameter {name!r} belongs in section [{_SECTION_OF[name]}], not [{section}]")
+    if not isinstance(entry, Mapping) or "value" not in entry:
+        raise ParameterError(f"{origin}: parameter {name!r} must be a table with a 'value', got {entry!r}")
+    source = entry.get("source", "")
+    if source not in SOURCES:
+        raise ParameterError(f"{origin}: parameter {name!r} has source {source!r}, expected one of {SOURCES}")
+    value = _coerce(name, entry["value"])
+    return Entry(value, str(entry.get("unit", "")), source, str(entry.get("note", "")), section)
 
 
 def parse_parameters(document: Mapping[str, Any], origin: str = "<parameters>") -> StageParameters:
     """Validate a parsed parameter document (sections of ``{value, unit, source, note}``)."""
-    values: dict[str, Any] = {}
-    units: dict[str, str] = {}
-    sources: dict[str, str] = {}
-    notes: dict[str, str] = {}
-    sections: dict[str, str] = {}
-    for section, entries in document.items():
-        if not isinstance(entries, Mapping):
-            raise ParameterError(f"{origin}: section {section!r} must be a table, got {entries!r}")
-        for name, entry in entries.items():
-            if name not in _FIELDS:
-                raise ParameterError(f"{origin}: unknown parameter {name!r} in section [{section}]")
-            if name in values:
-                raise ParameterError(f"{origin}: parameter {name!r} given twice")
-            if not isinstance(entry, Mapping) or "value" not in entry:
-                raise ParameterError(f"{origin}: parameter {name!r} must be a table with a 'value', got {entry!r}")
-            source = entry.get("source", "")
-            if source not in SOURCES:
-                raise ParameterError(f"{origin}: parameter {name!r} has source {source!r}, expected one of {SOURCES}")
-            values[name] = _coerce(name, entry["value"])
-            units[name] = str(entry.get("unit", ""))
-            sources[name] = source
-            notes[name] = str(entry.get("note", ""))
-            sections[name] = str(section)
-    missing = [n for n in _FIELDS if n not in values]
+    entries: dict[str, Entry] = {}
+    for section, table in document.items():
+        if not isinstance(table, Mapping):
+            raise ParameterError(f"{origin}: section {section!r} must be a table, got {table!r}")
+        for name, entry in table.items():
+            entries[name] = _entry(origin, str(section), name, entry, entries)
+    missing = [n for n in _SPECS if n not in entries]
     if missing:
         raise ParameterError(f"{origin}: missing parameter(s) {', '.join(map(repr, missing))}")
-    params = StageParameters(**values, units=units, sources=sources, notes=notes, sections=sections)
-    _check_all(params)
-    return params
+    return _assemble(entries)
 
 
 def parse_overrides(text: str | Mapping[str, Any] | None) -> dict[str, Any]:
@@ -328,7 +577,7 @@ def parse_overrides(text: str | Mapping[str, Any] | None) -> dict[str, Any]:
         data = dict(text)
     out: dict[str, Any] = {}
     for name, v in data.items():
-        if name not in _FIELDS:
+        if name not in _SPECS:
             raise ParameterError(f"parameter_overrides: unknown parameter {name!r}")
         if isinstance(v, Mapping):
             v = v.get("value")
@@ -373,20 +622,16 @@ def toml_value(v: Any) -> str:
 
 def write_parameter_file(params: StageParameters, path: str | Path) -> Path:
     """Write ``params`` as a parameter file with its metadata (used by calibration)."""
-    by_section: dict[str, list[str]] = {}
-    for f in _value_fields():
-        name = f.name
-        section = params.sections.get(name, "misc")
-        note = params.notes.get(name, "").replace('"', "'")
-        line = (
-            f'{name} = {{ value = {toml_value(getattr(params, name))}, unit = "{params.units.get(name, "")}", '
-            f'source = "{params.sources.get(name, "assumed")}", note = "{note}" }}'
-        )
-        by_section.setdefault(section, []).append(line)
     out = ["# stage6dof parameter set (written by plant_model.parameters.write_parameter_file)", ""]
-    for section, lines in by_section.items():
+    for section, names in SCHEMA.items():
         out.append(f"[{section}]")
-        out.extend(lines)
+        for name in names:
+            e = params.entries[name]
+            note = e.note.replace('"', "'")
+            out.append(
+                f'{name} = {{ value = {toml_value(e.value)}, unit = "{e.unit}", '
+                f'source = "{e.source}", note = "{note}" }}'
+            )
         out.append("")
     p = Path(path)
     p.write_text("\n".join(out), encoding="utf-8")

@@ -117,8 +117,9 @@ class StagePlant:
         self._pose_legs = np.vstack([np.eye(6), self.T])  # [q; T q] in one product (outputs())
         self._out_buf = np.empty(18)
         self.sensors = Sensors(p)
-        self.v_min, self.v_max, self.v_bias = float(p.V_min), float(p.V_max), float(p.V_bias)
-        self.hysteresis, self.creep, self.amplifier = bool(p.hysteresis), bool(p.creep), bool(p.amplifier)
+        act, on = p.actuator, p.realism
+        self.v_min, self.v_max, self.v_bias = float(act.V_min), float(act.V_max), float(act.V_bias)
+        self.hysteresis, self.creep, self.amplifier = bool(on.hysteresis), bool(on.creep), bool(on.amplifier)
         self.bw = BoucWenCoefficients.from_params(p)
         if self.hysteresis:
             self.kappa = loop_gain(self.bw, self.v_min, self.v_max)
@@ -139,7 +140,7 @@ class StagePlant:
         else:
             self._A, self._B = A_c, B_c
         self.n_states = self._A.shape[0]
-        self._noise = bool(p.noise)
+        self._noise = bool(on.noise)
         self._plans: dict[float, _StepPlan] = {}
         self._check_discrete_model()
         self.seed = int(seed)
@@ -147,13 +148,13 @@ class StagePlant:
 
     def _check_discrete_model(self) -> None:
         """The model discretised at ``max_substep_s`` must be finite and stable (spectral radius < 1)."""
-        F = self._plan(float(self.params.max_substep_s)).F
+        F = self._plan(float(self.params.realism.max_substep_s)).F
         ns = self.n_states
         radius = float(np.max(np.abs(np.linalg.eigvals(F[:, :ns])))) if np.isfinite(F).all() else math.nan
         if not radius < 1.0:
             raise ValueError(
                 f"the discretised plant is {'not finite' if math.isnan(radius) else 'unstable'} "
-                f"(spectral radius {radius:.6g} at a sub-step of {self.params.max_substep_s} s)"
+                f"(spectral radius {radius:.6g} at a sub-step of {self.params.realism.max_substep_s} s)"
             )
 
     def non_finite(self) -> str | None:
@@ -180,11 +181,11 @@ class StagePlant:
             return plan
         if not (step_s > 0 and math.isfinite(step_s)):
             raise ValueError(f"step_s must be a finite positive number, got {step_s!r}")
-        n_float = step_s / self.params.max_substep_s * (1.0 - 1e-12)
+        n_float = step_s / self.params.realism.max_substep_s * (1.0 - 1e-12)
         if n_float > MAX_SUBSTEPS_PER_STEP:
             raise ValueError(
                 f"a step of {step_s!r} s needs {math.ceil(n_float):.3g} sub-steps of max_substep_s = "
-                f"{self.params.max_substep_s!r} s, more than the limit of {MAX_SUBSTEPS_PER_STEP} per step"
+                f"{self.params.realism.max_substep_s!r} s, more than the limit of {MAX_SUBSTEPS_PER_STEP} per step"
             )
         n_sub = max(1, math.ceil(n_float))
         dt = step_s / n_sub

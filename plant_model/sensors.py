@@ -34,10 +34,11 @@ ROTATIONS = (2, 3, 4)
 
 def misalignment_matrix(p: StageParameters) -> np.ndarray:
     """``I + E`` for the parameter set (identity with the ``misalignment`` switch off)."""
-    if not p.misalignment or p.misalignment_max == 0.0:
+    s = p.sensor
+    if not p.realism.misalignment or s.misalignment_max == 0.0:
         return np.eye(6)
-    rng = np.random.default_rng(p.misalignment_seed)
-    U = rng.uniform(-p.misalignment_max, p.misalignment_max, size=(6, 6))
+    rng = np.random.default_rng(s.misalignment_seed)
+    U = rng.uniform(-s.misalignment_max, s.misalignment_max, size=(6, 6))
     mask = np.zeros((6, 6), dtype=bool)
     for block in (TRANSLATIONS, ROTATIONS):
         for i in block:
@@ -51,12 +52,13 @@ class Sensors:
 
     def __init__(self, p: StageParameters) -> None:
         self.mis = misalignment_matrix(p)
-        self.sigma = np.asarray(p.noise_sigma, dtype=float) if p.noise else np.zeros(6)
-        self.noise = bool(p.noise)
-        self.quantisation = bool(p.quantisation)
-        self.lsb = 2.0 * np.asarray(p.quant_half_range, dtype=float) / 2.0**p.quant_bits
-        self.code_min = np.full(6, -(2.0 ** (p.quant_bits - 1)))
-        self.code_max = np.full(6, 2.0 ** (p.quant_bits - 1) - 1.0)
+        s, on = p.sensor, p.realism
+        self.sigma = np.asarray(s.noise_sigma, dtype=float) if on.noise else np.zeros(6)
+        self.noise = bool(on.noise)
+        self.quantisation = bool(on.quantisation)
+        self.lsb = 2.0 * np.asarray(s.quant_half_range, dtype=float) / 2.0**s.quant_bits
+        self.code_min = np.full(6, -(2.0 ** (s.quant_bits - 1)))
+        self.code_max = np.full(6, 2.0 ** (s.quant_bits - 1) - 1.0)
         # the sample is formed in LSB units when quantising (one rounding, then × LSB)
         self.scale = 1.0 / self.lsb if self.quantisation else np.ones(6)
 

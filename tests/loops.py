@@ -6,13 +6,15 @@ from pathlib import Path
 
 import numpy as np
 
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.controller.closed_loop import LoopResult, simulate
 from stage6dof.controller.dmpc import DMPC
 from stage6dof.controller.pid import PID
-from stage6dof.controller.references import AXES, Reference, scenario_reference
+from stage6dof.controller.references import Reference
 from stage6dof.controller.settings import DMPCSettings, PIDSettings
 from stage6dof.harness.master import Master, RunResult
 from stage6dof.harness.scenarios import RunSpec, build_system
+from stage6dof.plant_model.conventions import POSE_AXES
 from stage6dof.plant_model.parameters import StageParameters, load_parameters
 from stage6dof.plant_model.plant import StagePlant
 
@@ -42,7 +44,7 @@ def direct_run(
         make_controller(p, controller, preview, tuning),
         ref,
         duration_s,
-        p.sample_time,
+        p.value("sample_time"),
         coupling=coupling,
         lead_samples=preview,
         seed=seed,
@@ -81,8 +83,8 @@ def split_rows(result: RunResult) -> dict[str, np.ndarray]:
     idx = {c: i for i, c in enumerate(cols)}
     out = {
         "t": rows[:, 0],
-        "pose_true": rows[:, [idx[f"plant.{a}"] for a in AXES]],
-        "pose_measured": rows[:, [idx[f"plant.{a}_meas"] for a in AXES]],
+        "pose_true": rows[:, [idx[f"plant.{a}"] for a in POSE_AXES]],
+        "pose_measured": rows[:, [idx[f"plant.{a}_meas"] for a in POSE_AXES]],
     }
     if "controller.V_1" in idx:
         out["volts"] = rows[:, [idx[f"controller.V_{i}"] for i in range(1, 7)]]
@@ -90,6 +92,6 @@ def split_rows(result: RunResult) -> dict[str, np.ndarray]:
 
 
 def rel_err(a: np.ndarray, b: np.ndarray) -> float:
-    """max |a − b| relative to max |b| (the 1e-12 criterion of the issues)."""
+    """max |a − b| relative to max |b| (the 1e-12 criterion of INTERFACES.md §1)."""
     scale = float(np.max(np.abs(b))) or 1.0
     return float(np.max(np.abs(np.asarray(a) - np.asarray(b)))) / scale

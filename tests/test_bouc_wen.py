@@ -99,16 +99,16 @@ def test_plant_response_to_a_microvolt_is_small() -> None:
         a.step(v, 1e-4)
         b.step(v + dv, 1e-4)
     diff = np.max(np.abs(a.leg_elongations - b.leg_elongations))
-    assert 0 < diff < 1e-6 * P.d_e * 3  # O(1 µV) of free stroke, no jump
+    assert 0 < diff < 1e-6 * P.actuator.d_e * 3  # O(1 µV) of free stroke, no jump
 
 
 def test_kappa_and_h0() -> None:
-    h0 = initial_state(C, P.V_min, P.V_bias)
-    kappa = loop_gain(C, P.V_min, P.V_max)
+    h0 = initial_state(C, P.actuator.V_min, P.actuator.V_bias)
+    kappa = loop_gain(C, P.actuator.V_min, P.actuator.V_max)
     assert h0 == pytest.approx(6.485, abs=5e-4)
     assert kappa == pytest.approx(100 / 85.60, rel=1e-4)
     assert kappa == pytest.approx(1.168, abs=5e-4)
-    lo, hi = periodic_loop(C, P.V_min, P.V_max)
+    lo, hi = periodic_loop(C, P.actuator.V_min, P.actuator.V_max)
     assert hi - lo == pytest.approx(100 - 85.60, abs=0.01)
     assert advance_h(advance_h(lo, 100.0, C), -100.0, C) == pytest.approx(lo, abs=1e-12)  # periodic
 
@@ -116,7 +116,7 @@ def test_kappa_and_h0() -> None:
 def test_loop_width_one_hertz_sampled() -> None:
     """A 1 Hz 0-100 V sine sampled at 10 kHz: loop width (loop_width's definition) 10-15 %."""
     bw = BoucWen.from_params(P)
-    kappa, h0 = loop_gain(C, P.V_min, P.V_max), initial_state(C, P.V_min, P.V_bias)
+    kappa, h0 = loop_gain(C, P.actuator.V_min, P.actuator.V_max), initial_state(C, P.actuator.V_min, P.actuator.V_bias)
     t = np.arange(0, 4.0, 1e-4)
     v = 50.0 - 50.0 * np.cos(2 * np.pi * t)  # starts at 0 V: ramps up, down, … (rate-independent)
     bw.h = [0.0] * 6
@@ -124,7 +124,7 @@ def test_loop_width_one_hertz_sampled() -> None:
     prev = v[0]
     for k, vk in enumerate(v):
         h = bw.advance([prev] * 6, [vk] * 6)[0]
-        ys[k] = kappa * ((vk - P.V_bias) - (h - h0))
+        ys[k] = kappa * ((vk - P.actuator.V_bias) - (h - h0))
         prev = vk
     last = t >= 3.0
     tv, yv = v[last], ys[last]
@@ -136,8 +136,8 @@ def test_loop_width_one_hertz_sampled() -> None:
     span = yv.max() - yv.min()
     width = 100 * gap.max() / span
     assert 10.0 <= width <= 15.0
-    assert width == pytest.approx(loop_width(C, P.V_min, P.V_max), abs=0.05)
-    assert loop_width(C, P.V_min, P.V_max) == pytest.approx(12.3, abs=0.05)
+    assert width == pytest.approx(loop_width(C, P.actuator.V_min, P.actuator.V_max), abs=0.05)
+    assert loop_width(C, P.actuator.V_min, P.actuator.V_max) == pytest.approx(12.3, abs=0.05)
     assert span == pytest.approx(100.0, rel=1e-3)  # κ makes the loop span 100 V-equivalent
 
 

@@ -1,4 +1,4 @@
-"""Our FMUs in a non-Python host: DMPC → StagePlant in the C host tests/c_host/fmi_host.c (issue 3).
+"""Our FMUs in a non-Python host: DMPC → StagePlant in the C host tests/c_host/fmi_host.c (INTERFACES.md §1, §5).
 
 The C host (compiled here with gcc) loads build/fmus/DMPC.fmu and StagePlant.fmu into one
 process and steps them in lockstep, DMPC first: the DMPC reads r(t_k) from its step lines
@@ -24,8 +24,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.fmus import binary
+from stage6dof.plant_model.conventions import POSE_AXES
 from stage6dof.plant_model.parameters import load_parameters
 from stage6dof.plant_model.plant import StagePlant
 from tests.loops import direct_run, master_run, rel_err, split_rows
@@ -36,10 +37,10 @@ HOST_SRC = ROOT / "tests" / "c_host" / "fmi_host.c"
 SEED = 7
 N_STEPS = 300
 SWITCHES = ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")
-MEAS = [f"{a}_meas" for a in AXES]
-REF = [f"{a}_ref" for a in AXES]
+MEAS = [f"{a}_meas" for a in POSE_AXES]
+REF = [f"{a}_ref" for a in POSE_AXES]
 VOLTS = [f"V_{i}" for i in range(1, 7)]
-PLANT_OUT = MEAS + list(AXES)
+PLANT_OUT = MEAS + list(POSE_AXES)
 
 
 # --------------------------------------------------------------------------------------
@@ -82,7 +83,7 @@ def _num(x: float) -> str:
 def write_loop_plans(host: dict, n: int, seed: int = SEED) -> tuple[Path, Path]:
     """Plan 0 = DMPC (preview 0), plan 1 = StagePlant with every realism effect on."""
     p = load_parameters()
-    h = p.sample_time
+    h = p.value("sample_time")
     dmpc_dir, dvr = host["DMPC"]
     plant_dir, pvr = host["StagePlant"]
     ref = scenario_reference("e5", p).sample(np.arange(n, dtype=np.int64) * h)
@@ -110,7 +111,7 @@ def write_loop_plans(host: dict, n: int, seed: int = SEED) -> tuple[Path, Path]:
         "outputs " + " ".join(str(pvr[v]) for v in PLANT_OUT),
     ]
     plant += [f"link {j} 0 {j}" for j in range(6)]  # V_i ← the DMPC's V_i of the same step
-    plant += ["steps", " ".join(_num(p.V_bias) for _ in range(6))]
+    plant += ["steps", " ".join(_num(p.actuator.V_bias) for _ in range(6))]
     a, b = host["tmp"] / f"dmpc_{n}.plan", host["tmp"] / f"plant_{n}.plan"
     a.write_text("\n".join(dmpc) + "\n")
     b.write_text("\n".join(plant) + "\n")
@@ -147,7 +148,7 @@ def run_host(host: dict, plans: list[Path], *flags: str, timeout: float = 300, *
 @pytest.fixture(scope="module")
 def references(fmu_dir) -> dict[str, dict[str, np.ndarray]]:
     """The same 300 steps in the direct loop and in our master on fmpy."""
-    duration = N_STEPS * load_parameters().sample_time
+    duration = N_STEPS * load_parameters().value("sample_time")
     direct = direct_run("e5", "dmpc", duration, preview=0, seed=SEED)
     assert direct.t.size == N_STEPS
     cosim = split_rows(master_run(fmu_dir, "e5", "dmpc", duration, preview=0, seed=SEED))
@@ -184,7 +185,7 @@ def test_c_host_loop_equals_direct_loop_and_master(host, references, pymalloc):
 def test_c_host_nan_input_is_fmi2error_not_a_crash(host):
     p = load_parameters()
     plant_dir, pvr = host["StagePlant"]
-    ok = " ".join(_num(p.V_bias) for _ in range(6))
+    ok = " ".join(_num(p.actuator.V_bias) for _ in range(6))
     bad = " ".join(["50.0", "nan", "50.0", "50.0", "50.0", "50.0"])
     plan = host["tmp"] / "nan.plan"
     plan.write_text(

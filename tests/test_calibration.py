@@ -33,8 +33,12 @@ def test_shipped_file_meets_targets() -> None:
 def test_exact_rows_reproduce_the_shipped_file() -> None:
     q = fit_exact_rows(SHIPPED)
     for name in EXACT_ROWS:
-        assert getattr(q, name) == pytest.approx(getattr(SHIPPED, name), rel=1e-3), name
-    assert q.r == SHIPPED.r and q.Tz == SHIPPED.Tz and q.k_amp == SHIPPED.k_amp
+        assert q.value(name) == pytest.approx(SHIPPED.value(name), rel=1e-3), name
+    assert (
+        q.geometry.r == SHIPPED.geometry.r
+        and q.geometry.Tz == SHIPPED.geometry.Tz
+        and q.actuator.k_amp == SHIPPED.actuator.k_amp
+    )
     hinge = StageDynamics(q, with_peas=False).mode_frequencies_hz
     np.testing.assert_allclose(hinge[[0, 2, 3, 4]], [323.32, 526.4, 677.75, 1120.2], rtol=1e-9)
     assert StageDynamics(q).strokes()[5] == pytest.approx(13.2e-6, rel=1e-9)
@@ -42,18 +46,20 @@ def test_exact_rows_reproduce_the_shipped_file() -> None:
 
 def test_least_squares_fit(fitted) -> None:
     _meets_targets(fitted)
-    assert fitted.r == pytest.approx(0.0375, rel=0.005)
-    assert fitted.Tz == pytest.approx(0.0897, rel=0.005)
-    assert fitted.k_amp[0] == pytest.approx(0.770, rel=0.005)
-    assert fitted.k_amp[1] == fitted.k_amp[2] == pytest.approx(0.570, rel=0.005)
-    assert fitted.k_amp[3:] == SHIPPED.k_amp[3:]
+    assert fitted.geometry.r == pytest.approx(0.0375, rel=0.005)
+    assert fitted.geometry.Tz == pytest.approx(0.0897, rel=0.005)
+    assert fitted.actuator.k_amp[0] == pytest.approx(0.770, rel=0.005)
+    assert fitted.actuator.k_amp[1] == fitted.actuator.k_amp[2] == pytest.approx(0.570, rel=0.005)
+    assert fitted.actuator.k_amp[3:] == SHIPPED.actuator.k_amp[3:]
     res = np.expm1(residuals(fitted))
     assert np.max(np.abs(res[:5])) == pytest.approx(0.046, abs=0.003)  # spec: ±4.6 %
     assert abs(res[5]) < 1e-9
     # geometry-independent exact rows equal the shipped ones; the others follow r and Tz
     for name in ("m_z", "k_jz", "k_c_out"):
-        assert getattr(fitted, name) == pytest.approx(getattr(SHIPPED, name), rel=1e-3), name
-    assert fitted.k_ja == pytest.approx(SHIPPED.k_ja * (SHIPPED.r / fitted.r) ** 2, rel=1e-3)
+        assert fitted.value(name) == pytest.approx(SHIPPED.value(name), rel=1e-3), name
+    assert fitted.stiffness.k_ja == pytest.approx(
+        SHIPPED.stiffness.k_ja * (SHIPPED.geometry.r / fitted.geometry.r) ** 2, rel=1e-3
+    )
     assert fitted.sources["r"] == "fitted"
 
 
@@ -67,4 +73,4 @@ def test_written_file_loads(tmp_path: Path, fitted, capsys) -> None:
     _meets_targets(p)
     out2 = tmp_path / "exact.toml"
     assert main(["--out", str(out2), "--keep-geometry"]) == 0
-    assert load_parameters(out2).r == SHIPPED.r
+    assert load_parameters(out2).geometry.r == SHIPPED.geometry.r

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-import stage6dof.controller.references as references
+import stage6dof.controller.reference_csv as reference_csv
 from stage6dof.harness import master as master_mod
 from stage6dof.harness.cli import main
 from stage6dof.harness.limits import DEFAULT_MAX_STEPS
@@ -149,7 +149,7 @@ def _quoted_field_over_limit(e: Env) -> list[str]:
 
 
 def _too_many_rows(e: Env, monkeypatch: pytest.MonkeyPatch) -> list[str]:
-    monkeypatch.setattr(references, "CSV_MAX_ROWS", 5)
+    monkeypatch.setattr(reference_csv, "CSV_MAX_ROWS", 5)
     rows = "".join(f"{k * 0.01},0,0,0,0,0,0\n" for k in range(7))
     return e.run_ref(e.csv(f"{HEADER}\n{rows}"))
 
@@ -597,8 +597,8 @@ def test_plant_error_names_the_plant_its_call_and_time(fmu_dir, tmp_path):
 
     p = load_parameters()
     system = build_system(RunSpec("e2", "none", duration_s=0.05), p, fmu_dir)
-    inputs = {f"plant.V_{i}": (lambda t: p.V_bias) for i in range(2, 7)}
-    inputs["plant.V_1"] = lambda t: float("nan") if t >= 0.02 - 1e-12 else p.V_bias
+    inputs = {f"plant.V_{i}": (lambda t: p.actuator.V_bias) for i in range(2, 7)}
+    inputs["plant.V_1"] = lambda t: float("nan") if t >= 0.02 - 1e-12 else p.actuator.V_bias
     result = Master(system, out_csv=None, inputs=inputs).run()
     assert result.status == "error" and "\n" not in result.error
     assert result.error.startswith("FMU 'plant' (StagePlant.fmu) failed in fmi2SetReal at t = 0.02 s")

@@ -7,8 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.controller.closed_loop import open_loop, simulate
-from stage6dof.controller.references import Reference, scenario_reference
+from stage6dof.controller.references import Reference
 from stage6dof.plant_model.parameters import load_parameters
 
 H = 1e-4
@@ -160,7 +161,7 @@ def test_open_loop_e2_schedule():
     assert res.t.size == n
     np.testing.assert_array_equal(np.array(plant.applied), ref.sample_volts(np.arange(n) * 1e-3))
     np.testing.assert_array_equal(res.reference, ref.sample(res.t))
-    assert res.volts.min() >= params.V_min and res.volts.max() <= params.V_max
+    assert res.volts.min() >= params.actuator.V_min and res.volts.max() <= params.actuator.V_max
     arr = np.tile(np.full(6, BIAS + 1.0), (5, 1))
     res2 = open_loop(FakePlant(), arr, 5 * H, H)
     np.testing.assert_allclose(res2.pose_true[-1], 4 * FakePlant.GAIN)

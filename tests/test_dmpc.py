@@ -94,7 +94,7 @@ def test_first_move_equals_closed_form(params, plant_zoh):
     c = DMPC(params, linear_settings(params))
     kf_xi = np.zeros(c.observer.n)
     x = np.zeros(12)
-    u_prev = np.full(6, params.V_bias)
+    u_prev = np.full(6, params.actuator.V_bias)
     for k in range(300):
         r = circle(k, 0.5e-6, 20.0)
         q = x[:6].copy()
@@ -102,7 +102,7 @@ def test_first_move_equals_closed_form(params, plant_zoh):
         # the observer's reference implementation, step by step
         kf_xi = (
             c.observer.M_xi @ xi_prev
-            + c.observer.M_u @ (u_prev - params.V_bias)
+            + c.observer.M_u @ (u_prev - params.actuator.V_bias)
             + c.observer.L @ (1e6 * leg_matrix(params) @ q)
         )
         u = c.step(r, q)
@@ -112,7 +112,7 @@ def test_first_move_equals_closed_form(params, plant_zoh):
         np.testing.assert_allclose(c.last_du, dU, rtol=1e-6, atol=1e-9)
         np.testing.assert_allclose(c.state_estimate, kf_xi, rtol=1e-9, atol=1e-8)
         u_prev = u
-        x = plant_zoh.Ad @ x + plant_zoh.Bd @ (u - params.V_bias)
+        x = plant_zoh.Ad @ x + plant_zoh.Bd @ (u - params.actuator.V_bias)
 
 
 def test_fast_path_equals_osqp_when_no_bound_active(params, plant_zoh):

@@ -15,10 +15,11 @@ import math
 import pytest
 from fmpy import read_model_description
 
+from stage6dof.plant_model.conventions import FMU_NAMES
 from tests.fmi2_driver import ERROR, OK, Binary, Instance, unpack
 
 H = 1e-4
-NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
+NAMES = FMU_NAMES
 
 
 @pytest.fixture(scope="module")

@@ -35,7 +35,7 @@ def test_strokes() -> None:
 
 
 def test_static_leg_gains_before_trims() -> None:
-    own = np.diag(DYN.T @ DYN.static_gain) / np.array(P.k_amp)
+    own = np.diag(DYN.T @ DYN.static_gain) / np.array(P.actuator.k_amp)
     np.testing.assert_allclose(own[:3], 0.136e-6, rtol=0.005)
     np.testing.assert_allclose(own[3:], 0.132e-6, rtol=0.005)
 
@@ -62,7 +62,9 @@ def test_discrete_dc_gain(dt: float) -> None:
     m = DYN.discrete(dt)
     C = np.hstack([np.eye(6), np.zeros((6, 6))])
     dc = C @ np.linalg.solve(np.eye(12) - m.Ad, m.Bd)
-    G = np.linalg.solve(DYN.K, DYN.T.T @ np.diag(np.array(P.k_s) * np.array(P.k_amp) * P.d_e))
+    G = np.linalg.solve(
+        DYN.K, DYN.T.T @ np.diag(np.array(P.stiffness.k_s) * np.array(P.actuator.k_amp) * P.actuator.d_e)
+    )
     np.testing.assert_allclose(dc, G, rtol=1e-6, atol=1e-6 * np.abs(G).max())
     np.testing.assert_allclose(DYN.static_gain, G, rtol=1e-12, atol=1e-15)
 
@@ -74,12 +76,12 @@ def test_damping_symmetric_and_modal() -> None:
     np.testing.assert_allclose(phi.T @ DYN.M @ phi, np.eye(6), atol=1e-10)
     w = 2 * np.pi * DYN.mode_frequencies_hz
     modal = phi.T @ C @ phi
-    np.testing.assert_allclose(np.diag(modal), 2 * P.zeta * w, rtol=1e-9)
+    np.testing.assert_allclose(np.diag(modal), 2 * P.stiffness.zeta * w, rtol=1e-9)
     assert np.max(np.abs(modal - np.diag(np.diag(modal)))) < 1e-9 * np.max(np.diag(modal))
     # every continuous pole has damping ratio ζ
     A, _ = DYN.continuous
     lam = np.linalg.eigvals(A)
-    np.testing.assert_allclose(-lam.real / np.abs(lam), P.zeta, rtol=1e-6)
+    np.testing.assert_allclose(-lam.real / np.abs(lam), P.stiffness.zeta, rtol=1e-6)
 
 
 def test_stiffness_symmetric() -> None:

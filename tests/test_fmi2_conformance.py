@@ -22,6 +22,7 @@ import pytest
 from fmpy import read_model_description
 
 from stage6dof.fmus import binary as fmu_binary
+from stage6dof.plant_model.conventions import FMU_NAMES
 from tests.fmi2_driver import DISCARD, ERROR, OK, Binary, Instance, unpack, variables_of
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,7 +30,7 @@ C_DIR = ROOT / "fmus" / "c"
 FIXTURE = ROOT / "tests" / "fixtures" / "c_model" / "counter_model.c"
 COUNTER_GUID = "{c0ffee00-0000-4000-8000-000000000001}"
 
-FMUS = ("StagePlant", "DMPC", "PID", "Trajectory")
+FMUS = FMU_NAMES
 STATES = ("instantiated", "initialization mode", "step mode", "terminated", "error")
 ALL = set(STATES)
 ALIVE = ALL - {"error"}

@@ -36,6 +36,7 @@ from fmpy.validation import validate_fmu
 from stage6dof.fmus import archive, fmi3, native
 from stage6dof.fmus.build import FMUS
 from stage6dof.fmus.build import main as build_main
+from stage6dof.plant_model.conventions import FMI3_TYPES
 from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE
 from tests.fmi2_driver import unpack
 from tests.fmi3_driver import OK, Binary, Instance, variables_of
@@ -46,7 +47,6 @@ SCHEMAS = Path(__import__("fmpy").__file__).parent / "schema" / "fmi3"
 HOST_SRC = ROOT / "tests" / "c_host" / "fmi3_host.c"
 SEED = 5
 STEPS = (1e-4, 2.5e-4, 5e-5)  # the plant takes any step (canHandleVariableCommunicationStepSize)
-TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 FMI2_OUTPUTS = [f"{a}_meas" for a in fmi3.POSE_TRUE] + list(fmi3.POSE_TRUE) + list(fmi3.DELTAS)
 
 
@@ -163,7 +163,7 @@ def test_variables_are_the_fmi2_ones_with_each_axis_group_as_an_array(unpacked, 
     assert set(v3) == set(expected) | {"time"} and v3["time"].causality == "independent"
     for n, members in expected.items():
         a, first = v3[n], v2[members[0]]
-        assert (a.type, a.causality, a.variability) == (TYPES[first.type], first.causality, first.variability), n
+        assert (a.type, a.causality, a.variability) == (FMI3_TYPES[first.type], first.causality, first.variability), n
         assert [int(d.start) for d in a.dimensions] == ([6] if len(members) > 1 else []), n
         if first.start is not None and a.type == "Float64":
             assert [float(s) for s in str(a.start).split()] == [float(v2[m].start) for m in members], n

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
+from stage6dof.plant_model.conventions import FMU_NAMES
 from tests.fmi2_driver import ERROR, OK, Binary, Instance, unpack
 from tests.fmu_state_runner import run_from_state, signals, step_rows
 
@@ -69,10 +70,10 @@ class Case:
 @pytest.fixture(scope="module")
 def cases(fmu_dir, tmp_path_factory) -> dict[str, Case]:
     tmp = tmp_path_factory.mktemp("state")
-    return {n: Case(fmu_dir, n, tmp) for n in ("StagePlant", "DMPC", "PID", "Trajectory")}
+    return {n: Case(fmu_dir, n, tmp) for n in FMU_NAMES}
 
 
-@pytest.mark.parametrize("name", ["StagePlant", "DMPC", "PID", "Trajectory"])
+@pytest.mark.parametrize("name", FMU_NAMES)
 def test_restore_reruns_bit_for_bit_in_process_and_in_a_fresh_one(cases, name, tmp_path):
     case = cases[name]
     state, first, inst = case.first_run()
@@ -179,7 +180,7 @@ def _reasons() -> dict[str, str]:
     }
 
 
-@pytest.mark.parametrize("name", ["StagePlant", "DMPC", "PID", "Trajectory"])
+@pytest.mark.parametrize("name", FMU_NAMES)
 def test_crafted_states_are_refused_and_a_good_one_recovers(cases, name):
     case = cases[name]
     other = cases["PID" if name != "PID" else "DMPC"]

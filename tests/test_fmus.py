@@ -1,4 +1,4 @@
-"""The four FMUs on their own and in a loop (issue 3).
+"""The four FMUs on their own and in a loop (INTERFACES.md §1, §2, §5).
 
 validate_fmu finds nothing; each FMU gives the right numbers under fmpy.simulate_fmu;
 FMU state (get/set, serialise, into a fresh instance) and fmi2Reset are exact; bad
@@ -14,13 +14,15 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
-from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.controller.catalogue import scenario_reference
+from stage6dof.controller.defaults import DMPCDefaults
 from stage6dof.harness.errors import FmuCallError
 from stage6dof.harness.fmu_instance import FmuInstance
+from stage6dof.plant_model.conventions import FMU_NAMES, POSE_AXES
 from stage6dof.plant_model.dynamics import StageDynamics
 from stage6dof.plant_model.parameters import load_parameters
 
-NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
+NAMES = FMU_NAMES
 SWITCHES_OFF = {n: False for n in ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")}
 
 
@@ -67,10 +69,10 @@ def test_stage_plant_alone_static_gain(fmu_dir):
         output_interval=1e-4,
         input=inp,
         start_values=SWITCHES_OFF,
-        output=list(AXES),
+        output=list(POSE_AXES),
     )
     static = StageDynamics(load_parameters()).static_gain[:, 0] * 10.0
-    final = np.array([res[a][-1] for a in AXES])
+    final = np.array([res[a][-1] for a in POSE_AXES])
     assert final[2] == pytest.approx(8.98e-6, rel=1e-3)
     assert final[1] == pytest.approx(0.652e-6, rel=1e-3)
     np.testing.assert_allclose(final, static, rtol=1e-6, atol=1e-15)
@@ -86,10 +88,10 @@ def test_stage_plant_any_step(fmu_dir):
         output_interval=1e-3,
         input=inp,
         start_values=SWITCHES_OFF,
-        output=list(AXES),
+        output=list(POSE_AXES),
     )
     static = StageDynamics(load_parameters()).static_gain[:, 3] * 12.0
-    np.testing.assert_allclose([res[a][-1] for a in AXES], static, rtol=1e-5, atol=1e-14)
+    np.testing.assert_allclose([res[a][-1] for a in POSE_AXES], static, rtol=1e-5, atol=1e-14)
 
 
 def test_trajectory_e5_is_the_circle(fmu_dir):
@@ -99,15 +101,15 @@ def test_trajectory_e5_is_the_circle(fmu_dir):
         stop_time=1.0,
         output_interval=1e-4,
         start_values={"scenario": 5},
-        output=[f"{a}_ref" for a in AXES],
+        output=[f"{a}_ref" for a in POSE_AXES],
     )
     ref = scenario_reference(5, p).sample(res["time"])
-    for j, a in enumerate(AXES):  # one sample off would be 1.6e-9 m
-        np.testing.assert_allclose(res[f"{a}_ref"], ref[:, j], rtol=0, atol=1e-12 * p.circle_radius)
-    np.testing.assert_allclose(np.hypot(res["x_ref"], res["y_ref"]), p.circle_radius, rtol=1e-12)
-    assert res["x_ref"][0] == pytest.approx(p.circle_radius)
+    for j, a in enumerate(POSE_AXES):  # one sample off would be 1.6e-9 m
+        np.testing.assert_allclose(res[f"{a}_ref"], ref[:, j], rtol=0, atol=1e-12 * p.value("circle_radius"))
+    np.testing.assert_allclose(np.hypot(res["x_ref"], res["y_ref"]), p.value("circle_radius"), rtol=1e-12)
+    assert res["x_ref"][0] == pytest.approx(p.value("circle_radius"))
     k = int(round(0.25 / 1e-4))
-    assert res["y_ref"][k] == pytest.approx(p.circle_radius, rel=1e-9)
+    assert res["y_ref"][k] == pytest.approx(p.value("circle_radius"), rel=1e-9)
 
 
 # --------------------------------------------------------------------------------------
@@ -147,8 +149,8 @@ class Loop:
 
     def step(self):
         c, t = self.ctrl, self.k * self.h
-        self.set(c, [f"{a}_ref" for a in AXES], self.get("Trajectory", [f"{a}_ref" for a in AXES]))
-        self.set(c, [f"{a}_meas" for a in AXES], self.get("StagePlant", [f"{a}_meas" for a in AXES]))
+        self.set(c, [f"{a}_ref" for a in POSE_AXES], self.get("Trajectory", [f"{a}_ref" for a in POSE_AXES]))
+        self.set(c, [f"{a}_meas" for a in POSE_AXES], self.get("StagePlant", [f"{a}_meas" for a in POSE_AXES]))
         self.fmus[c][0].do_step(t, self.h)
         volts = self.get(c, [f"V_{i}" for i in range(1, 7)])
         self.set("StagePlant", [f"V_{i}" for i in range(1, 7)], volts)
@@ -156,7 +158,7 @@ class Loop:
         self.fmus["Trajectory"][0].do_step(t, self.h)
         self.k += 1
         status = self.fmus[c][0].get_values("Integer", [self.vr[c]["solver_status"]])[0] if c == "DMPC" else 0
-        return self.get("StagePlant", [*AXES, *(f"{a}_meas" for a in AXES)]) + volts, status
+        return self.get("StagePlant", [*POSE_AXES, *(f"{a}_meas" for a in POSE_AXES)]) + volts, status
 
     def run(self, n):
         rows, statuses = [], []
@@ -298,7 +300,7 @@ def test_controller_design_model_takes_parameter_overrides(fmu_dir):
 
 
 def _controller_input(x_ref: float) -> np.ndarray:
-    names = [f"{a}_ref" for a in AXES] + [f"{a}_meas" for a in AXES]
+    names = [f"{a}_ref" for a in POSE_AXES] + [f"{a}_meas" for a in POSE_AXES]
     dtype = [("time", float)] + [(n, float) for n in names]
     row = (x_ref, 0, 0, 0, 0, 0) + (0,) * 6
     return np.array([(0.0, *row), (1.0, *row)], dtype=dtype)
@@ -333,7 +335,7 @@ def test_dmpc_alone_moves_the_legs_within_bounds(fmu_dir):
         output=[f"V_{i}" for i in range(1, 7)] + ["solver_status"],
     )
     v = np.array([res[f"V_{i}"] for i in range(1, 7)]).T
-    assert v[-1, 1] > p.V_bias + 1.0 and v[-1, 2] < p.V_bias - 1.0  # +x: leg 2 out, leg 3 in
+    assert v[-1, 1] > p.actuator.V_bias + 1.0 and v[-1, 2] < p.actuator.V_bias - 1.0  # +x: leg 2 out, leg 3 in
     du = np.abs(np.diff(v, axis=0))
-    assert np.all(du <= np.array(p.du_max) + 1e-9)
-    assert np.all((v >= p.V_min) & (v <= p.V_max))
+    assert np.all(du <= np.array(DMPCDefaults.of(p).du_max) + 1e-9)
+    assert np.all((v >= p.actuator.V_min) & (v <= p.actuator.V_max))

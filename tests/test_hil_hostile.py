@@ -696,8 +696,8 @@ def test_the_pid_bridge_runs_with_limits_from_its_own_parameter_file(fmu_dir: Pa
     with zipfile.ZipFile(fmu_dir / "PID.fmu") as z:
         own = parse_parameters(tomllib.loads(z.read("resources/stage6dof.toml").decode()))
     limits = s["bridge"]["safe_state"]
-    assert limits["du_max_per_sample"] == [own.du_max_in] * 3 + [own.du_max_out] * 3
-    assert "resources/stage6dof.toml" in limits["du_source"] and limits["V_bias"] == own.V_bias
+    assert limits["du_max_per_sample"] == [own.value("du_max_in")] * 3 + [own.value("du_max_out")] * 3
+    assert "resources/stage6dof.toml" in limits["du_source"] and limits["V_bias"] == own.actuator.V_bias
     assert s["tracking"]["axes"] is not None
 
 

@@ -22,9 +22,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.controller.catalogue import scenario_reference
+from stage6dof.controller.defaults import DMPCDefaults
 from stage6dof.harness.hil.datagram import RUNNING, STOPPED, decode, encode
 from stage6dof.harness.recorder import read_timeseries
+from stage6dof.plant_model.conventions import POSE_AXES
 from stage6dof.plant_model.parameters import load_parameters
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -175,10 +177,10 @@ def offline(fmu_dir: Path) -> dict[str, dict[str, float]]:
     t = rows[:, 0]
     ref = scenario_reference("e5", params)
     mask = (t >= ref.period_s) & (t < RUN_S - 1e-12)
-    err = ref.sample(t[mask]) - rows[mask][:, [cols.index(f"plant.{a}_meas") for a in AXES]]
+    err = ref.sample(t[mask]) - rows[mask][:, [cols.index(f"plant.{a}_meas") for a in POSE_AXES]]
     return {
         a: {"max_error": float(np.max(np.abs(err[:, j]))), "rms_error": float(np.sqrt(np.mean(err[:, j] ** 2)))}
-        for j, a in enumerate(AXES)
+        for j, a in enumerate(POSE_AXES)
     }
 
 
@@ -335,10 +337,10 @@ def test_peer_killed_watchdog_ramps_to_bias(fmu_dir: Path, tmp_path: Path) -> No
     assert np.all(peer_seq[first_hold:] == peer_seq[first_hold - 1]), "no datagram after the kill"
     assert np.all(v[first_hold : last_hold + 1] == v[first_hold - 1]), "holding keeps the last output"
     du = np.abs(np.diff(v[first_hold - 1 :], axis=0))  # from the last running output to the end
-    bound = np.array(params.du_max)
+    bound = np.array(DMPCDefaults.of(params).du_max)
     assert np.all(du <= bound + 1e-9), f"a step exceeded the Δu bound: {du.max(axis=0)} > {bound}"
-    assert np.all(v[-1] == params.V_bias) and status[-1] == 3
-    need = int(np.max(np.ceil(np.abs(v[first_hold - 1] - params.V_bias) / bound)))
+    assert np.all(v[-1] == params.actuator.V_bias) and status[-1] == 3
+    need = int(np.max(np.ceil(np.abs(v[first_hold - 1] - params.actuator.V_bias) / bound)))
     assert len(ramp_rows) <= need + 1, "the ramp takes as many samples as the Δu bound needs, no more"
 
 

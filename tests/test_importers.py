@@ -1,4 +1,4 @@
-"""The FMUs in independent importers: libcosimpy (libcosim) and fmpy's SSP simulator (issues 3, 4).
+"""The FMUs in independent importers: libcosimpy (libcosim) and fmpy's SSP simulator (INTERFACES.md §1, §5).
 
 libcosim couples Jacobi and copies the connected outputs' values into the inputs before
 the first step (TOOLCHAIN.md): the loop equals the direct loop's Jacobi variant and our
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from stage6dof.controller.references import AXES
 from stage6dof.harness.master import Master
 from stage6dof.harness.scenarios import RunSpec, build_system, export_ssp
 from stage6dof.harness.ssp import parameter_set
+from stage6dof.plant_model.conventions import POSE_AXES
 from stage6dof.plant_model.parameters import load_parameters
 from tests.loops import direct_run, master_run, rel_err, split_rows
 
@@ -66,12 +66,12 @@ def test_libcosim_loop_equals_direct_jacobi(fmu_dir, controller, preview):
     def connect(s: str, sv: str, t: str, tv: str) -> None:
         assert ex.connect_real_variables(idx[s], vr[s][sv], idx[t], vr[t][tv]) == 0
 
-    for a in AXES:
+    for a in POSE_AXES:
         connect("trajectory", f"{a}_ref", "controller", f"{a}_ref")
         connect("plant", f"{a}_meas", "controller", f"{a}_meas")
     for i in range(1, 7):
         connect("controller", f"V_{i}", "plant", f"V_{i}")
-    pose = [vr["plant"][a] for a in AXES] + [vr["plant"][f"{a}_meas"] for a in AXES]
+    pose = [vr["plant"][a] for a in POSE_AXES] + [vr["plant"][f"{a}_meas"] for a in POSE_AXES]
     rows = _observe(ex, idx["plant"], idx["controller"], pose, [vr["controller"][f"V_{i}"] for i in range(1, 7)])
     direct = direct_run("e5", controller, DURATION + 1e-4, preview=preview, coupling="jacobi", seed=SEED)
     # libcosim's row k holds the values after step k, at t_{k+1}
@@ -98,7 +98,7 @@ def test_ssp_runs_in_libcosim_and_equals_master_jacobi(fmu_dir, ssp_file):
     ex = CosimExecution.from_ssp_file(str(ssp_file), step_size=STEP_NS)
     infos = {s.name.decode(): s.index for s in ex.slave_infos()}
     vr_p, vr_c = _vrs(fmu_dir, "StagePlant"), _vrs(fmu_dir, "DMPC")
-    pose = [vr_p[a] for a in AXES] + [vr_p[f"{a}_meas"] for a in AXES]
+    pose = [vr_p[a] for a in POSE_AXES] + [vr_p[f"{a}_meas"] for a in POSE_AXES]
     rows = _observe(ex, infos["plant"], infos["controller"], pose, [vr_c[f"V_{i}"] for i in range(1, 7)])
     ours = split_rows(master_run(fmu_dir, "e5", "dmpc", DURATION, preview=0, coupling="jacobi", seed=SEED))
     assert rel_err(rows[:, :6], ours["pose_true"][1:]) <= 1e-12
@@ -115,7 +115,7 @@ def test_ssp_runs_in_fmpy_and_equals_master_jacobi_started_at_zero(fmu_dir, ssp_
     ours = split_rows(Master(desc, start_inputs="zero").run())
     n = min(len(res), ours["t"].size - 1)
     # fmpy's row stamped t_k holds the values after the step from t_k: our row k+1
-    for j, a in enumerate(AXES):
+    for j, a in enumerate(POSE_AXES):
         assert rel_err(res[f"controller.{a}_meas"][:n], ours["pose_measured"][1 : n + 1, j]) <= 1e-12
     for i in range(6):
         assert rel_err(res[f"plant.V_{i + 1}"][:n], ours["volts"][1 : n + 1, i]) <= 1e-12

@@ -19,7 +19,7 @@ def test_inverse_closed_form() -> None:
 
 
 def test_determinant() -> None:
-    assert np.linalg.det(leg_matrix(P)) == pytest.approx(27 * P.R**2 * P.r / 4, rel=1e-10)
+    assert np.linalg.det(leg_matrix(P)) == pytest.approx(27 * P.geometry.R**2 * P.geometry.r / 4, rel=1e-10)
     q = P.with_values(R=0.05, r=0.03)
     assert np.linalg.det(leg_matrix(q)) == pytest.approx(27 * 0.05**2 * 0.03 / 4, rel=1e-10)
 
@@ -27,16 +27,16 @@ def test_determinant() -> None:
 def test_TtT_x_thetay_entries_are_minus_three_halves_Tz() -> None:
     """Spec §1: entries (1,5), (5,1) of TᵀT (1-based, x … θy) are −3Tz/2 (the paper has +)."""
     TtT = leg_matrix(P).T @ leg_matrix(P)
-    assert TtT[0, 4] == pytest.approx(-1.5 * P.Tz, rel=1e-12)
-    assert TtT[4, 0] == pytest.approx(-1.5 * P.Tz, rel=1e-12)
-    assert TtT[1, 3] == pytest.approx(1.5 * P.Tz, rel=1e-12)  # y-θx: the same coupling, other sign
+    assert TtT[0, 4] == pytest.approx(-1.5 * P.geometry.Tz, rel=1e-12)
+    assert TtT[4, 0] == pytest.approx(-1.5 * P.geometry.Tz, rel=1e-12)
+    assert TtT[1, 3] == pytest.approx(1.5 * P.geometry.Tz, rel=1e-12)  # y-θx: the same coupling, other sign
 
 
 def _residual(eps: float) -> float:
     # a 1 µm / 1 µrad pose scaled by eps
     Px, Py, Pz, tx, ty = 1e-6 * eps, -0.7e-6 * eps, 0.5e-6 * eps, 1e-6 * eps, -0.8e-6 * eps
-    exact = exact_position(Px, Py, Pz, tx, ty, P.Tz)
-    small = small_angle_position(Px, Py, Pz, tx, ty, P.Tz)
+    exact = exact_position(Px, Py, Pz, tx, ty, P.geometry.Tz)
+    small = small_angle_position(Px, Py, Pz, tx, ty, P.geometry.Tz)
     return float(np.max(np.abs(exact - small)))
 
 
@@ -49,4 +49,4 @@ def test_small_angle_agrees_to_second_order() -> None:
     # to the in-plane stage's translations exactly as eq (4) says
     q = np.array([1e-6, 2e-6, 0.0, 3e-6, -2e-6, 0.0])
     T = leg_matrix(P)
-    assert T[0] @ q == pytest.approx(q[1] + P.Tz * q[3])
+    assert T[0] @ q == pytest.approx(q[1] + P.geometry.Tz * q[3])

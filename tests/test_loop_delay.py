@@ -13,9 +13,9 @@ from collections import deque
 import numpy as np
 import pytest
 
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.controller.closed_loop import simulate
 from stage6dof.controller.dmpc import DMPC
-from stage6dof.controller.references import scenario_reference
 from stage6dof.controller.settings import DMPCSettings
 from stage6dof.harness.metrics import score
 from stage6dof.plant_model.parameters import load_parameters
@@ -44,7 +44,7 @@ def x_error_pct(r_w: float, extra: int, model_delay: int) -> float:
     p = load_parameters().with_values(**OFF)
     ref = scenario_reference(5, p)
     ctrl = DMPC(p, DMPCSettings.from_parameters(p, r_w=r_w, loop_delay_samples=model_delay))
-    res = simulate(StagePlant(p, seed=0), Delayed(ctrl, extra), ref, 1.3, p.sample_time, seed=0)
+    res = simulate(StagePlant(p, seed=0), Delayed(ctrl, extra), ref, 1.3, p.value("sample_time"), seed=0)
     return score(ref, res)["axes"]["x"]["max_error_pct"]
 
 

@@ -1,4 +1,4 @@
-"""The master against the direct loop of the libraries (issue 4; INTERFACES.md §1).
+"""The master against the direct loop of the libraries (INTERFACES.md §1).
 
 Gauss-Seidel equals the direct loop to 1e-12; Jacobi equals the direct loop's Jacobi
 variant (one sample of delay on u); for the DMPC (preview 0 and 10) and the PID. Every
@@ -62,9 +62,9 @@ def test_fmu_failure_mid_run_keeps_rows_and_reports(fmu_dir, tmp_path):
     k_fail = 200
 
     def v1(t: float) -> float:
-        return float("nan") if t >= k_fail * p.sample_time - 1e-12 else p.V_bias + 5.0
+        return float("nan") if t >= k_fail * p.value("sample_time") - 1e-12 else p.actuator.V_bias + 5.0
 
-    inputs = {f"plant.V_{i}": (lambda t: p.V_bias) for i in range(2, 7)} | {"plant.V_1": v1}
+    inputs = {f"plant.V_{i}": (lambda t: p.actuator.V_bias) for i in range(2, 7)} | {"plant.V_1": v1}
     csv = tmp_path / "timeseries.csv"
     before = _extracted_fmus()
     result = Master(system, out_csv=csv, inputs=inputs).run()
@@ -75,7 +75,7 @@ def test_fmu_failure_mid_run_keeps_rows_and_reports(fmu_dir, tmp_path):
     assert result.steps == k_fail
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert rows.shape[0] == k_fail + 1  # t_0 … t_k_fail, every step up to the failure
-    assert rows[-1, 0] == pytest.approx(k_fail * p.sample_time)
+    assert rows[-1, 0] == pytest.approx(k_fail * p.value("sample_time"))
 
 
 def test_run_scenario_error_writes_metrics(fmu_dir, tmp_path, monkeypatch):
@@ -87,7 +87,7 @@ def test_run_scenario_error_writes_metrics(fmu_dir, tmp_path, monkeypatch):
 
     def failing_inputs(spec, params):
         funcs = real(spec, params)
-        funcs["plant.V_3"] = lambda t: float("inf") if t >= 0.03 else p.V_bias
+        funcs["plant.V_3"] = lambda t: float("inf") if t >= 0.03 else p.actuator.V_bias
         return funcs
 
     monkeypatch.setattr(run_mod, "input_functions", failing_inputs)
@@ -132,7 +132,7 @@ def test_controller_first_output_reflects_the_pose_at_t0(fmu_dir):
     """INTERFACES §1: u(0), applied over [t_0, t_1), is computed from r(t_0) and the pose measured at t_0."""
     from fmpy import read_model_description
 
-    from stage6dof.controller.references import scenario_reference
+    from stage6dof.controller.catalogue import scenario_reference
     from stage6dof.plant_model.kinematics import leg_matrix
 
     p = load_parameters()
@@ -146,6 +146,6 @@ def test_controller_first_output_reflects_the_pose_at_t0(fmu_dir):
         ]
     )
     r0 = scenario_reference("e5", p)(0.0)
-    expected = p.V_bias + k_i * p.sample_time * (leg_matrix(p) @ (r0 - rows["pose_measured"][0]))
+    expected = p.actuator.V_bias + k_i * p.value("sample_time") * (leg_matrix(p) @ (r0 - rows["pose_measured"][0]))
     np.testing.assert_allclose(rows["volts"][1], expected, rtol=1e-12)
     assert np.any(rows["pose_measured"][0] != 0)  # the t_0 sample carries noise: it really was read

@@ -8,8 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from stage6dof.controller.references import AXES, Reference, scenario_reference
+from stage6dof.controller.catalogue import scenario_reference
+from stage6dof.controller.references import Reference
 from stage6dof.harness.metrics import score
+from stage6dof.plant_model.conventions import POSE_AXES
 from stage6dof.plant_model.parameters import load_parameters
 
 H = 1e-4
@@ -58,7 +60,7 @@ def test_max_and_rms_closed_form():
     still = out["axes"]["y"]
     assert still["max_error"] == pytest.approx(3e-9) and still["range"] == 0.0
     assert still["max_error_pct"] is None and still["max_error_true_pct"] is None
-    assert set(out["axes"]) == set(AXES)
+    assert set(out["axes"]) == set(POSE_AXES)
 
 
 def test_window_excludes_first_period():
@@ -93,7 +95,7 @@ def test_settling_first_order(params):
         inside = (t >= s.time_s) & (t < s.end_s)
         true[inside, s.axis] = s.size * (1 - np.exp(-(t[inside] - s.time_s) / tau))
     out = score(ref, {"t": t, "reference": r, "pose_measured": true, "pose_true": true})
-    expected = -tau * math.log(params.e1_settle_band)
+    expected = -tau * math.log(params.value("e1_settle_band"))
     assert set(out["settling_time_s"]) == {"x", "y", "z"}
     for value in out["settling_time_s"].values():
         assert abs(value - expected) <= H
@@ -110,12 +112,12 @@ def test_staircase_detection(params):
     t = np.arange(round(ref.duration_s / H)) * H
     r = ref.sample(t)
     rng = np.random.default_rng(1)
-    meas = r + 1e-3 * np.array(params.e3_steps) * rng.standard_normal(r.shape)  # steps ≫ noise
-    sig = 10 * params.e3_steps[Z]
+    meas = r + 1e-3 * np.array(params.value("e3_steps")) * rng.standard_normal(r.shape)  # steps ≫ noise
+    sig = 10 * params.value("e3_steps")[Z]
     meas[:, Z] = sig * rng.standard_normal(t.size)  # z never moves, only noise: nothing detected
     out = score(ref, {"t": t, "reference": r, "pose_measured": meas, "pose_true": r})
     d = out["steps_distinguishable"]
-    n = params.e3_count
+    n = params.value("e3_count")
     for axis in ("x", "y", "alpha", "theta_x", "theta_y"):
         assert d[axis]["distinguishable"] == n and d[axis]["total"] == n
     assert d["z"]["distinguishable"] == 0 and d["z"]["total"] == n
@@ -124,7 +126,7 @@ def test_staircase_detection(params):
     y_stairs = [s for s in ref.staircase if s.axis == Y]
     hold_from = y_stairs[2].t_end
     sel = (t >= hold_from) & (t < y_stairs[-1].t_end)
-    flat[sel, Y] = 2 * params.e3_steps[Y] + 1e-3 * params.e3_steps[Y] * rng.standard_normal(sel.sum())
+    flat[sel, Y] = 2 * params.value("e3_steps")[Y] + 1e-3 * params.value("e3_steps")[Y] * rng.standard_normal(sel.sum())
     d = score(ref, {"t": t, "reference": r, "pose_measured": flat, "pose_true": r})["steps_distinguishable"]
     assert d["y"]["distinguishable"] == 2 and d["y"]["steps"] == [True, True, False, False, False]
 
@@ -139,7 +141,7 @@ def test_e6_scored_per_segment(params):
     meas[(t >= ref.segments[X].t_start + 1.0) & (t < ref.segments[X].t_end), Y] += 5e-8  # not y's
     out = score(ref, {"t": t, "reference": r, "pose_measured": meas, "pose_true": r})
     assert out["axes"]["y"]["max_error"] == pytest.approx(1e-8)
-    assert out["axes"]["y"]["range"] == pytest.approx(params.sine_pp_trans, rel=1e-6)
+    assert out["axes"]["y"]["range"] == pytest.approx(params.value("sine_pp_trans"), rel=1e-6)
 
 
 def test_e2_strokes(params):
@@ -148,7 +150,7 @@ def test_e2_strokes(params):
     r = ref.sample(t)
     true = 0.9 * r
     out = score(ref, {"t": t, "reference": r, "pose_measured": true, "pose_true": true})
-    for j, axis in enumerate(AXES):
+    for j, axis in enumerate(POSE_AXES):
         s = out["strokes"][axis]
         assert s["expected"] == pytest.approx(ref.strokes[j])
         assert s["reached"] == pytest.approx(0.9 * ref.strokes[j], rel=1e-9)

@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.controller.closed_loop import simulate
 from stage6dof.controller.codegen import OSQP_PREFIX, OSQP_WARNING_FLAGS, workspace_globals, write_dmpc_sources
 from stage6dof.controller.dmpc import DMPC
-from stage6dof.controller.references import Reference, scenario_reference
+from stage6dof.controller.references import Reference
 from stage6dof.controller.settings import DMPCSettings
 from stage6dof.plant_model.parameters import load_parameters
 from stage6dof.plant_model.plant import StagePlant
@@ -31,7 +32,7 @@ from tests.cbuild import CFLAGS, compile_shared
 
 HERE = Path(__file__).resolve().parent
 L_MAX = 10
-FAST_TOL = 1e-9  # V, free-running replay, fast-path steps (the bound)
+FAST_TOL = 1e-9  # V, free-running replay, fast-path steps (the native DMPC's bound on the fast path)
 LOCKSTEP_TOL = 1e-12  # V, one step from the same state
 P_DOUBLE = ctypes.POINTER(ctypes.c_double)
 MEASURED: dict[str, float] = {}  # largest differences seen, printed at the end (pytest -s)
@@ -269,15 +270,17 @@ def recording(params, name: str) -> Recording:
     case = CASES[name]
     p = params
     if case.scenario == "E5x1.6":
-        ref = scenario_reference(5, p.with_values(circle_radius=1.6 * p.circle_radius))
+        ref = scenario_reference(5, p.with_values(circle_radius=1.6 * p.value("circle_radius")))
     elif case.scenario == "Xstep":
         ref = x_step()
     else:
         ref = scenario_reference(int(case.scenario[1:]), p)
     st = DMPCSettings.from_parameters(p, preview_samples=case.preview, r_w=case.r_w, force_qp=case.force_qp)
-    res = simulate(StagePlant(p, seed=0), DMPC(p, st), ref, 1.0, p.sample_time, lead_samples=case.preview, seed=0)
+    res = simulate(
+        StagePlant(p, seed=0), DMPC(p, st), ref, 1.0, p.value("sample_time"), lead_samples=case.preview, seed=0
+    )
     k = np.arange(res.t.size, dtype=np.int64)
-    refs = ref.sample((k + case.preview) * p.sample_time)
+    refs = ref.sample((k + case.preview) * p.value("sample_time"))
     status = np.column_stack([res.solver_status, res.qp_iterations, res.bound_active.astype(np.int64)])
     _RECORDINGS[name] = rec = Recording(st, refs, res.pose_measured.copy(), res.volts.copy(), status)
     return rec
@@ -296,11 +299,13 @@ def test_other_design_dimensions(params, tmp_path):
     nat = build_native(tmp_path, params, gen)
     st = DMPCSettings.from_parameters(params, Np=30, Nc=3, loop_delay_samples=1, preview_samples=4, r_w=2.0)
     ref = x_step()
-    res = simulate(StagePlant(params, seed=1), DMPC(params, st), ref, 0.3, params.sample_time, lead_samples=4, seed=1)
+    res = simulate(
+        StagePlant(params, seed=1), DMPC(params, st), ref, 0.3, params.value("sample_time"), lead_samples=4, seed=1
+    )
     k = np.arange(res.t.size, dtype=np.int64)
     inst = nat.new(c_config(nat, st))
     assert inst.fields()["xi"].size == 18 + 6 + 6 and inst.fields()["du"].size == 18
-    V, S, _ = inst.replay(ref.sample((k + 4) * params.sample_time), res.pose_measured)
+    V, S, _ = inst.replay(ref.sample((k + 4) * params.value("sample_time")), res.pose_measured)
     np.testing.assert_array_equal(S[:, 0], res.solver_status)
     qp = res.solver_status > 0
     np.testing.assert_array_equal(S[qp, 1], res.qp_iterations[qp])

@@ -26,14 +26,14 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.controller.closed_loop import simulate
 from stage6dof.controller.codegen import OSQP_WARNING_FLAGS, write_dmpc_sources
 from stage6dof.controller.dmpc import DMPC
-from stage6dof.controller.references import scenario_reference
 from stage6dof.controller.settings import DMPCSettings
 from stage6dof.fmus import native, native_osqp
 from stage6dof.fmus.build import main as build_main
-from stage6dof.plant_model.conventions import FMU_NAMES, POSE_MEAS, POSE_REF, POSE_TRUE, VOLTAGES
+from stage6dof.plant_model.conventions import DELTAS, FMU_NAMES, POSE_MEAS, POSE_REF, POSE_TRUE, VOLTAGES
 from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE, load_parameters
 from stage6dof.plant_model.plant import StagePlant
 from tests.fmi2_driver import ERROR, OK, Binary, Instance, unpack
@@ -42,7 +42,7 @@ DURATION_S = 0.3
 REL_TOL = 1e-12  # of max(|value|, the axis' range): plant, PID, Trajectory
 FAST_TOL = 1e-9  # V, the DMPC on fast-path steps
 TIGHT = {"du_max_in": 0.2, "du_max_out": 0.1}  # V per sample: OSQP on ~100-300 of 3000 steps
-PLANT_OUT = (*POSE_MEAS, *POSE_TRUE, *(f"delta_{i}" for i in range(1, 7)))
+PLANT_OUT = (*POSE_MEAS, *POSE_TRUE, *DELTAS)
 DMPC_OUT = (*VOLTAGES, "solver_status", "qp_iterations", "bound_active")
 MEASURED: dict[str, float] = {}
 
@@ -201,11 +201,17 @@ def recordings(params) -> dict[str, Recording]:
         ref = scenario_reference(scenario, params)
         st = DMPCSettings.from_parameters(params, preview_samples=lead)
         res = simulate(
-            StagePlant(params, seed=0), DMPC(params, st), ref, DURATION_S, params.sample_time, lead_samples=lead, seed=0
+            StagePlant(params, seed=0),
+            DMPC(params, st),
+            ref,
+            DURATION_S,
+            params.value("sample_time"),
+            lead_samples=lead,
+            seed=0,
         )
         k = np.arange(res.t.size, dtype=np.int64)
         out[name] = Recording(
-            lead, ref.sample((k + lead) * params.sample_time), res.reference, res.pose_measured, res.volts
+            lead, ref.sample((k + lead) * params.value("sample_time")), res.reference, res.pose_measured, res.volts
         )
     return out
 
@@ -247,7 +253,7 @@ def test_same_variables_as_the_python_fmu(fmus, params, name):
         by = {v.name: v for v in nat.md.modelVariables}
         for fixed in ("Np", "Nc", "loop_delay_samples", "sample_time"):
             assert float(by[fixed].min) == float(by[fixed].max) == float(by[fixed].start), fixed
-        assert int(by["preview_samples"].max) == params.Np  # the compiled maximum: every preview Python takes
+        assert int(by["preview_samples"].max) == params.value("Np")  # the compiled maximum: every preview Python takes
 
 
 # ------------------------------------------------------------------------ open-loop replays against Python

@@ -18,10 +18,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.controller.closed_loop import simulate
 from stage6dof.controller.codegen_pid_trajectory import pid_header, trajectory_header
 from stage6dof.controller.pid import PID
-from stage6dof.controller.references import ReferenceError, load_reference_csv, scenario_reference, transformed
+from stage6dof.controller.reference_csv import load_reference_csv
+from stage6dof.controller.references import ReferenceError, transformed
 from stage6dof.controller.settings import PIDSettings
 from stage6dof.fmus.adapters.base import FmuInputError
 from stage6dof.fmus.adapters.controllers import PID as PIDAdapter  # noqa: N811

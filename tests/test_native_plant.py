@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stage6dof.plant_model.codegen import PLANT_SECTIONS, plant_header, write_plant_header
-from stage6dof.plant_model.parameters import ParameterError, load_parameters
+from stage6dof.plant_model.codegen import plant_header, write_plant_header
+from stage6dof.plant_model.parameters import PLANT_SECTIONS, ParameterError, load_parameters
 from stage6dof.plant_model.plant import NOISE_BLOCK, StagePlant
 from tests.cbuild import ROOT, compile_shared
 
@@ -141,8 +141,8 @@ def lib(tmp_path_factory) -> ctypes.CDLL:
 
 
 def _ranges(p) -> np.ndarray:
-    half = np.asarray(p.quant_half_range, dtype=float)
-    return np.concatenate([half, half, np.full(6, p.d_e * (p.V_max - p.V_min))])
+    half = np.asarray(p.sensor.quant_half_range, dtype=float)
+    return np.concatenate([half, half, np.full(6, p.actuator.d_e * (p.actuator.V_max - p.actuator.V_min))])
 
 
 def _volts(rng: np.random.Generator, n: int) -> list[list[float]]:

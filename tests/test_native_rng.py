@@ -230,8 +230,8 @@ def test_misalignment_matches_sensors(lib):
     """The shipped parameter file's I + E (sensors.misalignment_matrix) from 36 C uniforms."""
     p = load_parameters()
     ref = misalignment_matrix(p)
-    m = p.misalignment_max
-    g = seeded(lib, p.misalignment_seed)
+    m = p.sensor.misalignment_max
+    g = seeded(lib, p.sensor.misalignment_seed)
     U = np.array([lib.s6d_rng_uniform(ctypes.byref(g), -m, m) for _ in range(36)]).reshape(6, 6)
     off = ref != np.eye(6)
     assert np.count_nonzero(off) == 12  # 3·2 in the translation block, 3·2 in the rotation block

@@ -68,7 +68,7 @@ def test_offset_free_with_constant_input_disturbance(params):
     x = np.zeros(12)
     for _ in range(3000):
         u = c.step(r, x[:6])
-        x = d.Ad @ x + d.Bd @ (u - params.V_bias + dist)
+        x = d.Ad @ x + d.Bd @ (u - params.actuator.V_bias + dist)
     T = leg_matrix(params)
     assert np.max(np.abs(T @ (r - x[:6]))) < 1e-12
     assert np.allclose(c.state_estimate[-6:], dist, rtol=1e-3, atol=1e-3)

@@ -35,10 +35,12 @@ def _load_text(tmp_path: Path, text: str) -> StageParameters:
 def test_shipped_file_loads() -> None:
     p = load_parameters()
     assert isinstance(p, StageParameters)
-    assert p.V_bias == 50.0 and p.d_e == pytest.approx(0.15e-6)
-    assert len(p.k_amp) == 6 and len(p.noise_sigma) == 6
+    assert p.actuator.V_bias == 50.0 and p.actuator.d_e == pytest.approx(0.15e-6)
+    assert len(p.actuator.k_amp) == 6 and len(p.sensor.noise_sigma) == 6
     assert p.sources["m_z"] == "fitted" and p.units["R"] == "m"
-    assert p.k_s_in == pytest.approx(p.k_pzt_in * p.k_c_in / (p.k_pzt_in + p.k_c_in))
+    assert p.stiffness.k_s_in == pytest.approx(
+        p.stiffness.k_pzt_in * p.stiffness.k_c_in / (p.stiffness.k_pzt_in + p.stiffness.k_c_in)
+    )
 
 
 @pytest.mark.parametrize(
@@ -91,9 +93,14 @@ def test_missing_file_is_a_parameter_error(tmp_path: Path) -> None:
 
 def test_overrides_apply_and_are_validated() -> None:
     p = load_parameters(overrides="k_t = 3.5e6\nzeta = 0.02\nk_amp = [1, 1, 1, 1, 1, 1]\nnoise = false")
-    assert p.k_t == 3.5e6 and p.zeta == 0.02 and p.k_amp == (1.0,) * 6 and p.noise is False
+    assert (
+        p.stiffness.k_t == 3.5e6
+        and p.stiffness.zeta == 0.02
+        and p.actuator.k_amp == (1.0,) * 6
+        and p.realism.noise is False
+    )
     base = load_parameters()
-    assert p.m_z == base.m_z  # untouched entries stay
+    assert p.inertia.m_z == base.inertia.m_z  # untouched entries stay
     with pytest.raises(ParameterError, match=r"'zeta'.*2\.0"):
         load_parameters(overrides="zeta = 2.0")
     with pytest.raises(ParameterError, match="unknown parameter 'k_nope'"):

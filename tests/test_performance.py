@@ -1,4 +1,4 @@
-"""Closed-loop tracking with every realism effect on (issue 2; spec §5, §6).
+"""Closed-loop tracking with every realism effect on (MODEL.md §5, §6).
 
 The DMPC is fed by its observer from the measured pose (never the true state). On E4
 (Y sine) and E5 (XY circle) the DMPC with preview is below the margins-tuned PI on
@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import pytest
 
-from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.harness.metrics import score
+from stage6dof.plant_model.conventions import POSE_AXES
 from stage6dof.plant_model.parameters import load_parameters
 from tests.loops import direct_run
 
@@ -45,7 +46,7 @@ def table() -> dict[tuple[str, str], dict]:
 
 @pytest.mark.parametrize("exp", ["e4", "e5"])
 def test_dmpc_with_preview_beats_fair_pi_and_stays_below_one_percent(table, exp):
-    moving = [AXES[j] for j in scenario_reference(exp).moving_axes]
+    moving = [POSE_AXES[j] for j in scenario_reference(exp).moving_axes]
     for a in moving:
         dmpc = table[(exp, "dmpc-preview")][a]["max_error_pct"]
         pi = table[(exp, "pi-margins")][a]["max_error_pct"]
@@ -63,5 +64,5 @@ def test_paper_pid_lands_near_the_papers_pid(table):
 def test_every_controller_scores_every_moving_axis(table):
     for (exp, _name), axes in table.items():
         for j in scenario_reference(exp).moving_axes:
-            assert axes[AXES[j]]["max_error_pct"] is not None
-            assert axes[AXES[j]]["rms_error"] < axes[AXES[j]]["max_error"]
+            assert axes[POSE_AXES[j]]["max_error_pct"] is not None
+            assert axes[POSE_AXES[j]]["rms_error"] < axes[POSE_AXES[j]]["max_error"]

@@ -30,7 +30,7 @@ def test_initial_outputs() -> None:
     pl = StagePlant(P, seed=1)
     assert np.array_equal(pl.pose_true, np.zeros(6))
     assert np.array_equal(pl.leg_elongations, np.zeros(6))
-    assert np.all(np.abs(pl.pose_measured) < 6 * np.array(P.noise_sigma) + 1e-15)
+    assert np.all(np.abs(pl.pose_measured) < 6 * np.array(P.sensor.noise_sigma) + 1e-15)
     assert np.any(pl.pose_measured != 0)  # the t0 sample carries noise
     assert pl.time == 0.0
 
@@ -70,7 +70,7 @@ def test_snapshot_restore_every_effect_on() -> None:
 def test_loop_timing_one_step_zoh_response() -> None:
     """INTERFACES §1: a step commanded at sample k moves the pose first at k+1, by the Bd column."""
     pl = StagePlant(OFF)
-    bias = np.full(6, P.V_bias)
+    bias = np.full(6, P.actuator.V_bias)
     for _ in range(5):
         q, _ = pl.step(bias, 1e-4)
         assert np.array_equal(q, np.zeros(6))
@@ -85,7 +85,7 @@ def test_loop_timing_one_step_zoh_response() -> None:
 
 def test_ten_volts_on_leg1_settles() -> None:
     pl = StagePlant(OFF)
-    v = np.full(6, P.V_bias)
+    v = np.full(6, P.actuator.V_bias)
     v[0] += 10.0
     for _ in range(3000):
         q, _ = pl.step(v, 1e-4)
@@ -131,16 +131,16 @@ def test_noise_std_per_axis() -> None:
     p = P.with_values(misalignment=False, quantisation=False)
     for step_s in (1e-4, 1e-5):  # σ per output sample whatever the step
         pl = StagePlant(p, seed=11)
-        meas = np.array([pl.step(np.full(6, P.V_bias), step_s)[1] for _ in range(4000)])
+        meas = np.array([pl.step(np.full(6, P.actuator.V_bias), step_s)[1] for _ in range(4000)])
         err = meas - np.zeros(6)  # the stage stays at home
-        np.testing.assert_allclose(err.std(axis=0), P.noise_sigma, rtol=0.06)
-        np.testing.assert_allclose(err.mean(axis=0), 0, atol=4 * np.max(P.noise_sigma) / np.sqrt(4000))
+        np.testing.assert_allclose(err.std(axis=0), P.sensor.noise_sigma, rtol=0.06)
+        np.testing.assert_allclose(err.mean(axis=0), 0, atol=4 * np.max(P.sensor.noise_sigma) / np.sqrt(4000))
 
 
 def test_quantiser_lsb() -> None:
     p = P.with_values(noise=False, misalignment=False)
     pl = StagePlant(p)
-    lsb = 2 * np.array(P.quant_half_range) / 2**P.quant_bits
+    lsb = 2 * np.array(P.sensor.quant_half_range) / 2**P.sensor.quant_bits
     np.testing.assert_allclose(lsb[[0, 1, 5]], 0.305e-9, rtol=0.002)
     np.testing.assert_allclose(lsb[2], 6.1e-9, rtol=0.002)
     np.testing.assert_allclose(lsb[[3, 4]], 3.05e-9, rtol=0.002)
@@ -164,14 +164,14 @@ def test_quantiser_lsb() -> None:
 def test_misalignment_fixed_by_seed_within_one_percent() -> None:
     E = misalignment_matrix(P) - np.eye(6)
     assert np.array_equal(E, misalignment_matrix(load_parameters()) - np.eye(6))
-    assert np.max(np.abs(E)) <= P.misalignment_max
-    assert np.max(np.abs(E)) > 0.3 * P.misalignment_max
+    assert np.max(np.abs(E)) <= P.sensor.misalignment_max
+    assert np.max(np.abs(E)) > 0.3 * P.sensor.misalignment_max
     inside = np.zeros((6, 6), dtype=bool)
     for block in (TRANSLATIONS, ROTATIONS):
         inside[np.ix_(block, block)] = True
     np.fill_diagonal(inside, False)
     assert np.all(E[~inside] == 0) and np.all(E[inside] != 0)
-    other = misalignment_matrix(P.with_values(misalignment_seed=P.misalignment_seed + 1))
+    other = misalignment_matrix(P.with_values(misalignment_seed=P.sensor.misalignment_seed + 1))
     assert not np.array_equal(other, E + np.eye(6))
     # the plant applies it: measured = (I + E) q with noise and quantisation off
     p = P.with_values(noise=False, quantisation=False)
@@ -249,20 +249,20 @@ def test_the_plant_applies_the_amplifier_and_creep_laws() -> None:
     p = P.with_values(noise=False)
     pl, amp = StagePlant(p), Amplifier(p)
     a, ds = amp.coefficients(1e-4)
-    assert a == pytest.approx(np.exp(-2 * np.pi * p.amp_cutoff_hz * 1e-4), rel=1e-15)
-    lp, out = [p.V_bias] * 6, [p.V_bias] * 6
+    assert a == pytest.approx(np.exp(-2 * np.pi * p.amplifier.amp_cutoff_hz * 1e-4), rel=1e-15)
+    lp, out = [p.actuator.V_bias] * 6, [p.actuator.V_bias] * 6
     rng = np.random.default_rng(8)
     for _ in range(300):
         v = 50 + 40 * rng.standard_normal(6)
         pl.step(v, 1e-4)
-        c = np.clip(v, p.V_min, p.V_max)
+        c = np.clip(v, p.actuator.V_min, p.actuator.V_max)
         lp = c + (np.asarray(lp) - c) * a
-        out = np.clip(np.asarray(out) + np.clip(lp - out, -np.asarray(ds), ds), p.V_min, p.V_max)
+        out = np.clip(np.asarray(out) + np.clip(lp - out, -np.asarray(ds), ds), p.actuator.V_min, p.actuator.V_max)
         np.testing.assert_array_equal(pl.pea_voltages, out)
     # creep with a held drive (amplifier and hysteresis off): the fused ZOH's lag states
     p = P.with_values(noise=False, amplifier=False, hysteresis=False)
     pl = StagePlant(p)
-    tau, w = np.asarray(p.creep_tau), np.asarray(p.creep_weight)
+    tau, w = np.asarray(p.creep.creep_tau), np.asarray(p.creep.creep_weight)
     lags = np.zeros((6, tau.size))
     for _ in range(200):
         v = 50 + 40 * rng.standard_normal(6)

@@ -18,12 +18,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stage6dof.controller.references import load_reference_csv, ramp_in, smoothstep5
+from stage6dof.controller.reference_csv import load_reference_csv
+from stage6dof.controller.references import ramp_in, smoothstep5
 from stage6dof.harness.cli import main
 from stage6dof.harness.master import Master
 from stage6dof.harness.scenarios import RunSpec, build_system
 from stage6dof.harness.sweep.runner import execute
 from stage6dof.harness.sweep.spec import SweepError, parse_sweep
+from stage6dof.plant_model.conventions import POSE_REF
 from stage6dof.plant_model.parameters import load_parameters
 
 Y0 = 1.41e-6
@@ -73,14 +75,14 @@ def test_trajectory_fmu_outputs_the_library_blend_led_by_its_lead(fmu_dir, lissa
     p = load_parameters()
     spec = RunSpec("reference", "dmpc", preview=10, reference_csv=lissajous, duration_s=0.05, ramp_in_s=0.02)
     system = build_system(spec, p, fmu_dir)
-    refs = [f"trajectory.{a}_ref" for a in ("x", "y", "alpha", "theta_x", "theta_y", "z")]
+    refs = [f"trajectory.{a}" for a in POSE_REF]
     result = Master(system, record=refs).run()
     assert result.status == "ok"
     rows = result.rows()
     k = np.arange(rows.shape[0])
-    expected = ramp_in(load_reference_csv(lissajous, p), 0.02).sample((k + 10) * p.sample_time)
+    expected = ramp_in(load_reference_csv(lissajous, p), 0.02).sample((k + 10) * p.value("sample_time"))
     np.testing.assert_array_equal(rows[:, 1:], expected)
-    assert rows[0, 2] != load_reference_csv(lissajous, p)(10 * p.sample_time)[1]  # it is blended
+    assert rows[0, 2] != load_reference_csv(lissajous, p)(10 * p.value("sample_time"))[1]  # it is blended
 
 
 def _run(capsys, out: Path, *args: str) -> tuple[int, dict, str]:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stage6dof.controller.references import scenario_reference
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.harness.master import Master
 from stage6dof.harness.recorder import BLOCK_ROWS, Recorder
 from stage6dof.harness.scenarios import RunSpec, build_system

@@ -5,15 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stage6dof.controller.references import (
-    AXES,
-    LeadingReference,
-    ReferenceError,
-    load_reference_csv,
-    scenario_reference,
-    static_leg_voltages,
-    stroke_voltages,
-)
+from stage6dof.controller.catalogue import scenario_reference
+from stage6dof.controller.reference_csv import load_reference_csv
+from stage6dof.controller.references import LeadingReference, ReferenceError, static_leg_voltages, stroke_voltages
+from stage6dof.plant_model.conventions import POSE_AXES
 from stage6dof.plant_model.dynamics import StageDynamics
 from stage6dof.plant_model.parameters import load_parameters
 
@@ -32,7 +27,7 @@ def half_strokes(params):
 
 def test_e5_circle(params):
     ref = scenario_reference("e5", params)
-    R, f = params.circle_radius, params.circle_freq_hz
+    R, f = params.value("circle_radius"), params.value("circle_freq_hz")
     t = np.linspace(0, ref.duration_s, 4001)
     q = ref.sample(t)
     np.testing.assert_allclose(np.hypot(q[:, X], q[:, Y]), R, rtol=1e-12)
@@ -107,31 +102,31 @@ def test_e4_and_e7(params):
 def test_e1_steps_and_return(params):
     ref = scenario_reference(1, params)
     assert [s.axis for s in ref.steps] == [X, Y, Z] and ref.period_s is None
-    seg, ts = params.e1_axis_s, params.e1_step_time_s
+    seg, ts = params.value("e1_axis_s"), params.value("e1_step_time_s")
     for i, s in enumerate(ref.steps):
         assert s.time_s == pytest.approx(i * seg + ts) and s.end_s == pytest.approx((i + 1) * seg)
-        assert ref(s.time_s - 1e-6)[s.axis] == 0 and ref(s.time_s + 1e-6)[s.axis] == params.e1_step
+        assert ref(s.time_s - 1e-6)[s.axis] == 0 and ref(s.time_s + 1e-6)[s.axis] == params.value("e1_step")
         assert ref(s.end_s + 1e-6)[s.axis] == 0  # back to home before the next axis' step
         assert np.count_nonzero(ref(s.time_s + 1e-3)) == 1
 
 
 def test_e3_staircase(params):
     ref = scenario_reference("staircase", params)
-    n, h = params.e3_count, params.e3_hold_s
+    n, h = params.value("e3_count"), params.value("e3_hold_s")
     assert len(ref.staircase) == 6 * (n + 1)
     for s in ref.staircase:
         mid = 0.5 * (s.t_start + s.t_end)
         assert s.t_end - s.t_start == pytest.approx(h)
-        assert ref(mid)[s.axis] == pytest.approx(s.index * params.e3_steps[s.axis])
+        assert ref(mid)[s.axis] == pytest.approx(s.index * params.value("e3_steps")[s.axis])
         assert np.count_nonzero(ref(mid)) == (1 if s.index else 0)
 
 
 def test_e6_segments(params):
     ref = scenario_reference(6, params)
-    L = params.e6_axis_s
+    L = params.value("e6_axis_s")
     amps = np.array([5e-6, 5e-6, 180e-6, 80e-6, 80e-6, 5e-6]) / 2
     for a in range(6):
-        q = ref(a * L + 0.25 / params.sine_freq_hz)
+        q = ref(a * L + 0.25 / params.value("sine_freq_hz"))
         assert q[a] == pytest.approx(amps[a]) and np.count_nonzero(q) == 1
         assert ref(a * L)[a] == 0.0
 
@@ -142,15 +137,15 @@ def test_every_scenario_within_strokes(params, half_strokes):
         q = ref.sample(np.arange(0, ref.duration_s, 5e-4))
         assert (np.abs(q) <= half_strokes * (1 + 1e-9)).all(), ref.name
         v = static_leg_voltages(params, q)
-        assert v.min() >= params.V_min - 1e-6 and v.max() <= params.V_max + 1e-6, ref.name
+        assert v.min() >= params.actuator.V_min - 1e-6 and v.max() <= params.actuator.V_max + 1e-6, ref.name
 
 
 def test_stroke_voltages(params, half_strokes):
     G = StageDynamics(params).static_gain
     for sign in (+1, -1):
         volts = stroke_voltages(params, sign)
-        for j, axis in enumerate(AXES):
-            dv = volts[axis] - params.V_bias
+        for j, axis in enumerate(POSE_AXES):
+            dv = volts[axis] - params.actuator.V_bias
             assert np.abs(dv).max() == pytest.approx(50.0)
             pose = G @ dv
             assert pose[j] == pytest.approx(sign * half_strokes[j], rel=1e-9)

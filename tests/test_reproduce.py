@@ -1,4 +1,4 @@
-"""``stage6dof reproduce`` on a short duration produces the report, its tables and plots (issue 4)."""
+"""``stage6dof reproduce`` on a short duration produces the report, its tables and plots (MODEL.md §6)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.harness.report import CONTROLLER_TITLES, EXPERIMENTS
+from stage6dof.plant_model.conventions import POSE_AXES
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -58,9 +59,9 @@ def test_every_run_ok_and_scored(report_dir):
         ref = scenario_reference(exp)
         if ref.kind in ("tracking", "segments"):
             for j in ref.moving_axes:
-                e = m["axes"][AXES[j]]
+                e = m["axes"][POSE_AXES[j]]
                 for field in ("max_error", "rms_error", "max_error_pct", "max_error_true", "max_error_true_pct"):
-                    assert isinstance(e[field], float), (key, AXES[j], field)
+                    assert isinstance(e[field], float), (key, POSE_AXES[j], field)
         if exp == "e1":
             assert all(isinstance(v, float) for v in m["settling_time_s"].values()), (key, m["settling_time_s"])
         if exp == "e2":

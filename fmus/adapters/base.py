@@ -26,12 +26,10 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Initial
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+from ...plant_model.conventions import POSE_AXES, POSE_UNITS, VERSION
 from . import state_records
 
-__all__ = ["AdapterSlave", "FmuInputError", "UNIT_DEFINITIONS", "POSE_AXES"]
-
-POSE_AXES = ("x", "y", "alpha", "theta_x", "theta_y", "z")
-POSE_UNITS = ("m", "m", "rad", "rad", "rad", "m")
+__all__ = ["AdapterSlave", "FmuInputError", "UNIT_DEFINITIONS"]
 
 # FMI 2.0 BaseUnit exponents (kg, m, s, A, K, mol, cd, rad).
 UNIT_DEFINITIONS: dict[str, dict[str, int]] = {
@@ -69,7 +67,7 @@ class AdapterSlave(Fmi2Slave):
 
     author = "stage6dof"
     license = "MIT"
-    version = "0.1.0"
+    version = VERSION
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)

@@ -14,9 +14,11 @@ from typing import Any
 
 from pythonfmu import Fmi2Causality
 
+from ...controller.defaults import DMPCDefaults
 from ...controller.dmpc import DMPC as _DMPC
 from ...controller.pid import PID as _PID
 from ...controller.settings import DMPCSettings, PIDSettings
+from ...plant_model.conventions import PREVIEW_MAX
 from ...plant_model.parameters import StageParameters, file_sha256, load_parameters
 from .base import AdapterSlave, FmuInputError
 
@@ -44,12 +46,13 @@ class _ControllerSlave(AdapterSlave):
         super().__init__(**kwargs)
         self._file = Path(self.resources or ".") / PARAMETER_FILE
         self.nominal = load_parameters(self._file)
+        self.defaults = DMPCDefaults.of(self.nominal)
         P = Fmi2Causality.parameter
         self.vr_ts = self.add(
             "real",
             "sample_time",
             P,
-            self.nominal.sample_time,
+            self.defaults.sample_time,
             unit="s",
             minimum=1e-7,
             description="the controller's design sample time; the communication step must equal it",
@@ -76,7 +79,9 @@ class _ControllerSlave(AdapterSlave):
         self.vr_ref = self.add_pose("_ref", I, "task-space reference")
         self.vr_meas = self.add_pose("_meas", I, "measured pose")
         self.vr_volts = [
-            self.add("real", f"V_{i}", O, self.nominal.V_bias, unit="V", description=f"voltage command, PEA {i}")
+            self.add(
+                "real", f"V_{i}", O, self.nominal.actuator.V_bias, unit="V", description=f"voltage command, PEA {i}"
+            )
             for i in range(1, 7)
         ]
         # registration order keeps each group's value references consecutive: slices
@@ -126,12 +131,14 @@ class DMPC(_ControllerSlave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._u = None
-        p, P = self.nominal, Fmi2Causality.parameter
-        self.vr_np = self.add("integer", "Np", P, p.Np, minimum=1, maximum=400, description="prediction horizon")
+        p, a, P = self.defaults, self.nominal.actuator, Fmi2Causality.parameter
+        self.vr_np = self.add(
+            "integer", "Np", P, p.Np, minimum=1, maximum=PREVIEW_MAX, description="prediction horizon"
+        )
         self.vr_nc = self.add("integer", "Nc", P, p.Nc, minimum=1, maximum=40, description="control horizon")
         self.vr_rw = self.add("real", "r_w", P, p.r_w, minimum=0.0, description="move weight r_w (µm/V scaling)")
-        self.vr_umin = self.add("real", "u_min", P, p.V_min, unit="V", description="lower voltage bound")
-        self.vr_umax = self.add("real", "u_max", P, p.V_max, unit="V", description="upper voltage bound")
+        self.vr_umin = self.add("real", "u_min", P, a.V_min, unit="V", description="lower voltage bound")
+        self.vr_umax = self.add("real", "u_max", P, a.V_max, unit="V", description="upper voltage bound")
         self.vr_du_in = self.add(
             "real", "du_max_in", P, p.du_max_in, unit="V", minimum=0.0, description="|Δu| bound per sample, legs 1-3"
         )
@@ -144,7 +151,7 @@ class DMPC(_ControllerSlave):
             P,
             0,
             minimum=0,
-            maximum=400,
+            maximum=PREVIEW_MAX,
             description="reference preview L: the source must run L samples ahead (INTERFACES.md §2)",
         )
         self._add_signals()
@@ -233,7 +240,7 @@ class PID(_ControllerSlave):
         nominal_loop = (
             tuning == "margins"
             and v[self.vr_delay] == 0
-            and v[self.vr_ts] == self.nominal.sample_time
+            and v[self.vr_ts] == self.defaults.sample_time
             and design is self.nominal
         )
         settings = PIDSettings.from_parameters(

@@ -34,14 +34,14 @@ class StagePlant(AdapterSlave):
         P, I, O = Fmi2Causality.parameter, Fmi2Causality.input, Fmi2Causality.output
         self.vr_seed = self.add("integer", "seed", P, 0, minimum=0, description="sensor-noise seed of this run")
         self.vr_switch = [
-            self.add("boolean", name, P, bool(getattr(nominal, name)), description=f"realism switch: {name}")
+            self.add("boolean", name, P, bool(getattr(nominal.realism, name)), description=f"realism switch: {name}")
             for name in SWITCHES
         ]
         self.vr_overrides = self.add(
             "string", "parameter_overrides", P, "", description="inline TOML overriding parameter-file entries"
         )
         self.vr_volts = [
-            self.add("real", f"V_{i}", I, nominal.V_bias, unit="V", description=f"commanded voltage, PEA {i}")
+            self.add("real", f"V_{i}", I, nominal.actuator.V_bias, unit="V", description=f"commanded voltage, PEA {i}")
             for i in range(1, 7)
         ]
         self._volts = slice(self.vr_volts[0], self.vr_volts[-1] + 1)

@@ -15,7 +15,11 @@ from typing import Any
 import numpy as np
 from pythonfmu import Fmi2Causality
 
-from ...controller.references import load_reference_csv, ramp_in, scenario_reference, transformed
+from ...controller.catalogue import scenario_reference
+from ...controller.defaults import DMPCDefaults
+from ...controller.reference_csv import load_reference_csv
+from ...controller.references import ramp_in, transformed
+from ...plant_model.conventions import PREVIEW_MAX
 from ...plant_model.parameters import load_parameters
 from .base import AdapterSlave, FmuInputError
 
@@ -66,14 +70,14 @@ class Trajectory(AdapterSlave):
             P,
             0,
             minimum=0,
-            maximum=400,
+            maximum=PREVIEW_MAX,
             description="run the reference L samples ahead for a previewing controller (INTERFACES.md §2)",
         )
         self.vr_ts = self.add(
             "real",
             "sample_time",
             P,
-            self.nominal.sample_time,
+            DMPCDefaults.of(self.nominal).sample_time,
             unit="s",
             minimum=1e-7,
             description="the sample the lead counts in; the communication step must equal it when lead_samples > 0",

@@ -54,7 +54,10 @@ from typing import Any
 
 from fmpy import read_model_description
 
-from ...controller.references import LeadingReference, Reference, load_reference_csv, scenario_reference
+from ...controller.catalogue import scenario_reference
+from ...controller.defaults import DMPCDefaults
+from ...controller.reference_csv import load_reference_csv
+from ...controller.references import LeadingReference, Reference
 from ...plant_model.parameters import load_parameters
 from ..errors import FmuCallError, HarnessError
 from ..fmu_instance import FmuInstance
@@ -181,7 +184,7 @@ class Bridge:
         side = detect_side(model, cfg.fmu)
         signals = load_signals(cfg.signals, side, model, cfg.fmu)
         params = load_parameters()
-        h = self._step(model, params.sample_time)
+        h = self._step(model, DMPCDefaults.of(params).sample_time)
         other = PLANT if side == CONTROLLER else CONTROLLER
         reference = None
         if side == CONTROLLER:

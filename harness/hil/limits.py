@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ...controller.defaults import DMPCDefaults
 from ...plant_model.parameters import StageParameters, parse_overrides, parse_parameters
 from ..errors import HarnessError
 from ..fmu_instance import FmuInstance
@@ -81,15 +82,15 @@ def safe_limits(inst: FmuInstance, model: Any, send: tuple[str, ...], fmu: str |
         start = names[n].start
         if start in (None, ""):
             bias_source = f"V_bias of {fmu}:{FMU_PARAMETER_FILE} (an output without a start value)"
-            bias.append(own_file().V_bias)
+            bias.append(own_file().actuator.V_bias)
         else:
             bias.append(float(start))
     if all(p in names and names[p].causality == "parameter" for p in DU_PARAMETERS):
         du_in, du_out = (float(inst.get_values("Real", [names[p].valueReference])[0]) for p in DU_PARAMETERS)
         du_source = "the FMU's parameters du_max_in, du_max_out"
     else:
-        p = own_file()
-        du_in, du_out = p.du_max_in, p.du_max_out
+        d = DMPCDefaults.of(own_file())
+        du_in, du_out = d.du_max_in, d.du_max_out
         du_source = f"du_max_in, du_max_out of {fmu}:{FMU_PARAMETER_FILE} (the FMU has no such parameters)"
     du = tuple(du_in if VOLTAGES.index(n) < 3 else du_out for n in volts)
     _check(fmu, volts, bias, du)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from fmpy.model_description import ModelDescription
 
-from ...controller.references import AXES
+from ...plant_model.conventions import POSE_MEAS, POSE_REF, VOLTAGES
 from ..errors import HarnessError
 
 __all__ = [
@@ -31,9 +31,6 @@ __all__ = [
 ]
 
 CONTROLLER, PLANT = "controller", "plant"
-POSE_MEAS: tuple[str, ...] = tuple(f"{a}_meas" for a in AXES)
-POSE_REF: tuple[str, ...] = tuple(f"{a}_ref" for a in AXES)
-VOLTAGES: tuple[str, ...] = tuple(f"V_{i}" for i in range(1, 7))
 KEYS = ("receive", "send")  # the keys of a signal-list file
 
 

@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from ...controller.references import AXES, Reference
+from ...controller.references import Reference
+from ...plant_model.conventions import POSE_AXES
 from ..jsonio import write_json
 
 __all__ = ["pose_times", "tracking_errors", "write_json", "write_trace"]
@@ -72,7 +73,7 @@ def tracking_errors(
     err = reference.sample(t[mask]) - np.asarray(poses)[mask]
     axes = {
         a: {"max_error": float(np.max(np.abs(err[:, j]))), "rms_error": float(np.sqrt(np.mean(err[:, j] ** 2)))}
-        for j, a in enumerate(AXES)
+        for j, a in enumerate(POSE_AXES)
     }
     return {"window_start_s": float(window_start_s), "samples": int(mask.sum()), "axes": axes, "reason": None}
 

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ...controller.references import AXES
+from ...plant_model.conventions import POSE_AXES
 from .spec import SweepSpec
 
 __all__ = ["write_report"]
@@ -44,7 +44,7 @@ def _fmt(v: Any) -> str:
 
 
 def _moving_axes(rows: Sequence[dict]) -> list[str]:
-    return [a for a in AXES if any(r.get(f"max_error_pct_{a}") is not None for r in rows)]
+    return [a for a in POSE_AXES if any(r.get(f"max_error_pct_{a}") is not None for r in rows)]
 
 
 def _box_plot(out: Path, scenario: str, rows: Sequence[dict], controllers: list[str]) -> str | None:

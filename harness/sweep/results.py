@@ -20,7 +20,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ...controller.references import AXES
+from ...plant_model.conventions import POSE_AXES
 from .runner import METRICS
 from .spec import RunInputs, SweepSpec
 
@@ -31,13 +31,13 @@ TAIL_COLUMNS = ["status", "error", "note", "steps", "sim_time_s", "wall_s", "sim
 TIMING_COLUMNS = ("wall_s", "sim_wall_s", "setup_s", "worker")
 _INTS = {"index", "preview", "draw", "seed", "steps"}
 _FLOATS = {"sim_time_s", "wall_s", "sim_wall_s", "setup_s", "worst_max_error_pct"}
-_FLOATS |= {f"{m}_{a}" for m in METRICS for a in AXES} | {f"settling_time_s_{a}" for a in AXES}
+_FLOATS |= {f"{m}_{a}" for m in METRICS for a in POSE_AXES} | {f"settling_time_s_{a}" for a in POSE_AXES}
 
 
 def metric_columns(spec: SweepSpec) -> list[str]:
-    cols = [f"{m}_{a}" for a in AXES for m in METRICS]
+    cols = [f"{m}_{a}" for a in POSE_AXES for m in METRICS]
     if "e1" in spec.scenarios:
-        cols += [f"settling_time_s_{a}" for a in AXES]
+        cols += [f"settling_time_s_{a}" for a in POSE_AXES]
     return cols + ["worst_max_error_pct"]
 
 

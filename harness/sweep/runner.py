@@ -23,13 +23,13 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from ...controller.references import AXES
+from ...plant_model.conventions import POSE_AXES
 from ...plant_model.parameters import toml_value
 from .spec import PLANT_SWITCHES, RunInputs
 
 __all__ = ["execute", "overrides_toml", "worker_init", "METRICS", "RECORD"]
 
-RECORD = [f"plant.{a}_meas" for a in AXES] + [f"plant.{a}" for a in AXES]
+RECORD = [f"plant.{a}_meas" for a in POSE_AXES] + [f"plant.{a}" for a in POSE_AXES]
 METRICS = ("max_error_pct", "max_error_true_pct", "max_error", "max_error_true", "rms_error", "rms_error_true")
 
 
@@ -70,16 +70,16 @@ def _reference(scenario: str, reference_csv: str | None, max_steps: int | None =
 
 def _metrics(scores: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for a in AXES:
+    for a in POSE_AXES:
         entry = scores.get("axes", {}).get(a, {})
         for m in METRICS:
             v = entry.get(m)
             out[f"{m}_{a}"] = None if v is None or not math.isfinite(v) else float(v)
     settle = scores.get("settling_time_s") or {}
-    for a in AXES:
+    for a in POSE_AXES:
         if a in settle:
             out[f"settling_time_s_{a}"] = settle[a]
-    pcts = [out[f"max_error_pct_{a}"] for a in AXES if out[f"max_error_pct_{a}"] is not None]
+    pcts = [out[f"max_error_pct_{a}"] for a in POSE_AXES if out[f"max_error_pct_{a}"] is not None]
     out["worst_max_error_pct"] = max(pcts) if pcts else None
     return out
 
@@ -95,6 +95,36 @@ def _pool() -> Any:
 
         _POOL = InstancePool()
     return _POOL
+
+
+def _system(task: RunInputs, fmu_dir: Path) -> Any:
+    """The run's system: the scenario's, the plant's values and the controller's parameters set."""
+    from ..scenarios import RunSpec, build_system
+
+    spec = RunSpec(
+        task.scenario,
+        task.controller_type,
+        preview=task.preview,
+        pid_tuning=task.tuning or "margins",
+        reference_csv=Path(task.reference_csv) if task.reference_csv else None,
+        duration_s=task.duration_s,
+        coupling=task.coupling,
+        seed=task.seed,
+        window_start_s=task.window_start_s,
+        max_steps=task.max_steps,
+        ramp_in_s=task.ramp_in_s,
+    )
+    plant = dict(task.plant)
+    system = build_system(spec, _nominal(), fmu_dir)
+    plant_params: dict[str, Any] = {k: bool(v) for k, v in plant.items() if k in PLANT_SWITCHES}
+    text = overrides_toml(plant)
+    if text:
+        plant_params["parameter_overrides"] = text
+    if plant_params:
+        system = system.with_parameters("plant", **plant_params)
+    if task.controller_params:
+        system = system.with_parameters("controller", **dict(task.controller_params))
+    return system
 
 
 def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
@@ -113,36 +143,14 @@ def execute(task: RunInputs, fmu_dir: str | Path) -> dict[str, Any]:
     }
     try:
         from ..master import Master
-        from ..scenarios import RunSpec, build_system, score_window
+        from ..policy import HarnessPolicy
+        from ..scenarios import score_window
         from ..scoring import BlockScorer
 
-        p = _nominal()
-        spec = RunSpec(
-            task.scenario,
-            task.controller_type,
-            preview=task.preview,
-            pid_tuning=task.tuning or "margins",
-            reference_csv=Path(task.reference_csv) if task.reference_csv else None,
-            duration_s=task.duration_s,
-            coupling=task.coupling,
-            seed=task.seed,
-            window_start_s=task.window_start_s,
-            max_steps=task.max_steps,
-            ramp_in_s=task.ramp_in_s,
-        )
-        plant = dict(task.plant)
-        system = build_system(spec, p, Path(fmu_dir))
-        plant_params: dict[str, Any] = {k: bool(v) for k, v in plant.items() if k in PLANT_SWITCHES}
-        text = overrides_toml(plant)
-        if text:
-            plant_params["parameter_overrides"] = text
-        if plant_params:
-            system = system.with_parameters("plant", **plant_params)
-        if task.controller_params:
-            system = system.with_parameters("controller", **dict(task.controller_params))
+        system = _system(task, Path(fmu_dir))
         reference = _reference(task.scenario, task.reference_csv, task.max_steps)
         window = score_window(task.window_start_s, reference, task.ramp_in_s)
-        scorer = BlockScorer(reference, ["time", *RECORD], window)
+        scorer = BlockScorer(reference, ["time", *RECORD], window, HarnessPolicy.of(_nominal()))
         result = Master(system, record=RECORD, keep_rows=False, sinks=[scorer], pool=_pool()).run()
         row.update(
             status=result.status,

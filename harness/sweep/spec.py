@@ -56,11 +56,16 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from ...controller.references import ReferenceError, load_reference_csv, scenario_number, scenario_reference
+from ...controller.catalogue import scenario_number, scenario_reference
+from ...controller.defaults import DMPCDefaults
+from ...controller.reference_csv import load_reference_csv
+from ...controller.references import ReferenceError
+from ...plant_model.conventions import COUPLINGS, FMI_VALUE_TYPES, GAUSS_SEIDEL, PREVIEW_MAX
 from ...plant_model.conventions import fmu_dir as default_fmu_dir
-from ...plant_model.parameters import ParameterError, StageParameters, load_parameters
+from ...plant_model.parameters import PLANT_SECTIONS, ParameterError, StageParameters, load_parameters
 from ..errors import HarnessError
 from ..limits import DEFAULT_MAX_STEPS, max_steps_value, step_limit_problem
+from ..policy import HarnessPolicy
 from ..scenarios import PID_TUNINGS
 from ..userfiles import check_keys, read_toml, suggestion
 from .draws import Distribution, DistributionError, draw_rng, parse_distribution
@@ -72,21 +77,9 @@ __all__ = [
     "SweepSpec",
     "load_sweep",
     "parse_sweep",
-    "PLANT_SECTIONS",
     "PLANT_SWITCHES",
 ]
 
-PLANT_SECTIONS = (
-    "geometry",
-    "inertia",
-    "stiffness",
-    "actuator",
-    "hysteresis",
-    "creep",
-    "amplifier",
-    "sensor",
-    "realism",
-)
 PLANT_SWITCHES = ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")
 CONTROLLER_FMUS = {"dmpc": "DMPC.fmu", "pid": "PID.fmu"}
 RESERVED = {
@@ -201,7 +194,7 @@ def _fmu_parameters(fmu: str) -> dict[str, tuple[str, float | None, float | None
         if v.causality == "parameter":
             lo = float(v.min) if v.min not in (None, "") else None
             hi = float(v.max) if v.max not in (None, "") else None
-            out[v.name] = ("Integer" if v.type == "Enumeration" else v.type, lo, hi)
+            out[v.name] = (FMI_VALUE_TYPES.get(v.type, v.type), lo, hi)
     return out
 
 
@@ -223,7 +216,7 @@ def _plant_value(where: str, name: str, value: Any, nominal: StageParameters) ->
     if isinstance(value, list):
         value = tuple(value)
     try:
-        return getattr(nominal.with_values(**{name: value}), name)
+        return nominal.with_values(**{name: value}).value(name)
     except ParameterError as exc:
         raise _fail(f"{where}: {exc}") from exc
 
@@ -280,7 +273,7 @@ def _controller_combination(where: str, params: Mapping[str, Any], nominal: Stag
         nominal.with_values(**shared)
     except ParameterError as exc:
         raise _fail(f"{where}: {exc}") from exc
-    lo, hi = params.get("u_min", nominal.V_min), params.get("u_max", nominal.V_max)
+    lo, hi = params.get("u_min", nominal.actuator.V_min), params.get("u_max", nominal.actuator.V_max)
     if not lo < hi:
         raise _fail(f"{where}: u_min = {lo!r} must be below u_max = {hi!r}")
 
@@ -300,9 +293,10 @@ def _parse_controller(i: int, entry: Any, nominal: StageParameters, fmu_dir: Pat
     if kind == "dmpc":
         if "tuning" in entry:
             raise _fail(f"{where}: 'tuning' is a PID key (type = 'dmpc')")
-        preview = _int(f"{where} preview", entry.get("preview", nominal.harness_preview_samples), 0)
-        if preview > 400:
-            raise _fail(f"{where} preview = {preview} is above the DMPC's maximum 400")
+        default = HarnessPolicy.of(nominal).harness_preview_samples
+        preview = _int(f"{where} preview", entry.get("preview", default), 0)
+        if preview > PREVIEW_MAX:
+            raise _fail(f"{where} preview = {preview} is above the DMPC's maximum {PREVIEW_MAX}")
         tuning = None
     else:
         if entry.get("preview", 0) != 0:
@@ -404,16 +398,16 @@ def _parse_header(sw: Any, base: Path, default_name: str, nominal: StageParamete
     max_steps = sw.get("max_steps", DEFAULT_MAX_STEPS)
     if problem := max_steps_value(max_steps):
         raise _fail(f"[sweep] {problem}")
-    scenarios, ref_csv = _parse_scenarios(sw, base, nominal, max_steps * nominal.sample_time)
+    scenarios, ref_csv = _parse_scenarios(sw, base, nominal, max_steps * DMPCDefaults.of(nominal).sample_time)
     duration = _float("[sweep] duration_s", sw["duration_s"]) if "duration_s" in sw else None
     if duration is not None and duration <= 0:
         raise _fail(f"[sweep] duration_s = {duration!r} must be > 0")
     window = _float("[sweep] window_start_s", sw["window_start_s"]) if "window_start_s" in sw else None
     if window is not None and window < 0:
         raise _fail(f"[sweep] window_start_s = {window!r} must be >= 0")
-    coupling = sw.get("coupling", "gauss-seidel")
-    if coupling not in ("gauss-seidel", "jacobi"):
-        raise _fail(f"[sweep] coupling = {coupling!r} is not one of gauss-seidel, jacobi")
+    coupling = sw.get("coupling", GAUSS_SEIDEL)
+    if coupling not in COUPLINGS:
+        raise _fail(f"[sweep] coupling = {coupling!r} is not one of {', '.join(COUPLINGS)}")
     seed = _int("[sweep] seed", sw.get("seed", 0), 0)
     ramp = _float("[sweep] ramp_in_s", sw["ramp_in_s"]) if "ramp_in_s" in sw else 0.0
     if ramp < 0:
@@ -581,86 +575,18 @@ def _parse(
     samples, master_seed, dists = _parse_monte_carlo(
         doc.get("monte_carlo", {}), set(plant_fixed) | {k for k, _ in plant_axes}, seed_grid is not None, nominal
     )
-    draws = _draws(samples, master_seed, dists, nominal)
-    ctrl_points = _controller_points(controllers, nominal)
     plant_points = [
         dict(zip([k for k, _ in plant_axes], p, strict=True)) for p in itertools.product(*[v for _, v in plant_axes])
     ]
-    seeds: list[int | None] = list(seed_grid) if seed_grid is not None else [None]
-    ref_hash = _file_hash(head.reference_csv)
-
-    runs: list[RunInputs] = []
-    seen: dict[str, int] = {}
-    checked_plants: set[str] = set()
-    for scen_name, reference in head.scenarios:
-        dur = head.duration_s if head.duration_s is not None else float(reference.duration_s)
-        what = "[sweep] duration_s =" if head.duration_s is not None else f"the duration of {scen_name}:"
-        if problem := step_limit_problem(dur, nominal.sample_time, head.max_steps, what):
-            raise _fail(problem)
-        win = head.window_start_s if head.window_start_s is not None else float(reference.period_s or 0.0)
-        if win >= dur:
-            raise _fail(f"[sweep] window_start_s = {win:g} s leaves no error window in a {dur:g} s run of {scen_name}")
-        if head.ramp_in_s >= dur:
-            raise _fail(
-                f"[sweep] ramp_in_s = {head.ramp_in_s:g} s leaves no error window in a {dur:g} s run of {scen_name}"
-            )
-        csv = head.reference_csv if scen_name == "reference" else None
-        for d, plant_d, seed_d in draws:
-            for point in plant_points:
-                plant = {**plant_fixed, **point, **plant_d}
-                key = json.dumps({k: _canonical(v) for k, v in plant.items()}, sort_keys=True)
-                if key not in checked_plants:
-                    where = "plant" + (f", draw {d}" if d is not None else "")
-                    where += f", grid {_fmt(point)}" if point else ""
-                    _plant_combination(where, plant, nominal)
-                    checked_plants.add(key)
-                for s in seeds:
-                    seed = seed_d if seed_d is not None else (s if s is not None else head.seed)
-                    for ctrl, params in ctrl_points:
-                        identity = {
-                            "v": ID_VERSION,
-                            "scenario": scen_name,
-                            "reference_csv": ref_hash if csv else None,
-                            "duration_s": dur,
-                            "window_start_s": win,
-                            "coupling": head.coupling,
-                            "controller": ctrl.type,
-                            "preview": ctrl.preview,
-                            "tuning": ctrl.tuning,
-                            "controller_params": dict(sorted(params.items())),
-                            "plant": dict(sorted(plant.items())),
-                            "seed": seed,
-                        }
-                        if head.ramp_in_s:  # only then: the runs without keep their ids
-                            identity["ramp_in_s"] = head.ramp_in_s
-                        rid = run_id_of(identity)
-                        if rid in seen:
-                            raise _fail(
-                                f"run {len(runs)} ({ctrl.label}, {_fmt(plant)}, seed {seed}) is the same run as "
-                                f"run {seen[rid]}: every run must differ (vary the seed or the draws)"
-                            )
-                        seen[rid] = len(runs)
-                        runs.append(
-                            RunInputs(
-                                len(runs),
-                                rid,
-                                scen_name,
-                                csv,
-                                dur,
-                                win,
-                                head.coupling,
-                                ctrl.label,
-                                ctrl.type,
-                                ctrl.preview,
-                                ctrl.tuning,
-                                tuple(sorted(params.items())),
-                                tuple(sorted(plant.items())),
-                                int(seed),
-                                d,
-                                head.max_steps,
-                                head.ramp_in_s,
-                            )
-                        )
+    runs = _RunList(head, _file_hash(head.reference_csv))
+    runs.expand(
+        _draws(samples, master_seed, dists, nominal),
+        plant_fixed,
+        plant_points,
+        list(seed_grid) if seed_grid is not None else [None],
+        _controller_points(controllers, nominal),
+        nominal,
+    )
     ctrl_cols: list[str] = []
     for ctrl in controllers:
         for k in [k for k, _ in ctrl.settings] + [k for k, _ in ctrl.grid]:
@@ -677,10 +603,121 @@ def _parse(
         samples,
         master_seed,
         tuple(dists),
-        tuple(runs),
+        tuple(runs.runs),
         tuple(ctrl_cols),
         tuple(plant_cols),
     )
+
+
+def _scenario_times(head: _Header, scen_name: str, reference: Any, nominal: StageParameters) -> tuple[float, float]:
+    """A scenario's run duration and error-window start, checked against the step limit and the ramp-in."""
+    dur = head.duration_s if head.duration_s is not None else float(reference.duration_s)
+    what = "[sweep] duration_s =" if head.duration_s is not None else f"the duration of {scen_name}:"
+    if problem := step_limit_problem(dur, DMPCDefaults.of(nominal).sample_time, head.max_steps, what):
+        raise _fail(problem)
+    win = head.window_start_s if head.window_start_s is not None else float(reference.period_s or 0.0)
+    if win >= dur:
+        raise _fail(f"[sweep] window_start_s = {win:g} s leaves no error window in a {dur:g} s run of {scen_name}")
+    if head.ramp_in_s >= dur:
+        raise _fail(
+            f"[sweep] ramp_in_s = {head.ramp_in_s:g} s leaves no error window in a {dur:g} s run of {scen_name}"
+        )
+    return dur, win
+
+
+@dataclass
+class _RunList:
+    """The runs of a sweep in order (scenario, draw, plant grid point, seed, controller point), each distinct."""
+
+    head: _Header
+    ref_hash: str | None
+    runs: list[RunInputs] = field(default_factory=list)
+    seen: dict[str, int] = field(default_factory=dict)
+
+    def expand(
+        self,
+        draws: list[tuple[int | None, dict[str, Any], int | None]],
+        plant_fixed: dict[str, Any],
+        plant_points: list[dict[str, Any]],
+        seeds: list[int | None],
+        ctrl_points: list[tuple[Any, dict]],
+        nominal: StageParameters,
+    ) -> None:
+        head, checked = self.head, set()
+        for scen_name, reference in head.scenarios:
+            dur, win = _scenario_times(head, scen_name, reference, nominal)
+            csv = head.reference_csv if scen_name == "reference" else None
+            for d, plant_d, seed_d in draws:
+                for point in plant_points:
+                    plant = {**plant_fixed, **point, **plant_d}
+                    key = json.dumps({k: _canonical(v) for k, v in plant.items()}, sort_keys=True)
+                    if key not in checked:
+                        where = "plant" + (f", draw {d}" if d is not None else "")
+                        where += f", grid {_fmt(point)}" if point else ""
+                        _plant_combination(where, plant, nominal)
+                        checked.add(key)
+                    for s in seeds:
+                        seed = seed_d if seed_d is not None else (s if s is not None else head.seed)
+                        for ctrl, params in ctrl_points:
+                            self.add(scen_name, csv, dur, win, ctrl, params, plant, int(seed), d)
+
+    def add(
+        self,
+        scen_name: str,
+        csv: str | None,
+        dur: float,
+        win: float,
+        ctrl: ControllerSpec,
+        params: dict[str, Any],
+        plant: dict[str, Any],
+        seed: int,
+        draw: int | None,
+    ) -> None:
+        head = self.head
+        identity = {
+            "v": ID_VERSION,
+            "scenario": scen_name,
+            "reference_csv": self.ref_hash if csv else None,
+            "duration_s": dur,
+            "window_start_s": win,
+            "coupling": head.coupling,
+            "controller": ctrl.type,
+            "preview": ctrl.preview,
+            "tuning": ctrl.tuning,
+            "controller_params": dict(sorted(params.items())),
+            "plant": dict(sorted(plant.items())),
+            "seed": seed,
+        }
+        if head.ramp_in_s:  # only then: the runs without keep their ids
+            identity["ramp_in_s"] = head.ramp_in_s
+        rid = run_id_of(identity)
+        if rid in self.seen:
+            raise _fail(
+                f"run {len(self.runs)} ({ctrl.label}, {_fmt(plant)}, seed {seed}) is the same run as "
+                f"run {self.seen[rid]}: every run must differ (vary the seed or the draws)"
+            )
+        self.seen[rid] = len(self.runs)
+        self.runs.append(
+            RunInputs(
+                len(self.runs),
+                rid,
+                scen_name,
+                csv,
+                dur,
+                win,
+                head.coupling,
+                ctrl.label,
+                ctrl.type,
+                ctrl.preview,
+                ctrl.tuning,
+                tuple(sorted(params.items())),
+                tuple(sorted(plant.items())),
+                seed,
+                draw,
+                head.max_steps,
+                head.ramp_in_s,
+            )
+        )
 
 
 def _file_hash(path: str | None) -> str | None:

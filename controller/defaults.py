@@ -1,0 +1,50 @@
+"""The controllers' entries of the parameter file, as records (spec MODEL.md §5).
+
+The file's ``[dmpc]`` and ``[pid]`` sections are the controllers' defaults: the DMPC's
+horizons, weights, move bounds and Kalman filter noise levels, the loop's sample time,
+and the PID's tuning margins. ``DMPCDefaults.of(params)`` reads them from a
+:class:`plant_model.parameters.StageParameters` (the plant's sections it reads through
+their own records, ``params.actuator`` …). ``harness_preview_samples``, also in
+``[dmpc]``, is the harness's (``harness.policy``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..plant_model.parameters import SectionRecord
+
+__all__ = ["DMPCDefaults", "PIDDefaults"]
+
+
+@dataclass(frozen=True)
+class DMPCDefaults(SectionRecord):
+    """``[dmpc]``: Ts (s), horizons Np, Nc, move weight r_w, |Δu| per sample (V, legs 1-3
+    and 4-6), the leg-space ``output_scale`` (1/m, INTERFACES.md §3) and the Kalman
+    filter's noise levels (MODEL.md §5)."""
+
+    sample_time: float
+    Np: int
+    Nc: int
+    r_w: float
+    du_max_in: float
+    du_max_out: float
+    output_scale: float
+    kf_process_std: float
+    kf_measurement_std: float
+    kf_state_std: float
+
+    @property
+    def du_max(self) -> tuple[float, ...]:
+        """Per-leg DMPC move bound |Δu|, V per sample."""
+        return (self.du_max_in,) * 3 + (self.du_max_out,) * 3
+
+
+@dataclass(frozen=True)
+class PIDDefaults(SectionRecord):
+    """``[pid]``: the margins tuning's minimum phase (deg) and gain (dB) margins, and the
+    paper tuning's integral bandwidth (Hz), MODEL.md §5 "PID baseline"."""
+
+    pid_phase_margin_deg: float
+    pid_gain_margin_db: float
+    pid_paper_hz: float
