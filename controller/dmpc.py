@@ -42,6 +42,7 @@ ValueError names the input.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -99,6 +100,35 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, Np: int, Nc
     return F, Phi
 
 
+def _reference_selection(Np: int, L: int) -> np.ndarray:
+    """Π: row block i−1 of the stacked reference R_s takes preview-window slot min(i, L)."""
+    Pi = np.zeros((6 * Np, 6 * (L + 1)))
+    for i in range(1, Np + 1):
+        j = min(i, L)
+        Pi[6 * (i - 1) : 6 * i, 6 * j : 6 * j + 6] = np.eye(6)
+    return Pi
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Index map of the stacked vector z = [ξ̂; u(k−1); w (L+1 references); q_meas; 1]."""
+
+    n_xi: int
+    i_u: int
+    i_w: int
+    i_q: int
+    i_1: int
+    nz: int
+
+    @classmethod
+    def of(cls, n_xi: int, L: int) -> _Layout:
+        i_u = n_xi
+        i_w = i_u + 6
+        i_q = i_w + 6 * (L + 1)
+        i_1 = i_q + 6
+        return cls(n_xi, i_u, i_w, i_q, i_1, i_1 + 1)
+
+
 class DMPC:
     """The DMPC of spec §5 with observer, preview and OSQP constraints.
 
@@ -132,21 +162,19 @@ class DMPC:
         self.F, self.Phi = F, Phi = prediction_matrices(A, B, C, Np, Nc)
         self.H = H = Phi.T @ Phi + st.r_w * np.eye(6 * Nc)
         self.K_mpc = np.linalg.solve(H, Phi.T)  # eq (20)
-        # reference selection: row block i-1 ← window slot min(i, L)
-        Pi = np.zeros((6 * Np, 6 * (L + 1)))
-        for i in range(1, Np + 1):
-            j = min(i, L)
-            Pi[6 * (i - 1) : 6 * i, 6 * j : 6 * j + 6] = np.eye(6)
-        self.reference_selection = Pi
+        self.reference_selection = _reference_selection(Np, L)
+        z = _Layout.of(kf.n, L)
+        self._G = self._stacked_gain(z)
+        self._allocate(z)
+        self.qp = MoveQP(H, Nc, self._du_max, st.osqp_options())
+        self.initial_output = np.full(6, st.V_bias)
+        self.reset()
 
-        # ---- stacked vector z and its index map ----
-        n_xi, n_m = kf.n, dm.n
-        self._n_xi = n_xi
-        i_u = n_xi
-        i_w = i_u + 6
-        i_q = i_w + 6 * (L + 1)
-        i_1 = i_q + 6
-        nz = i_1 + 1
+    def _stacked_gain(self, z: _Layout) -> np.ndarray:
+        """G: one product G z gives [ξ̂(k|k); u(k−1); ΔU; the scaled constraint rows] (eq 20)."""
+        st, kf, dm = self.settings, self.observer, self.design
+        Np, Nc, L = st.Np, st.Nc, st.preview_samples
+        n_xi, n_m, nz, i_u, i_w, i_q, i_1 = z.n_xi, dm.n, z.nz, z.i_u, z.i_w, z.i_q, z.i_1
         Vb = st.V_bias
         sT = self.legs.matrix
         # ξ̂(k|k) = M_xi ξ̂ + M_u (u − Vb) + L sT q
@@ -162,8 +190,8 @@ class DMPC:
         G_x[:n_m, :n_xi] -= S
         # ΔU = K (R_s − F x)
         G_R = np.zeros((6 * Np, nz))
-        G_R[:, i_w : i_w + 6 * (L + 1)] = Pi @ np.kron(np.eye(L + 1), sT)
-        G_du = self.K_mpc @ (G_R - F @ G_x)
+        G_R[:, i_w : i_w + 6 * (L + 1)] = self.reference_selection @ np.kron(np.eye(L + 1), sT)
+        G_du = self.K_mpc @ (G_R - self.F @ G_x)
         # U_cum = 1⊗u(k−1) + L_Σ ΔU (absolute volts)
         L_sum = np.kron(np.tril(np.ones((Nc, Nc))), np.eye(6))
         ones_u = np.zeros((6 * Nc, nz))
@@ -173,30 +201,31 @@ class DMPC:
         mid, half = np.tile((u_min + u_max) / 2, Nc), np.tile((u_max - u_min) / 2, Nc)
         G_cu = (G_ucum - np.outer(mid, np.eye(nz)[i_1])) / half[:, None]
         G_cdu = G_du / np.tile(du_max, Nc)[:, None]
-        self._G = np.ascontiguousarray(np.vstack([G_xi, G_ucum[:6], G_du, G_cu, G_cdu, -G_cu, -G_cdu]))
-        n_du = 6 * Nc
+        self._u_min, self._u_max, self._du_max, self._du_min = u_min, u_max, du_max, -du_max
+        return np.ascontiguousarray(np.vstack([G_xi, G_ucum[:6], G_du, G_cu, G_cdu, -G_cu, -G_cdu]))
+
+    def _allocate(self, z: _Layout) -> None:
+        """The stacked vector z, its views, the two output buffers of G z and the QP's vectors."""
+        n_xi, i_u, i_w, i_q, L = z.n_xi, z.i_u, z.i_w, z.i_q, self.settings.preview_samples
+        n_du = 6 * self.settings.Nc
         o_u, o_du, o_c = n_xi, n_xi + 6, n_xi + 6 + n_du
         n_out = o_c + 4 * n_du
-
-        self._z = np.zeros(nz)
-        z = self._z
-        self._z_xi, self._z_u = z[:n_xi], z[i_u : i_u + 6]
-        self._z_head = z[: n_xi + 6]
-        self._z_q = z[i_q : i_q + 6]
-        self._i_1 = i_1
-        self.preview = PreviewBuffer(L, z[i_w : i_w + 6 * (L + 1)])
+        self._z = np.zeros(z.nz)
+        v = self._z
+        self._z_xi, self._z_u = v[:n_xi], v[i_u : i_u + 6]
+        self._z_head = v[: n_xi + 6]
+        self._z_q = v[i_q : i_q + 6]
+        self._i_1 = z.i_1
+        self._n_xi = n_xi
+        self.preview = PreviewBuffer(L, v[i_w : i_w + 6 * (L + 1)])
         self._outs = [np.zeros(n_out), np.zeros(n_out)]
         self._views = [(o[: n_xi + 6], o[o_u : o_u + 6], o[o_du : o_du + n_du], o[o_c:], o[:n_xi]) for o in self._outs]
         self._flip = 0
-        self._u_min, self._u_max, self._du_max, self._du_min = u_min, u_max, du_max, -du_max
         self._n_du = n_du
-        self._force_qp = st.force_qp
-        self.qp = MoveQP(H, Nc, du_max, st.osqp_options())
+        self._force_qp = self.settings.force_qp
         self._xw = np.zeros(n_du)
         self._zero_du, self._zero_y = np.zeros(n_du), np.zeros(2 * n_du)
         self._held_du, self._held_y = np.zeros(n_du), np.zeros(2 * n_du)
-        self.initial_output = np.full(6, Vb)
-        self.reset()
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self) -> None:

@@ -15,7 +15,7 @@ import math
 import sys
 import traceback
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from ..plant_model.conventions import COUPLINGS, GAUSS_SEIDEL
 from .errors import HarnessError
@@ -240,21 +240,19 @@ def _cmd_host_env(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-
-    parser = _Parser(prog="stage6dof", description="6-DOF stage + DMPC FMUs: build, run, reproduce")
-    parser.add_argument("--debug", action="store_true", help="on an error, show the traceback too")
-    parser.add_argument("--version", action=_VersionAction, help="the version, the commit, the FMUs in use")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_build(sub: Any) -> None:
     p = sub.add_parser("build", help="build the FMUs", description="Build StagePlant, DMPC, PID, Trajectory.")
     p.add_argument("--out", default=None, help="output folder (default: the FMU folder, see stage6dof where)")
     p.add_argument("--kind", choices=("all", "python", "native"), default="all", help="which kind of FMU")
     p.set_defaults(func=_cmd_build)
 
+
+def _add_where(sub: Any) -> None:
     p = sub.add_parser("where", help="the FMU folder in use, and why", description="Print the FMU folder in use.")
     p.set_defaults(func=_cmd_where)
 
+
+def _add_run(sub: Any) -> None:
     p = sub.add_parser("run", help="co-simulate one scenario", description="Co-simulate one experiment (spec §6).")
     p.add_argument("scenario", help="e1 … e10 (or an alias such as circle-xy), or 'reference' with --reference")
     p.add_argument("--controller", choices=("dmpc", "pid"), default="dmpc")
@@ -288,6 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
+
+def _add_simulate(sub: Any) -> None:
     p = sub.add_parser(
         "simulate",
         help="co-simulate a system description (TOML or SSP)",
@@ -303,6 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_simulate)
 
+
+def _add_reproduce(sub: Any) -> None:
     p = sub.add_parser(
         "reproduce",
         help="all experiments, every controller, and the report",
@@ -321,6 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default="python", help="which FMUs (default python)")
     p.set_defaults(func=_cmd_reproduce)
 
+
+def _add_export_ssp(sub: Any) -> None:
     p = sub.add_parser(
         "export-ssp",
         help="write the closed loop as an SSP 1.0 file",
@@ -334,6 +338,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
     p.set_defaults(func=_cmd_export_ssp)
 
+
+def _add_host_env(sub: Any) -> None:
     p = sub.add_parser(
         "host-env",
         help="environment a C host needs to load the FMUs",
@@ -342,6 +348,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_host_env)
 
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="stage6dof", description="6-DOF stage + DMPC FMUs: build, run, reproduce")
+    parser.add_argument("--debug", action="store_true", help="on an error, show the traceback too")
+    parser.add_argument("--version", action=_VersionAction, help="the version, the commit, the FMUs in use")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    _add_build(sub)
+    _add_where(sub)
+    _add_run(sub)
+    _add_simulate(sub)
+    _add_reproduce(sub)
+    _add_export_ssp(sub)
+    _add_host_env(sub)
     hil_cli.add_parser(sub)
     sweep_cli.add_parser(sub)
     return parser

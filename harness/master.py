@@ -1,4 +1,4 @@
-"""The master algorithm: fixed-step co-simulation on fmpy's FMI 2.0 API (issue 4; INTERFACES §1).
+"""The master algorithm: fixed-step co-simulation on fmpy's FMI 2.0 API (INTERFACES §1).
 
 - Gauss-Seidel (default): the FMUs step one after another in the system's ``order``
   (ours: controller, plant, trajectory), each reading the newest outputs; Jacobi: all

@@ -136,6 +136,48 @@ def strokes_reached(t: np.ndarray, y_meas: np.ndarray, y_true: np.ndarray, ref: 
     return out
 
 
+def _axes_scores(
+    t: np.ndarray, r: np.ndarray, ym: np.ndarray, yt: np.ndarray, ref: Reference, w: float
+) -> tuple[dict[str, dict[str, float | None]], list[str]]:
+    """The seven entries of every axis over its error window, and why an axis has none."""
+    axes: dict[str, dict[str, float | None]] = {}
+    reasons: list[str] = []
+    segments = {s.axis: s for s in ref.segments} if ref.kind == "segments" else {}
+    for j, name in enumerate(POSE_AXES):
+        if j in segments:
+            seg = segments[j]
+            in_seg = (t >= seg.t_start) & (t < seg.t_end)
+            mask = in_seg & (t >= seg.t_start + w)
+            where = f"{seg.t_start + w:g} s … {seg.t_end:g} s"
+        else:
+            in_seg = np.ones(t.size, dtype=bool)
+            mask = t >= w
+            where = f"t ≥ {w:g} s"
+        ptp = _f(np.ptp(r[in_seg, j])) if in_seg.any() else 0.0
+        axes[name] = axis_errors(t, r[:, j], ym[:, j], yt[:, j], mask, j in ref.moving_axes, ptp)
+        if not mask.any():
+            end = f"{t[-1]:g} s" if t.size else "no samples"
+            reasons.append(f"{name}: no sample in the error window {where} (run ends at {end})")
+    return axes, reasons
+
+
+def _settling_times(
+    t: np.ndarray, r: np.ndarray, yt: np.ndarray, ref: Reference, pol: HarnessPolicy
+) -> tuple[dict[str, float | None], dict[str, str]]:
+    """E1: the settling time of every step (true pose), and why one has none."""
+    settle: dict[str, float | None] = {}
+    why: dict[str, str] = {}
+    for s in ref.steps:
+        before = r[t < s.time_s, s.axis]
+        level = (before[-1] if before.size else 0.0) + s.size
+        end = s.end_s - pol.e1_settle_guard_s  # not the anticipation of the next move (preview)
+        value, reason = settling_time(t, yt[:, s.axis], s.time_s, end, level, s.size, pol.e1_settle_band)
+        settle[POSE_AXES[s.axis]] = value
+        if reason:
+            why[POSE_AXES[s.axis]] = reason
+    return settle, why
+
+
 def score(
     scenario_reference: Reference,
     result_arrays: Any,
@@ -157,24 +199,7 @@ def score(
     yt = _get(result_arrays, "pose_true").reshape(t.size, 6)
     w = window_start if window_start is not None else (ref.period_s if ref.period_s is not None else 0.0)
     w = float(w)
-    axes: dict[str, dict[str, float | None]] = {}
-    reasons: list[str] = []
-    segments = {s.axis: s for s in ref.segments} if ref.kind == "segments" else {}
-    for j, name in enumerate(POSE_AXES):
-        if j in segments:
-            seg = segments[j]
-            in_seg = (t >= seg.t_start) & (t < seg.t_end)
-            mask = in_seg & (t >= seg.t_start + w)
-            where = f"{seg.t_start + w:g} s … {seg.t_end:g} s"
-        else:
-            in_seg = np.ones(t.size, dtype=bool)
-            mask = t >= w
-            where = f"t ≥ {w:g} s"
-        ptp = _f(np.ptp(r[in_seg, j])) if in_seg.any() else 0.0
-        axes[name] = axis_errors(t, r[:, j], ym[:, j], yt[:, j], mask, j in ref.moving_axes, ptp)
-        if not mask.any():
-            end = f"{t[-1]:g} s" if t.size else "no samples"
-            reasons.append(f"{name}: no sample in the error window {where} (run ends at {end})")
+    axes, reasons = _axes_scores(t, r, ym, yt, ref, w)
     out: dict[str, Any] = {
         "scenario": ref.name,
         "window_start_s": w,
@@ -182,16 +207,7 @@ def score(
         "reason": "; ".join(reasons) if reasons else None,
     }
     if ref.kind == "steps":
-        settle: dict[str, float | None] = {}
-        why: dict[str, str] = {}
-        for s in ref.steps:
-            before = r[t < s.time_s, s.axis]
-            level = (before[-1] if before.size else 0.0) + s.size
-            end = s.end_s - pol.e1_settle_guard_s  # not the anticipation of the next move (preview)
-            value, reason = settling_time(t, yt[:, s.axis], s.time_s, end, level, s.size, pol.e1_settle_band)
-            settle[POSE_AXES[s.axis]] = value
-            if reason:
-                why[POSE_AXES[s.axis]] = reason
+        settle, why = _settling_times(t, r, yt, ref, pol)
         out["settling_time_s"] = settle
         out["settling_reason"] = why or None
     elif ref.kind == "staircase":

@@ -1,4 +1,4 @@
-"""``stage6dof reproduce``: every experiment with every controller, and the report (issue 4).
+"""``stage6dof reproduce``: every experiment with every controller, and the report (MODEL.md §6).
 
 E1-E10 of spec §6 with the four controllers (PID ``paper``, PI ``margins``, DMPC in the
 paper's form, DMPC with preview; E2 is open loop), co-simulated through the FMUs by our

@@ -1,8 +1,8 @@
 """One harness run: build the system, co-simulate through the FMUs, score, write the files.
 
 ``DIR/timeseries.csv`` (or ``.arrows`` / ``.parquet`` with ``record_format``, written
-block by block by the master's recorder), ``DIR/metrics.json`` (issue 4's keys, SI
-units, provenance of INTERFACES.md §6) and the plots. The scores come from the blocks
+block by block by the master's recorder), ``DIR/metrics.json`` (the keys, SI
+units and provenance of INTERFACES.md §6) and the plots. The scores come from the blocks
 the recorder hands the scorer during the run (:class:`harness.scoring.BlockScorer`), the
 plots from a thinned copy kept beside it: neither reads the file back. A failing run
 still writes both files: the rows up to the failure and ``status: "error"`` with the

@@ -1,4 +1,4 @@
-"""SSP 1.0 export of the closed loop (issue 4): an ``.ssp`` that fmpy and libcosim load.
+"""SSP 1.0 export of the closed loop (README "SSP"; INTERFACES.md §1, §5): an ``.ssp`` that fmpy and libcosim load.
 
 The archive holds ``SystemStructure.ssd`` and the three FMUs under ``resources/``. Only
 connected connectors are declared (fmpy's SSP simulator sets every declared input from
@@ -20,7 +20,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmpy import read_model_description
 
-from ..plant_model.conventions import FMI_VALUE_TYPES, JACOBI
+from ..plant_model.conventions import FMI_VALUE_TYPES, JACOBI, fmi_value
 from .errors import SystemError_
 from .system import Component, Connection, SystemDescription, check_system
 
@@ -39,14 +39,9 @@ def _q(prefix: str, tag: str) -> str:
 
 
 def _value_element(parent: Element, kind: str, value: Any) -> None:
-    if kind == "Boolean":
-        SubElement(parent, _q("ssv", "Boolean"), {"value": "true" if value else "false"})
-    elif kind == "Real":
-        SubElement(parent, _q("ssv", "Real"), {"value": repr(float(value))})
-    elif kind == "Integer":
-        SubElement(parent, _q("ssv", "Integer"), {"value": str(int(value))})
-    else:
-        SubElement(parent, _q("ssv", "String"), {"value": str(value)})
+    v = fmi_value(kind, value)
+    text = ("true" if v else "false") if kind == "Boolean" else repr(v) if kind == "Real" else str(v)
+    SubElement(parent, _q("ssv", kind), {"value": text})
 
 
 def system_to_ssd(desc: SystemDescription, fmu_names: dict[str, str]) -> bytes:
@@ -169,6 +164,47 @@ def _ssd_of(path: Path) -> tuple[Path, Path]:
     return ssd, folder
 
 
+def _local(el: Element) -> str:
+    return el.tag.split("}")[-1]
+
+
+def _elements(system: Element, origin: str, folder: Path) -> tuple[list[Component], list[Connection]]:
+    """The System's components (with their parameter bindings) and connections."""
+    comps, conns = [], []
+    for el in system.iter():
+        if _local(el) == "Component":
+            name, source = el.get("name"), el.get("source")
+            if not name or not source:
+                raise SystemError_(f"{origin}: a Component needs a name and a source")
+            params: dict[str, Any] = {}
+            for p in el.iter():
+                if _local(p) == "Parameter" and p.get("name"):
+                    params[p.get("name")] = _value(p, f"{origin}: {name}.{p.get('name')}")
+            comps.append(Component(name, folder / source, params))
+        elif _local(el) == "Connection":
+            conns.append(
+                Connection(
+                    f"{el.get('startElement')}.{el.get('startConnector')}",
+                    f"{el.get('endElement')}.{el.get('endConnector')}",
+                )
+            )
+    return comps, conns
+
+
+def _step_stop(root: Element, origin: str) -> tuple[float | None, float | None]:
+    """The step (OSP FixedStepMaster, else DefaultExperiment) and the stop time (DefaultExperiment)."""
+    step = stop = None
+    for el in root.iter():
+        if _local(el) == "FixedStepMaster" and el.get("stepSize"):
+            step = _number(float, el.get("stepSize"), f"{origin}: FixedStepMaster stepSize")
+        if _local(el) == "DefaultExperiment":
+            if el.get("stopTime"):
+                stop = _number(float, el.get("stopTime"), f"{origin}: DefaultExperiment stopTime")
+            if step is None and el.get("stepSize"):
+                step = _number(float, el.get("stepSize"), f"{origin}: DefaultExperiment stepSize")
+    return step, stop
+
+
 def load_ssp(path: Path) -> SystemDescription:
     """A system description from an SSP 1.0 ``.ssp`` (extracted next to it) or ``.ssd``.
 
@@ -189,39 +225,11 @@ def load_ssp(path: Path) -> SystemDescription:
     except (OSError, ET.ParseError) as exc:
         raise SystemError_(f"{origin}: not a readable SSP system structure ({exc})") from exc
 
-    def local(el: Element) -> str:
-        return el.tag.split("}")[-1]
-
-    system = next((el for el in root if local(el) == "System"), None)
+    system = next((el for el in root if _local(el) == "System"), None)
     if system is None:
         raise SystemError_(f"{origin}: no System element")
-    comps, conns = [], []
-    for el in system.iter():
-        if local(el) == "Component":
-            name, source = el.get("name"), el.get("source")
-            if not name or not source:
-                raise SystemError_(f"{origin}: a Component needs a name and a source")
-            params: dict[str, Any] = {}
-            for p in el.iter():
-                if local(p) == "Parameter" and p.get("name"):
-                    params[p.get("name")] = _value(p, f"{origin}: {name}.{p.get('name')}")
-            comps.append(Component(name, folder / source, params))
-        elif local(el) == "Connection":
-            conns.append(
-                Connection(
-                    f"{el.get('startElement')}.{el.get('startConnector')}",
-                    f"{el.get('endElement')}.{el.get('endConnector')}",
-                )
-            )
-    step = stop = None
-    for el in root.iter():
-        if local(el) == "FixedStepMaster" and el.get("stepSize"):
-            step = _number(float, el.get("stepSize"), f"{origin}: FixedStepMaster stepSize")
-        if local(el) == "DefaultExperiment":
-            if el.get("stopTime"):
-                stop = _number(float, el.get("stopTime"), f"{origin}: DefaultExperiment stopTime")
-            if step is None and el.get("stepSize"):
-                step = _number(float, el.get("stepSize"), f"{origin}: DefaultExperiment stepSize")
+    comps, conns = _elements(system, origin, folder)
+    step, stop = _step_stop(root, origin)
     if step is None:
         raise SystemError_(f"{origin}: no step size (OSP FixedStepMaster or DefaultExperiment stepSize)")
     return SystemDescription(

@@ -40,10 +40,20 @@ def test_master_equals_direct_loop(fmu_dir, controller, preview, coupling):
     assert np.ptp(direct.pose_true[:, 0]) > 1e-6  # the loop really moved
 
 
-def test_gauss_seidel_and_jacobi_differ(fmu_dir):
+def test_gauss_seidel_and_jacobi_differ_by_one_sample_of_delay(fmu_dir):
     gs = split_rows(master_run(fmu_dir, "e5", "dmpc", 0.05, coupling="gauss-seidel"))
     jac = split_rows(master_run(fmu_dir, "e5", "dmpc", 0.05, coupling="jacobi"))
-    assert rel_err(gs["pose_true"], jac["pose_true"]) > 1e-6  # one sample of delay shows
+    assert gs["t"].size == jac["t"].size == 501
+    np.testing.assert_array_equal(gs["pose_true"][0], np.zeros(6))  # both start at home …
+    np.testing.assert_array_equal(jac["pose_true"][0], np.zeros(6))
+    np.testing.assert_array_equal(gs["volts"][:2], jac["volts"][:2])  # … and the controller's u(0) is the same
+    assert np.abs(gs["volts"][1] - 50.0).max() > 1.0  # E5 starts R away in x: u(0) moves the legs
+    # Jacobi: the plant held the controller's initial output (V_bias) over [0, h) and got u(0)
+    # one step later, from the same home state: its pose at t_2 is Gauss-Seidel's at t_1, bit for bit.
+    np.testing.assert_array_equal(jac["pose_true"][1], np.zeros(6))
+    assert np.abs(gs["pose_true"][1]).max() > 1e-8
+    np.testing.assert_array_equal(jac["pose_true"][2], gs["pose_true"][1])
+    assert rel_err(gs["pose_true"], jac["pose_true"]) > 0.05  # then the two loops part ways
 
 
 def _extracted_fmus() -> set[str]:

@@ -1,4 +1,9 @@
-"""``stage6dof reproduce`` on a short duration produces the report, its tables and plots (MODEL.md §6)."""
+"""``stage6dof reproduce`` on a short duration produces the report, its tables and plots (MODEL.md §6).
+
+Every run lasts what its experiment asks (``--duration 0.2``: a tracking run's first
+period plus 0.2 s, the others in full), records every step of every output, and the
+numbers of summary.json and of the report's tables are the scores of those recordings.
+"""
 
 from __future__ import annotations
 
@@ -11,8 +16,9 @@ from pathlib import Path
 import pytest
 
 from stage6dof.controller.catalogue import scenario_reference
-from stage6dof.harness.report import CONTROLLER_TITLES, EXPERIMENTS
-from stage6dof.plant_model.conventions import POSE_AXES
+from stage6dof.harness.report import CONTROLLER_TITLES, EXPERIMENTS, run_duration
+from stage6dof.harness.scoring import score_csv
+from stage6dof.plant_model.conventions import POSE_AXES, POSE_MEAS, VOLTAGES
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -40,6 +46,51 @@ def report_dir(fmu_dir, tmp_path_factory) -> Path:
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out
+
+
+SCORED_S = 0.2
+STEP_S = 1e-4
+
+
+def _summary(report_dir: Path) -> dict:
+    return json.loads((report_dir / "summary.json").read_text())
+
+
+def test_each_run_lasts_what_its_experiment_asks_and_records_every_step(report_dir):
+    for key, m in _summary(report_dir).items():
+        exp, label = key.split("/")
+        ref = scenario_reference(exp)
+        duration = run_duration(exp, SCORED_S) or ref.duration_s
+        if ref.kind == "tracking":
+            assert duration == pytest.approx(min(ref.duration_s, ref.period_s + SCORED_S)), key
+        assert m["steps"] == round(duration / STEP_S), key
+        ts = report_dir / "runs" / exp / label / "timeseries.csv"
+        with ts.open() as f:
+            header = f.readline().strip().split(",")
+            assert sum(1 for _ in f) == m["steps"] + 1, key  # t = 0 … the duration
+        wanted = {"time", *(f"plant.{a}" for a in (*POSE_MEAS, *POSE_AXES))}
+        wanted |= {f"controller.{v}" for v in VOLTAGES} if exp != "e2" else set()
+        assert wanted <= set(header), (key, sorted(wanted - set(header)))
+
+
+def test_summary_and_tables_are_the_recorded_runs_scores(report_dir):
+    summary = _summary(report_dir)
+    sections = re.split(r"^## ", (report_dir / "report.md").read_text(), flags=re.MULTILINE)
+    for exp in ("e4", "e5"):
+        ref = scenario_reference(exp)
+        section = next(s for s in sections if s.startswith(ref.name))
+        for label in ("pid-paper", "pi-margins", "dmpc-paper", "dmpc-preview"):
+            m = summary[f"{exp}/{label}"]
+            ts = report_dir / "runs" / exp / label / "timeseries.csv"
+            again = score_csv(scenario_reference(exp), ts, m["window_start_s"])
+            for a in POSE_AXES:
+                for k, v in m["axes"][a].items():
+                    assert again["axes"][a][k] == (None if v is None else pytest.approx(v, rel=1e-12)), (exp, a, k)
+            row = next(r for r in section.splitlines() if r.startswith(f"| {CONTROLLER_TITLES[label]} |"))
+            cells = [c.strip() for c in row.strip("|").split("|")]
+            for i, j in enumerate(ref.moving_axes):
+                e = m["axes"][POSE_AXES[j]]
+                assert cells[1 + i] == f"{e['max_error_pct']:.2f} / {e['max_error_true_pct']:.2f}", (exp, label)
 
 
 def test_report_files_exist(report_dir):

@@ -149,10 +149,19 @@ def test_preview_and_lead_must_match(tmp_path, fmu_dir):
     assert "controller.preview_samples = 10 differs from trajectory.lead_samples = 5" in msg
 
 
+def _wiring(checked) -> list[str]:
+    return sorted(f"{sc}.{s.name} → {tc}.{t.name}" for sc, s, tc, t in checked.connections)
+
+
 def test_jacobi_needs_no_order(tmp_path, fmu_dir):
+    gauss_seidel = check_system(load_system(write(tmp_path, fmu_dir)))
     path = write(tmp_path, fmu_dir, order="")
     path.write_text(path.read_text().replace('"gauss-seidel"', '"jacobi"'))
-    check_system(load_system(path))
+    checked = check_system(load_system(path))
+    assert checked.description.coupling == "jacobi"
+    assert checked.order == ["controller", "plant", "trajectory"]  # the components as the file lists them
+    assert _wiring(checked) == _wiring(gauss_seidel)  # connected by name alike: 6 V, 6 measured, 6 reference
+    assert len(_wiring(checked)) == 18 and "trajectory.z_ref → controller.z_ref" in _wiring(checked)
 
 
 def test_bad_toml_and_bad_coupling(tmp_path, fmu_dir):

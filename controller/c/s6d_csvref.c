@@ -1,4 +1,4 @@
-/* CSV pose references (see s6d_csvref.h): reading, the checks of references.validate, and
+/* CSV pose references (see s6d_csvref.h): reading, the checks of reference_csv.validate, and
  * numpy.interp. Everything here but s6d_csvref_eval runs at initialisation only. */
 #include "s6d_csvref.h"
 
@@ -13,7 +13,7 @@
 #include "s6d_format.h"
 #include "s6d_trajectory_config.h"
 
-/* The columns in references.py's CSV_COLUMNS order; index 1 + j is pose coordinate j. */
+/* The columns in reference_csv.py's CSV_COLUMNS order; index 1 + j is pose coordinate j. */
 static const char *const CSVREF_COLUMNS[7] = {"time", "x", "y", "alpha", "theta_x", "theta_y", "z"};
 #define CSVREF_EXPECTED "('time', 'x', 'y', 'alpha', 'theta_x', 'theta_y', 'z')"
 
@@ -75,7 +75,7 @@ static void csvref_repr(const char *s, char *out, size_t size)
     out[k] = '\0';
 }
 
-/* "<path>, data row r (line r+1), column 'name'" as references._where writes it; row 0 is
+/* "<path>, data row r (line r+1), column 'name'" as reference_csv._where writes it; row 0 is
  * the header row; column NULL: none. `column` is already quoted (or a number). */
 static const char *csvref_where(const csvref_reader *rd, long row, const char *column, char *buf, size_t size)
 {
@@ -300,7 +300,7 @@ static char *csvref_strip(const char *s, char *out)
 }
 
 /* ------------------------------------------------------------------------------------
- * the header (references.validate, first part) */
+ * the header (reference_csv.validate, first part) */
 
 static int csvref_find(const char *name)
 {
@@ -430,7 +430,7 @@ static int csvref_number(const char *text, double *v)
 }
 
 /* ------------------------------------------------------------------------------------
- * data rows (references.validate, second part) */
+ * data rows (reference_csv.validate, second part) */
 
 static int csvref_grow(csvref_reader *rd)
 {
@@ -498,7 +498,7 @@ static int csvref_data_row(csvref_reader *rd)
 }
 
 /* ------------------------------------------------------------------------------------
- * the whole table (references.validate, last part) */
+ * the whole table (reference_csv.validate, last part) */
 
 static int csvref_check_times(csvref_reader *rd)
 {

@@ -1,9 +1,9 @@
-/* CSV pose references in C99: the twin of controller/references.py::load_reference_csv
+/* CSV pose references in C99: the twin of controller/reference_csv.py::load_reference_csv
  * (spec MODEL.md §0, §3; INTERFACES.md §3: SI in CSV files).
  *
  * A header row naming the columns time, x, y, alpha, theta_x, theta_y, z (any order,
  * spaces around names ignored), then one row per sample; blank rows are skipped. Checked
- * as references.validate checks it, in the same order and with the same messages (each
+ * as reference_csv.validate checks it, in the same order and with the same messages (each
  * naming the file, the data row and the column): a missing, unknown or repeated column; no
  * data rows; a row with another field count than the header; a field that is not a number
  * or not finite; a time not strictly after the previous row's; a pose outside ±stroke/2 of

@@ -1,4 +1,4 @@
-/* Reference source in C99: the twin of controller/references.py as the Trajectory FMU
+/* Reference source in C99: the twin of controller/catalogue.py and references.py as the Trajectory FMU
  * uses it (fmus/adapters/trajectory.py; spec MODEL.md §0, §6; INTERFACES.md §2, §3).
  *
  * r(t) = centre + amplitude_scale · base(frequency_scale · t), base = experiment Ek of

@@ -26,10 +26,10 @@ from pathlib import Path
 from typing import Any
 
 from ...controller.defaults import DMPCDefaults
+from ...plant_model.conventions import VOLTAGES
 from ...plant_model.parameters import StageParameters, parse_overrides, parse_parameters
 from ..errors import HarnessError
 from ..fmu_instance import FmuInstance
-from .signals import VOLTAGES
 from .watchdog import Ramp
 
 __all__ = ["SafeLimits", "safe_limits", "FMU_PARAMETER_FILE"]

@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from ...plant_model.conventions import POSE_MEAS
 from .datagram import RUNNING
 from .pacing import percentiles
-from .signals import POSE_MEAS, SignalLists
+from .signals import SignalLists
 from .stats import pose_times, tracking_errors, write_trace
 
 __all__ = ["Records"]

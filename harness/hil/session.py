@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from ...plant_model.conventions import POSE_REF
 from ..errors import FmuCallError, HarnessError
 from ..fmu_instance import FmuInstance
 from .datagram import HOLDING, RAMPING, RUNNING, STATUS_NAMES, STOPPED
@@ -38,7 +39,7 @@ from .inject import Injector, InjectSpec
 from .limits import SafeLimits
 from .link import Link
 from .records import Records
-from .signals import CONTROLLER, POSE_REF, SignalLists
+from .signals import CONTROLLER, SignalLists
 from .watchdog import Watchdog
 
 __all__ = ["SessionPlan", "Session", "one_line", "describe"]

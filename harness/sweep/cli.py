@@ -68,7 +68,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         description="Run a sweep file: every run a full co-simulation through the FMUs, one row per run in "
         "DIR/runs.csv and DIR/runs.parquet, a report in DIR/report.md. Re-run to resume.",
     )
-    p.add_argument("sweep", help="sweep file (TOML, see docs/sweeps.md)")
+    p.add_argument("sweep", help='sweep file (TOML, see README "Sweeps")')
     p.add_argument(
         "--engine", choices=("local", "dask"), default="local", help="local process pool (default) or a Dask cluster"
     )

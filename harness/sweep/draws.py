@@ -121,36 +121,28 @@ def _shape(where: str, field: str, arr: np.ndarray, length: int | None) -> np.nd
     return arr
 
 
-def parse_distribution(target: str, entry: Any, nominal: Any) -> Distribution:
-    """Parse ``entry`` (a table with ``dist`` or a ``"±X %"`` string) for ``target``.
+def _plus_minus(where: str, target: str, entry: str, nominal: Any, length: int | None) -> Distribution:
+    """``"±X %"``: uniform over nominal · (1 ± X/100)."""
+    m = _PLUS_MINUS.match(entry)
+    if not m:
+        raise DistributionError(f"{where} = {entry!r}: a string distribution must read '±X %'")
+    rel = float(m.group(1))
+    if not (math.isfinite(rel) and 0 < rel < 100):
+        raise DistributionError(f"{where} = {entry!r}: the relative half-width must lie in (0, 100) %")
+    if nominal is None or isinstance(nominal, bool | int):
+        raise DistributionError(f"{where} = {entry!r}: '±X %' needs a real-valued parameter (nominal {nominal!r})")
+    nom = np.asarray(nominal, dtype=float)
+    low, high = (
+        np.minimum(nom * (1 - rel / 100), nom * (1 + rel / 100)),
+        np.maximum(nom * (1 - rel / 100), nom * (1 + rel / 100)),
+    )
+    if np.any(low >= high):
+        raise DistributionError(f"{where} = {entry!r}: the nominal {nominal!r} is 0, so ±X % is empty")
+    return Distribution(target, "uniform", (low, high), length)
 
-    ``nominal`` is the parameter file's value (None for ``seed``). Impossible
-    distributions (low ≥ high, negative std or sigma, an empty choice …) are refused.
-    """
-    where = f"[monte_carlo] {target}"
-    length = len(nominal) if isinstance(nominal, tuple) else None
-    if isinstance(entry, str):
-        m = _PLUS_MINUS.match(entry)
-        if not m:
-            raise DistributionError(f"{where} = {entry!r}: a string distribution must read '±X %'")
-        rel = float(m.group(1))
-        if not (math.isfinite(rel) and 0 < rel < 100):
-            raise DistributionError(f"{where} = {entry!r}: the relative half-width must lie in (0, 100) %")
-        if nominal is None or isinstance(nominal, bool | int):
-            raise DistributionError(f"{where} = {entry!r}: '±X %' needs a real-valued parameter (nominal {nominal!r})")
-        nom = np.asarray(nominal, dtype=float)
-        low, high = (
-            np.minimum(nom * (1 - rel / 100), nom * (1 + rel / 100)),
-            np.maximum(nom * (1 - rel / 100), nom * (1 + rel / 100)),
-        )
-        if np.any(low >= high):
-            raise DistributionError(f"{where} = {entry!r}: the nominal {nominal!r} is 0, so ±X % is empty")
-        return Distribution(target, "uniform", (low, high), length)
-    if not isinstance(entry, Mapping):
-        raise DistributionError(
-            f"{where} = {entry!r}: give a table with 'dist' ({', '.join(KINDS)}) or '±X %'; "
-            "a fixed value belongs in [plant]"
-        )
+
+def _kind_of(where: str, entry: Mapping[str, Any]) -> str:
+    """The table's ``dist``, its keys checked against that kind's."""
     kind = entry.get("dist")
     if kind not in KINDS:
         hint = suggestion(kind, KINDS) if isinstance(kind, str) else ""
@@ -165,25 +157,13 @@ def parse_distribution(target: str, entry: Any, nominal: Any) -> Distribution:
         )
     if missing := required - keys:
         raise DistributionError(f"{where}: a {kind} distribution needs {', '.join(sorted(missing))}")
-    if kind == "choice":
-        values = entry["values"]
-        if not isinstance(values, list) or not values:
-            raise DistributionError(f"{where}: values = {values!r} must be a non-empty list")
-        return Distribution(target, kind, tuple(values), length)
-    if kind == "integers":
-        lo, hi = entry["low"], entry["high"]
-        for name, v in (("low", lo), ("high", hi)):
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise DistributionError(f"{where}: {name} = {v!r} must be an integer")
-        if lo > hi:
-            raise DistributionError(f"{where}: low = {lo} is above high = {hi}")
-        return Distribution(target, kind, (lo, hi), None)
-    if kind == "uniform":
-        lo = _shape(where, "low", _number(where, "low", entry["low"], nominal), length)
-        hi = _shape(where, "high", _number(where, "high", entry["high"], nominal), length)
-        if np.any(lo >= hi):
-            raise DistributionError(f"{where}: low = {entry['low']!r} is not below high = {entry['high']!r}")
-        return Distribution(target, kind, (lo, hi), length)
+    return kind
+
+
+def _centre_spread(
+    where: str, target: str, kind: str, entry: Mapping[str, Any], nominal: Any, length: int | None
+) -> Distribution:
+    """A normal (mean, std) or lognormal (median, sigma) distribution; the centre defaults to the nominal."""
     centre_key = "mean" if kind == "normal" else "median"
     spread_key = "std" if kind == "normal" else "sigma"
     if centre_key in entry:
@@ -204,3 +184,41 @@ def parse_distribution(target: str, entry: Any, nominal: Any) -> Distribution:
     if kind == "lognormal" and np.any(centre <= 0):
         raise DistributionError(f"{where}: median = {centre.tolist()!r} must be > 0 for a lognormal")
     return Distribution(target, kind, (centre, spread), length)
+
+
+def parse_distribution(target: str, entry: Any, nominal: Any) -> Distribution:
+    """Parse ``entry`` (a table with ``dist`` or a ``"±X %"`` string) for ``target``.
+
+    ``nominal`` is the parameter file's value (None for ``seed``). Impossible
+    distributions (low ≥ high, negative std or sigma, an empty choice …) are refused.
+    """
+    where = f"[monte_carlo] {target}"
+    length = len(nominal) if isinstance(nominal, tuple) else None
+    if isinstance(entry, str):
+        return _plus_minus(where, target, entry, nominal, length)
+    if not isinstance(entry, Mapping):
+        raise DistributionError(
+            f"{where} = {entry!r}: give a table with 'dist' ({', '.join(KINDS)}) or '±X %'; "
+            "a fixed value belongs in [plant]"
+        )
+    kind = _kind_of(where, entry)
+    if kind == "choice":
+        values = entry["values"]
+        if not isinstance(values, list) or not values:
+            raise DistributionError(f"{where}: values = {values!r} must be a non-empty list")
+        return Distribution(target, kind, tuple(values), length)
+    if kind == "integers":
+        lo, hi = entry["low"], entry["high"]
+        for name, v in (("low", lo), ("high", hi)):
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise DistributionError(f"{where}: {name} = {v!r} must be an integer")
+        if lo > hi:
+            raise DistributionError(f"{where}: low = {lo} is above high = {hi}")
+        return Distribution(target, kind, (lo, hi), None)
+    if kind == "uniform":
+        lo = _shape(where, "low", _number(where, "low", entry["low"], nominal), length)
+        hi = _shape(where, "high", _number(where, "high", entry["high"], nominal), length)
+        if np.any(lo >= hi):
+            raise DistributionError(f"{where}: low = {entry['low']!r} is not below high = {entry['high']!r}")
+        return Distribution(target, kind, (lo, hi), length)
+    return _centre_spread(where, target, kind, entry, nominal, length)

@@ -13,10 +13,11 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from .engines import make_engine
 from .results import ResultStore, columns_for, input_row
-from .spec import SweepSpec
+from .spec import RunInputs, SweepSpec
 
 __all__ = ["SweepSummary", "run_sweep"]
 
@@ -48,6 +49,50 @@ class SweepSummary:
         )
 
 
+def _dispatch(
+    spec: SweepSpec,
+    pending: list[RunInputs],
+    store: ResultStore,
+    skipped: int,
+    engine_args: tuple[str, int | None, str | None],
+    progress: bool,
+) -> tuple[int, bool, Any]:
+    """Run ``pending`` on the engine, appending each row as it arrives; (runs, interrupted, engine).
+
+    KeyboardInterrupt stops the workers (killed) and returns with ``interrupted``; the
+    store is closed either way.
+    """
+    interrupted = False
+    ran = 0
+    eng = None
+    bar = None
+    try:
+        if pending:
+            eng = make_engine(*engine_args)
+            if progress:
+                from tqdm import tqdm
+
+                bar = tqdm(total=len(spec.runs), initial=skipped, unit="run", desc=spec.name, dynamic_ncols=True)
+            for run, row in eng.run(pending, spec.fmu_dir):
+                if row.get("status") == "interrupted":
+                    continue
+                store.append({**input_row(run), **row})
+                ran += 1
+                if bar is not None:
+                    bar.update(1)
+                    if row.get("status") != "ok":
+                        bar.set_postfix_str(f"last failure: {run.controller} run {run.index}")
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if bar is not None:
+            bar.close()
+        if eng is not None:
+            eng.close(kill=interrupted)
+        store.close()
+    return ran, interrupted, eng
+
+
 def run_sweep(
     spec: SweepSpec,
     out_dir: str | Path,
@@ -74,36 +119,7 @@ def run_sweep(
     pending = [r for r in spec.runs if r.run_id not in skipped_ids]
     store.write_parquet(spec.runs)
     t0 = time.perf_counter()
-    interrupted = False
-    ran = 0
-    eng = None
-    bar = None
-    try:
-        if pending:
-            eng = make_engine(engine, workers, address)
-            if progress:
-                from tqdm import tqdm
-
-                bar = tqdm(
-                    total=len(spec.runs), initial=len(skipped_ids), unit="run", desc=spec.name, dynamic_ncols=True
-                )
-            for run, row in eng.run(pending, spec.fmu_dir):
-                if row.get("status") == "interrupted":
-                    continue
-                store.append({**input_row(run), **row})
-                ran += 1
-                if bar is not None:
-                    bar.update(1)
-                    if row.get("status") != "ok":
-                        bar.set_postfix_str(f"last failure: {run.controller} run {run.index}")
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        if bar is not None:
-            bar.close()
-        if eng is not None:
-            eng.close(kill=interrupted)
-        store.close()
+    ran, interrupted, eng = _dispatch(spec, pending, store, len(skipped_ids), (engine, workers, address), progress)
     parquet = store.write_parquet(spec.runs)
     rows = store.table_rows(spec.runs)
     report_path = None

@@ -129,7 +129,6 @@ def _inputs(row: dict) -> str:
 def write_report(out_dir: str | Path, spec: SweepSpec, rows: Sequence[dict]) -> Path:
     """Write ``report.md`` and the PNGs for the finished ``rows`` of ``spec``."""
     out = Path(out_dir)
-    controllers = [c.label for c in spec.controllers]
     total = len(spec.runs)
     failed = [r for r in rows if r.get("status") != "ok"]
     lines = [
@@ -141,50 +140,7 @@ def write_report(out_dir: str | Path, spec: SweepSpec, rows: Sequence[dict]) -> 
         "",
     ]
     for scenario in spec.scenarios:
-        srows = [r for r in rows if r["scenario"] == scenario]
-        ok = [r for r in srows if r.get("status") == "ok"]
-        lines += [f"## {scenario}", ""]
-        png = _box_plot(out, scenario, ok, controllers)
-        if png:
-            lines += [f"![max error per controller and axis]({png})", ""]
-        axes = _moving_axes(ok)
-        lines += [
-            "| controller | runs | failed | " + " | ".join(f"{a} median / p95 / worst" for a in axes) + " |",
-            "|---|---|---|" + "---|" * len(axes),
-        ]
-        for c in controllers:
-            crows = [r for r in srows if r["controller"] == c]
-            cells = []
-            for a in axes:
-                v = np.array([r[f"max_error_pct_{a}"] for r in crows if r.get(f"max_error_pct_{a}") is not None])
-                cells.append(f"{np.median(v):.3f} / {np.percentile(v, 95):.3f} / {v.max():.3f}" if v.size else "—")
-            nfail = sum(r.get("status") != "ok" for r in crows)
-            lines.append(f"| {c} | {len(crows)} | {nfail} | " + " | ".join(cells) + " |")
-        lines += [
-            "",
-            f"### Worst cases ({scenario})",
-            "",
-            "| run_id | controller | worst % | " + " | ".join(f"{a} %" for a in axes) + " | inputs |",
-            "|---|---|---|" + "---|" * len(axes) + "---|",
-        ]
-        ranked = sorted(
-            (r for r in ok if r.get("worst_max_error_pct") is not None), key=lambda r: -r["worst_max_error_pct"]
-        )[:WORST_CASES]
-        for r in ranked:
-            cells = [_fmt(r.get(f"max_error_pct_{a}")) for a in axes]
-            lines.append(
-                f"| `{r['run_id']}` | {r['controller']} | {r['worst_max_error_pct']:.3f} | "
-                + " | ".join(cells)
-                + f" | {_inputs(r)} |"
-            )
-        lines.append("")
-        for ctrl in spec.controllers:
-            grid_axes = [k for k, values in ctrl.grid if len(values) > 1]
-            if not grid_axes:
-                continue
-            png = _heat_map(out, scenario, ctrl.label, grid_axes[:2], [r for r in ok if r["controller"] == ctrl.label])
-            if png:
-                lines += [f"### Tuning grid: {ctrl.label} ({' × '.join(grid_axes[:2])})", "", f"![heat map]({png})", ""]
+        lines += _scenario_section(out, spec, scenario, [r for r in rows if r["scenario"] == scenario])
     if failed:
         lines += ["## Failed runs", "", "| run_id | controller | inputs | reason |", "|---|---|---|---|"]
         for r in failed:
@@ -194,3 +150,52 @@ def write_report(out_dir: str | Path, spec: SweepSpec, rows: Sequence[dict]) -> 
     path = out / "report.md"
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
+
+
+def _scenario_section(out: Path, spec: SweepSpec, scenario: str, srows: list[dict]) -> list[str]:
+    """One scenario: the box plot, the per-controller table, the worst cases, the tuning heat maps."""
+    controllers = [c.label for c in spec.controllers]
+    ok = [r for r in srows if r.get("status") == "ok"]
+    lines = [f"## {scenario}", ""]
+    png = _box_plot(out, scenario, ok, controllers)
+    if png:
+        lines += [f"![max error per controller and axis]({png})", ""]
+    axes = _moving_axes(ok)
+    lines += [
+        "| controller | runs | failed | " + " | ".join(f"{a} median / p95 / worst" for a in axes) + " |",
+        "|---|---|---|" + "---|" * len(axes),
+    ]
+    for c in controllers:
+        crows = [r for r in srows if r["controller"] == c]
+        cells = []
+        for a in axes:
+            v = np.array([r[f"max_error_pct_{a}"] for r in crows if r.get(f"max_error_pct_{a}") is not None])
+            cells.append(f"{np.median(v):.3f} / {np.percentile(v, 95):.3f} / {v.max():.3f}" if v.size else "—")
+        nfail = sum(r.get("status") != "ok" for r in crows)
+        lines.append(f"| {c} | {len(crows)} | {nfail} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        f"### Worst cases ({scenario})",
+        "",
+        "| run_id | controller | worst % | " + " | ".join(f"{a} %" for a in axes) + " | inputs |",
+        "|---|---|---|" + "---|" * len(axes) + "---|",
+    ]
+    ranked = sorted(
+        (r for r in ok if r.get("worst_max_error_pct") is not None), key=lambda r: -r["worst_max_error_pct"]
+    )[:WORST_CASES]
+    for r in ranked:
+        cells = [_fmt(r.get(f"max_error_pct_{a}")) for a in axes]
+        lines.append(
+            f"| `{r['run_id']}` | {r['controller']} | {r['worst_max_error_pct']:.3f} | "
+            + " | ".join(cells)
+            + f" | {_inputs(r)} |"
+        )
+    lines.append("")
+    for ctrl in spec.controllers:
+        grid_axes = [k for k, values in ctrl.grid if len(values) > 1]
+        if not grid_axes:
+            continue
+        png = _heat_map(out, scenario, ctrl.label, grid_axes[:2], [r for r in ok if r["controller"] == ctrl.label])
+        if png:
+            lines += [f"### Tuning grid: {ctrl.label} ({' × '.join(grid_axes[:2])})", "", f"![heat map]({png})", ""]
+    return lines
