@@ -2,7 +2,7 @@
 
 Public names only; each lives in its own module (settings, design_model, observer,
 preview, qp, dmpc, pid, margins, inverse_kinematics), imported on first use: importing
-one module (``controller.references`` for a CSV check) does not load the others
+one module (``controller.reference_csv`` for a CSV check) does not load the others
 (python-control and matplotlib through ``margins``).
 """
 
