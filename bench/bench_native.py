@@ -268,14 +268,15 @@ def _recording(name: str, preview: int, duration_s: float) -> tuple[np.ndarray, 
     """What the Python DMPC received (r(t_k + L Ts), measured pose) in a closed-loop run."""
     from stage6dof.controller.closed_loop import simulate
     from stage6dof.controller.dmpc import DMPC
-    from stage6dof.controller.references import Reference, scenario_reference
+    from stage6dof.controller.catalogue import scenario_reference
+    from stage6dof.controller.references import Reference
     from stage6dof.controller.settings import DMPCSettings
     from stage6dof.plant_model.parameters import load_parameters
     from stage6dof.plant_model.plant import StagePlant
 
     p = load_parameters()
     if name == "E5x1.6":
-        ref = scenario_reference(5, p.with_values(circle_radius=1.6 * p.circle_radius))
+        ref = scenario_reference(5, p.with_values(circle_radius=1.6 * p.value("circle_radius")))
     else:
 
         def step(t: np.ndarray) -> np.ndarray:
@@ -285,9 +286,9 @@ def _recording(name: str, preview: int, duration_s: float) -> tuple[np.ndarray, 
 
         ref = Reference("X step 5 µm", 1.0, None, (0,), step)
     st = DMPCSettings.from_parameters(p, preview_samples=preview)
-    res = simulate(StagePlant(p, seed=0), DMPC(p, st), ref, duration_s, p.sample_time, lead_samples=preview, seed=0)
+    res = simulate(StagePlant(p, seed=0), DMPC(p, st), ref, duration_s, p.value("sample_time"), lead_samples=preview, seed=0)
     k = np.arange(res.t.size, dtype=np.int64)
-    return ref.sample((k + preview) * p.sample_time), res.pose_measured.copy()
+    return ref.sample((k + preview) * p.value("sample_time")), res.pose_measured.copy()
 
 
 def _replay(lib: ctypes.CDLL, refs: np.ndarray, meas: np.ndarray, preview: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""The master algorithm: fixed-step co-simulation on fmpy's FMI 2.0 API (issue 4; INTERFACES §1).
+"""The master algorithm: fixed-step co-simulation on fmpy's FMI 2.0 API (INTERFACES §1).
 
 - Gauss-Seidel (default): the FMUs step one after another in the system's ``order``
   (ours: controller, plant, trajectory), each reading the newest outputs; Jacobi: all
@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from ..plant_model.conventions import JACOBI
 from .errors import FmuCallError, HarnessError, SystemError_
 from .fmu3_instance import Fmu3Instance
 from .fmu_instance import FmuInstance
@@ -385,7 +386,7 @@ class Master:
         h: float,
     ) -> tuple[int, float]:
         order = [wired[name] for name in self.checked.order]
-        jacobi = desc.coupling == "jacobi"
+        jacobi = desc.coupling == JACOBI
         every = self.record_every
         bar = _progress(n_steps) if self.progress else None
         on_step = self.on_step

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stage6dof.controller.references import AXES, scenario_reference
+from stage6dof.controller.catalogue import scenario_reference
+from stage6dof.plant_model.conventions import POSE_AXES as AXES
 from stage6dof.harness.hil.datagram import RUNNING, STOPPED, encode
 from stage6dof.harness.master import Master
 from stage6dof.harness.recorder import read_timeseries

@@ -15,25 +15,19 @@ from pathlib import Path
 
 from fmpy.model_description import ModelDescription
 
-from ...controller.references import AXES
+from ...plant_model.conventions import POSE_MEAS, POSE_REF, VOLTAGES
 from ..errors import HarnessError
 
 __all__ = [
     "CONTROLLER",
     "PLANT",
     "SignalLists",
-    "POSE_MEAS",
-    "POSE_REF",
-    "VOLTAGES",
     "detect_side",
     "default_signals",
     "load_signals",
 ]
 
 CONTROLLER, PLANT = "controller", "plant"
-POSE_MEAS: tuple[str, ...] = tuple(f"{a}_meas" for a in AXES)
-POSE_REF: tuple[str, ...] = tuple(f"{a}_ref" for a in AXES)
-VOLTAGES: tuple[str, ...] = tuple(f"V_{i}" for i in range(1, 7))
 KEYS = ("receive", "send")  # the keys of a signal-list file
 
 
