@@ -266,9 +266,9 @@ def _build_dmpc(out: Path) -> ctypes.CDLL:
 
 def _recording(name: str, preview: int, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
     """What the Python DMPC received (r(t_k + L Ts), measured pose) in a closed-loop run."""
+    from stage6dof.controller.catalogue import scenario_reference
     from stage6dof.controller.closed_loop import simulate
     from stage6dof.controller.dmpc import DMPC
-    from stage6dof.controller.catalogue import scenario_reference
     from stage6dof.controller.references import Reference
     from stage6dof.controller.settings import DMPCSettings
     from stage6dof.plant_model.parameters import load_parameters

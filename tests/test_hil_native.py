@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from stage6dof.controller.catalogue import scenario_reference
-from stage6dof.plant_model.conventions import POSE_AXES as AXES
 from stage6dof.harness.hil.datagram import RUNNING, STOPPED, encode
 from stage6dof.harness.master import Master
 from stage6dof.harness.recorder import read_timeseries
 from stage6dof.harness.scenarios import RunSpec, build_system
+from stage6dof.plant_model.conventions import POSE_AXES as AXES
 from stage6dof.plant_model.parameters import load_parameters
 from tests.test_hil_loop import RUN_S, _closed_loop, _finish, _free_ports, _serve, _TestPeer
 
