@@ -286,7 +286,9 @@ def _recording(name: str, preview: int, duration_s: float) -> tuple[np.ndarray, 
 
         ref = Reference("X step 5 µm", 1.0, None, (0,), step)
     st = DMPCSettings.from_parameters(p, preview_samples=preview)
-    res = simulate(StagePlant(p, seed=0), DMPC(p, st), ref, duration_s, p.value("sample_time"), lead_samples=preview, seed=0)
+    res = simulate(
+        StagePlant(p, seed=0), DMPC(p, st), ref, duration_s, p.value("sample_time"), lead_samples=preview, seed=0
+    )
     k = np.arange(res.t.size, dtype=np.int64)
     return ref.sample((k + preview) * p.value("sample_time")), res.pose_measured.copy()
 

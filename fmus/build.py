@@ -198,12 +198,17 @@ def build_native(
         return [jobs[name].result() for name in native.NATIVE]
 
 
-def build_fmi3(out_dir: Path | None = None, parameter_file: Path = DEFAULT_PARAMETER_FILE) -> list[Path]:
-    """The native FMUs as FMI 3.0 FMUs (:mod:`.fmi3`) into ``out_dir`` (default: the fmi3 FMU folder)."""
+def build_fmi3(
+    out_dir: Path | None = None, parameter_file: Path = DEFAULT_PARAMETER_FILE, settings: Sequence[str] = ()
+) -> list[Path]:
+    """The native FMUs as FMI 3.0 FMUs (:mod:`.fmi3`) into ``out_dir`` (default: the fmi3 FMU folder);
+    ``settings`` as for :func:`build_native`."""
     from . import fmi3, native
 
+    generation = native.parse_settings(settings)
+    native.check_generation(native.Inputs(Path(parameter_file), load_parameters(parameter_file), generation))
     out = Path(out_dir) if out_dir is not None else fmu_dir("fmi3")
-    return [fmi3.build_fmi3_fmu(spec, out, Path(parameter_file)) for spec in native.NATIVE.values()]
+    return [fmi3.build_fmi3_fmu(spec, out, Path(parameter_file), generation) for spec in native.NATIVE.values()]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -220,12 +225,12 @@ def main(argv: list[str] | None = None) -> int:
         action="extend",
         default=[],
         metavar="NAME=VALUE",
-        help="with --kind native: what the native FMUs fix at generation — Np, Nc, loop_delay_samples, sample_time, "
+        help="with --kind native or fmi3: what the native FMUs fix at generation — Np, Nc, loop_delay_samples, sample_time, "
         "preview_samples_max, parameter_overrides (DMPC: fixed; PID: added to its margins-gains grid)",
     )
     args = parser.parse_args(argv)
-    if args.set and args.kind != "native":
-        parser.error("--set applies to the native FMUs: use it with --kind native")
+    if args.set and args.kind not in ("native", "fmi3"):
+        parser.error("--set applies to the native FMUs: use it with --kind native or --kind fmi3")
     if args.set:
         from . import native
 
@@ -240,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.kind in ("all", "native"):
         paths += build_native(args.out / "native" if args.out else None, settings=args.set)
     if args.kind in ("all", "fmi3"):
-        paths += build_fmi3(args.out / "fmi3" if args.out else None)
+        paths += build_fmi3(args.out / "fmi3" if args.out else None, settings=args.set)
     for path in paths:
         print(path)
     return 0
