@@ -225,8 +225,8 @@ def main(argv: list[str] | None = None) -> int:
         action="extend",
         default=[],
         metavar="NAME=VALUE",
-        help="with --kind native or fmi3: what the native FMUs fix at generation — Np, Nc, loop_delay_samples, sample_time, "
-        "preview_samples_max, parameter_overrides (DMPC: fixed; PID: added to its margins-gains grid)",
+        help="with --kind native or fmi3: what the native FMUs fix at generation — Np, Nc, loop_delay_samples, "
+        "sample_time, preview_samples_max, parameter_overrides (DMPC: fixed; PID: added to its margins-gains grid)",
     )
     args = parser.parse_args(argv)
     if args.set and args.kind not in ("native", "fmi3"):
