@@ -338,7 +338,7 @@ def write_dmpc_sources(
         config_header=config,
         data_header=data,
         osqp_dir=osqp_dir,
-        own_sources=(C_DIR / "s6d_dmpc.c", C_DIR / "s6d_dmpc_osqp.c"),
+        own_sources=(C_DIR / "s6d_dmpc.c", C_DIR / "s6d_dmpc_osqp.c", COMMON_DIR / "s6d_linalg.c"),
         osqp_sources=(*sorted((osqp_dir / "src").glob("*.c")), workspace),
         include_dirs=(out, C_DIR, COMMON_DIR),
         osqp_include_dirs=(osqp_dir / "inc" / "public", osqp_dir / "inc" / "private", osqp_dir),

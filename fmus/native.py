@@ -277,7 +277,7 @@ NATIVE: dict[str, NativeSpec] = {
         "DMPC",
         ("controllers", "DMPC"),
         "s6d_dmpc_fmu.c",
-        (CONTROLLER_C / "s6d_dmpc.c", CONTROLLER_C / "s6d_dmpc_osqp.c"),
+        (CONTROLLER_C / "s6d_dmpc.c", CONTROLLER_C / "s6d_dmpc_osqp.c", PLANT_C / "s6d_linalg.c"),
         _dmpc_generate,
         _dmpc_fixed,
         _dmpc_maxima,

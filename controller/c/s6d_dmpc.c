@@ -22,6 +22,7 @@
 #include "s6d_dmpc.h"
 #include "s6d_dmpc_data.h"
 #include "s6d_dmpc_osqp.h"
+#include "s6d_linalg.h"
 
 #define NDU S6D_DMPC_NDU
 #define NX S6D_DMPC_NX
@@ -213,26 +214,18 @@ static void dmpc_undo_push(s6d_dmpc *d) {
 /* ξ̂(k|k), x(k) and the unconstrained ΔU into the scratch (nothing committed); the
  * observer's constant term M_u (−V_b) is the generated xi_bias, as in the Python's gain. */
 static void dmpc_predict(s6d_dmpc *d, const double q[6]) {
-    int i, j, nw = 6 * (d->L + 1);
+    int i, nw = 6 * (d->L + 1);
     for (i = 0; i < NXI; i++) {
-        double s = 0.0;
-        for (j = 0; j < NXI; j++) s += s6d_dmpc_M_xi[i][j] * d->xi[j];
-        for (j = 0; j < 6; j++) s += s6d_dmpc_M_u[i][j] * d->u_prev[j];
+        double s = s6d_linalg_dot(NXI, s6d_dmpc_M_xi[i], d->xi);
+        s += s6d_linalg_dot(6, s6d_dmpc_M_u[i], d->u_prev);
         s += s6d_dmpc_xi_bias[i];
-        for (j = 0; j < 6; j++) s += s6d_dmpc_L_q[i][j] * q[j];
+        s += s6d_linalg_dot(6, s6d_dmpc_L_q[i], q);
         d->xi_new[i] = s;
     }
     for (i = 0; i < NM; i++) d->x[i] = d->xi_new[i] - d->xi[i];
-    for (i = 0; i < 6; i++) {
-        double s = 0.0;
-        for (j = 0; j < NM; j++) s += s6d_dmpc_C_m[i][j] * d->xi_new[j];
-        d->x[NM + i] = s;
-    }
+    for (i = 0; i < 6; i++) d->x[NM + i] = s6d_linalg_dot(NM, s6d_dmpc_C_m[i], d->xi_new);
     for (i = 0; i < NDU; i++) {
-        double s = 0.0;
-        for (j = 0; j < nw; j++) s += d->K_w[i][j] * d->preview[j];
-        for (j = 0; j < NX; j++) s -= d->K_x[i][j] * d->x[j];
-        d->du_new[i] = s;
+        d->du_new[i] = s6d_linalg_dot((size_t)nw, d->K_w[i], d->preview) - s6d_linalg_dot(NX, d->K_x[i], d->x);
     }
 }
 

@@ -47,6 +47,23 @@ S6D_API void s6d_linalg_matvec(size_t m, size_t n, const double *A, const double
     }
 }
 
+S6D_API double s6d_linalg_dot(size_t n, const double *a, const double *b)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s;
+    size_t j = 0;
+    for (; j + 4 <= n; j += 4) {
+        s0 += a[j] * b[j];
+        s1 += a[j + 1] * b[j + 1];
+        s2 += a[j + 2] * b[j + 2];
+        s3 += a[j + 3] * b[j + 3];
+    }
+    s = (s0 + s1) + (s2 + s3);
+    for (; j < n; j++) {
+        s += a[j] * b[j];
+    }
+    return s;
+}
+
 S6D_API void s6d_linalg_transpose(size_t m, size_t n, const double *A, double *B)
 {
     size_t i, j;

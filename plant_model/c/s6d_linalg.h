@@ -22,6 +22,11 @@ S6D_API void s6d_linalg_matmul(size_t m, size_t k, size_t n, const double *A, co
 /* y (m) = A (m × n) · x (n). */
 S6D_API void s6d_linalg_matvec(size_t m, size_t n, const double *A, const double *x, double *y);
 
+/* Σ a_j b_j (n ≥ 0) in four interleaved partial sums, added as (s0 + s1) + (s2 + s3), then
+ * the remaining n mod 4 terms: a fixed order (the same result with every compiler under
+ * -ffp-contract=off), four independent chains instead of one dependent chain of n adds. */
+S6D_API double s6d_linalg_dot(size_t n, const double *a, const double *b);
+
 /* B (n × m) = Aᵀ for A (m × n). */
 S6D_API void s6d_linalg_transpose(size_t m, size_t n, const double *A, double *B);
 
