@@ -23,7 +23,7 @@ import numpy as np
 
 from .parameters import StageParameters
 
-__all__ = ["Creep", "creep_state_space"]
+__all__ = ["Creep", "creep_state_space", "with_creep"]
 
 
 class Creep:
@@ -76,3 +76,18 @@ def creep_state_space(p: StageParameters, legs: int = 6) -> tuple[np.ndarray, np
     B = np.kron(np.eye(legs), (w / tau).reshape(n, 1))
     S = np.kron(np.eye(legs), np.ones((1, n)))
     return A, B, S
+
+
+def with_creep(A_c: np.ndarray, B_c: np.ndarray, p: StageParameters) -> tuple[np.ndarray, np.ndarray]:
+    """The structure ``x' = A_c x + B_c u`` with the creep lags appended: the plant's LTI block.
+
+    State ``[x; c]``: the structure sees ``u + S c`` (the drive plus the lags' sum per leg),
+    the lags ``c' = A_cr c + B_cr u`` (:func:`creep_state_space`).
+    """
+    A_cr, B_cr, S = creep_state_space(p)
+    n_s, n_c = A_c.shape[0], A_cr.shape[0]
+    A = np.zeros((n_s + n_c, n_s + n_c))
+    A[:n_s, :n_s] = A_c
+    A[:n_s, n_s:] = B_c @ S
+    A[n_s:, n_s:] = A_cr
+    return A, np.vstack([B_c, B_cr])

@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -26,10 +26,13 @@ __all__ = [
     "parse_overrides",
     "file_sha256",
     "write_parameter_file",
+    "with_metadata",
     "toml_value",
+    "SOURCES",
 ]
 
-SOURCES = ("paper", "datasheet", "assumed", "fitted", "compromise")
+# ``measured``: fitted to the user's own stage's recorded volts and poses (``stage6dof model fit``).
+SOURCES = ("paper", "datasheet", "assumed", "fitted", "compromise", "measured")
 
 
 class ParameterError(ValueError):
@@ -371,8 +374,29 @@ def toml_value(v: Any) -> str:
     return str(v)
 
 
-def write_parameter_file(params: StageParameters, path: str | Path) -> Path:
-    """Write ``params`` as a parameter file with its metadata (used by calibration)."""
+def with_metadata(
+    params: StageParameters, sources: Mapping[str, str] | None = None, notes: Mapping[str, str] | None = None
+) -> StageParameters:
+    """A copy with the ``source`` and/or ``note`` of named entries replaced (values unchanged)."""
+    new_sources, new_notes = dict(params.sources), dict(params.notes)
+    for name, source in (sources or {}).items():
+        if name not in _FIELDS:
+            raise ParameterError(f"unknown parameter {name!r}")
+        if source not in SOURCES:
+            raise ParameterError(f"parameter {name!r}: source {source!r} is not one of {SOURCES}")
+        new_sources[name] = source
+    for name, note in (notes or {}).items():
+        if name not in _FIELDS:
+            raise ParameterError(f"unknown parameter {name!r}")
+        new_notes[name] = str(note)
+    return replace(params, sources=new_sources, notes=new_notes)
+
+
+def write_parameter_file(params: StageParameters, path: str | Path, header: Sequence[str] = ()) -> Path:
+    """Write ``params`` as a parameter file with its metadata (calibration, ``model fit``).
+
+    ``header``: comment lines (without ``#``) written under the file's first line.
+    """
     by_section: dict[str, list[str]] = {}
     for f in _value_fields():
         name = f.name
@@ -383,7 +407,9 @@ def write_parameter_file(params: StageParameters, path: str | Path) -> Path:
             f'source = "{params.sources.get(name, "assumed")}", note = "{note}" }}'
         )
         by_section.setdefault(section, []).append(line)
-    out = ["# stage6dof parameter set (written by plant_model.parameters.write_parameter_file)", ""]
+    out = ["# stage6dof parameter set (written by plant_model.parameters.write_parameter_file)"]
+    out += [f"# {line}".rstrip() for line in header]
+    out.append("")
     for section, lines in by_section.items():
         out.append(f"[{section}]")
         out.extend(lines)

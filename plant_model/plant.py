@@ -42,13 +42,13 @@ import numpy as np
 
 from .bouc_wen import BoucWenCoefficients, advance_h, initial_state, loop_gain
 from .conventions import POSE_AXES
-from .creep import creep_state_space
+from .creep import with_creep
 from .dynamics import StageDynamics, zoh
 from .kinematics import leg_matrix
 from .parameters import StageParameters
 from .sensors import Sensors
 
-__all__ = ["StagePlant"]
+__all__ = ["StagePlant", "substep_count"]
 
 _CACHE_MAX = 64
 NOISE_BLOCK = 256
@@ -75,6 +75,17 @@ def _pcg64_state(words: Any) -> dict[str, Any]:
         "has_uint32": w[4],
         "uinteger": w[5],
     }
+
+
+def substep_count(step_s: float, max_substep_s: float) -> int:
+    """Internal sub-steps of one step: ``ceil(step_s / max_substep_s)``, at least 1 (INTERFACES.md §1)."""
+    n_float = step_s / max_substep_s * (1.0 - 1e-12)
+    if n_float > MAX_SUBSTEPS_PER_STEP:
+        raise ValueError(
+            f"a step of {step_s!r} s needs {math.ceil(n_float):.3g} sub-steps of max_substep_s = "
+            f"{max_substep_s!r} s, more than the limit of {MAX_SUBSTEPS_PER_STEP} per step"
+        )
+    return max(1, math.ceil(n_float))
 
 
 class _StepPlan:
@@ -128,16 +139,7 @@ class StagePlant:
         self._slew = tuple(float(s) for s in p.slew_rates)
         # continuous LTI block: structure (12) + creep lags (6·n_lags), input: drive u (6)
         A_c, B_c = self.dynamics.continuous
-        if self.creep:
-            A_cr, B_cr, S = creep_state_space(p)
-            n_s, n_c = A_c.shape[0], A_cr.shape[0]
-            A = np.zeros((n_s + n_c, n_s + n_c))
-            A[:n_s, :n_s] = A_c
-            A[:n_s, n_s:] = B_c @ S
-            A[n_s:, n_s:] = A_cr
-            self._A, self._B = A, np.vstack([B_c, B_cr])
-        else:
-            self._A, self._B = A_c, B_c
+        self._A, self._B = with_creep(A_c, B_c, p) if self.creep else (A_c, B_c)
         self.n_states = self._A.shape[0]
         # measurement rows: (I + E) q (scaled to LSB units when quantising) and σ on the noise inputs
         self._meas_scale = 1.0 / self.sensors.lsb if self.sensors.quantisation else np.ones(6)
@@ -186,13 +188,7 @@ class StagePlant:
             return plan
         if not (step_s > 0 and math.isfinite(step_s)):
             raise ValueError(f"step_s must be a finite positive number, got {step_s!r}")
-        n_float = step_s / self.params.max_substep_s * (1.0 - 1e-12)
-        if n_float > MAX_SUBSTEPS_PER_STEP:
-            raise ValueError(
-                f"a step of {step_s!r} s needs {math.ceil(n_float):.3g} sub-steps of max_substep_s = "
-                f"{self.params.max_substep_s!r} s, more than the limit of {MAX_SUBSTEPS_PER_STEP} per step"
-            )
-        n_sub = max(1, math.ceil(n_float))
+        n_sub = substep_count(step_s, self.params.max_substep_s)
         dt = step_s / n_sub
         Ad, Bd = self._zoh(dt)
         ns = self.n_states
