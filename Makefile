@@ -40,7 +40,14 @@ $(FMU_STAMP): $(STAMP) $(FMU_SOURCES) | native-tools
 	$(PY) -m stage6dof.fmus.build --out $(FMU_DIR)
 	touch $(FMU_STAMP)
 
+# make fmus PARAMS=my-stage.toml: every FMU kind from another parameter file, into build/fmus-<sha8>/
+# (the default FMUs, which make test uses, stay untouched)
+ifdef PARAMS
+fmus: $(STAMP) | native-tools
+	$(PY) -m stage6dof.fmus.build --params $(PARAMS)
+else
 fmus: $(FMU_STAMP)
+endif
 
 run: $(FMU_STAMP)
 	$(PY) -m stage6dof.harness reproduce --out results

@@ -1,4 +1,10 @@
-"""Build the FMUs: ``python -m stage6dof.fmus.build [--out DIR]`` (``make fmus``, ``stage6dof build``).
+"""Build the FMUs: ``python -m stage6dof.fmus.build [--out DIR] [--params FILE]`` (``make fmus``, ``stage6dof build``).
+
+With ``--params FILE`` every FMU kind is built from that parameter file (carried in each
+FMU's ``resources/stage6dof.toml``, so the FMUs carry its SHA-256) into
+``<FMU folder>-<first 8 hex digits of its SHA-256>`` beside the default FMU folder
+(:func:`parameter_fmu_dir`; ``build/fmus-1a2b3c4d`` in a checkout): the default FMUs stay
+untouched.
 
 For each Python FMU: stage the project's packages (``plant_model``, ``controller`` and the
 adapters) verbatim under the versioned package name ``stage6dof_v0_1_0`` — they import
@@ -22,11 +28,11 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
-from ..plant_model.conventions import FMU_PACKAGE, VERSION, fmu_dir
-from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, file_sha256, load_parameters
+from ..plant_model.conventions import FMU_PACKAGE, VERSION, fmu_dir, fmu_dir_origin
+from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, ParameterError, file_sha256, load_parameters
 from . import archive, binary
 
-__all__ = ["FmuSpec", "FMUS", "build_fmu", "build_all", "main"]
+__all__ = ["FmuSpec", "FMUS", "build_fmu", "build_all", "build_native", "parameter_fmu_dir", "main"]
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 RUNTIME_REQUIREMENTS = ("numpy", "scipy", "osqp")
@@ -204,19 +210,46 @@ def build_native(out_dir: Path | None = None, parameter_file: Path = DEFAULT_PAR
     return [native.build_native_fmu(spec, out, Path(parameter_file)) for spec in native.NATIVE.values()]
 
 
+def parameter_fmu_dir(parameter_file: Path) -> Path:
+    """``<default FMU folder>-<sha8>``: where the FMUs built from ``parameter_file`` go (module docstring)."""
+    base = fmu_dir_origin()[0]
+    return base.with_name(f"{base.name}-{file_sha256(parameter_file)[:8]}")
+
+
+def build_kinds(
+    out: Path | None, kind: str = "all", parameter_file: Path | None = None, use_our_binary: bool = True
+) -> list[Path]:
+    """Build the FMUs of ``kind`` (all, python, native) from ``parameter_file`` (default: the shipped one).
+
+    ``out`` None: the default FMU folder, or :func:`parameter_fmu_dir` for another parameter file.
+    """
+    file = Path(parameter_file) if parameter_file is not None else DEFAULT_PARAMETER_FILE
+    load_parameters(file)  # refused here, naming the entry, before anything is built
+    if out is None and parameter_file is not None:
+        out = parameter_fmu_dir(file)
+    paths = []
+    if kind in ("all", "python"):
+        paths += build_all(out, use_our_binary=use_our_binary, parameter_file=file)
+    if kind in ("all", "native"):
+        paths += build_native(out / "native" if out else None, parameter_file=file)
+    return paths
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m stage6dof.fmus.build", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: stage6dof where)")
     parser.add_argument("--kind", choices=("all", "python", "native"), default="all", help="which FMUs (default all)")
     parser.add_argument(
+        "--params", type=Path, default=None, help="parameter file (default: the shipped one) → <FMU folder>-<sha8>"
+    )
+    parser.add_argument(
         "--pythonfmu-binary", action="store_true", help="keep pythonfmu's own binaries (for benchmarks only)"
     )
     args = parser.parse_args(argv)
-    paths = []
-    if args.kind in ("all", "python"):
-        paths += build_all(args.out, use_our_binary=not args.pythonfmu_binary)
-    if args.kind in ("all", "native"):
-        paths += build_native(args.out / "native" if args.out else None)
+    try:
+        paths = build_kinds(args.out, args.kind, args.params, use_our_binary=not args.pythonfmu_binary)
+    except ParameterError as exc:
+        parser.exit(2, f"{parser.prog}: {exc}\n")
     for path in paths:
         print(path)
     return 0

@@ -1,6 +1,6 @@
 """The ``stage6dof`` command line (also ``python -m stage6dof.harness``).
 
-Subcommands: build, run, simulate, reproduce, export-ssp, host-env, hil, sweep.
+Subcommands: build, run, simulate, reproduce, export-ssp, host-env, hil, sweep, model.
 A user error — a bad option, a bad input file (system, sweep, CSV, signal list), a path
 that cannot be read or written — prints one line naming the file, the item and the
 problem, and exits 2; ``stage6dof --debug …`` prints the traceback too. A run that
@@ -17,6 +17,7 @@ import traceback
 from pathlib import Path
 from typing import NoReturn
 
+from . import model_cli
 from .errors import HarnessError
 from .hil import cli as hil_cli
 from .limits import MAX_STEPS_HELP, max_steps_option
@@ -73,12 +74,10 @@ def _fmu_dir(args: argparse.Namespace) -> Path | None:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
-    from ..fmus.build import build_all, build_native
+    from ..fmus.build import build_kinds
 
     out = output_folder(args.out) if args.out else None
-    paths = build_all(out) if args.kind in ("all", "python") else []
-    if args.kind in ("all", "native"):
-        paths += build_native(out / "native" if out else None)
+    paths = build_kinds(out, args.kind, Path(args.params) if args.params else None)
     for path in paths:
         print(path)
     return 0
@@ -112,11 +111,18 @@ def _spec_from(args: argparse.Namespace):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from .provenance import parameter_file_warning
     from .run import run_scenario
 
     spec = _spec_from(args)
     out = output_folder(args.out or Path("results") / "runs" / f"{args.scenario}-{args.controller}")
-    metrics = run_scenario(spec, out, fmu_dir=_fmu_dir(args), progress=not args.quiet, realtime=args.realtime)
+    params_file = Path(args.params) if args.params else None
+    metrics = run_scenario(
+        spec, out, fmu_dir=_fmu_dir(args), progress=not args.quiet, realtime=args.realtime, parameter_file=params_file
+    )
+    warning = parameter_file_warning(metrics.get("provenance") or {})
+    if warning:
+        print(f"stage6dof run: warning: {warning}", file=sys.stderr)
     if metrics["status"] != "ok":
         error = " ".join(str(metrics["error"]).split())
         print(
@@ -241,6 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build", help="build the FMUs", description="Build StagePlant, DMPC, PID, Trajectory.")
     p.add_argument("--out", default=None, help="output folder (default: the FMU folder, see stage6dof where)")
     p.add_argument("--kind", choices=("all", "python", "native"), default="all", help="which kind of FMU")
+    p.add_argument(
+        "--params", default=None, help="build from this parameter file (default: the shipped one) → <FMU folder>-<sha8>"
+    )
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("where", help="the FMU folder in use, and why", description="Print the FMU folder in use.")
@@ -263,6 +272,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default="python", help="which FMUs (default python)")
     p.add_argument("--realtime", action="store_true", help="pace the loop to wall-clock time")
     p.add_argument("--max-steps", type=max_steps_option, default=None, help=MAX_STEPS_HELP)
+    p.add_argument(
+        "--params",
+        default=None,
+        help="parameter file the references and the scoring read (default: the shipped one; give the file "
+        "the FMUs were built from)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
@@ -321,6 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     hil_cli.add_parser(sub)
     sweep_cli.add_parser(sub)
+    model_cli.add_parser(sub)
     return parser
 
 

@@ -14,7 +14,7 @@ from xml.etree import ElementTree as ET
 
 from ..plant_model.conventions import FMU_KINDS, FMU_NAMES, VERSION, fmu_dir_origin, project_root
 
-__all__ = ["git_commit", "fmu_inventory", "version_text", "where_text"]
+__all__ = ["git_commit", "fmu_inventory", "fmu_parameter_sha256", "version_text", "where_text"]
 
 
 def git_commit() -> str | None:
@@ -50,6 +50,11 @@ def _describe(fmu: Path) -> tuple[str, str | None]:
         return "unreadable", None
     guid = root.get("guid") or root.get("instantiationToken") or "?"
     return guid, hashlib.sha256(params).hexdigest() if params is not None else None
+
+
+def fmu_parameter_sha256(fmu: Path) -> str | None:
+    """SHA-256 of the parameter file an FMU carries (``resources/stage6dof.toml``); None without one."""
+    return _describe(Path(fmu))[1]
 
 
 def fmu_inventory(folder: Path | None = None) -> dict[str, dict[str, tuple[str, str | None]]]:

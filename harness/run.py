@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from ..controller.references import ReferenceError
-from ..plant_model.parameters import ParameterError, StageParameters, load_parameters
+from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, ParameterError, StageParameters, load_parameters
 from .errors import HarnessError
 from .jsonio import write_json
 from .master import Master
@@ -31,11 +31,17 @@ def run_scenario(
     progress: bool = False,
     plots: bool = True,
     realtime: bool = False,
+    parameter_file: Path | None = None,
 ) -> dict[str, Any]:
-    """Run one scenario through the FMUs; returns the metrics dict (also on error)."""
+    """Run one scenario through the FMUs; returns the metrics dict (also on error).
+
+    ``parameter_file``: the file the references, the scoring and the provenance read (default:
+    the shipped one; ``params``, if given, must have been loaded from it).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    p = params if params is not None else load_parameters()
+    file = Path(parameter_file) if parameter_file is not None else DEFAULT_PARAMETER_FILE
+    p = params if params is not None else load_parameters(file)
     t_start = time.perf_counter()
     try:
         spec = spec.resolved(p)
@@ -89,7 +95,7 @@ def run_scenario(
         "real_time_factor": (result.sim_time_s / result.wall_s) if result.wall_s > 0 else None,
         "record_every": spec.record_every,
         **scores,
-        "provenance": provenance(spec.seed, result.guids),
+        "provenance": provenance(spec.seed, result.guids, file, {c.name: c.fmu for c in system.components}),
     }
     metrics["status"] = result.status
     write_json(out / "metrics.json", metrics)

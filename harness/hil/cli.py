@@ -1,4 +1,5 @@
-"""``stage6dof hil serve``: run one FMU as a real-time HIL bridge (INTERFACES.md §7).
+"""``stage6dof hil serve``: run one FMU as a real-time HIL bridge (INTERFACES.md §7);
+``stage6dof hil play``: drive a real-time target with an excitation, recording a data set.
 
 Picked up by :mod:`harness.cli` through :func:`add_parser`. Exit status: 0 when the run
 completed or the peer stopped it, 3 when it ended in the watchdog's safe state, 130 on
@@ -93,8 +94,63 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return EXIT.get(stats["status"], 1)
 
 
+def _cmd_play(args: argparse.Namespace) -> int:
+    from .link import parse_address
+    from .play import DEFAULT_BIND, PlayConfig, play
+
+    cfg = PlayConfig(
+        excitation=Path(args.excitation),
+        peer=parse_address(args.peer, "--peer"),
+        out=Path(args.out),
+        bind=parse_address(args.bind, "--bind") if args.bind else DEFAULT_BIND,
+        params=Path(args.params) if args.params else None,
+        stats=Path(args.stats) if args.stats else None,
+        connect_timeout_s=args.connect_timeout,
+        start_after=args.start_after,
+        watchdog_periods=args.watchdog_periods,
+        align=args.align,
+    )
+    stats = play(cfg)
+    d = stats["datagrams"]
+    print(
+        f"hil play {stats['bind']} ↔ {stats['peer']}: {stats['status']}, {stats['rows']} of {stats['rows_planned']} "
+        f"rows → {stats['out']} (received {d['received']}, lost {d['lost']}, late {d['late']}, "
+        f"stale periods {stats['stale_periods']})",
+        flush=True,
+    )
+    for e in stats["events"]:
+        print(f"  row {e['row']}: {e['event']} ({e['reason']})")
+    return EXIT.get(stats["status"], 1)
+
+
+def _add_play(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "play",
+        help="drive a real-time target with an excitation and record a data set",
+        description="Send an excitation (stage6dof model excite) to a real-time target over the §7 datagram, "
+        "ramping from the bias and back, and record time, V_1 … V_6, x_meas … z_meas for stage6dof model fit.",
+    )
+    p.add_argument("excitation", help="excitation CSV: time, V_1 … V_6 (SI)")
+    p.add_argument(
+        "--peer", required=True, help="HOST:PORT of the target (it receives V_1 … V_6, sends x_meas … z_meas)"
+    )
+    p.add_argument("--out", required=True, help="the recorded data set (CSV)")
+    p.add_argument("--bind", help="HOST:PORT to listen on (default 127.0.0.1:50001)")
+    p.add_argument("--params", help="parameter file: the bias and slew limits of the ramps (default: the shipped one)")
+    p.add_argument("--stats", help="write the statistics JSON here")
+    p.add_argument("--connect-timeout", type=float, default=30.0, help="wait this long for the target, s")
+    p.add_argument("--start-after", type=int, default=200, help="start after this many datagrams from the target")
+    p.add_argument(
+        "--watchdog-periods", type=int, default=100, help="periods without a datagram before ramping to the bias"
+    )
+    p.add_argument(
+        "--align", choices=("lead", "peer"), default="lead", help="lead (default) or align to the target's periods"
+    )
+    p.set_defaults(func=_cmd_play)
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``hil serve`` to the ``stage6dof`` command line."""
+    """Add ``hil serve`` and ``hil play`` to the ``stage6dof`` command line."""
     hil = subparsers.add_parser(
         "hil",
         help="hardware in the loop: one FMU in real time over UDP",
@@ -156,3 +212,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="set an FMU parameter (repeatable)")
     p.add_argument("--cpu", type=int, default=None, help="pin the bridge to this CPU")
     p.set_defaults(func=_cmd_serve)
+    _add_play(sub)
