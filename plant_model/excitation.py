@@ -197,16 +197,26 @@ def _taper(n: int, m: int) -> np.ndarray:
 def _rate_limit(dev: np.ndarray, dmax: np.ndarray) -> np.ndarray:
     """Each leg follows ``dev`` moving by at most ``dmax`` per sample, from 0."""
     out = np.empty_like(dev)
-    v = np.zeros(6)
-    for k in range(dev.shape[0]):
-        v = v + np.clip(dev[k] - v, -dmax, dmax)
-        out[k] = v
+    for leg in range(dev.shape[1]):
+        d, v = float(dmax[leg]), 0.0
+        col = out[:, leg]
+        path = dev[:, leg]
+        if np.all(np.abs(np.diff(np.concatenate([[0.0], path]))) <= d):
+            col[:] = path  # nothing to limit (the smooth kinds)
+            continue
+        values = []
+        for target in path.tolist():
+            step = target - v
+            v = v + (d if step > d else (-d if step < -d else step))
+            values.append(v)
+        col[:] = values
     return out
 
 
 def _limits(params: StageParameters, h: float) -> tuple[np.ndarray, float]:
-    dmax = SLEW_MARGIN * np.asarray(params.slew_rates, dtype=float) * h
-    room = min(params.V_bias - params.V_min, params.V_max - params.V_bias)
+    v = params.value_dict()
+    dmax = SLEW_MARGIN * np.array([v["slew_rate_in"]] * 3 + [v["slew_rate_out"]] * 3) * h
+    room = min(v["V_bias"] - v["V_min"], v["V_max"] - v["V_bias"])
     return dmax, float(room)
 
 
@@ -217,17 +227,34 @@ def _check_legs(legs: Sequence[int]) -> tuple[int, ...]:
     return tuple(sorted(out))
 
 
-def _check_sensor_range(params: StageParameters, volts: np.ndarray, h: float) -> None:
-    """The linear model's pose (dynamic, every mode) stays inside SENSOR_MARGIN of the sensors' range."""
+def _peak_pose(params: StageParameters, volts: np.ndarray, h: float) -> np.ndarray:
+    """The largest |pose| per axis of the linear model (every mode, no amplifier) for ``volts``.
+
+    In the modes of the discrete model (one first-order recursion each, ``scipy.signal.lfilter``);
+    the state by state loop where the modes are ill-conditioned.
+    """
+    import scipy.signal
+
     from .linear_model import linear_model
 
     d = linear_model(params, step_s=h).discrete
-    x = np.zeros(d.A.shape[0])
-    peak = np.zeros(6)
-    for u in volts - params.V_bias:
-        x = d.A @ x + d.B @ u
+    u = volts - params.value_dict()["V_bias"]
+    lam, vec = np.linalg.eig(d.A)
+    if np.linalg.cond(vec) < 1e8:
+        drive = u @ np.linalg.solve(vec, d.B).T  # samples × modes
+        z = np.column_stack([scipy.signal.lfilter([0.0, 1.0], [1.0, -lam[m]], drive[:, m]) for m in range(lam.size)])
+        return np.abs((z @ vec[:6].T).real).max(axis=0)
+    x, peak = np.zeros(d.A.shape[0]), np.zeros(6)
+    for row in u:
+        x = d.A @ x + d.B @ row
         np.maximum(peak, np.abs(x[:6]), out=peak)
-    limit = SENSOR_MARGIN * np.asarray(params.quant_half_range, dtype=float)
+    return peak
+
+
+def _check_sensor_range(params: StageParameters, volts: np.ndarray, h: float) -> None:
+    """The linear model's pose stays inside SENSOR_MARGIN of the sensors' range (else refused)."""
+    peak = _peak_pose(params, volts, h)
+    limit = SENSOR_MARGIN * np.asarray(params.value_dict()["quant_half_range"], dtype=float)
     for axis, p, lim in zip(POSE_AXES, peak, limit, strict=True):
         if p > lim:
             raise ExcitationError(
@@ -255,7 +282,7 @@ def design_excitation(
     if kind not in KINDS:
         raise ExcitationError(f"--kind {kind!r} is not one of {', '.join(KINDS)}")
     legs = _check_legs(legs)
-    h = float(params.sample_time if sample_time is None else sample_time)
+    h = float(params.value_dict()["sample_time"] if sample_time is None else sample_time)
     if not (math.isfinite(h) and h > 0):
         raise ExcitationError(f"--sample-time {sample_time!r} must be a positive number of seconds")
     dmax, room = _limits(params, h)
@@ -290,8 +317,9 @@ def _frame(params, kind, legs, dev, h, dmax, lead_s, tail_s) -> Excitation:
     notes = []
     if np.abs(limited[lead:-tail] - dev).max() > 1e-9 * max(1.0, np.abs(dev).max()) and kind != "steps":
         notes.append("the rate limit shaped the sequence (the slew limit bound it)")
-    volts = params.V_bias + limited
-    volts[0] = volts[-1] = params.V_bias
+    bias = params.value_dict()["V_bias"]
+    volts = bias + limited
+    volts[0] = volts[-1] = bias
     _check_sensor_range(params, volts, h)
     return Excitation(kind, h, volts, legs, float(np.abs(limited).max()), tuple(notes))
 
@@ -303,16 +331,17 @@ def _frame(params, kind, legs, dev, h, dmax, lead_s, tail_s) -> Excitation:
 def load_excitation_csv(path: str | Path, params: StageParameters) -> Excitation:
     """``time, V_1 … V_6`` (SI, header row, uniform time) inside the amplifier's range; refused naming the row."""
     p = Path(path)
+    v = params.value_dict()
     columns, data = read_numeric_csv(p, required=HEADER, optional=())
     h = uniform_step(p, data[:, columns.index("time")])
     volts = data[:, [columns.index(v) for v in VOLTAGES]]
-    bad = np.argwhere((volts < params.V_min) | (volts > params.V_max))
+    bad = np.argwhere((volts < v["V_min"]) | (volts > v["V_max"]))
     if bad.size:
         r, c = bad[0]
         raise ExcitationError(
             f"{p}: row {r + 2}, {VOLTAGES[c]} = {float(volts[r, c])!r} V lies outside the amplifier's range "
-            f"{params.V_min:g} … {params.V_max:g} V"
+            f"{v['V_min']:g} … {v['V_max']:g} V"
         )
     driven = tuple(i + 1 for i in range(6) if np.ptp(volts[:, i]) > 0)
-    dev = float(np.abs(volts - params.V_bias).max())
+    dev = float(np.abs(volts - v["V_bias"]).max())
     return Excitation("file", h, volts, driven, dev)

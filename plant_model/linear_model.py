@@ -202,7 +202,7 @@ def _continuous(p: StageParameters, with_amplifier: bool, with_creep: bool) -> t
     if with_creep:
         A, B = append_creep(A, B, p)
     if with_amplifier:
-        wc = 2 * math.pi * float(p.amp_cutoff_hz)
+        wc = 2 * math.pi * float(p.value_dict()["amp_cutoff_hz"])
         n = A.shape[0]
         A = np.block([[A, B], [np.zeros((6, n)), -wc * np.eye(6)]])
         B = np.vstack([np.zeros((n, 6)), wc * np.eye(6)])
@@ -220,7 +220,7 @@ def _discrete_substep(
     Ad, Bd = zoh(*_continuous(p, False, with_creep), dt)
     if not with_amplifier:
         return Ad, Bd
-    a = math.exp(-2 * math.pi * float(p.amp_cutoff_hz) * dt)
+    a = math.exp(-2 * math.pi * float(p.value_dict()["amp_cutoff_hz"]) * dt)
     n = Ad.shape[0]
     A = np.block([[Ad, 0.5 * (1 + a) * Bd], [np.zeros((6, n)), a * np.eye(6)]])
     B = np.vstack([0.5 * (1 - a) * Bd, (1 - a) * np.eye(6)])
@@ -258,10 +258,11 @@ def linear_model(
         params = load_parameters(path)
         file, sha = str(path), file_sha256(path)
     p = params
-    h = float(p.sample_time if step_s is None else step_s)
+    v = p.value_dict()
+    h = float(v["sample_time"] if step_s is None else step_s)
     if not (math.isfinite(h) and h > 0):
         raise ValueError(f"step_s must be a finite positive number of seconds, got {step_s!r}")
-    n = substep_count(h, float(p.max_substep_s))
+    n = substep_count(h, float(v["max_substep_s"]))
     A, B = _continuous(p, with_amplifier, with_creep)
     Ad, Bd = _compose(*_discrete_substep(p, h / n, with_amplifier, with_creep), n)
     ns = A.shape[0]
@@ -269,7 +270,7 @@ def linear_model(
     C[:6, :6] = np.eye(6)
     C[6:, :6] = leg_matrix(p)
     D = np.zeros((12, 6))
-    names, units = _names(with_creep, with_amplifier, len(p.creep_tau))
+    names, units = _names(with_creep, with_amplifier, len(v["creep_tau"]))
     return LinearModel(
         continuous=Matrices(A, B, C, D),
         discrete=Matrices(Ad, Bd, C.copy(), D.copy(), h),
@@ -280,7 +281,7 @@ def linear_model(
         output_names=POSE_AXES + DELTAS,
         output_units=POSE_UNITS + ("m",) * 6,
         substeps=n,
-        V_bias=float(p.V_bias),
+        V_bias=float(v["V_bias"]),
         with_amplifier=bool(with_amplifier),
         with_creep=bool(with_creep),
         parameter_file=file,

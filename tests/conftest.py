@@ -36,3 +36,11 @@ def fmu_dir() -> Path:
 
         build_all(FMU_DIR)
     return FMU_DIR
+
+
+@pytest.fixture(scope="session")
+def fitted_stage(tmp_path_factory):
+    """One ``stage6dof model fit`` of a synthetic stage (tests/identification_data.py), shared."""
+    from tests.identification_data import fit_synthetic_stage
+
+    return fit_synthetic_stage(tmp_path_factory.mktemp("own-stage"))

@@ -88,3 +88,31 @@ def write_record(path: Path, step_s: float, volts: np.ndarray, pose: np.ndarray)
     t = np.arange(len(volts)) * step_s
     np.savetxt(path, np.column_stack([t, volts, pose]), delimiter=",", header=HEADER, comments="", fmt="%.17g")
     return path
+
+
+def fit_synthetic_stage(out: Path):
+    """Record the truth's multisine and steps runs into ``out`` and fit them with ``stage6dof model fit``."""
+    import json
+    from types import SimpleNamespace
+
+    from stage6dof.harness.cli import main
+    from stage6dof.plant_model.excitation import design_excitation
+
+    prior, truth = load_parameters(), perturbed_truth()
+    h = prior.value_dict()["sample_time"]
+    runs = {
+        "multisine": design_excitation(prior, "multisine", duration=0.6, seed=1),
+        "steps": design_excitation(prior, "steps", duration=3.6),
+    }
+    files = [
+        write_record(out / f"{name}.csv", h, e.volts, record(truth, e.volts, h, seed=seed))
+        for seed, (name, e) in enumerate(runs.items(), start=3)
+    ]
+    rc = main(["model", "fit", *map(str, files), "--out", str(out / "my-stage.toml"), "--quiet"])
+    if rc != 0:
+        raise RuntimeError(f"stage6dof model fit failed with exit status {rc}")
+    summary = json.loads((out / "fit-summary.json").read_text(encoding="utf-8"))
+    fitted = load_parameters(out / "my-stage.toml")
+    return SimpleNamespace(
+        out=out, file=out / "my-stage.toml", prior=prior, truth=truth, fitted=fitted, summary=summary
+    )

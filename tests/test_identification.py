@@ -2,13 +2,11 @@
 
 The synthetic truth (tests/identification_data.py) is recorded through the plant library
 with every realism effect on and one sample of input delay; the fit starts from the shipped
-file. One fit (module fixture, through the command line) serves the accuracy tests.
+file. One fit (the session fixture ``fitted_stage``, through the command line) serves the
+accuracy tests here and the FMU tests of tests/test_own_stage_fmus.py.
 """
 
 from __future__ import annotations
-
-import json
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -27,7 +25,7 @@ from stage6dof.plant_model.kinematics import leg_matrix
 from stage6dof.plant_model.parameters import load_parameters
 from stage6dof.plant_model.plant import StagePlant
 from stage6dof.plant_model.recordfile import DataFileError
-from tests.identification_data import DELAY, DelayedPlant, perturbed_truth, record, write_record
+from tests.identification_data import DELAY, DelayedPlant, record, write_record
 
 H = 1e-4
 NYQUIST = 0.5 / H
@@ -43,23 +41,8 @@ def _gains(p) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def fitted(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fit")
-    prior, truth = load_parameters(), perturbed_truth()
-    runs = {
-        "multisine": design_excitation(prior, "multisine", duration=0.6, seed=1),
-        "steps": design_excitation(prior, "steps", duration=3.6),
-    }
-    files = [
-        write_record(out / f"{name}.csv", H, e.volts, record(truth, e.volts, H, seed=seed))
-        for seed, (name, e) in enumerate(runs.items(), start=3)
-    ]
-    rc = main(["model", "fit", *map(str, files), "--out", str(out / "my-stage.toml"), "--quiet"])
-    assert rc == 0
-    summary = json.loads((out / "fit-summary.json").read_text(encoding="utf-8"))
-    return SimpleNamespace(
-        out=out, prior=prior, truth=truth, fitted=load_parameters(out / "my-stage.toml"), summary=summary
-    )
+def fitted(fitted_stage):
+    return fitted_stage
 
 
 def test_fit_recovers_the_modes_below_nyquist(fitted):

@@ -102,3 +102,20 @@ def test_overrides_apply_and_are_validated() -> None:
         parse_overrides("k_t = = 3")
     with pytest.raises(ParameterError, match="voltage range"):
         load_parameters(overrides="V_min = 60.0\nV_max = 40.0")
+
+
+def test_measured_is_a_source_and_metadata_can_be_set(tmp_path):
+    from stage6dof.plant_model.parameters import with_metadata, write_parameter_file
+
+    p = load_parameters()
+    q = with_metadata(p.with_values(k_t=3.6e6), sources={"k_t": "measured"}, notes={"k_t": "fitted to my stage"})
+    assert q.sources["k_t"] == "measured" and q.notes["k_t"] == "fitted to my stage"
+    assert p.sources["k_t"] == "fitted"  # the original is unchanged
+    path = write_parameter_file(q, tmp_path / "mine.toml", header=["fitted by a test", "second line"])
+    assert path.read_text(encoding="utf-8").splitlines()[1:3] == ["# fitted by a test", "# second line"]
+    back = load_parameters(path)
+    assert back.sources["k_t"] == "measured" and back.value_dict()["k_t"] == 3.6e6 and back == q
+    with pytest.raises(ParameterError, match=r"source 'guessed' is not one of"):
+        with_metadata(p, sources={"k_t": "guessed"})
+    with pytest.raises(ParameterError, match="unknown parameter 'k_x'"):
+        with_metadata(p, notes={"k_x": "?"})
