@@ -183,3 +183,30 @@ def test_records_are_checked(tmp_path):
     path.write_text(lines[0].replace("z_meas", "z_mea") + "\n" + "\n".join(lines[1:]))
     with pytest.raises(DataFileError, match=r"unknown column 'z_mea' \(did you mean 'z_meas'\?\)"):
         load_record(path, p)
+
+
+def test_modes_above_nyquist_keep_their_prior_values():
+    """At 5 kHz the x/y (≈ 3 kHz) and α modes are not observed: what only they fix keeps its prior value."""
+    from stage6dof.plant_model.identification import fit_stage
+    from stage6dof.plant_model.identification.summary import mode_rows
+
+    prior = load_parameters().with_values(creep=False)
+    v = prior.value_dict()
+    truth = prior.with_values(k_t=v["k_t"] * 1.15, k_c_in=v["k_c_in"] * 0.9, k_c_out=v["k_c_out"] * 0.9)
+    h = 2e-4
+    runs = [design_excitation(prior, "multisine", duration=0.4, sample_time=h)]
+    runs.append(design_excitation(prior, "steps", duration=1.8, sample_time=h))
+    recs = [make_record(f"r{i}", h, e.volts, record(truth, e.volts, h, seed=i), prior) for i, e in enumerate(runs)]
+    result = fit_stage(recs, prior)
+    assert set(result.selection.kept) == {"k_t", "k_c_in"}
+    why = result.selection.kept["k_t"]
+    assert "Nyquist frequency 2500 Hz" in why and "lie above it" in why
+    prior_f, truth_f = StageDynamics(prior).mode_frequencies_hz, StageDynamics(truth).mode_frequencies_hz
+    fit_f = StageDynamics(result.params).mode_frequencies_hz
+    below = fit_f < 0.95 * 2500
+    assert below.tolist() == [True, True, True, False, False, False]
+    assert np.abs(fit_f[below] / truth_f[below] - 1).max() < 0.01
+    assert np.abs(fit_f[~below] / prior_f[~below] - 1).max() < 0.01  # close to the prior, not to the truth
+    assert np.abs(truth_f[~below] / prior_f[~below] - 1).max() > 0.03
+    rows = mode_rows(result)
+    assert [r.observed for r in rows] == below.tolist() and all(not r.moved_by for r in rows[3:])

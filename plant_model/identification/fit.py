@@ -195,12 +195,16 @@ def _round(result: FitResult, paths, say: Callable[[str], None], final: bool) ->
         result.rel_std.update(sfit.rel_std)
         result.noise_ratio_frequency, result.evaluations = sfit.noise_ratio, result.evaluations + sfit.nfev
         say(f"structure: {', '.join(f'{n} = {v:.6g}' for n, v in sfit.values.items())} ({sfit.nfev} evaluations)")
+        for name in sfit.at_bound:
+            say(f"warning: {name} ended on a bound of the search: the model may not describe these data")
     tp = TimeProblem(result.records, paths, params, result.delay, sel.gains(), sel.creep(), sel.bouc_wen())
     tfit = fit_time(tp, tol, with_std=final)
     result.params = _apply_time(params, tfit)
     result.rel_std.update(tfit.rel_std)
     result.noise_ratio_time, result.evaluations = tfit.noise_ratio, result.evaluations + tfit.nfev
     say(f"hysteresis, creep, gains: RMS residual {tfit.noise_ratio:.3g} × noise ({tfit.nfev} evaluations)")
+    for name in tfit.at_bound:
+        say(f"warning: {name} ended on a bound of the search: the model may not describe these data")
 
 
 def fit_stage(

@@ -66,6 +66,7 @@ class StructureFit:
     k_amp: np.ndarray
     noise_ratio: float
     nfev: int
+    at_bound: tuple[str, ...] = ()  # entries that ended on a bound of the search (×0.2 … ×5, ζ ≤ 0.5)
 
 
 class StructureProblem:
@@ -206,10 +207,13 @@ def fit_structure(problem: StructureProblem, tol: float = 1e-8) -> StructureFit:
     std = relative_std(sol.jac, s2)
     _, k_amp = problem.solve(sol.x)
     p = problem.params_at(sol.x).value_dict()
+    lo, hi = problem.bounds()
+    edge = np.isclose(sol.x, lo, atol=1e-6) | np.isclose(sol.x, hi, atol=1e-6)
     return StructureFit(
         values={name: float(p[name]) for name in problem.names},
         rel_std={name: float(s) for name, s in zip(problem.names, std, strict=True)},
         k_amp=k_amp,
         noise_ratio=math.sqrt(2.0 * s2),  # a bin of noise: variance 1/2 in each of Re, Im
         nfev=int(sol.nfev),
+        at_bound=tuple(n for n, e in zip(problem.names, edge, strict=True) if e),
     )

@@ -42,6 +42,7 @@ class TimeFit:
     rel_std: dict[str, float]
     noise_ratio: float
     nfev: int
+    at_bound: tuple[str, ...] = ()  # Bouc-Wen entries that ended on a bound of the search (×0.1 … ×10)
 
 
 class TimeProblem:
@@ -208,6 +209,8 @@ def fit_time(problem: TimeProblem, tol: float = 1e-8, with_std: bool = True) -> 
             problem.residual, x, bounds=(math.log(0.1), math.log(10.0)), diff_step=1e-5, xtol=100 * tol, ftol=tol
         )
         x, nfev = sol.x, int(sol.nfev)
+    names = ("bw_alpha", "bw_beta", "bw_gamma")
+    edge = tuple(n for n, xi in zip(names, x, strict=True) if problem.fit_bw and abs(abs(xi) - math.log(10.0)) < 1e-6)
     B = problem.basis_matrix(x)
     k, w = problem.inner(B)
     if with_std:
@@ -216,7 +219,7 @@ def fit_time(problem: TimeProblem, tol: float = 1e-8, with_std: bool = True) -> 
     else:
         r = problem.y - B @ problem.coefficients(k, w)
         s2, rel = float(r @ r) / r.size, {}
-    return TimeFit(problem.bw_at(x), k, w, rel, math.sqrt(s2), nfev)
+    return TimeFit(problem.bw_at(x), k, w, rel, math.sqrt(s2), nfev, edge)
 
 
 def std_names(problem: TimeProblem, std: np.ndarray, k: np.ndarray, w: np.ndarray, bw: bool = True) -> dict[str, float]:
