@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from ..controller.references import Reference, ReferenceError
-from ..plant_model.parameters import ParameterError, StageParameters, load_parameters
+from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, ParameterError, StageParameters, load_parameters
 from .errors import HarnessError
 from .jsonio import write_json
 from .master import Master
@@ -80,11 +80,17 @@ def run_scenario(
     plots: bool = True,
     realtime: bool = False,
     record_format: str = "csv",
+    parameter_file: Path | None = None,
 ) -> dict[str, Any]:
-    """Run one scenario through the FMUs; returns the metrics dict (also on error)."""
+    """Run one scenario through the FMUs; returns the metrics dict (also on error).
+
+    ``parameter_file``: the file the references, the scoring and the provenance read (default:
+    the shipped one; ``params``, if given, must have been loaded from it).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    p = params if params is not None else load_parameters()
+    file = Path(parameter_file) if parameter_file is not None else DEFAULT_PARAMETER_FILE
+    p = params if params is not None else load_parameters(file)
     t_start = time.perf_counter()
     try:
         if record_format not in FORMATS:
@@ -118,7 +124,8 @@ def run_scenario(
     if result.steps > 0 or result.status == "ok":
         scores = scorer.result()
         scores.pop("scenario", None)
-    metrics = _metrics(spec, reference, result, scores, record_format)
+    prov = provenance(spec.seed, result.guids, file, {c.name: c.fmu for c in system.components})
+    metrics = _metrics(spec, reference, result, scores, record_format, prov)
     metrics.update(extra)
     write_json(out / "metrics.json", metrics)
     if plots and result.steps > 0:
@@ -129,7 +136,9 @@ def run_scenario(
     return metrics
 
 
-def _metrics(spec: RunSpec, reference: Reference, result: Any, scores: dict, record_format: str) -> dict[str, Any]:
+def _metrics(
+    spec: RunSpec, reference: Reference, result: Any, scores: dict, record_format: str, prov: dict[str, Any]
+) -> dict[str, Any]:
     return {
         "scenario": spec.scenario,
         "reference": reference.name,
@@ -153,5 +162,5 @@ def _metrics(spec: RunSpec, reference: Reference, result: Any, scores: dict, rec
         "timeseries": FORMATS[record_format],
         "ramp_in_s": spec.ramp_in_s,
         **scores,
-        "provenance": provenance(spec.seed, result.guids),
+        "provenance": prov,
     }

@@ -64,3 +64,11 @@ def fmi3_fmu_dir() -> Path:
 def native_fmu_dirs(native_fmu_dir, fmi3_fmu_dir) -> dict[str, Path]:
     """{"native": folder, "fmi3": folder} of the native FMI 2.0 and FMI 3.0 FMUs."""
     return {"native": native_fmu_dir, "fmi3": fmi3_fmu_dir}
+
+
+@pytest.fixture(scope="session")
+def fitted_stage(tmp_path_factory):
+    """One ``stage6dof model fit`` of a synthetic stage (tests/identification_data.py), shared."""
+    from tests.identification_data import fit_synthetic_stage
+
+    return fit_synthetic_stage(tmp_path_factory.mktemp("own-stage"))
