@@ -62,20 +62,20 @@ def _first_change(volts: np.ndarray) -> int:
 
 
 def _checks(name: str, volts: np.ndarray, pose: np.ndarray, params: StageParameters) -> None:
-    off = np.flatnonzero(np.abs(volts[0] - params.V_bias) > BIAS_TOLERANCE_V)
+    off = np.flatnonzero(np.abs(volts[0] - params.actuator.V_bias) > BIAS_TOLERANCE_V)
     if off.size:
         i = int(off[0])
         raise DataFileError(
             f"{name}: row 2, {VOLTAGES[i]} = {float(volts[0, i])!r} V: a record must start at rest at the bias "
-            f"V_bias = {params.V_bias:g} V (record a lead-in at the bias; stage6dof model excite does)"
+            f"V_bias = {params.actuator.V_bias:g} V (record a lead-in at the bias; stage6dof model excite does)"
         )
-    limit = SATURATION * np.asarray(params.quant_half_range, dtype=float)
+    limit = SATURATION * np.asarray(params.sensor.quant_half_range, dtype=float)
     sat = np.argwhere(np.abs(pose) >= limit)
     if sat.size:
         r, c = (int(x) for x in sat[0])
         raise DataFileError(
             f"{name}: row {r + 2}, {POSE_MEAS[c]} = {float(pose[r, c])!r}: at the sensors' range limit "
-            f"±{params.quant_half_range[c]:g} (saturated): record with a lower amplitude"
+            f"±{params.sensor.quant_half_range[c]:g} (saturated): record with a lower amplitude"
         )
 
 
@@ -94,7 +94,7 @@ def make_record(name: str, step_s: float, volts: np.ndarray, pose: np.ndarray, p
         sigma = np.maximum(pose[:rest].std(axis=0, ddof=1), floor)
     else:
         offset = np.zeros(6)
-        sigma = np.maximum(np.asarray(params.noise_sigma, dtype=float), floor)
+        sigma = np.maximum(np.asarray(params.sensor.noise_sigma, dtype=float), floor)
     return Record(name, float(step_s), volts, pose - offset, offset, sigma, rest, rest >= MIN_REST_ROWS)
 
 
