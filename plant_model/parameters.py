@@ -26,7 +26,7 @@ from __future__ import annotations
 import hashlib
 import math
 import tomllib
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from types import MappingProxyType
@@ -57,10 +57,13 @@ __all__ = [
     "parse_overrides",
     "file_sha256",
     "write_parameter_file",
+    "with_metadata",
     "toml_value",
+    "SOURCES",
 ]
 
-SOURCES = ("paper", "datasheet", "assumed", "fitted", "compromise")
+# ``measured``: fitted to the user's own stage's recorded volts and poses (``stage6dof model fit``).
+SOURCES = ("paper", "datasheet", "assumed", "fitted", "compromise", "measured")
 
 
 class ParameterError(ValueError):
@@ -620,9 +623,32 @@ def toml_value(v: Any) -> str:
     return str(v)
 
 
-def write_parameter_file(params: StageParameters, path: str | Path) -> Path:
-    """Write ``params`` as a parameter file with its metadata (used by calibration)."""
-    out = ["# stage6dof parameter set (written by plant_model.parameters.write_parameter_file)", ""]
+def with_metadata(
+    params: StageParameters, sources: Mapping[str, str] | None = None, notes: Mapping[str, str] | None = None
+) -> StageParameters:
+    """A copy with the ``source`` and/or ``note`` of named entries replaced (values unchanged)."""
+    entries = dict(params.entries)
+    for name, source in (sources or {}).items():
+        if name not in entries:
+            raise ParameterError(f"unknown parameter {name!r}")
+        if source not in SOURCES:
+            raise ParameterError(f"parameter {name!r}: source {source!r} is not one of {SOURCES}")
+        entries[name] = replace(entries[name], source=source)
+    for name, note in (notes or {}).items():
+        if name not in entries:
+            raise ParameterError(f"unknown parameter {name!r}")
+        entries[name] = replace(entries[name], note=str(note))
+    return _assemble(entries)
+
+
+def write_parameter_file(params: StageParameters, path: str | Path, header: Sequence[str] = ()) -> Path:
+    """Write ``params`` as a parameter file with its metadata (calibration, ``model fit``).
+
+    ``header``: comment lines (without ``#``) written under the file's first line.
+    """
+    out = ["# stage6dof parameter set (written by plant_model.parameters.write_parameter_file)"]
+    out += [f"# {line}".rstrip() for line in header]
+    out.append("")
     for section, names in SCHEMA.items():
         out.append(f"[{section}]")
         for name in names:
