@@ -50,7 +50,9 @@ PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 RUNTIME_REQUIREMENTS = ("numpy", "scipy", "osqp")
 PARAMETER_FILE_NAME = "stage6dof.toml"
 
-_SKIP_PARTS = {"__pycache__", "c"}  # the C twins are for the native FMUs, not the Python ones
+# Not carried by the Python FMUs: the C twins (the native FMUs'), the fit of a user's stage
+# (an offline tool that no slave imports).
+_SKIP_PARTS = {"__pycache__", "c", "identification"}
 _SKIP_SUFFIXES = {".pyc", ".so"}
 
 # The FMU's slave module. Every FMU carries an identical copy of the package; the first
