@@ -13,7 +13,7 @@ import pytest
 
 from stage6dof.controller.closed_loop import simulate
 from stage6dof.controller.dmpc import DMPC
-from stage6dof.controller.references import scenario_reference
+from stage6dof.controller.catalogue import scenario_reference
 from stage6dof.harness.cli import main
 from stage6dof.plant_model.bouc_wen import BoucWenCoefficients, loop_width
 from stage6dof.plant_model.dynamics import StageDynamics
