@@ -68,12 +68,18 @@ class PeaPath:
         steps = np.abs(np.diff(np.vstack([np.full(6, v["V_bias"]), lp]), axis=0))
         if np.all(steps <= slew):  # the slew limit never acts: the output is the low-pass
             return cls(np.clip(lp, v["V_min"], v["V_max"]), n, dt, True)
-        amp = Amplifier(prior)
-        out = np.empty_like(cmd)
-        for k, row in enumerate(record.volts.tolist()):
-            for s in range(n):
-                out[k * n + s] = amp.step(row, dt)
-        return cls(out, n, dt, True)
+        return cls(_slew_limited(lp, slew, v["V_bias"], Amplifier(prior)), n, dt, True)
+
+
+def _slew_limited(lp: np.ndarray, slew: np.ndarray, v_bias: float, amp: Amplifier) -> np.ndarray:
+    """The amplifiers' output per sub-step where the slew limit acts (the channel law of
+    plant_model.amplifier: low-pass ``lp`` of the clipped command, slew-limited, clipped)."""
+    out = np.empty_like(lp)
+    v = np.full(lp.shape[1], v_bias)
+    for j, target in enumerate(lp):
+        v = np.clip(v + np.clip(target - v, -slew, slew), amp.v_min, amp.v_max)
+        out[j] = v
+    return out
 
 
 def _h_path(v_end: np.ndarray, v_start: float, h_start: float, c: BoucWenCoefficients) -> np.ndarray:
