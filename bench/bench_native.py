@@ -160,7 +160,7 @@ def _host_work(tmp: Path, n: int, preview: int) -> dict:
     from tests import native_host as nh
 
     fmus = nh.unpack_loop(fmu_dir("native"), tmp / "fmus")
-    h = load_parameters().sample_time
+    h = load_parameters().value("sample_time")
     return {
         "tmp": tmp,
         "exe": nh.compile_host(tmp),

@@ -29,9 +29,16 @@ from fmpy.model_description import ModelDescription
 
 from .errors import FmuCallError
 
-__all__ = ["FmuInstance", "STATUS_NAMES"]
+__all__ = ["FmuInstance", "STATUS_NAMES", "HOT_CALLS"]
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
+# The calls of the master's stepping loop, also as ctypes function objects without argtypes
+# (:attr:`FmuInstance.raw`): called with prebuilt ctypes arguments they cost ~0.4 µs instead
+# of ~0.9 µs with argtypes conversion; their addresses serve the C loop (harness.cosim_c).
+HOT_CALLS = (
+    "fmi2SetReal", "fmi2GetReal", "fmi2SetInteger", "fmi2GetInteger", "fmi2SetBoolean", "fmi2GetBoolean",
+    "fmi2DoStep",
+)  # fmt: skip
 
 
 class FmuInstance:
@@ -57,6 +64,8 @@ class FmuInstance:
             self._get_real = _fn(dll, "fmi2GetReal", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)])
             self._get_integer = _fn(dll, "fmi2GetInteger", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)])
             self._get_boolean = _fn(dll, "fmi2GetBoolean", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)])
+            self.handle = c_void_p(self._c)  # the component, as the raw calls take it
+            self.raw = {name: _raw(dll, name) for name in HOT_CALLS}
         except BaseException:
             self.close()
             raise
@@ -77,6 +86,14 @@ class FmuInstance:
     # --- logging and status ----------------------------------------------------------
     def _fail(self, call: str, status: int | str) -> FmuCallError:
         return FmuCallError(self.name, call, self.time, status, list(self.log), self.fmu)
+
+    def failure(self, call: str, st: int) -> FmuCallError:
+        """The error of ``call`` returning status code ``st`` (> fmi2Warning) at :attr:`time`."""
+        return self._fail(call, STATUS_NAMES[st] if st < 6 else st)
+
+    def address(self, name: str) -> int:
+        """The address of one of :data:`HOT_CALLS` in the FMU's binary (for the C loop)."""
+        return ctypes.cast(self.raw[name], c_void_p).value
 
     def _guarded(self, call: str, fn: Any) -> Any:
         try:
@@ -233,6 +250,13 @@ def _callbacks_for(inst: FmuInstance) -> fmi2CallbackFunctions:
     except Exception:  # without the proxy, messages arrive unformatted
         pass
     return cb
+
+
+def _raw(dll: ctypes.CDLL, name: str) -> Any:
+    """A function object of its own (no argtypes: the caller passes ctypes objects), returning fmi2Status."""
+    f = dll._FuncPtr((name, dll))
+    f.restype = c_int
+    return f
 
 
 def _fn(dll: ctypes.CDLL, name: str, argtypes: list) -> Any:

@@ -34,6 +34,8 @@ from .fmu3_instance import Fmu3Instance
 from .fmu_instance import FmuInstance
 from .limits import max_steps_value, step_limit_problem
 from .recorder import Recorder, Source
+from .stepping import DiscreteFetch, Wired, python_loop
+from .stepping import wired as make_wired
 from .system import CheckedSystem, SystemDescription, check_system
 
 __all__ = ["RunResult", "Master", "InstancePool", "run_system"]
@@ -98,34 +100,6 @@ def open_instance(name: str, fmu: Path, model: Any) -> FmuInstance | Fmu3Instanc
     """An instance of the FMU's FMI version (2.0 or 3.0), with the master's hot path."""
     cls = Fmu3Instance if str(model.fmiVersion).startswith("3") else FmuInstance
     return cls(name, fmu, model)
-
-
-class _Wired:
-    """One component's hot-path arrays: inputs with their sources, outputs fetched each step."""
-
-    def __init__(self, inst: FmuInstance, in_vrs: list[int], out_vrs: list[int]) -> None:
-        self.inst = inst
-        self.in_vr, self.in_buf = inst.arrays(in_vrs)
-        self.out_vr, self.out_buf = inst.arrays(out_vrs)
-        self.sources: list[tuple[int, ctypes.Array, int]] = []  # (input slot, source buffer, source slot)
-        self.functions: list[tuple[int, Callable[[float], float]]] = []  # (input slot, f(t_k))
-        self.slow_inputs: list[tuple[str, int, _Wired, str, int]] = []
-
-    def pull(self, t: float) -> None:
-        """Inputs from the sources' output buffers (and input functions of t), one fmi2SetReal."""
-        buf = self.in_buf
-        for i, src, j in self.sources:
-            buf[i] = src[j]
-        for i, f in self.functions:
-            buf[i] = f(t)
-        if len(buf):
-            self.inst.set_real(self.in_vr, buf)
-        for kind, vr, src, skind, svr in self.slow_inputs:
-            self.inst.set_values(kind, [vr], src.inst.get_values(skind, [svr]))
-
-    def fetch(self) -> None:
-        if len(self.out_buf):
-            self.inst.get_real(self.out_vr, self.out_buf)
 
 
 class Master:
@@ -228,7 +202,7 @@ class Master:
                 inst.enter_initialization()
             for c in desc.components:
                 instances[c.name].exit_initialization()
-            wired, record_plan = self._wire(instances)
+            wired, record_plan = self._wire(instances, h)
             for w in wired.values():
                 w.fetch()
             recorder, sample = self._recorder(wired, record_plan)
@@ -281,7 +255,7 @@ class Master:
             guids,
         )
 
-    def _wire(self, instances: dict[str, FmuInstance]) -> tuple[dict[str, _Wired], list]:
+    def _wire(self, instances: dict[str, FmuInstance], h: float) -> tuple[dict[str, Wired], list]:
         chk = self.checked
         real_in: dict[str, list] = {c: [] for c in instances}
         real_out: dict[str, list[int]] = {c: [] for c in instances}
@@ -314,7 +288,7 @@ class Master:
             comp, _, var = ref.partition(".")
             fn_in[comp].append((chk.variables[comp][var].valueReference, fn))
         wired = {
-            c: _Wired(instances[c], [vr for vr, _, _ in real_in[c]] + [vr for vr, _ in fn_in[c]], real_out[c])
+            c: make_wired(instances[c], [vr for vr, _, _ in real_in[c]] + [vr for vr, _ in fn_in[c]], real_out[c], h)
             for c in instances
         }
         for c, items in real_in.items():
@@ -326,7 +300,7 @@ class Master:
             wired[tc].slow_inputs.append((t.type, t.valueReference, wired[sc], s.type, s.valueReference))
         return wired, record_plan
 
-    def _recorder(self, wired: dict[str, _Wired], plan: list) -> tuple[Recorder, Callable[[float], None]]:
+    def _recorder(self, wired: dict[str, Wired], plan: list) -> tuple[Recorder, Callable[[float], None]]:
         """The run's recorder and its row capture ``sample(t)`` (time first, then ``self.record``).
 
         Reals are copied straight from the components' output buffers; Integers and
@@ -342,9 +316,8 @@ class Master:
         offset = 0
         for (comp, kind), vrs in discrete.items():
             starts[(comp, kind)] = offset
-            vr_arr, _ = wired[comp].inst.arrays(vrs, ctypes.c_int)
             buf = (ctypes.c_int * len(vrs)).from_buffer(ints, offset * ctypes.sizeof(ctypes.c_int))
-            fetchers.append((wired[comp].inst.get_int, kind, vr_arr, buf))
+            fetchers.append(DiscreteFetch(wired[comp].inst, kind, vrs, buf))
             offset += len(vrs)
         placed: dict[int, tuple[ctypes.Array, list[tuple[int, int]]]] = {}
         for col, (kind, comp, idx) in enumerate(plan, start=1):
@@ -369,8 +342,8 @@ class Master:
             return recorder, capture
 
         def sample(t: float) -> None:
-            for get, kind, vr_arr, buf in fetchers:
-                get(kind, vr_arr, buf)
+            for fetch in fetchers:
+                fetch()
             capture(t)
 
         return recorder, sample
@@ -378,7 +351,7 @@ class Master:
     def _loop(
         self,
         desc: SystemDescription,
-        wired: dict[str, _Wired],
+        wired: dict[str, Wired],
         recorder: Recorder,
         sample: Callable[[float], None],
         n_steps: int,
@@ -387,49 +360,14 @@ class Master:
     ) -> tuple[int, float]:
         order = [wired[name] for name in self.checked.order]
         jacobi = desc.coupling == JACOBI
-        every = self.record_every
         bar = _progress(n_steps) if self.progress else None
-        on_step = self.on_step
-        wall_start = time.perf_counter()
-        pace_ns = int(round(h * 1e9))
-        start_ns = time.perf_counter_ns()
-        k = 0
         try:
-            for k in range(n_steps):
-                t = t0 + k * h
-                if jacobi:
-                    for w in order:
-                        w.pull(t)
-                    for w in order:
-                        w.inst.do_step(t, h)
-                    for w in order:
-                        w.fetch()
-                else:
-                    for w in order:
-                        w.pull(t)
-                        w.inst.do_step(t, h)
-                        w.fetch()
-                if (k + 1) % every == 0:
-                    sample(t0 + (k + 1) * h)
-                if bar is not None and k % 1000 == 999:
-                    bar.update(1000)
-                if on_step is not None and on_step(k, t + h) is False:
-                    k += 1
-                    break
-                if self.realtime:
-                    deadline = start_ns + (k + 1) * pace_ns
-                    while time.perf_counter_ns() < deadline:
-                        pass
-            else:
-                k = n_steps
-        except (FmuCallError, KeyboardInterrupt) as exc:
-            exc.steps_done = k  # type: ignore[attr-defined]
-            exc.wall_s = time.perf_counter() - wall_start  # type: ignore[attr-defined]
-            raise
+            return python_loop(
+                order, jacobi, sample, (n_steps, t0, h, self.record_every), bar, self.on_step, self.realtime
+            )
         finally:
             if bar is not None:
                 bar.close()
-        return k, time.perf_counter() - wall_start
 
 
 def _steps_of(desc: SystemDescription) -> int:
