@@ -34,11 +34,13 @@ from .fmu3_instance import Fmu3Instance
 from .fmu_instance import FmuInstance
 from .limits import max_steps_value, step_limit_problem
 from .recorder import Recorder, Source
-from .stepping import DiscreteFetch, Wired, python_loop
+from .stepping import DiscreteFetch, FastWired, Wired, python_loop
 from .stepping import wired as make_wired
 from .system import CheckedSystem, SystemDescription, check_system
 
-__all__ = ["RunResult", "Master", "InstancePool", "run_system"]
+__all__ = ["RunResult", "Master", "InstancePool", "run_system", "LOOPS"]
+
+LOOPS = ("auto", "python", "c")  # Master(loop=…): the C loop where it can run, or either one
 
 
 class InstancePool:
@@ -88,6 +90,8 @@ class RunResult:
     log: list[str] = field(default_factory=list)
     recorder: Recorder | None = field(default=None, repr=False)
     guids: dict[str, str] = field(default_factory=dict)
+    loop: str | None = None  # the stepping loop that ran: "python" (harness.stepping), "c" (harness.cosim_c)
+    loop_cpu_s: float = 0.0  # CPU seconds of the stepping thread in the loop (the writer thread not counted)
 
     def rows(self) -> Any:
         """The recorded rows as an array (time first)."""
@@ -121,6 +125,7 @@ class Master:
         record_format: str | None = None,
         sinks: Sequence[Any] = (),
         keep_rows: bool | None = None,
+        loop: str = "auto",
     ) -> None:
         if max_steps is not None:  # the caller's limit replaces the description's
             if isinstance(system, CheckedSystem):
@@ -147,6 +152,12 @@ class Master:
             raise HarnessError(f"start_inputs must be 'copy' or 'zero', got {start_inputs!r}")
         self.start_inputs = start_inputs
         self.pool = pool
+        if loop not in LOOPS:
+            raise HarnessError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
+        self.loop = loop
+        self.c_loop_obstacle = None if loop == "python" else self._c_loop_obstacle()
+        if loop == "c" and self.c_loop_obstacle:
+            raise HarnessError(f"loop='c': {self.c_loop_obstacle}")
 
     # --- what is recorded ------------------------------------------------------------------
     def _default_record(self) -> list[str]:
@@ -173,9 +184,29 @@ class Master:
             if ref in connected:
                 raise HarnessError(f"input function for {ref!r}: that input is connected already")
 
+    def _c_loop_obstacle(self) -> str | None:
+        """Why this run needs the Python loop (None: the C loop can run it)."""
+        if self.on_step is not None:
+            return "an on_step hook is called from the Python loop"
+        if self.realtime:
+            return "real-time pacing runs in the Python loop"
+        if self.inputs:
+            return "input functions of t are Python callables"
+        for name, model in self.checked.models.items():
+            if not str(model.fmiVersion).startswith("2"):
+                return f"component {name!r} is FMI {model.fmiVersion} (the C loop calls FMI 2.0)"
+        for sc, s, tc, t in self.checked.connections:
+            if s.type != "Real":
+                return f"{sc}.{s.name} -> {tc}.{t.name} is {s.type} (the C loop copies Reals only)"
+        from .cosim_c import unavailable
+
+        return unavailable()
+
     # --- the run ---------------------------------------------------------------------------
     def run(self) -> RunResult:
         desc = self.checked.description
+        self.loop_used: str | None = None
+        self.loop_cpu_s = 0.0
         t_setup = time.perf_counter()
         instances: dict[str, FmuInstance] = {}
         recorder: Recorder | None = None
@@ -205,7 +236,7 @@ class Master:
             wired, record_plan = self._wire(instances, h)
             for w in wired.values():
                 w.fetch()
-            recorder, sample = self._recorder(wired, record_plan)
+            recorder, sample, fetchers = self._recorder(wired, record_plan)
             sample(t0)
             if self.start_inputs == "zero":  # fmpy's SSP simulator: every connected input 0 at the first step
                 for w in wired.values():
@@ -214,7 +245,7 @@ class Master:
             for w in wired.values():  # connected outputs → inputs before the first step
                 w.pull(t0)
             setup_s = time.perf_counter() - t_setup
-            steps_done, wall = self._loop(desc, wired, recorder, sample, n_steps, t0, h)
+            steps_done, wall = self._loop(desc, wired, (recorder, sample, fetchers), n_steps, t0, h)
             for inst in instances.values():
                 inst.terminate()
             status, error, comp, call, log = "ok", None, None, None, []
@@ -253,6 +284,8 @@ class Master:
             log,
             recorder,
             guids,
+            self.loop_used,
+            self.loop_cpu_s,
         )
 
     def _wire(self, instances: dict[str, FmuInstance], h: float) -> tuple[dict[str, Wired], list]:
@@ -300,8 +333,9 @@ class Master:
             wired[tc].slow_inputs.append((t.type, t.valueReference, wired[sc], s.type, s.valueReference))
         return wired, record_plan
 
-    def _recorder(self, wired: dict[str, Wired], plan: list) -> tuple[Recorder, Callable[[float], None]]:
-        """The run's recorder and its row capture ``sample(t)`` (time first, then ``self.record``).
+    def _recorder(self, wired: dict[str, Wired], plan: list) -> tuple[Recorder, Callable[[float], None], list]:
+        """The run's recorder, its row capture ``sample(t)`` (time first, then ``self.record``)
+        and the discrete fetches ``sample`` makes first.
 
         Reals are copied straight from the components' output buffers; Integers and
         Booleans are fetched into one buffer per FMU and kind (one call each) first.
@@ -337,35 +371,48 @@ class Master:
         )
         capture = recorder.capture
         if not recorder.active:
-            return recorder, _no_row
+            return recorder, _no_row, fetchers
         if not fetchers:
-            return recorder, capture
+            return recorder, capture, fetchers
 
         def sample(t: float) -> None:
             for fetch in fetchers:
                 fetch()
             capture(t)
 
-        return recorder, sample
+        return recorder, sample, fetchers
 
     def _loop(
         self,
         desc: SystemDescription,
         wired: dict[str, Wired],
-        recorder: Recorder,
-        sample: Callable[[float], None],
+        recording: tuple[Recorder, Callable[[float], None], list[DiscreteFetch]],
         n_steps: int,
         t0: float,
         h: float,
     ) -> tuple[int, float]:
+        """The C loop where it can run (``loop`` "auto" or "c"), else the Python loop; the same numbers."""
+        recorder, sample, fetchers = recording
         order = [wired[name] for name in self.checked.order]
         jacobi = desc.coupling == JACOBI
+        use_c = self.loop != "python" and self.c_loop_obstacle is None
+        use_c = use_c and all(isinstance(w, FastWired) for w in order)
+        if self.loop == "c" and not use_c:
+            raise HarnessError("loop='c': a component is not an FMI 2.0 FmuInstance")
+        self.loop_used = "c" if use_c else "python"
         bar = _progress(n_steps) if self.progress else None
+        cpu = time.thread_time()
         try:
+            if use_c:
+                from .cosim_c import CLoop
+
+                active = recorder if recorder.active else None
+                return CLoop(order, jacobi, fetchers, active, (t0, h, self.record_every)).run(n_steps, bar)
             return python_loop(
                 order, jacobi, sample, (n_steps, t0, h, self.record_every), bar, self.on_step, self.realtime
             )
         finally:
+            self.loop_cpu_s = time.thread_time() - cpu
             if bar is not None:
                 bar.close()
 

@@ -149,6 +149,22 @@ class Recorder:
         if i == self.block_rows:
             self._emit()
 
+    def slots(self) -> tuple[int, np.ndarray, list[tuple[np.ndarray, ctypes.Array]]]:
+        """For a caller that writes rows itself (the master's C loop, :mod:`harness.cosim_c`):
+        the next row's index in the current block, the time column, and each source's block
+        (row-major, one row a copy of the whole buffer as :meth:`capture` makes it) with its buffer.
+        The arrays stay the same for the recorder's life."""
+        return self._i, self._times, [(raw, s.buffer) for raw, s in zip(self._raw, self._sources, strict=True)]
+
+    def wrote(self, n: int) -> None:
+        """``n`` rows were written into :meth:`slots` from the next row on; a full block is handed over."""
+        i = self._i + int(n)
+        if not 0 <= i <= self.block_rows:
+            raise ValueError(f"wrote {n} rows from row {self._i} of a {self.block_rows}-row block")
+        self._i = i
+        if i == self.block_rows:
+            self._emit()
+
     def append(self, row: Sequence[float]) -> None:
         """One ready row, time first (recorders made without ``sources``)."""
         self._row_buffer[:] = row[1:]
