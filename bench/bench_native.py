@@ -11,15 +11,18 @@ a timed assertion; every ratio is formed from figures of this one run.
      master's Gauss-Seidel loop, start values copied), every output of every FMU written
      each step to a file (float64 rows through a 1 MiB stdio buffer); the host's own
      timing of its stepping loop (``-t``);
-   - ``master_native`` / ``master_python``: ``harness.run.run_scenario`` (what
-     ``stage6dof run e5 --preview 10 --duration 1 [--fmu-kind native]`` runs) without the
-     plots: every output to timeseries.csv, the streaming scorer and the plots' thinned
-     copy; µs per step = the master's stepping loop (``wall_s``) / steps.
+   - ``master_native`` / ``master_native_py`` / ``master_python``: ``harness.run.run_scenario``
+     (what ``stage6dof run e5 --preview 10 --duration 1 [--fmu-kind native] [--loop …]``
+     runs) without the plots: every output to timeseries.csv, the streaming scorer and
+     the plots' thinned copy; the native FMUs through the master's C loop
+     (harness/c/s6d_cosim.c) and its Python loop (harness/stepping.py), the Python FMUs
+     with ``--loop auto``; µs per step = the master's stepping loop (``wall_s``) / steps.
 
    Targets: the C host ≥ 50× real time (≤ 2 µs per step, OSQP steps included), our
    master on the native FMUs ≥ 10× (≤ 10 µs per step). Where the master's time goes
-   (native FMUs): the same master recording in memory and recording nothing, the
-   FMUs' own share (the C host without recording), and the cost of one FMI call through
+   (native FMUs): the same master recording in memory and recording nothing, each loop
+   (CPU: ``RunResult.loop_cpu_s``, the stepping thread), the FMUs' own share (the C
+   host without recording), and the cost of one FMI call through
    :class:`harness.fmu_instance.FmuInstance`'s ctypes hot path.
 2. The DMPC's own C (controller/c/s6d_dmpc.c and OSQP's generated C, generated as the
    native FMU generates it, built with the FMU's flags) replaying the inputs of two
@@ -89,41 +92,28 @@ def _host_once(work: dict, record: bool) -> tuple[float, float]:
     return float(m.group(1)), float(m.group(2))
 
 
-def _user_run(kind: str, duration_s: float, preview: int, out: Path) -> tuple[float, None]:
+def _user_run(kind: str, duration_s: float, preview: int, out: Path, loop: str = "auto") -> tuple[float, None]:
     from stage6dof.harness.run import run_scenario
     from stage6dof.harness.scenarios import RunSpec
 
     spec = RunSpec("e5", "dmpc", preview=preview, duration_s=duration_s, fmu_kind=kind)
-    m = run_scenario(spec, out, plots=False)
+    m = run_scenario(spec, out, plots=False, loop=loop)
     if m["status"] != "ok":
         raise RuntimeError(f"{kind} run failed: {m['error']}")
+    if loop != "auto" and m["loop"] != loop:
+        raise RuntimeError(f"{kind} run: the {m['loop']} loop ran, not the {loop} loop")
     return m["wall_s"] / m["steps"] * 1e6, None
 
 
-class _ThreadCpu:
-    """The master's ``on_step``: this thread's CPU time at the first and the last step."""
-
-    def __init__(self, n: int) -> None:
-        self.last, self.cpu = n - 1, [0.0, 0.0]
-
-    def __call__(self, k: int, t: float) -> None:
-        if k == 0 or k == self.last:
-            self.cpu[k != 0] = time.thread_time()
-
-    def us_per_step(self) -> float:
-        return (self.cpu[1] - self.cpu[0]) / self.last * 1e6
-
-
-def _master_once(system: Any, record_nothing: bool) -> tuple[float, float]:
-    """(wall, CPU of the stepping thread) µs per step of our master's loop."""
+def _master_once(system: Any, record_nothing: bool, loop: str) -> tuple[float, float]:
+    """(wall, CPU of the stepping thread) µs per step of our master's ``loop`` (RunResult.loop_cpu_s)."""
     from stage6dof.harness.master import Master
 
     kw: dict[str, Any] = {"record": [], "keep_rows": False} if record_nothing else {}
-    hook = _ThreadCpu(int(round(system.stop_s / system.step_s)))
-    res = Master(system, on_step=hook, **kw).run()
-    if res.status != "ok":
-        raise RuntimeError(f"master run failed: {res.error}")
-    return res.wall_s / res.steps * 1e6, hook.us_per_step()
+    res = Master(system, loop=loop, **kw).run()
+    if res.status != "ok" or res.loop != loop:
+        raise RuntimeError(f"master run ({res.loop} loop) failed: {res.error}")
+    return res.wall_s / res.steps * 1e6, res.loop_cpu_s / res.steps * 1e6
 
 
 def fmi_call_ns(calls: int = 100_000) -> float:
@@ -177,21 +167,24 @@ def loops(duration_s: float = 1.0, preview: int = 10, repeats: int = 3) -> dict[
     n = int(round(duration_s / 1e-4))
     native = build_system(RunSpec("e5", "dmpc", preview=preview, duration_s=duration_s, fmu_kind="native"))
     tmp = Path(tempfile.mkdtemp(prefix="bench_native_"))
-    keys = ("c_host", "c_host_no_record", "master_native", "master_python", "memory", "nothing")
-    wall: dict[str, list[float]] = {k: [] for k in keys}
-    cpu: dict[str, list[float]] = {k: [] for k in keys}
+    runs = {
+        "c_host": lambda r: _host_once(work, True),
+        "c_host_no_record": lambda r: _host_once(work, False),
+        "master_native": lambda r: _user_run("native", duration_s, preview, tmp / f"nat{r}", "c"),
+        "master_native_py": lambda r: _user_run("native", duration_s, preview, tmp / f"natpy{r}", "python"),
+        "master_python": lambda r: _user_run("python", duration_s, preview, tmp / f"py{r}"),
+        "memory": lambda r: _master_once(native, False, "c"),
+        "memory_py": lambda r: _master_once(native, False, "python"),
+        "nothing": lambda r: _master_once(native, True, "c"),
+        "nothing_py": lambda r: _master_once(native, True, "python"),
+    }
+    wall: dict[str, list[float]] = {k: [] for k in runs}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
     try:
         work = _host_work(tmp, n, preview)
         for rep in range(repeats):
-            for key, fn in (
-                ("c_host", lambda: _host_once(work, True)),
-                ("c_host_no_record", lambda: _host_once(work, False)),
-                ("master_native", lambda r=rep: _user_run("native", duration_s, preview, tmp / f"nat{r}")),
-                ("master_python", lambda r=rep: _user_run("python", duration_s, preview, tmp / f"py{r}")),
-                ("memory", lambda: _master_once(native, False)),
-                ("nothing", lambda: _master_once(native, True)),
-            ):
-                w, c = fn()
+            for key, fn in runs.items():
+                w, c = fn(rep)
                 wall[key].append(w)
                 if c is not None:
                     cpu[key].append(c)
@@ -208,12 +201,14 @@ def loops(duration_s: float = 1.0, preview: int = 10, repeats: int = 3) -> dict[
         "runs_us": wall,
         "us_per_step": med,
         "cpu_runs_us": cpu,
-        "cpu_us_per_step": med_cpu,  # the C host: its process; the master: its stepping thread (hooked)
+        "cpu_us_per_step": med_cpu,  # the C host: its process; the master: its stepping thread
         "realtime_factor": {k: 100.0 / v for k, v in med.items()},  # h = 100 µs
         "breakdown_native_master": {  # CPU µs per step: less sensitive to a loaded machine than wall time
             "fmus_own_us": med_cpu["c_host_no_record"],
-            "master_loop_python_us": med_cpu["nothing"] - med_cpu["c_host_no_record"],
+            "master_loop_c_us": med_cpu["nothing"] - med_cpu["c_host_no_record"],
+            "master_loop_python_us": med_cpu["nothing_py"] - med_cpu["c_host_no_record"],
             "recording_in_memory_us": med_cpu["memory"] - med_cpu["nothing"],
+            "recording_in_memory_py_us": med_cpu["memory_py"] - med_cpu["nothing_py"],
             "recording_user_run_wall_us": med["master_native"] - med["nothing"],
             "fmi_call_ns": call_ns,
             "fmi_calls_per_step": 9,  # 3 × (SetReal, DoStep, GetReal); a recorded row adds 2 discrete fetches
@@ -401,11 +396,14 @@ def rows(res: dict[str, Any]) -> list[dict[str, Any]]:
     rf = lp["realtime_factor"]
     labels = {
         "c_host": "native loop in the C host, every output to a file",
-        "master_native": "native FMUs, our master (stage6dof run --fmu-kind native)",
-        "master_python": "Python FMUs, our master (stage6dof run)",
+        "master_native": "native FMUs, our master's C loop (stage6dof run --fmu-kind native)",
+        "master_native_py": "native FMUs, our master's Python loop (… --loop python)",
+        "master_python": "Python FMUs, our master (stage6dof run, --loop auto)",
         "c_host_no_record": "  C host recording nothing (the FMUs' own share)",
-        "memory": "  native FMUs, our master, rows in memory",
-        "nothing": "  native FMUs, our master, recording nothing",
+        "memory": "  native FMUs, master's C loop, rows in memory",
+        "memory_py": "  native FMUs, master's Python loop, rows in memory",
+        "nothing": "  native FMUs, master's C loop, recording nothing",
+        "nothing_py": "  native FMUs, master's Python loop, recording nothing",
     }
     out = []
     for key, label in labels.items():
@@ -437,7 +435,7 @@ def rows(res: dict[str, Any]) -> list[dict[str, Any]]:
 def summary_lines(res: dict[str, Any]) -> list[str]:
     """The targets (MET / NOT MET), the master's breakdown and the sweep throughput."""
     lp, us, o = res["loops"], res["loops"]["us_per_step"], res["osqp"]["osqp"]
-    b = lp["breakdown_native_master"]
+    b, c = lp["breakdown_native_master"], lp["cpu_us_per_step"]
 
     def met(ok: bool) -> str:
         return "MET" if ok else "NOT MET"
@@ -446,12 +444,18 @@ def summary_lines(res: dict[str, Any]) -> list[str]:
         f"target: native loop in the C host ≤ {TARGETS['c_host_us']:.0f} µs/step (≥ 50x real time): "
         f"{us['c_host']:.2f} µs → {met(lp['targets']['c_host_ok'])}",
         f"target: native FMUs through our master ≤ {TARGETS['master_us']:.0f} µs/step (≥ 10x real time): "
-        f"{us['master_native']:.1f} µs → {met(lp['targets']['master_ok'])} "
-        f"(Python FMUs: {us['master_python']:.1f} µs, × {us['master_python'] / us['master_native']:.1f})",
-        f"  where the master's time goes (native FMUs, CPU µs/step): the FMUs {b['fmus_own_us']:.1f}, the master's "
+        f"C loop {us['master_native']:.1f} µs → {met(lp['targets']['master_ok'])}; Python loop "
+        f"{us['master_native_py']:.1f} µs (× {us['master_native_py'] / us['master_native']:.1f}); "
+        f"Python FMUs: {us['master_python']:.1f} µs",
+        f"  master loop µs/step, native FMUs, Python vs C (wall; CPU of the stepping thread): user's run "
+        f"{us['master_native_py']:.2f} vs {us['master_native']:.2f}; rows in memory {us['memory_py']:.2f} vs "
+        f"{us['memory']:.2f} (CPU {c['memory_py']:.2f} vs {c['memory']:.2f}); recording nothing "
+        f"{us['nothing_py']:.2f} vs {us['nothing']:.2f} (CPU {c['nothing_py']:.2f} vs {c['nothing']:.2f})",
+        f"  where the master's time goes (native FMUs, CPU µs/step): the FMUs {b['fmus_own_us']:.1f}; the master's "
         f"loop in Python {b['master_loop_python_us']:.1f} (~{b['fmi_calls_us']:.1f} of it the 9 ctypes FMI calls "
-        f"at {b['fmi_call_ns']:.0f} ns), recording a row in memory {b['recording_in_memory_us']:.1f}; a user's "
-        f"run's recording (CSV, scorer, plot copy) adds {b['recording_user_run_wall_us']:.1f} µs wall",
+        f"at {b['fmi_call_ns']:.0f} ns), in C {b['master_loop_c_us']:.1f}; recording a row in memory "
+        f"{b['recording_in_memory_py_us']:.1f} (Python loop) / {b['recording_in_memory_us']:.1f} (C loop); a user's "
+        f"run's recording (CSV, scorer, plot copy) adds {b['recording_user_run_wall_us']:.1f} µs wall (C loop)",
         f"target: DMPC's OSQP path in C median ≤ {TARGETS['osqp_median_us']:.0f} µs, p99 ≤ "
         f"{TARGETS['osqp_p99_us']:.0f} µs: {o['median_us']:.1f} / {o['p99_us']:.1f} µs → "
         f"{met(res['osqp']['targets']['median_ok'] and res['osqp']['targets']['p99_ok'])}",

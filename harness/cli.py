@@ -70,6 +70,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 FORMAT_CHOICES = ("csv", "arrow", "parquet")  # harness.timeseries.FORMATS
+LOOP_CHOICES = ("auto", "python", "c")  # harness.master.LOOPS
 
 
 def _fmu_dir(args: argparse.Namespace) -> Path | None:
@@ -122,7 +123,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     spec = _spec_from(args)
     out = output_folder(args.out or Path("results") / "runs" / f"{args.scenario}-{args.controller}")
     metrics = run_scenario(
-        spec, out, fmu_dir=_fmu_dir(args), progress=not args.quiet, realtime=args.realtime, record_format=args.format
+        spec,
+        out,
+        fmu_dir=_fmu_dir(args),
+        progress=not args.quiet,
+        realtime=args.realtime,
+        record_format=args.format,
+        loop=args.loop,
     )
     if metrics["status"] != "ok":
         error = " ".join(str(metrics["error"]).split())
@@ -282,6 +289,12 @@ def _add_run(sub: Any) -> None:
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
     p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default="python", help="which FMUs (default python)")
     p.add_argument("--realtime", action="store_true", help="pace the loop to wall-clock time")
+    p.add_argument(
+        "--loop",
+        choices=LOOP_CHOICES,
+        default="auto",
+        help="the master's stepping loop: c (harness/c/s6d_cosim.c), python, or auto (C where it can run, default)",
+    )
     p.add_argument("--max-steps", type=max_steps_option, default=None, help=MAX_STEPS_HELP)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)

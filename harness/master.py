@@ -17,6 +17,12 @@
   A row is a copy of the output buffers into the recorder's preallocated block
   (:mod:`harness.recorder`); full blocks go to the file writer and the other sinks in
   the recorder's writer thread.
+- Two stepping loops make the same calls on the same buffers, bit for bit:
+  ``loop="python"`` (:mod:`harness.stepping`) and ``loop="c"`` (:mod:`harness.cosim_c`,
+  the GIL released while it steps). ``"auto"`` (default) takes the C loop unless the
+  run needs Python each step (``on_step``, real-time pacing, input functions), has an
+  FMI 3.0 component or a non-Real connection, or gcc is missing
+  (:attr:`Master.c_loop_obstacle` says which); ``RunResult.loop`` says which ran.
 """
 
 from __future__ import annotations

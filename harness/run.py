@@ -80,8 +80,11 @@ def run_scenario(
     plots: bool = True,
     realtime: bool = False,
     record_format: str = "csv",
+    loop: str = "auto",
 ) -> dict[str, Any]:
-    """Run one scenario through the FMUs; returns the metrics dict (also on error)."""
+    """Run one scenario through the FMUs; returns the metrics dict (also on error).
+
+    ``loop``: the master's stepping loop (:data:`harness.master.LOOPS`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     p = params if params is not None else load_parameters()
@@ -101,6 +104,7 @@ def run_scenario(
             progress=progress,
             realtime=realtime,
             inputs=input_functions(spec, p),
+            loop=loop,
         )
         columns = ["time", *master.record]
         policy = HarnessPolicy.of(p)
@@ -147,6 +151,7 @@ def _metrics(spec: RunSpec, reference: Reference, result: Any, scores: dict, rec
         "step_s": spec.step_s,
         "sim_time_s": result.sim_time_s,
         "wall_s": result.wall_s,
+        "loop": result.loop,
         "setup_s": result.setup_s,
         "real_time_factor": (result.sim_time_s / result.wall_s) if result.wall_s > 0 else None,
         "record_every": spec.record_every,

@@ -16,11 +16,16 @@ frequency_scale = 1.7e308 makes its reference NaN at t = 0.1674 s: the DMPC refu
 in fmi2SetReal) with rows, and without; a pass-through FMU whose fmi2DoStep fails at
 step 30. The sinks get the same blocks: the CSV file is the same bytes, the streaming
 scorer the same scores. ``loop="auto"`` runs the C loop in an ordinary run
-(``RunResult.loop``), and the Python loop where a per-step Python callable is needed.
+(``RunResult.loop``), and the Python loop where a per-step Python callable is needed,
+an FMI 3.0 component is in the system or no gcc is found (``unavailable()`` says so);
+``loop="c"`` then refuses naming the obstacle. ``stage6dof run --loop`` writes the loop
+that ran to metrics.json, the same timeseries.csv bytes either way, and a one-line
+error for a C loop that cannot run or a bad value.
 """
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 from dataclasses import dataclass, field
@@ -231,3 +236,49 @@ def test_auto_picks_the_c_loop_unless_a_python_callable_runs_each_step(fmu_dir, 
         Master(system, on_step=lambda k, t: None, loop="c")
     with pytest.raises(HarnessError, match="loop must be one of auto, python, c"):
         Master(system, loop="fast")
+
+
+def test_cli_run_loop_option(fmu_dir, native_fmu_dir, tmp_path, capsys):
+    """``stage6dof run --loop``: metrics.json names the loop that ran, the two runs' rows are the
+    same bytes; a C loop that cannot run (real-time pacing) and a bad value are one-line errors."""
+    from stage6dof.harness.cli import LOOP_CHOICES, main
+    from stage6dof.harness.master import LOOPS
+
+    assert LOOP_CHOICES == LOOPS
+    base = ["run", "e1", "--controller", "pid", "--duration", "0.02", "--fmu-kind", "native", "--quiet"]
+    base += ["--fmu-dir", str(fmu_dir)]
+    for loop in ("c", "python"):
+        assert main([*base, "--loop", loop, "--out", str(tmp_path / loop)]) == 0
+        metrics = json.loads((tmp_path / loop / "metrics.json").read_text())
+        assert (metrics["status"], metrics["loop"], metrics["steps"]) == ("ok", loop, 200)
+    assert (tmp_path / "c" / "timeseries.csv").read_bytes() == (tmp_path / "python" / "timeseries.csv").read_bytes()
+    capsys.readouterr()
+    assert main([*base, "--loop", "c", "--realtime", "--out", str(tmp_path / "rt")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "loop='c': real-time pacing runs in the Python loop" in err
+    with pytest.raises(SystemExit) as exc:
+        main([*base, "--loop", "fast", "--out", str(tmp_path / "bad")])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1 and "--loop" in err and "'fast'" in err
+
+
+def test_without_gcc_auto_falls_back_and_says_why(fmu_dir, native_fmu_dir, monkeypatch, tmp_path):
+    """No compiler (and no library built yet): ``unavailable()`` names the reason, "auto" runs
+    the Python loop with the same rows, ``loop="c"`` refuses naming it."""
+    from types import SimpleNamespace
+
+    from stage6dof.harness import cosim_c
+
+    system = system_of(Case("native", "e1", "pid", "gauss-seidel", 1, 0.01), fmu_dir)
+    with_c = Master(system).run()
+    monkeypatch.setattr(cosim_c, "_CACHE", {})
+    monkeypatch.setattr(cosim_c, "shutil", SimpleNamespace(which=lambda name: None))
+    monkeypatch.setattr(cosim_c, "library_path", lambda: tmp_path / "missing" / "s6d_cosim.so")
+    assert cosim_c.unavailable() == "the C loop cannot be built (gcc not found)"
+    master = Master(system)
+    assert master.c_loop_obstacle == cosim_c.unavailable()
+    without = master.run()
+    assert (with_c.loop, without.loop) == ("c", "python")
+    assert np.array_equal(without.rows(), with_c.rows())
+    with pytest.raises(HarnessError, match=r"loop='c': the C loop cannot be built \(gcc not found\)"):
+        Master(system, loop="c")
