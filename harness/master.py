@@ -224,21 +224,7 @@ class Master:
         h = desc.step_s
         n_steps = self.n_steps
         try:
-            for c in desc.components:
-                model = self.checked.models[c.name]
-                instances[c.name] = (
-                    self.pool.take(c.name, c.fmu, model)
-                    if self.pool is not None
-                    else open_instance(c.name, c.fmu, model)
-                )
-            for c in desc.components:
-                inst = instances[c.name]
-                for name, value in c.parameters.items():
-                    inst.set_value(name, value)
-                inst.setup(t0, t0 + n_steps * h)
-                inst.enter_initialization()
-            for c in desc.components:
-                instances[c.name].exit_initialization()
+            self._instantiate(instances, t0, t0 + n_steps * h)
             wired, record_plan = self._wire(instances, h)
             for w in wired.values():
                 w.fetch()
@@ -293,6 +279,24 @@ class Master:
             self.loop_used,
             self.loop_cpu_s,
         )
+
+    def _instantiate(self, instances: dict[str, FmuInstance], t0: float, t_end: float) -> None:
+        """Every component into ``instances`` (from the pool or loaded), its parameters set, set up
+        for [t0, t_end] and initialised; ``instances`` holds what was opened also when this fails."""
+        desc = self.checked.description
+        for c in desc.components:
+            model = self.checked.models[c.name]
+            instances[c.name] = (
+                self.pool.take(c.name, c.fmu, model) if self.pool is not None else open_instance(c.name, c.fmu, model)
+            )
+        for c in desc.components:
+            inst = instances[c.name]
+            for name, value in c.parameters.items():
+                inst.set_value(name, value)
+            inst.setup(t0, t_end)
+            inst.enter_initialization()
+        for c in desc.components:
+            instances[c.name].exit_initialization()
 
     def _wire(self, instances: dict[str, FmuInstance], h: float) -> tuple[dict[str, Wired], list]:
         chk = self.checked
