@@ -61,7 +61,7 @@ def work(tmp_path_factory, native_fmu_dir) -> dict:
         pytest.skip("gcc is not installed: the C host tests need it")
     tmp = tmp_path_factory.mktemp("native_hosts")
     fmus = nh.unpack_loop(native_fmu_dir, tmp / "fmus")
-    h = load_parameters().sample_time
+    h = load_parameters().value("sample_time")
     return {
         "tmp": tmp,
         "exe": nh.compile_host(tmp),
@@ -77,7 +77,7 @@ def master_rows(
     fmu_dir: Path, n_steps: int, coupling: str = "gauss-seidel", **controller: float
 ) -> tuple[list[str], np.ndarray]:
     """Our master on the native FMUs: E5, preview 10, every output recorded (``controller``: DMPC parameters)."""
-    h = load_parameters().sample_time
+    h = load_parameters().value("sample_time")
     spec = RunSpec(
         "e5", "dmpc", preview=PREVIEW, duration_s=n_steps * h, seed=SEED, coupling=coupling, fmu_kind="native"
     )
