@@ -17,6 +17,12 @@
   A row is a copy of the output buffers into the recorder's preallocated block
   (:mod:`harness.recorder`); full blocks go to the file writer and the other sinks in
   the recorder's writer thread.
+- Two stepping loops make the same calls on the same buffers, bit for bit:
+  ``loop="python"`` (:mod:`harness.stepping`) and ``loop="c"`` (:mod:`harness.cosim_c`,
+  the GIL released while it steps). ``"auto"`` (default) takes the C loop unless the
+  run needs Python each step (``on_step``, real-time pacing, input functions), has an
+  FMI 3.0 component or a non-Real connection, or gcc is missing
+  (:attr:`Master.c_loop_obstacle` says which); ``RunResult.loop`` says which ran.
 """
 
 from __future__ import annotations
@@ -34,9 +40,13 @@ from .fmu3_instance import Fmu3Instance
 from .fmu_instance import FmuInstance
 from .limits import max_steps_value, step_limit_problem
 from .recorder import Recorder, Source
+from .stepping import DiscreteFetch, FastWired, Wired, python_loop
+from .stepping import wired as make_wired
 from .system import CheckedSystem, SystemDescription, check_system
 
-__all__ = ["RunResult", "Master", "InstancePool", "run_system"]
+__all__ = ["RunResult", "Master", "InstancePool", "run_system", "LOOPS"]
+
+LOOPS = ("auto", "python", "c")  # Master(loop=…): the C loop where it can run, or either one
 
 
 class InstancePool:
@@ -86,6 +96,8 @@ class RunResult:
     log: list[str] = field(default_factory=list)
     recorder: Recorder | None = field(default=None, repr=False)
     guids: dict[str, str] = field(default_factory=dict)
+    loop: str | None = None  # the stepping loop that ran: "python" (harness.stepping), "c" (harness.cosim_c)
+    loop_cpu_s: float = 0.0  # CPU seconds of the stepping thread in the loop (the writer thread not counted)
 
     def rows(self) -> Any:
         """The recorded rows as an array (time first)."""
@@ -98,34 +110,6 @@ def open_instance(name: str, fmu: Path, model: Any) -> FmuInstance | Fmu3Instanc
     """An instance of the FMU's FMI version (2.0 or 3.0), with the master's hot path."""
     cls = Fmu3Instance if str(model.fmiVersion).startswith("3") else FmuInstance
     return cls(name, fmu, model)
-
-
-class _Wired:
-    """One component's hot-path arrays: inputs with their sources, outputs fetched each step."""
-
-    def __init__(self, inst: FmuInstance, in_vrs: list[int], out_vrs: list[int]) -> None:
-        self.inst = inst
-        self.in_vr, self.in_buf = inst.arrays(in_vrs)
-        self.out_vr, self.out_buf = inst.arrays(out_vrs)
-        self.sources: list[tuple[int, ctypes.Array, int]] = []  # (input slot, source buffer, source slot)
-        self.functions: list[tuple[int, Callable[[float], float]]] = []  # (input slot, f(t_k))
-        self.slow_inputs: list[tuple[str, int, _Wired, str, int]] = []
-
-    def pull(self, t: float) -> None:
-        """Inputs from the sources' output buffers (and input functions of t), one fmi2SetReal."""
-        buf = self.in_buf
-        for i, src, j in self.sources:
-            buf[i] = src[j]
-        for i, f in self.functions:
-            buf[i] = f(t)
-        if len(buf):
-            self.inst.set_real(self.in_vr, buf)
-        for kind, vr, src, skind, svr in self.slow_inputs:
-            self.inst.set_values(kind, [vr], src.inst.get_values(skind, [svr]))
-
-    def fetch(self) -> None:
-        if len(self.out_buf):
-            self.inst.get_real(self.out_vr, self.out_buf)
 
 
 class Master:
@@ -147,6 +131,7 @@ class Master:
         record_format: str | None = None,
         sinks: Sequence[Any] = (),
         keep_rows: bool | None = None,
+        loop: str = "auto",
     ) -> None:
         if max_steps is not None:  # the caller's limit replaces the description's
             if isinstance(system, CheckedSystem):
@@ -173,6 +158,12 @@ class Master:
             raise HarnessError(f"start_inputs must be 'copy' or 'zero', got {start_inputs!r}")
         self.start_inputs = start_inputs
         self.pool = pool
+        if loop not in LOOPS:
+            raise HarnessError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
+        self.loop = loop
+        self.c_loop_obstacle = None if loop == "python" else self._c_loop_obstacle()
+        if loop == "c" and self.c_loop_obstacle:
+            raise HarnessError(f"loop='c': {self.c_loop_obstacle}")
 
     # --- what is recorded ------------------------------------------------------------------
     def _default_record(self) -> list[str]:
@@ -199,9 +190,29 @@ class Master:
             if ref in connected:
                 raise HarnessError(f"input function for {ref!r}: that input is connected already")
 
+    def _c_loop_obstacle(self) -> str | None:
+        """Why this run needs the Python loop (None: the C loop can run it)."""
+        if self.on_step is not None:
+            return "an on_step hook is called from the Python loop"
+        if self.realtime:
+            return "real-time pacing runs in the Python loop"
+        if self.inputs:
+            return "input functions of t are Python callables"
+        for name, model in self.checked.models.items():
+            if not str(model.fmiVersion).startswith("2"):
+                return f"component {name!r} is FMI {model.fmiVersion} (the C loop calls FMI 2.0)"
+        for sc, s, tc, t in self.checked.connections:
+            if s.type != "Real":
+                return f"{sc}.{s.name} -> {tc}.{t.name} is {s.type} (the C loop copies Reals only)"
+        from .cosim_c import unavailable
+
+        return unavailable()
+
     # --- the run ---------------------------------------------------------------------------
     def run(self) -> RunResult:
         desc = self.checked.description
+        self.loop_used: str | None = None
+        self.loop_cpu_s = 0.0
         t_setup = time.perf_counter()
         instances: dict[str, FmuInstance] = {}
         recorder: Recorder | None = None
@@ -213,25 +224,11 @@ class Master:
         h = desc.step_s
         n_steps = self.n_steps
         try:
-            for c in desc.components:
-                model = self.checked.models[c.name]
-                instances[c.name] = (
-                    self.pool.take(c.name, c.fmu, model)
-                    if self.pool is not None
-                    else open_instance(c.name, c.fmu, model)
-                )
-            for c in desc.components:
-                inst = instances[c.name]
-                for name, value in c.parameters.items():
-                    inst.set_value(name, value)
-                inst.setup(t0, t0 + n_steps * h)
-                inst.enter_initialization()
-            for c in desc.components:
-                instances[c.name].exit_initialization()
-            wired, record_plan = self._wire(instances)
+            self._instantiate(instances, t0, t0 + n_steps * h)
+            wired, record_plan = self._wire(instances, h)
             for w in wired.values():
                 w.fetch()
-            recorder, sample = self._recorder(wired, record_plan)
+            recorder, sample, fetchers = self._recorder(wired, record_plan)
             sample(t0)
             if self.start_inputs == "zero":  # fmpy's SSP simulator: every connected input 0 at the first step
                 for w in wired.values():
@@ -240,7 +237,7 @@ class Master:
             for w in wired.values():  # connected outputs → inputs before the first step
                 w.pull(t0)
             setup_s = time.perf_counter() - t_setup
-            steps_done, wall = self._loop(desc, wired, recorder, sample, n_steps, t0, h)
+            steps_done, wall = self._loop(desc, wired, (recorder, sample, fetchers), n_steps, t0, h)
             for inst in instances.values():
                 inst.terminate()
             status, error, comp, call, log = "ok", None, None, None, []
@@ -279,9 +276,29 @@ class Master:
             log,
             recorder,
             guids,
+            self.loop_used,
+            self.loop_cpu_s,
         )
 
-    def _wire(self, instances: dict[str, FmuInstance]) -> tuple[dict[str, _Wired], list]:
+    def _instantiate(self, instances: dict[str, FmuInstance], t0: float, t_end: float) -> None:
+        """Every component into ``instances`` (from the pool or loaded), its parameters set, set up
+        for [t0, t_end] and initialised; ``instances`` holds what was opened also when this fails."""
+        desc = self.checked.description
+        for c in desc.components:
+            model = self.checked.models[c.name]
+            instances[c.name] = (
+                self.pool.take(c.name, c.fmu, model) if self.pool is not None else open_instance(c.name, c.fmu, model)
+            )
+        for c in desc.components:
+            inst = instances[c.name]
+            for name, value in c.parameters.items():
+                inst.set_value(name, value)
+            inst.setup(t0, t_end)
+            inst.enter_initialization()
+        for c in desc.components:
+            instances[c.name].exit_initialization()
+
+    def _wire(self, instances: dict[str, FmuInstance], h: float) -> tuple[dict[str, Wired], list]:
         chk = self.checked
         real_in: dict[str, list] = {c: [] for c in instances}
         real_out: dict[str, list[int]] = {c: [] for c in instances}
@@ -314,7 +331,7 @@ class Master:
             comp, _, var = ref.partition(".")
             fn_in[comp].append((chk.variables[comp][var].valueReference, fn))
         wired = {
-            c: _Wired(instances[c], [vr for vr, _, _ in real_in[c]] + [vr for vr, _ in fn_in[c]], real_out[c])
+            c: make_wired(instances[c], [vr for vr, _, _ in real_in[c]] + [vr for vr, _ in fn_in[c]], real_out[c], h)
             for c in instances
         }
         for c, items in real_in.items():
@@ -326,8 +343,9 @@ class Master:
             wired[tc].slow_inputs.append((t.type, t.valueReference, wired[sc], s.type, s.valueReference))
         return wired, record_plan
 
-    def _recorder(self, wired: dict[str, _Wired], plan: list) -> tuple[Recorder, Callable[[float], None]]:
-        """The run's recorder and its row capture ``sample(t)`` (time first, then ``self.record``).
+    def _recorder(self, wired: dict[str, Wired], plan: list) -> tuple[Recorder, Callable[[float], None], list]:
+        """The run's recorder, its row capture ``sample(t)`` (time first, then ``self.record``)
+        and the discrete fetches ``sample`` makes first.
 
         Reals are copied straight from the components' output buffers; Integers and
         Booleans are fetched into one buffer per FMU and kind (one call each) first.
@@ -342,9 +360,8 @@ class Master:
         offset = 0
         for (comp, kind), vrs in discrete.items():
             starts[(comp, kind)] = offset
-            vr_arr, _ = wired[comp].inst.arrays(vrs, ctypes.c_int)
             buf = (ctypes.c_int * len(vrs)).from_buffer(ints, offset * ctypes.sizeof(ctypes.c_int))
-            fetchers.append((wired[comp].inst.get_int, kind, vr_arr, buf))
+            fetchers.append(DiscreteFetch(wired[comp].inst, kind, vrs, buf))
             offset += len(vrs)
         placed: dict[int, tuple[ctypes.Array, list[tuple[int, int]]]] = {}
         for col, (kind, comp, idx) in enumerate(plan, start=1):
@@ -364,72 +381,50 @@ class Master:
         )
         capture = recorder.capture
         if not recorder.active:
-            return recorder, _no_row
+            return recorder, _no_row, fetchers
         if not fetchers:
-            return recorder, capture
+            return recorder, capture, fetchers
 
         def sample(t: float) -> None:
-            for get, kind, vr_arr, buf in fetchers:
-                get(kind, vr_arr, buf)
+            for fetch in fetchers:
+                fetch()
             capture(t)
 
-        return recorder, sample
+        return recorder, sample, fetchers
 
     def _loop(
         self,
         desc: SystemDescription,
-        wired: dict[str, _Wired],
-        recorder: Recorder,
-        sample: Callable[[float], None],
+        wired: dict[str, Wired],
+        recording: tuple[Recorder, Callable[[float], None], list[DiscreteFetch]],
         n_steps: int,
         t0: float,
         h: float,
     ) -> tuple[int, float]:
+        """The C loop where it can run (``loop`` "auto" or "c"), else the Python loop; the same numbers."""
+        recorder, sample, fetchers = recording
         order = [wired[name] for name in self.checked.order]
         jacobi = desc.coupling == JACOBI
-        every = self.record_every
+        use_c = self.loop != "python" and self.c_loop_obstacle is None
+        use_c = use_c and all(isinstance(w, FastWired) for w in order)
+        if self.loop == "c" and not use_c:
+            raise HarnessError("loop='c': a component is not an FMI 2.0 FmuInstance")
+        self.loop_used = "c" if use_c else "python"
         bar = _progress(n_steps) if self.progress else None
-        on_step = self.on_step
-        wall_start = time.perf_counter()
-        pace_ns = int(round(h * 1e9))
-        start_ns = time.perf_counter_ns()
-        k = 0
+        cpu = time.thread_time()
         try:
-            for k in range(n_steps):
-                t = t0 + k * h
-                if jacobi:
-                    for w in order:
-                        w.pull(t)
-                    for w in order:
-                        w.inst.do_step(t, h)
-                    for w in order:
-                        w.fetch()
-                else:
-                    for w in order:
-                        w.pull(t)
-                        w.inst.do_step(t, h)
-                        w.fetch()
-                if (k + 1) % every == 0:
-                    sample(t0 + (k + 1) * h)
-                if bar is not None and k % 1000 == 999:
-                    bar.update(1000)
-                if on_step is not None and on_step(k, t + h) is False:
-                    k += 1
-                    break
-                if self.realtime:
-                    deadline = start_ns + (k + 1) * pace_ns
-                    while time.perf_counter_ns() < deadline:
-                        pass
-            else:
-                k = n_steps
-        except (FmuCallError, KeyboardInterrupt) as exc:
-            exc.steps_done = k  # type: ignore[attr-defined]
-            exc.wall_s = time.perf_counter() - wall_start  # type: ignore[attr-defined]
-            raise
+            if use_c:
+                from .cosim_c import CLoop
+
+                active = recorder if recorder.active else None
+                return CLoop(order, jacobi, fetchers, active, (t0, h, self.record_every)).run(n_steps, bar)
+            return python_loop(
+                order, jacobi, sample, (n_steps, t0, h, self.record_every), bar, self.on_step, self.realtime
+            )
         finally:
+            self.loop_cpu_s = time.thread_time() - cpu
             if bar is not None:
                 bar.close()
-        return k, time.perf_counter() - wall_start
 
 
 def _steps_of(desc: SystemDescription) -> int:

@@ -81,11 +81,13 @@ def run_scenario(
     realtime: bool = False,
     record_format: str = "csv",
     parameter_file: Path | None = None,
+    loop: str = "auto",
 ) -> dict[str, Any]:
     """Run one scenario through the FMUs; returns the metrics dict (also on error).
 
     ``parameter_file``: the file the references, the scoring and the provenance read (default:
-    the shipped one; ``params``, if given, must have been loaded from it).
+    the shipped one; ``params``, if given, must have been loaded from it). ``loop``: the
+    master's stepping loop (:data:`harness.master.LOOPS`).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -107,6 +109,7 @@ def run_scenario(
             progress=progress,
             realtime=realtime,
             inputs=input_functions(spec, p),
+            loop=loop,
         )
         columns = ["time", *master.record]
         policy = HarnessPolicy.of(p)
@@ -156,6 +159,7 @@ def _metrics(
         "step_s": spec.step_s,
         "sim_time_s": result.sim_time_s,
         "wall_s": result.wall_s,
+        "loop": result.loop,
         "setup_s": result.setup_s,
         "real_time_factor": (result.sim_time_s / result.wall_s) if result.wall_s > 0 else None,
         "record_every": spec.record_every,
