@@ -247,13 +247,20 @@ class StagePlant:
             "noise_index": self._nk,
         }
 
-    def restore(self, snap: dict[str, Any]) -> None:
-        """Restore a :meth:`snapshot` (also one taken from another instance of the same parameters)."""
+    def check_snapshot(self, snap: dict[str, Any]) -> None:
+        """Refuse a snapshot this plant cannot continue from (INTERFACES.md §5), before anything changes."""
         if snap.get("n_states") != self.n_states:
             raise ValueError(
                 f"snapshot has {snap.get('n_states')!r} linear states, this plant {self.n_states} "
                 "(different realism switches?)"
             )
+        k = int(snap["noise_index"])
+        if not 0 <= k <= NOISE_BLOCK:  # the next unused row of the noise block (NOISE_BLOCK: empty)
+            raise ValueError(f"plant state: noise_index must lie in 0 … {NOISE_BLOCK}, got {k}")
+
+    def restore(self, snap: dict[str, Any]) -> None:
+        """Restore a :meth:`snapshot` (also one taken from another instance of the same parameters)."""
+        self.check_snapshot(snap)
         self.seed = int(snap["seed"])
         for b in self._bufs:
             b.z[:] = 0.0

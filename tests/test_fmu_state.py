@@ -11,6 +11,7 @@ large, leave the instance in the error state, and a good state recovers it.
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import pickle
 import resource
@@ -25,11 +26,13 @@ import pytest
 from fmpy import read_model_description
 
 from stage6dof.plant_model.conventions import FMU_NAMES
+from stage6dof.plant_model.plant import NOISE_BLOCK
 from tests.fmi2_driver import ERROR, OK, Binary, Instance, unpack
 from tests.fmu_state_runner import run_from_state, signals, step_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 K, N = 25, 60
+KINDS = ("python", "native")  # the FMI 2.0 kinds (plant_model/conventions.py FMU_KINDS); FMI 3.0: test_fmi3.py
 
 
 def _inputs(name: str, n: int) -> np.ndarray:
@@ -44,23 +47,30 @@ def _inputs(name: str, n: int) -> np.ndarray:
 
 
 class Case:
-    def __init__(self, fmu_dir: Path, name: str, tmp: Path) -> None:
-        self.name = name
-        self.folder = unpack(fmu_dir / f"{name}.fmu", tmp / name)
+    def __init__(self, fmu_dir: Path, name: str, tmp: Path, kind: str) -> None:
+        self.name, self.kind = name, kind
+        self.folder = unpack(fmu_dir / f"{name}.fmu", tmp / fmu_dir.name / name)
         self.guid = read_model_description(str(self.folder / "modelDescription.xml")).guid
         self.binary = Binary(self.folder / "binaries" / "linux64" / f"{name}.so")
         self.inputs = _inputs(name, N)
+
+    def vr(self, variable: str) -> int:
+        md = read_model_description(str(self.folder / "modelDescription.xml"))
+        return next(v.valueReference for v in md.modelVariables if v.name == variable)
 
     def instance(self) -> Instance:
         inst = Instance(self.binary, self.guid, self.folder)
         assert inst.c, inst.messages()
         return inst
 
-    def first_run(self) -> tuple[bytes, np.ndarray, Instance]:
+    def first_run(self, overrides: str = "") -> tuple[bytes, np.ndarray, Instance]:
         """Steps 0 … K−1, the state at K, then K … N−1 (returned with the live instance)."""
         inst = self.instance()
         if self.name == "StagePlant":  # noise on with a seed of its own: the state carries the stream
             assert inst.f("SetInteger", (ctypes.c_uint * 1)(0), 1, (ctypes.c_int * 1)(3)) == OK
+        if overrides:
+            text = (ctypes.c_char_p * 1)(overrides.encode())
+            assert inst.f("SetString", (ctypes.c_uint * 1)(self.vr("parameter_overrides")), 1, text) == OK
         inst.to_step_mode()
         step_rows(inst, self.folder, self.inputs[:K], 0)
         state = inst.get_state_bytes()
@@ -68,9 +78,18 @@ class Case:
 
 
 @pytest.fixture(scope="module")
-def cases(fmu_dir, tmp_path_factory) -> dict[str, Case]:
+def all_cases(fmu_dir, native_fmu_dir, tmp_path_factory) -> dict[str, dict[str, Case]]:
+    """kind → name → Case: the Python FMUs and the native FMI 2.0 FMUs (fmus/native.py)."""
     tmp = tmp_path_factory.mktemp("state")
-    return {n: Case(fmu_dir, n, tmp) for n in FMU_NAMES}
+    return {
+        kind: {n: Case(d, n, tmp, kind) for n in FMU_NAMES}
+        for kind, d in (("python", fmu_dir), ("native", native_fmu_dir))
+    }
+
+
+@pytest.fixture(params=KINDS)
+def cases(all_cases, request) -> dict[str, Case]:
+    return all_cases[request.param]
 
 
 @pytest.mark.parametrize("name", FMU_NAMES)
@@ -226,7 +245,7 @@ def test_records_of_the_right_container_but_the_wrong_shape_are_refused(cases):
 
 
 @pytest.mark.slow
-def test_random_mutations_of_a_state_under_valgrind(cases, tmp_path):
+def test_random_mutations_of_a_state_under_valgrind(all_cases, tmp_path):
     """10 000 mutations of a valid state (flipped bits, cut, spliced, CRC fixed or not) in the C
     fixture model's binary under valgrind: every one refused or restored, no invalid access."""
     import shutil
@@ -258,11 +277,11 @@ def test_random_mutations_of_a_state_under_valgrind(cases, tmp_path):
         check=False,
     )
     assert proc.returncode == 0, proc.stderr
-    good = cases["DMPC"].first_run()
+    good = all_cases["python"]["DMPC"].first_run()
     state = good[0]
     good[2].free()
     (tmp_path / "good.bin").write_bytes(state)
-    guid = cases["DMPC"].guid
+    guid = all_cases["python"]["DMPC"].guid
     run = subprocess.run(
         [
             "valgrind",
@@ -283,21 +302,191 @@ def test_random_mutations_of_a_state_under_valgrind(cases, tmp_path):
     assert "mutations: 10000" in run.stdout
 
 
+NON_FINITE_X = {"python": "StagePlant: non-finite x (true pose) = nan", "native": "StagePlant: pose x = nan"}
+OVERRIDES = "zeta = 0.03\nk_t = 3.5e6"
+# how each kind names the overridden parameters in the message (the adapter: the text; C: name = value)
+OVERRIDES_NAMED = {"python": ("parameter_overrides " + repr(OVERRIDES),), "native": ("k_t = 3.5e+06", "zeta = 0.03")}
+
+
 def test_a_non_finite_plant_state_is_named_at_the_next_step(cases):
     """A sound container whose plant state holds a NaN (crafted, CRC recomputed): the next
-    step is fmi2Error naming the plant and the first non-finite quantity, not a NaN output."""
+    step is fmi2Error naming the plant, the first non-finite quantity and the overridden
+    parameters, not a NaN output."""
     case = cases["StagePlant"]
-    good, _, inst = case.first_run()
+    good, _, inst = case.first_run(OVERRIDES)
     try:
-        body = bytearray(good[:-4])
-        at = body.find(b"model.x") + len("model.x")
-        ndim = body[at + 1]
-        data = at + 2 + 8 * ndim + 8  # type, ndim, dims, byte length
-        struct.pack_into("<d", body, data, float("nan"))
-        assert inst.set_state_bytes(_with_crc(bytes(body))) == OK, inst.messages()
+        head, records = _parse(good)
+        records = [_with_value(r, 0, math.nan) if r[0] == "model.x" else r for r in records]
+        assert inst.set_state_bytes(_build(head, records)) == OK, inst.messages()
         inst.time = K * case_step(case)
         inst.log.clear()
         assert inst.do_step(case_step(case)) == ERROR
-        assert "StagePlant: non-finite x (true pose) = nan" in inst.messages(), inst.messages()
+        text = inst.messages()
+        assert NON_FINITE_X[case.kind] in text, text
+        for named in OVERRIDES_NAMED[case.kind]:
+            assert named in text, (named, text)
+        assert inst.set_state_bytes(good) == OK, inst.messages()  # a good state recovers it
+        inst.time = K * case_step(case)
+        assert inst.do_step(case_step(case)) == OK, inst.messages()
+    finally:
+        inst.free()
+
+
+# --------------------------------------------------------------------------------------
+# records in a sound container that do not fit the model's own restore
+
+
+def _parse(state: bytes) -> tuple[bytes, list[tuple[str, int, tuple[int, ...], bytes]]]:
+    """(header up to the record count, [(name, type, dims, data)]) of a serialised state (fmus/c/s6d_state.h)."""
+    at = 16 + struct.unpack_from("<I", state, 12)[0] + 8 + 4
+    head, count = state[:at], struct.unpack_from("<I", state, at)[0]
+    at += 4
+    records = []
+    for _ in range(count):
+        nlen = struct.unpack_from("<H", state, at)[0]
+        name = state[at + 2 : at + 2 + nlen].decode()
+        at += 2 + nlen
+        rtype, ndim = state[at], state[at + 1]
+        dims = struct.unpack_from(f"<{ndim}Q", state, at + 2)
+        at += 2 + 8 * ndim
+        size = struct.unpack_from("<Q", state, at)[0]
+        records.append((name, rtype, dims, state[at + 8 : at + 8 + size]))
+        at += 8 + size
+    assert at == len(state) - 4
+    return head, records
+
+
+def _build(head: bytes, records: list[tuple[str, int, tuple[int, ...], bytes]]) -> bytes:
+    """The serialised state of ``records`` (lengths and CRC consistent: the container check passes)."""
+    out = bytearray(head) + struct.pack("<I", len(records))
+    for name, rtype, dims, data in records:
+        out += struct.pack("<H", len(name)) + name.encode() + bytes([rtype, len(dims)])
+        out += struct.pack(f"<{len(dims)}Q", *dims) + struct.pack("<Q", len(data)) + data
+    return _with_crc(bytes(out))
+
+
+def _with_value(record, index: int, value: float | int):
+    """``record`` with element ``index`` replaced (f64 records a double, i64 an integer)."""
+    name, rtype, dims, data = record
+    item = struct.pack("<d", value) if rtype == 1 else struct.pack("<q", value)
+    return name, rtype, dims, data[: 8 * index] + item + data[8 * index + 8 :]
+
+
+def _edit(records, name: str, how):
+    assert any(r[0] == name for r in records), name
+    return [how(r) if r[0] == name else r for r in records]
+
+
+def _shorter(r):
+    return r[0], r[1], (r[2][0] - 1,), r[3][:-8]
+
+
+def _retyped(r):
+    return r[0], 3, r[2], r[3]  # f64 → u64: same bytes, another type
+
+
+def _two_dims(r):
+    return r[0], r[1], (1, r[2][0]), r[3]
+
+
+# model → the model record whose shape is altered, its element count
+SHAPED = {
+    "StagePlant": ("model.x", 36),
+    "DMPC": ("model.xi", 24),
+    "PID": ("model.u", 6),
+    "Trajectory": ("model.step_s", 1),
+}
+# model → (label, record, element, value, why): values the model's own check refuses
+VALUES = {
+    "StagePlant": [
+        ("noise index below 0", "model.noise_index", 0, -(10**12), f"noise_index must lie in 0 … {NOISE_BLOCK}"),
+        ("noise index past the block", "model.noise_index", 0, NOISE_BLOCK + 1, "noise_index must lie in 0 …"),
+    ],
+    "DMPC": [
+        ("NaN in xi", "model.xi", 3, math.nan, "DMPC state: xi, u_prev, preview, du and y must be finite"),
+        ("inf in y", "model.y", 47, math.inf, "DMPC state: xi, u_prev, preview, du and y must be finite"),
+        ("rho < 0", "model.rho", 0, -1.0, "DMPC state: rho must be a finite number > 0"),
+        ("preview count 10⁹", "model.preview_count", 0, 10**9, "DMPC state: preview_count must lie in 0 …"),
+        ("solver status 7", "model.solver_status", 0, 7, "is not a DMPC status"),
+    ],
+    "PID": [
+        ("NaN in u", "model.u", 2, math.nan, "PID state: u and e must be finite (leg 3)"),
+        ("inf in e", "model.e", 5, -math.inf, "PID state: u and e must be finite (leg 6)"),
+    ],
+    "Trajectory": [
+        ("NaN start", "model.start_s", 0, math.nan, "Trajectory state: start_s must be finite"),
+        ("negative step", "model.step_s", 0, -1e-4, "step_s finite and >= 0"),
+    ],
+}
+
+
+def _native_crafted(name: str, good: bytes) -> list[tuple[str, bytes, str]]:
+    """(label, state, what the refusal names) of records a native model's restore must refuse."""
+    head, records = _parse(good)
+    rec, count = SHAPED[name]
+    expected = f"expected type 1 rank 1 ({count} elements first axis)"
+    model = [r for r in records if r[0].startswith("model.")]
+    out = [
+        (
+            "one element short",
+            _build(head, _edit(records, rec, _shorter)),
+            f"record {rec} has type 1 rank 1, {expected}",
+        ),
+        ("u64 for f64", _build(head, _edit(records, rec, _retyped)), f"record {rec} has type 3 rank 1, {expected}"),
+        ("rank 2", _build(head, _edit(records, rec, _two_dims)), f"record {rec} has type 1 rank 2, {expected}"),
+        (
+            "a model record dropped",
+            _build(head, [r for r in records if r[0] != model[-1][0]]),
+            f"the state has {len(model) - 1} model records, this FMU's model {len(model)} fields",
+        ),
+        (
+            "a model record added",
+            _build(head, [*records, ("model.extra", 1, (1,), struct.pack("<d", 1.0))]),
+            f"the state has {len(model) + 1} model records, this FMU's model {len(model)} fields",
+        ),
+        ("fmu.real one short", _build(head, _edit(records, "fmu.real", _shorter)), "record fmu.real has type 1 rank 1"),
+    ]
+    for label, rec_name, index, value, why in VALUES[name]:
+        out.append(
+            (label, _build(head, _edit(records, rec_name, lambda r, i=index, v=value: _with_value(r, i, v))), why)
+        )
+    return out
+
+
+@pytest.mark.parametrize("name", FMU_NAMES)
+def test_native_records_that_do_not_fit_the_model_are_refused_and_a_good_state_recovers(all_cases, name):
+    """Sound containers (CRC, lengths, GUID right) whose records carry the wrong shape, type or
+    count for the native model, or values its own check refuses (non-finite, out of range):
+    fmi2Error naming the record and why, the instance in the error state, nothing of the
+    instance changed (a good state then reruns the first run bit for bit)."""
+    case = all_cases["native"][name]
+    good, first, inst = case.first_run()
+    try:
+        for label, data, why in _native_crafted(name, good):
+            inst.log.clear()
+            assert inst.set_state_bytes(data) == ERROR, label
+            text = inst.messages()
+            assert "FMU state refused, nothing changed: " in text and why in text, (label, text)
+            assert inst.do_step(case_step(case)) == ERROR, label  # the error state …
+            assert inst.set_state_bytes(good) == OK, inst.messages()  # … which a good state leaves
+        assert np.array_equal(step_rows(inst, case.folder, case.inputs, K), first)
+    finally:
+        inst.free()
+
+
+@pytest.mark.parametrize("index", [-(10**12), -1, NOISE_BLOCK + 1, 2**62], ids=["-1e12", "-1", "block+1", "2^62"])
+def test_a_noise_index_outside_the_block_is_refused(cases, index):
+    """The plant's noise-stream position (0 … NOISE_BLOCK, the block empty at NOISE_BLOCK) out of
+    range in a sound container: refused at restore, naming it, not read out of the block."""
+    case = cases["StagePlant"]
+    good, first, inst = case.first_run()
+    try:
+        head, records = _parse(good)
+        data = _build(head, _edit(records, "model.noise_index", lambda r: _with_value(r, 0, index)))
+        inst.log.clear()
+        assert inst.set_state_bytes(data) == ERROR
+        assert f"noise_index must lie in 0 … {NOISE_BLOCK}, got {index}" in inst.messages(), inst.messages()
+        assert inst.set_state_bytes(good) == OK, inst.messages()
+        assert np.array_equal(step_rows(inst, case.folder, case.inputs, K), first)
     finally:
         inst.free()

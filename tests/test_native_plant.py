@@ -366,11 +366,11 @@ def test_refuses_parameters_with_a_non_finite_model(lib, overrides, quantity):
 def test_non_finite_state_is_named(lib):
     native = NativePlant(lib)
     native.fields()["h"][1] = float("nan")  # e.g. a corrupted restored state
-    with pytest.raises(NativeError, match=r"^pose x = nan$"):
+    with pytest.raises(NativeError, match=r"^pose x = nan; no parameter overrides$"):
         native.step([55.0] * 6, 1e-4)
-    native = NativePlant(lib, "creep = false")
+    native = NativePlant(lib, "creep = false\nzeta = 0.03")
     native.fields()["x"][9] = float("inf")  # velocity of θx: reaches every coupled pose in one step
-    with pytest.raises(NativeError, match=r"^pose x = (-?inf|nan)$"):
+    with pytest.raises(NativeError, match=r"^pose x = (-?inf|nan); parameter overrides: zeta = 0.03, creep = 0$"):
         native.step([50.0] * 6, 1e-4)
 
 

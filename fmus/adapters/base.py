@@ -294,6 +294,8 @@ class AdapterSlave(Fmi2Slave):
             if part["has_model"]:
                 model, key = self._model_for(table)
                 snap = state_records.like(self._snapshot_of(model), found, "model.")
+                if hasattr(model, "check_snapshot"):  # the model's own check, before anything changes
+                    model.check_snapshot(snap)
             elif any(n.startswith("model.") for n in found):
                 raise state_records.StateError("a state without a model carries model records")
         except (state_records.StateError, FmuInputError, ValueError) as exc:

@@ -827,7 +827,17 @@ S6D_API int s6d_plant_step(s6d_plant *p, const double volts[S6D_PLANT_AXES], dou
     plant_measure(p);
     plant_pose_outputs(p);
     p->time += h;
-    return plant_check_finite(p, err);
+    if (plant_check_finite(p, err) != S6D_OK) {
+        /* name the overridden parameters too (what made the model blow up, INTERFACES.md §1) */
+        if (err != NULL) {
+            char what[sizeof err->msg], extra[320];
+            memcpy(what, err->msg, sizeof what);
+            plant_overrides_text(&p->params, extra, sizeof extra);
+            plant_fail(err, "%s%s", what, extra);
+        }
+        return S6D_ERROR;
+    }
+    return S6D_OK;
 }
 
 S6D_API const double *s6d_plant_outputs(const s6d_plant *p)
@@ -836,6 +846,16 @@ S6D_API const double *s6d_plant_outputs(const s6d_plant *p)
 }
 
 /* ------------------------------------------------------------------ state fields */
+
+S6D_API int s6d_plant_check_state(const s6d_plant *p, s6d_error *err)
+{
+    if (p->noise_index < 0 || p->noise_index > S6D_PLANT_NOISE_BLOCK) {
+        plant_fail(err, "plant state: noise_index must lie in 0 … %d, got %lld", S6D_PLANT_NOISE_BLOCK,
+                   (long long)p->noise_index);
+        return S6D_ERROR;
+    }
+    return S6D_OK;
+}
 
 static void plant_field(s6d_field *out, size_t cap, size_t *k, const char *name, s6d_type type, size_t count,
                         void *data)

@@ -147,4 +147,8 @@ S6D_API const double *s6d_plant_outputs(const s6d_plant *p);
  * (NOISE_BLOCK·6), "noise_index". Returns the number of fields (written up to cap). */
 S6D_API size_t s6d_plant_fields(s6d_plant *p, s6d_field *out, size_t cap);
 
+/* A state loaded through the fields that the plant cannot continue from (noise_index
+ * outside 0 … NOISE_BLOCK) is refused with a message (INTERFACES.md §5). */
+S6D_API int s6d_plant_check_state(const s6d_plant *p, s6d_error *err);
+
 #endif /* S6D_PLANT_H */

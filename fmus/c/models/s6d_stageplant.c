@@ -59,8 +59,14 @@ static size_t stageplant_fields(void *alg, s6d_field *out, size_t cap)
     return s6d_plant_fields(alg, out, cap);
 }
 
+static int stageplant_check_state(void *alg, s6d_error *err)
+{
+    return s6d_plant_check_state(alg, err);
+}
+
 S6D_MODEL_CLASS s6d_native_class S6D_NATIVE_MODEL = {
-    S6D_VARS, S6D_NVARS, stageplant_size, stageplant_build, NULL, stageplant_publish, stageplant_step, stageplant_fields, NULL,
+    S6D_VARS, S6D_NVARS, stageplant_size, stageplant_build, NULL, stageplant_publish, stageplant_step, stageplant_fields,
+    stageplant_check_state,
 };
 
 /* The outputs are one contiguous block in the plant's order (measured, true, legs). */
