@@ -1,6 +1,6 @@
 """FMU state: save, restore, serialise into a fresh process, and hostile bytes (INTERFACES.md §5).
 
-Every FMU (noise on for the plant; OSQP steps for the DMPC): a state saved at step k,
+Every FMU, Python and native FMI 2.0 (noise on for the plant; OSQP steps for the DMPC): a state saved at step k,
 restored after the run went on to N — in the same process and serialised into a fresh
 one — reruns bit for bit. Crafted bytes (a pickle that would create a file, random
 bytes, truncations, lengths that claim gigabytes, another FMU's state, another layout
