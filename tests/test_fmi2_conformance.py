@@ -7,6 +7,8 @@ instantiated, initialisation mode, step mode, terminated, error — and every ca
 with valid arguments: what the standard forbids in that state returns fmi2Error with a
 log line naming the call and the state (and puts the instance into the error state);
 what it allows does not meet the state machine. The process survives every case.
+fmi2SetupExperiment refuses a startTime or tolerance that is not finite and >= 0 and a
+defined stopTime that is not finite and >= startTime, naming it (the error state).
 """
 
 from __future__ import annotations
@@ -313,3 +315,59 @@ def test_null_and_foreign_pointers_do_not_crash(subjects):
 def test_the_binary_is_built_from_the_glue_and_the_python_hooks():
     names = [p.name for p in fmu_binary.SOURCES]
     assert names == ["s6d_fmi2.c", "s6d_glue.c", "s6d_state.c", "s6d_pymodel.c"]
+
+
+# --------------------------------------------------------------------------------------
+# fmi2SetupExperiment's arguments
+
+NAN, INF = float("nan"), float("inf")
+# (toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime) → the refusal's log line
+BAD_EXPERIMENTS = {
+    "tolerance nan": ((1, NAN, 0.0, 0, 0.0), "fmi2SetupExperiment: tolerance = nan must be finite and >= 0"),
+    "tolerance < 0": ((1, -1e-6, 0.0, 0, 0.0), "fmi2SetupExperiment: tolerance = -1e-06 must be finite and >= 0"),
+    "tolerance inf": ((1, INF, 0.0, 0, 0.0), "fmi2SetupExperiment: tolerance = inf must be finite and >= 0"),
+    "start nan": ((0, 0.0, NAN, 0, 0.0), "fmi2SetupExperiment: startTime = nan must be finite and >= 0"),
+    "start < 0": ((0, 0.0, -1.0, 0, 0.0), "fmi2SetupExperiment: startTime = -1 must be finite and >= 0"),
+    "start inf": ((0, 0.0, INF, 0, 0.0), "fmi2SetupExperiment: startTime = inf must be finite and >= 0"),
+    "start -inf": ((0, 0.0, -INF, 1, 1.0), "fmi2SetupExperiment: startTime = -inf must be finite and >= 0"),
+    "stop < start": ((0, 0.0, 1.0, 1, 0.5), "stopTime = 0.5 must be finite and >= startTime = 1"),
+    "stop nan": ((0, 0.0, 0.0, 1, NAN), "stopTime = nan must be finite and >= startTime = 0"),
+    "stop inf": ((0, 0.0, 0.0, 1, INF), "stopTime = inf must be finite and >= startTime = 0"),
+}
+# what the same calls accept: an undefined tolerance or stop time is not looked at; stop = start
+GOOD_EXPERIMENTS = {
+    "undefined tolerance nan": (0, NAN, 0.0, 0, 0.0),
+    "undefined stop nan": (0, 0.0, 0.5, 0, NAN),
+    "undefined stop < start": (0, 0.0, 0.5, 0, 0.1),
+    "stop = start": (1, 0.0, 0.25, 1, 0.25),
+}
+
+
+@pytest.mark.parametrize("name", [*FMUS, *(f"native/{m}" for m in FMUS), "Counter"])
+def test_setup_experiment_refuses_times_and_tolerances_that_are_not_finite_or_ordered(subjects, name):
+    """A NaN, ±inf or negative startTime / tolerance, a stopTime below startTime or not finite:
+    fmi2Error with a log line naming the argument and its value, and the instance in the
+    error state (left by fmi2Reset); what is valid (or not defined) is accepted."""
+    if name not in subjects:
+        pytest.skip("gcc is not installed: the C fixture model cannot be built")
+    inst, failures = subjects[name].instance(), []
+    try:
+        for label, (args, line) in BAD_EXPERIMENTS.items():
+            assert inst.f("Reset") == OK, inst.messages()
+            inst.log.clear()
+            st = inst.f("SetupExperiment", *args)
+            refused = [(s, m) for s, _, m in inst.log if line in m]
+            if st != ERROR or not refused or refused[0][0] != ERROR:
+                failures.append(f"{label}: status {st}, log {inst.messages()!r}")
+            inst.log.clear()
+            if inst.f("EnterInitializationMode") != ERROR or "not allowed in state 'error'" not in inst.messages():
+                failures.append(f"{label}: not in the error state after the refusal: {inst.messages()!r}")
+        for label, args in GOOD_EXPERIMENTS.items():
+            assert inst.f("Reset") == OK, inst.messages()
+            inst.log.clear()
+            st = inst.f("SetupExperiment", *args)
+            if st != OK or inst.f("EnterInitializationMode") != OK:
+                failures.append(f"{label}: refused: {inst.messages()!r}")
+    finally:
+        inst.free()
+    assert not failures, "\n".join(failures)
