@@ -174,3 +174,35 @@ def test_max_substep_below_its_minimum_is_refused_at_initialisation(fmus):
         assert MIN_SUBSTEP[_kind(fmus)] in inst.messages(), inst.messages()
     finally:
         inst.free()
+
+
+# Overrides the parameter file's checks accept (every mass > 0) whose discretised plant is finite but
+# not stable at max_substep_s: the model's ill-conditioning at m = 1e300 kg (or kg m²) puts the computed
+# spectral radius above 1. (A tiny zeta, e.g. 1e-17, is refused by the Python plant only, whose
+# eigenvalue check rounds the radius to 1; the native plant's norm test accepts it.)
+UNSTABLE = {"m_p = 1e300": ("m_p", "1e300", "1e+300"), "I_x = 1e300": ("I_x", "1e300", "1e+300")}
+UNSTABLE_SAYS = {
+    "python": "StagePlant: the discretised plant is unstable (spectral radius ",
+    "native": "StagePlant: plant: the discrete structure matrix Ad at dt = 0.0001 s has spectral radius >= 1",
+}
+
+
+@pytest.mark.parametrize("overrides", list(UNSTABLE))
+def test_overrides_that_make_the_discretised_plant_unstable_are_refused_at_initialisation(fmus, overrides):
+    binary, guid, folder = fmus["StagePlant"]
+    kind, (name, python_value, native_value) = _kind(fmus), UNSTABLE[overrides]
+    inst = Instance(binary, guid, folder)
+    try:
+        md = read_model_description(str(folder / "modelDescription.xml"))
+        vr = next(v.valueReference for v in md.modelVariables if v.name == "parameter_overrides")
+        text = (ctypes.c_char_p * 1)(overrides.encode())
+        assert inst.f("SetString", (ctypes.c_uint * 1)(vr), 1, text) == OK
+        assert inst.setup() == OK and inst.f("EnterInitializationMode") == OK
+        assert inst.f("ExitInitializationMode") == ERROR
+        said = inst.messages()
+        assert UNSTABLE_SAYS[kind] in said and "not finite" not in said, said
+        named = f"parameter_overrides '{name} = {python_value}'" if kind == "python" else f"{name} = {native_value}"
+        assert named in said, (named, said)
+        assert inst.do_step(H) == ERROR  # no plant: the error state
+    finally:
+        inst.free()

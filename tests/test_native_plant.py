@@ -363,6 +363,18 @@ def test_refuses_parameters_with_a_non_finite_model(lib, overrides, quantity):
     assert msg.endswith(f"; parameter overrides: {quantity}")
 
 
+@pytest.mark.parametrize(("overrides", "named"), [("m_p = 1e300", "m_p = 1e+300"), ("I_x = 1e300", "I_x = 1e+300")])
+def test_refuses_parameters_with_a_finite_but_unstable_model(lib, overrides, named):
+    load_parameters(overrides=overrides)  # valid entries for the parameter file ...
+    with pytest.raises(NativeError) as exc:  # ... but the discrete model's spectral radius is >= 1
+        NativePlant(lib, overrides)
+    msg = str(exc.value)
+    assert msg.startswith("plant: the discrete structure matrix Ad at dt = 0.0001 s has spectral radius >= 1"), msg
+    assert msg.endswith(f"; parameter overrides: {named}")
+    with pytest.raises(ValueError, match=r"^the discretised plant is unstable \(spectral radius "):
+        StagePlant(load_parameters(overrides=overrides))  # the Python plant's check agrees
+
+
 def test_non_finite_state_is_named(lib):
     native = NativePlant(lib)
     native.fields()["h"][1] = float("nan")  # e.g. a corrupted restored state
