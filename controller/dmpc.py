@@ -42,6 +42,7 @@ ValueError names the input.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -341,11 +342,30 @@ class DMPC:
             "rho": self.qp.rho,
         }
 
-    def restore(self, state: dict[str, Any]) -> None:
-        """Back to a :meth:`snapshot` (also into a fresh instance with the same settings)."""
+    def check_snapshot(self, state: dict[str, Any]) -> None:
+        """Refuse a snapshot this DMPC cannot continue from (INTERFACES.md §5), as the native one does."""
         xi = np.asarray(state["xi"], float)
         if xi.shape != self._z_xi.shape:
             raise ValueError(f"snapshot state size {xi.shape} does not match this DMPC's {self._z_xi.shape}")
+        count, last = int(state["preview_count"]), self.preview.L + 1
+        if not 0 <= count <= last:
+            raise ValueError(f"DMPC state: preview_count must lie in 0 … {last}, got {count}")
+        arrays = ("xi", "u_prev", "preview_window", "du", "y")
+        if not all(np.isfinite(np.asarray(state[k], float)).all() for k in arrays):
+            raise ValueError("DMPC state: xi, u_prev, preview, du and y must be finite")
+        rho = float(state["rho"])
+        if not (math.isfinite(rho) and rho > 0):
+            raise ValueError(f"DMPC state: rho must be a finite number > 0, got {rho!r}")
+        status = (int(state["solver_status"]), int(state["qp_iterations"]))
+        if not (0 <= status[0] <= 3 and status[1] >= 0):
+            raise ValueError(
+                f"DMPC state: status ({status[0]}, {status[1]}, {int(state['bound_active'])}) is not a DMPC status"
+            )
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Back to a :meth:`snapshot` (also into a fresh instance with the same settings)."""
+        self.check_snapshot(state)
+        xi = np.asarray(state["xi"], float)
         self._z_xi[:] = xi
         self._z_u[:] = state["u_prev"]
         self.preview.restore((state["preview_count"], state["preview_window"]))

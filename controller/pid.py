@@ -112,7 +112,16 @@ class PID:
         """``{"u": u(k−1), "e": e(k−1)}`` (copies)."""
         return {"u": self._u.copy(), "e": self._e_prev.copy()}
 
+    @staticmethod
+    def check_snapshot(state: dict[str, np.ndarray]) -> None:
+        """Refuse a snapshot the PID cannot continue from (INTERFACES.md §5): u and e finite."""
+        u, e = np.asarray(state["u"], float), np.asarray(state["e"], float)
+        for i in range(6):
+            if not (np.isfinite(u[i]) and np.isfinite(e[i])):
+                raise ValueError(f"PID state: u and e must be finite (leg {i + 1})")
+
     def restore(self, state: dict[str, np.ndarray]) -> None:
         """Back to a :meth:`snapshot`."""
+        self.check_snapshot(state)
         self._u = np.array(state["u"], float)
         self._e_prev = np.array(state["e"], float)

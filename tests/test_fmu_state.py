@@ -421,12 +421,12 @@ VALUES = {
 
 
 def _native_crafted(name: str, good: bytes) -> list[tuple[str, bytes, str]]:
-    """(label, state, what the refusal names) of records a native model's restore must refuse."""
+    """(label, state, what the refusal names) of records whose shape, type or count a native model's restore refuses."""
     head, records = _parse(good)
     rec, count = SHAPED[name]
     expected = f"expected type 1 rank 1 ({count} elements first axis)"
     model = [r for r in records if r[0].startswith("model.")]
-    out = [
+    return [
         (
             "one element short",
             _build(head, _edit(records, rec, _shorter)),
@@ -446,23 +446,23 @@ def _native_crafted(name: str, good: bytes) -> list[tuple[str, bytes, str]]:
         ),
         ("fmu.real one short", _build(head, _edit(records, "fmu.real", _shorter)), "record fmu.real has type 1 rank 1"),
     ]
-    for label, rec_name, index, value, why in VALUES[name]:
-        out.append(
-            (label, _build(head, _edit(records, rec_name, lambda r, i=index, v=value: _with_value(r, i, v))), why)
-        )
-    return out
 
 
-@pytest.mark.parametrize("name", FMU_NAMES)
-def test_native_records_that_do_not_fit_the_model_are_refused_and_a_good_state_recovers(all_cases, name):
-    """Sound containers (CRC, lengths, GUID right) whose records carry the wrong shape, type or
-    count for the native model, or values its own check refuses (non-finite, out of range):
-    fmi2Error naming the record and why, the instance in the error state, nothing of the
-    instance changed (a good state then reruns the first run bit for bit)."""
-    case = all_cases["native"][name]
+def _value_crafted(name: str, good: bytes) -> list[tuple[str, bytes, str]]:
+    """(label, state, what the refusal names) of record values the model's own check refuses."""
+    head, records = _parse(good)
+    return [
+        (label, _build(head, _edit(records, rec, lambda r, i=index, v=value: _with_value(r, i, v))), why)
+        for label, rec, index, value, why in VALUES[name]
+    ]
+
+
+def _refused_then_recovered(case: Case, crafted) -> None:
+    """Each crafted state: fmi2Error naming why, the error state, a good state recovers it; then
+    the first run's continuation bit for bit (nothing of the instance changed)."""
     good, first, inst = case.first_run()
     try:
-        for label, data, why in _native_crafted(name, good):
+        for label, data, why in crafted(case.name, good):
             inst.log.clear()
             assert inst.set_state_bytes(data) == ERROR, label
             text = inst.messages()
@@ -472,6 +472,20 @@ def test_native_records_that_do_not_fit_the_model_are_refused_and_a_good_state_r
         assert np.array_equal(step_rows(inst, case.folder, case.inputs, K), first)
     finally:
         inst.free()
+
+
+@pytest.mark.parametrize("name", FMU_NAMES)
+def test_native_records_that_do_not_fit_the_model_are_refused_and_a_good_state_recovers(all_cases, name):
+    """Sound containers (CRC, lengths, GUID right) whose records carry the wrong shape, type or
+    count for the native model (its field table, fmus/c/s6d_native.c): refused, recovered."""
+    _refused_then_recovered(all_cases["native"][name], _native_crafted)
+
+
+@pytest.mark.parametrize("name", FMU_NAMES)
+def test_record_values_the_model_cannot_continue_from_are_refused(cases, name):
+    """Sound containers whose values the model's own check refuses (non-finite, out of range: the
+    native check_state hooks, the Python models' check_snapshot): refused at restore, recovered."""
+    _refused_then_recovered(cases[name], _value_crafted)
 
 
 @pytest.mark.parametrize("index", [-(10**12), -1, NOISE_BLOCK + 1, 2**62], ids=["-1e12", "-1", "block+1", "2^62"])

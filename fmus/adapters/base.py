@@ -244,6 +244,11 @@ class AdapterSlave(Fmi2Slave):
         """A model's state as a flat mapping of names to numbers, strings and arrays."""
         return model.snapshot()
 
+    def _check_snapshot(self, model: Any, snap: dict[str, Any]) -> None:
+        """The model's own check of a state's values (ValueError), before anything changes."""
+        if hasattr(model, "check_snapshot"):
+            model.check_snapshot(snap)
+
     def _restore_into(self, model: Any, snap: dict[str, Any]) -> None:
         model.restore(snap)
 
@@ -294,8 +299,7 @@ class AdapterSlave(Fmi2Slave):
             if part["has_model"]:
                 model, key = self._model_for(table)
                 snap = state_records.like(self._snapshot_of(model), found, "model.")
-                if hasattr(model, "check_snapshot"):  # the model's own check, before anything changes
-                    model.check_snapshot(snap)
+                self._check_snapshot(model, snap)
             elif any(n.startswith("model.") for n in found):
                 raise state_records.StateError("a state without a model carries model records")
         except (state_records.StateError, FmuInputError, ValueError) as exc:

@@ -9,6 +9,7 @@ smoothstep), before the lead: the controller previews the blended reference.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -160,6 +161,11 @@ class Trajectory(AdapterSlave):
     def _snapshot_of(self, model: Any) -> dict[str, Any]:
         """A reference has no state of its own: the grid (start, step) the outputs are read on."""
         return {"start_s": float(self._start), "step_s": float(self._h or 0.0)}
+
+    def _check_snapshot(self, model: Any, snap: dict[str, Any]) -> None:
+        start, step = snap["start_s"], snap["step_s"]
+        if not (math.isfinite(start) and math.isfinite(step) and step >= 0.0):
+            raise ValueError("Trajectory state: start_s must be finite and step_s finite and >= 0")
 
     def _restore_into(self, model: Any, snap: dict[str, Any]) -> None:
         self._start = snap["start_s"]
