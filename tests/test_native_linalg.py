@@ -40,6 +40,10 @@ class Linalg:
         lib.s6d_linalg_inverse.argtypes = [sz, _D, _D, _D, ctypes.POINTER(sz), ctypes.POINTER(_Err)]
         lib.s6d_linalg_matmul.argtypes = [sz, sz, sz, _D, _D, _D]
         lib.s6d_linalg_matmul.restype = None
+        lib.s6d_linalg_dot.argtypes = [sz, _D, _D]
+        lib.s6d_linalg_dot.restype = ctypes.c_double
+        lib.s6d_linalg_dot_cols.argtypes = [sz, sz, _D, sz, _D, _D]
+        lib.s6d_linalg_dot_cols.restype = None
         self.err = _Err()
 
     @staticmethod
@@ -84,6 +88,19 @@ class Linalg:
         C = np.empty((A.shape[0], B.shape[1]))
         self.lib.s6d_linalg_matmul(A.shape[0], A.shape[1], B.shape[1], self._p(A), self._p(B), self._p(C))
         return C
+
+    def dot(self, a: np.ndarray, b: np.ndarray) -> float:
+        a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+        return self.lib.s6d_linalg_dot(a.size, self._p(a), self._p(b))
+
+    def dot_cols(self, A: np.ndarray, x: np.ndarray, ldt: int) -> np.ndarray:
+        """A x through s6d_linalg_dot_cols, A handed over as its transpose in an n × ldt array."""
+        m, n = A.shape
+        At = np.full((n, ldt), np.nan)  # the padding columns must not be read
+        At[:, :m] = A.T
+        x, y = np.ascontiguousarray(x, dtype=float), np.empty(m)
+        self.lib.s6d_linalg_dot_cols(m, n, self._p(At), ldt, self._p(x), self._p(y))
+        return y
 
 
 @pytest.fixture(scope="module")
@@ -242,3 +259,29 @@ def test_inverse_and_matmul_equal_numpy(la):
         assert np.abs(la.matmul(A, B) - A @ B).max() <= 1e-15 * n * np.abs(A).max() * np.abs(B).max()
     with pytest.raises(ValueError, match=r"LU: pivot 1 of an 2 x 2 matrix is 0"):
         la.inverse(np.array([[1.0, 2.0], [2.0, 4.0]]))
+
+
+def _dot_in_order(a: np.ndarray, b: np.ndarray) -> float:
+    """s6d_linalg_dot's documented order in Python floats: four partial sums, then the tail."""
+    s = [0.0, 0.0, 0.0, 0.0]
+    n4 = a.size - a.size % 4
+    for j in range(0, n4, 4):
+        for k in range(4):
+            s[k] += float(a[j + k]) * float(b[j + k])
+    total = (s[0] + s[1]) + (s[2] + s[3])
+    for j in range(n4, a.size):
+        total += float(a[j]) * float(b[j])
+    return total
+
+
+def test_dot_cols_is_the_dot_of_each_row_bit_for_bit(la):
+    rng = np.random.default_rng(9)
+    for m in (1, 3, 4, 5, 8, 11, 24):
+        for n in (0, 1, 3, 4, 6, 7, 18, 24, 66):
+            A, x = rng.standard_normal((m, n)) * 10.0 ** rng.integers(-6, 6, (m, n)), rng.standard_normal(n)
+            for ldt in (m, m + 3):
+                y = la.dot_cols(A, x, ldt)
+                assert [float(v) for v in y] == [_dot_in_order(A[i], x) for i in range(m)], (m, n, ldt)
+                assert [float(v) for v in y] == [la.dot(A[i], x) for i in range(m)], (m, n, ldt)
+                bound = 2 * max(n, 1) * np.finfo(float).eps * (np.abs(A) @ np.abs(x))  # a dot product's error bound
+                assert np.all(np.abs(y - A @ x) <= bound)

@@ -142,6 +142,18 @@ static void dmpc_right_sides(s6d_dmpc *d) {
     }
 }
 
+/* The transposes of the step's matrices (dmpc_predict's column products). */
+static void dmpc_transposes(s6d_dmpc *d) {
+    int a, j;
+    s6d_linalg_transpose(NXI, NXI, s6d_dmpc_M_xi[0], d->M_xi_t[0]);
+    s6d_linalg_transpose(NXI, 6, s6d_dmpc_M_u[0], d->M_u_t[0]);
+    s6d_linalg_transpose(NXI, 6, s6d_dmpc_L_q[0], d->L_q_t[0]);
+    s6d_linalg_transpose(6, NM, s6d_dmpc_C_m[0], d->C_m_t[0]);
+    s6d_linalg_transpose(NDU, NX, d->K_x[0], d->K_x_t[0]);
+    for (a = 0; a < NDU; a++)
+        for (j = 0; j < 6 * (d->L + 1); j++) d->K_w_t[j][a] = d->K_w[a][j];
+}
+
 /* Gains of eq 20 and the QP's P for r_w (H = ΦᵀΦ + r_w I, as the Python forms it). */
 static int dmpc_gains(s6d_dmpc *d, s6d_error *err) {
     double G[NDU][NDU];
@@ -160,6 +172,7 @@ static int dmpc_gains(s6d_dmpc *d, s6d_error *err) {
         d->mid[i] = (d->cfg.u_min[i] + d->cfg.u_max[i]) / 2;
         d->half[i] = (d->cfg.u_max[i] - d->cfg.u_min[i]) / 2;
     }
+    dmpc_transposes(d);
     return S6D_OK;
 }
 
@@ -212,21 +225,26 @@ static void dmpc_undo_push(s6d_dmpc *d) {
 
 /* ------------------------------------------------------------------ one step */
 /* ξ̂(k|k), x(k) and the unconstrained ΔU into the scratch (nothing committed); the
- * observer's constant term M_u (−V_b) is the generated xi_bias, as in the Python's gain. */
+ * observer's constant term M_u (−V_b) is the generated xi_bias, as in the Python's gain.
+ * Each entry is s6d_linalg_dot's sum (s6d_linalg_dot_cols on the transposes). */
 static void dmpc_predict(s6d_dmpc *d, const double q[6]) {
-    int i, nw = 6 * (d->L + 1);
+    double mu[NXI], lq[NXI], kx[NDU];
+    int i;
+    s6d_linalg_dot_cols(NXI, NXI, d->M_xi_t[0], NXI, d->xi, d->xi_new);
+    s6d_linalg_dot_cols(NXI, 6, d->M_u_t[0], NXI, d->u_prev, mu);
+    s6d_linalg_dot_cols(NXI, 6, d->L_q_t[0], NXI, q, lq);
     for (i = 0; i < NXI; i++) {
-        double s = s6d_linalg_dot(NXI, s6d_dmpc_M_xi[i], d->xi);
-        s += s6d_linalg_dot(6, s6d_dmpc_M_u[i], d->u_prev);
+        double s = d->xi_new[i];
+        s += mu[i];
         s += s6d_dmpc_xi_bias[i];
-        s += s6d_linalg_dot(6, s6d_dmpc_L_q[i], q);
+        s += lq[i];
         d->xi_new[i] = s;
     }
     for (i = 0; i < NM; i++) d->x[i] = d->xi_new[i] - d->xi[i];
-    for (i = 0; i < 6; i++) d->x[NM + i] = s6d_linalg_dot(NM, s6d_dmpc_C_m[i], d->xi_new);
-    for (i = 0; i < NDU; i++) {
-        d->du_new[i] = s6d_linalg_dot((size_t)nw, d->K_w[i], d->preview) - s6d_linalg_dot(NX, d->K_x[i], d->x);
-    }
+    s6d_linalg_dot_cols(6, NM, d->C_m_t[0], 6, d->xi_new, d->x + NM);
+    s6d_linalg_dot_cols(NDU, (size_t)(6 * (d->L + 1)), d->K_w_t[0], NDU, d->preview, d->du_new);
+    s6d_linalg_dot_cols(NDU, NX, d->K_x_t[0], NDU, d->x, kx);
+    for (i = 0; i < NDU; i++) d->du_new[i] = d->du_new[i] - kx[i];
 }
 
 /* 1 if ΔU keeps every cumulative u and every Δu of the horizon inside the bounds, i.e.

@@ -56,6 +56,10 @@ typedef struct {
     double K_w[S6D_DMPC_NDU][S6D_DMPC_WINDOW_MAX]; /* (ΦᵀΦ + r_w I)⁻¹ Φᵀ Π (I ⊗ sT) */
     double neg_P[S6D_DMPC_NDU][S6D_DMPC_NDU];      /* −2 (ΦᵀΦ + r_w I): q = −P ΔU_unc */
     double mid[6], half[6];                        /* (u_max ± u_min) / 2 */
+    /* the step's matrices transposed, for s6d_linalg_dot_cols: M_ξ, M_u, L_q, C_m, K_x, K_w */
+    double M_xi_t[S6D_DMPC_NXI][S6D_DMPC_NXI], M_u_t[6][S6D_DMPC_NXI], L_q_t[6][S6D_DMPC_NXI];
+    double C_m_t[S6D_DMPC_NM][6], K_x_t[S6D_DMPC_NX][S6D_DMPC_NDU];
+    double K_w_t[S6D_DMPC_WINDOW_MAX][S6D_DMPC_NDU];
 
     /* ---- state: what s6d_dmpc_fields lists (the Python DMPC's snapshot keys) ---- */
     double xi[S6D_DMPC_NXI];           /* ξ̂(k|k) = [x̂_m; d̂] */

@@ -64,6 +64,62 @@ S6D_API double s6d_linalg_dot(size_t n, const double *a, const double *b)
     return s;
 }
 
+/* Rows 0 … 3 of A = Atᵀ times x, in s6d_linalg_dot's order: y[0 … 3]. */
+static void linalg_cols4(size_t n, const double *At, size_t ldt, const double *x, double *y)
+{
+    double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0, b0 = 0.0, b1 = 0.0, b2 = 0.0, b3 = 0.0;
+    double c0 = 0.0, c1 = 0.0, c2 = 0.0, c3 = 0.0, d0 = 0.0, d1 = 0.0, d2 = 0.0, d3 = 0.0;
+    double s[4];
+    size_t j = 0, r;
+    for (; j + 4 <= n; j += 4) {
+        const double *p0 = At + j * ldt, *p1 = p0 + ldt, *p2 = p1 + ldt, *p3 = p2 + ldt;
+        const double x0 = x[j], x1 = x[j + 1], x2 = x[j + 2], x3 = x[j + 3];
+        a0 += p0[0] * x0, b0 += p0[1] * x0, c0 += p0[2] * x0, d0 += p0[3] * x0;
+        a1 += p1[0] * x1, b1 += p1[1] * x1, c1 += p1[2] * x1, d1 += p1[3] * x1;
+        a2 += p2[0] * x2, b2 += p2[1] * x2, c2 += p2[2] * x2, d2 += p2[3] * x2;
+        a3 += p3[0] * x3, b3 += p3[1] * x3, c3 += p3[2] * x3, d3 += p3[3] * x3;
+    }
+    s[0] = (a0 + a1) + (a2 + a3);
+    s[1] = (b0 + b1) + (b2 + b3);
+    s[2] = (c0 + c1) + (c2 + c3);
+    s[3] = (d0 + d1) + (d2 + d3);
+    for (; j < n; j++) {
+        for (r = 0; r < 4; r++) {
+            s[r] += At[j * ldt + r] * x[j];
+        }
+    }
+    y[0] = s[0], y[1] = s[1], y[2] = s[2], y[3] = s[3];
+}
+
+/* Row i of A = Atᵀ times x, in s6d_linalg_dot's order. */
+static double linalg_col_dot(size_t n, const double *At, size_t ldt, const double *x)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s;
+    size_t j = 0;
+    for (; j + 4 <= n; j += 4) {
+        s0 += At[j * ldt] * x[j];
+        s1 += At[(j + 1) * ldt] * x[j + 1];
+        s2 += At[(j + 2) * ldt] * x[j + 2];
+        s3 += At[(j + 3) * ldt] * x[j + 3];
+    }
+    s = (s0 + s1) + (s2 + s3);
+    for (; j < n; j++) {
+        s += At[j * ldt] * x[j];
+    }
+    return s;
+}
+
+S6D_API void s6d_linalg_dot_cols(size_t m, size_t n, const double *At, size_t ldt, const double *x, double *y)
+{
+    size_t i = 0;
+    for (; i + 4 <= m; i += 4) {
+        linalg_cols4(n, At + i, ldt, x, y + i);
+    }
+    for (; i < m; i++) {
+        y[i] = linalg_col_dot(n, At + i, ldt, x);
+    }
+}
+
 S6D_API void s6d_linalg_transpose(size_t m, size_t n, const double *A, double *B)
 {
     size_t i, j;

@@ -27,6 +27,13 @@ S6D_API void s6d_linalg_matvec(size_t m, size_t n, const double *A, const double
  * -ffp-contract=off), four independent chains instead of one dependent chain of n adds. */
 S6D_API double s6d_linalg_dot(size_t n, const double *a, const double *b);
 
+/* y = A x for A (m × n) given by its transpose At (n × m, leading dimension ldt ≥ m):
+ * y[i] = s6d_linalg_dot(n, row i of A, x) bit for bit — the same four partial sums per
+ * row — computed four rows at a time from At's contiguous columns, so that the sixteen
+ * sums are independent chains and each load fetches two rows' entries. y must not alias
+ * At or x. */
+S6D_API void s6d_linalg_dot_cols(size_t m, size_t n, const double *At, size_t ldt, const double *x, double *y);
+
 /* B (n × m) = Aᵀ for A (m × n). */
 S6D_API void s6d_linalg_transpose(size_t m, size_t n, const double *A, double *B);
 
