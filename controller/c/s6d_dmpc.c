@@ -247,6 +247,13 @@ static void dmpc_predict(s6d_dmpc *d, const double q[6]) {
     for (i = 0; i < NDU; i++) d->du_new[i] = d->du_new[i] - kx[i];
 }
 
+/* |a / b| <= 1 for b > 0, exactly as computed (a NaN fails): |a| <= fl(0.999999 b) <= b
+ * already implies it, the division decides the rest. */
+static int dmpc_within(double a, double b) {
+    const double m = fabs(a);
+    return m <= 0.999999 * b || m / b <= 1.0;
+}
+
 /* 1 if ΔU keeps every cumulative u and every Δu of the horizon inside the bounds, i.e.
  * every normalised constraint value |c| <= 1 (a NaN fails, as in the Python). */
 static int dmpc_feasible(const s6d_dmpc *d) {
@@ -257,7 +264,7 @@ static int dmpc_feasible(const s6d_dmpc *d) {
         for (i = 0; i < 6; i++) {
             double du = d->du_new[6 * j + i];
             ucum[i] += du;
-            if (!(fabs((ucum[i] - d->mid[i]) / d->half[i]) <= 1.0 && fabs(du / d->cfg.du_max[i]) <= 1.0)) ok = 0;
+            if (!(dmpc_within(ucum[i] - d->mid[i], d->half[i]) && dmpc_within(du, d->cfg.du_max[i]))) ok = 0;
         }
     return ok;
 }
