@@ -285,7 +285,7 @@ def test_python_exception_is_fmi2error_with_message(built):
     status, category, message = errors[-1]
     assert category == "logStatusError"
     assert "ValueError: fail_at_step reached at step 3" in message
-    assert "passthrough_slave.py" in message and "in do_step" in message
+    assert "File " not in message  # a ValueError is an input error: its message, no traceback fragment
     assert not [r for r in log.records if r[0] == 0]  # OK-level log suppressed
     # the instance is in the error state (FMI 2.0 §2.1.3): only a state, a reset or free go on
     with pytest.raises(FMICallException):
@@ -298,6 +298,8 @@ def test_python_exception_is_fmi2error_with_message(built):
     with pytest.raises(FMICallException):
         fmu.getReal([LABEL])  # a String variable: TypeError in get_real
     assert "is not of type Real" in log.text()
+    type_error = [m for st, _, m in log.records if st == 3 and "is not of type Real" in m][-1]
+    assert "TypeError" in type_error and ".py\", line " in type_error, type_error  # a bug: where it was raised
     fmu.freeInstance()
 
 

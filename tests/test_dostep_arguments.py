@@ -133,6 +133,7 @@ def test_the_plant_refuses_a_step_beyond_its_sub_step_limit(fmus, steps):
         text = inst.messages()
         for part in BEYOND_LIMIT[_kind(fmus)]:
             assert part in text, (part, text)
+        assert "File " not in text and ", line " not in text, text  # an input error, not a traceback
         assert inst.f("Reset") == OK
         inst.to_step_mode()
         assert inst.do_step(2.5e-3) == OK, inst.messages()  # a long step within the limit: sub-steps

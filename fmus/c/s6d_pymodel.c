@@ -16,7 +16,8 @@
  * Python is initialised (Py_InitializeEx(0)) only when the host has no interpreter, and is
  * NEVER finalised (pythonfmu's own binary writes into freed memory at process exit:
  * TOOLCHAIN.md); every hook holds the GIL; every exception becomes S6D_MODEL_ERROR with
- * a log line "<call>: <Type>: <message> (File …, line N, in f)"; the slave's log queue
+ * a log line "<call>: <Type>: <message>", followed by " (File …, line N, in f)" where the
+ * exception is not a ValueError (an input error's message names the value); the slave's log queue
  * is forwarded after every call. The interpreter must be the Python version the binary
  * was compiled for (INTERFACES.md §5).
  */
@@ -105,7 +106,10 @@ static void format_exception(const char *call, char *buf, size_t n)
     const char *tname = PyType_Check(type) ? ((PyTypeObject *)type)->tp_name : "Exception";
     PyObject *vstr = value ? PyObject_Str(value) : NULL;
     PyErr_Clear();
-    PyObject *where = tb ? where_line(tb) : NULL;
+    /* The models' input errors are ValueErrors (FmuInputError, StateError, ParameterError …) whose
+       message says it all; any other exception is a bug, and where it was raised helps its report. */
+    int input_error = PyErr_GivenExceptionMatches(type, PyExc_ValueError);
+    PyObject *where = tb && !input_error ? where_line(tb) : NULL;
     PyObject *msg = where ? PyUnicode_FromFormat("%s: %s: %S%S", call, tname, vstr ? vstr : Py_None, where)
                           : PyUnicode_FromFormat("%s: %s: %S", call, tname, vstr ? vstr : Py_None);
     const char *utf8 = msg ? PyUnicode_AsUTF8(msg) : NULL;
