@@ -299,7 +299,7 @@ def test_python_exception_is_fmi2error_with_message(built):
         fmu.getReal([LABEL])  # a String variable: TypeError in get_real
     assert "is not of type Real" in log.text()
     type_error = [m for st, _, m in log.records if st == 3 and "is not of type Real" in m][-1]
-    assert "TypeError" in type_error and ".py\", line " in type_error, type_error  # a bug: where it was raised
+    assert "TypeError" in type_error and '.py", line ' in type_error, type_error  # a bug: where it was raised
     fmu.freeInstance()
 
 
