@@ -27,10 +27,13 @@ lock: $(STAMP)
 
 # Debian's mingw-w64 builds the native FMUs' win64 binaries (wine runs them in the slow
 # tier). Installed when missing and possible; without it the win64 binaries are left out
-# and the tests that need them skip, naming what is missing.
+# and the tests that need them skip, naming what is missing. cmake (Debian's) is what
+# fmpy's build of an FMU from its shipped sources runs; without it those tests skip.
 native-tools:
 	@command -v x86_64-w64-mingw32-gcc >/dev/null 2>&1 || $(APT_INSTALL) gcc-mingw-w64-x86-64 || \
 		echo "note: mingw-w64 could not be installed: native FMUs without win64 binaries"
+	@command -v cmake >/dev/null 2>&1 || $(APT_INSTALL) cmake || \
+		echo "note: cmake could not be installed: the tests of fmpy's build from the FMUs' sources skip"
 
 wine-tools:
 	@command -v wine >/dev/null 2>&1 || $(APT_INSTALL) wine64 wine || \
