@@ -1,6 +1,13 @@
 """Your own stage's FMUs and linear model: built from a fitted file, run, named in metrics.json.
 
-The fitted file is the session fixture ``fitted_stage`` (tests/conftest.py).
+The fitted file is the session fixture ``fitted_stage`` (tests/conftest.py). Every kind
+built from it (Python, native FMI 2.0, FMI 3.0) runs 0.2 s of E5 through ``stage6dof run
+--params``, its metrics.json naming the file's SHA-256 and the GUIDs of that kind's FMUs;
+the native loop agrees with the Python one within tests/test_native_loop.py's tolerances
+(until the first OSQP step 1e-9 V, 1e-9 of the largest length / angle, discrete outputs
+exactly; the same DMPC path at every step; every max-error metric, scored from t = 0,
+within 0.01 points), the FMI 3.0 one with the native one bit for bit
+(tests/test_fmi3_master.py).
 """
 
 from __future__ import annotations
@@ -20,11 +27,14 @@ from stage6dof.fmus.build import build_kinds, parameter_fmu_dir
 from stage6dof.harness.cli import main
 from stage6dof.harness.inventory import fmu_parameter_sha256
 from stage6dof.harness.provenance import parameter_file_warning
-from stage6dof.plant_model.conventions import FMU_DIR_ENV, FMU_NAMES
+from stage6dof.plant_model.conventions import FMU_DIR_ENV, FMU_KINDS, FMU_NAMES
 from stage6dof.plant_model.dynamics import StageDynamics
 from stage6dof.plant_model.parameters import file_sha256
+from tests.test_native_loop import DISCRETE, PATH_CLASS, POINTS_TOL, REL_TOL, VOLT_TOL, unit_of
 
 ROOT = Path(__file__).resolve().parent.parent
+SHORT_S = 0.2  # s of E5 per kind
+ROLES = {"controller": "DMPC", "plant": "StagePlant", "trajectory": "Trajectory"}
 
 
 def _stage6dof(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
@@ -80,6 +90,77 @@ def test_the_fitted_fmus_run_the_e5_loop_and_name_the_file(fitted_stage, own_fmu
     assert proc.returncode == 0, proc.stderr
     warning = [line for line in proc.stderr.splitlines() if "warning" in line]
     assert len(warning) == 1 and sha[:12] in warning[0] and "--params" in warning[0]
+
+
+@pytest.fixture(scope="module")
+def short_e5(fitted_stage, own_fmus, tmp_path_factory) -> dict[str, tuple[dict, list[str], np.ndarray]]:
+    """{kind: (metrics, columns, rows)} of 0.2 s of E5 on the fitted FMUs of each kind, scored from t = 0."""
+    runs = {}
+    for kind in FMU_KINDS:
+        out = tmp_path_factory.mktemp(f"e5-{kind}")
+        args = ["run", "e5", "--fmu-dir", str(own_fmus[0]), "--fmu-kind", kind, "--params", str(fitted_stage.file)]
+        proc = _stage6dof(*args, "--duration", str(SHORT_S), "--window-start", "0", "--quiet", "--out", str(out))
+        assert proc.returncode == 0, proc.stderr
+        assert "warning" not in proc.stderr, proc.stderr
+        metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+        columns = (out / "timeseries.csv").read_text(encoding="utf-8").splitlines()[0].split(",")
+        runs[kind] = metrics, columns, np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
+    return runs
+
+
+@pytest.mark.parametrize("kind", list(FMU_KINDS))
+def test_each_kind_of_fitted_fmus_runs_e5_and_names_the_file(fitted_stage, own_fmus, short_e5, kind):
+    from fmpy import read_model_description
+
+    metrics, columns, rows = short_e5[kind]
+    sha = file_sha256(fitted_stage.file)
+    prov = metrics["provenance"]
+    assert prov["parameter_file_sha256"] == sha
+    assert prov["fmu_parameter_file_sha256"] == {"controller": sha, "plant": sha, "trajectory": sha}
+    folder = own_fmus[0] / FMU_KINDS[kind]
+    guids = {role: read_model_description(str(folder / f"{name}.fmu")).guid for role, name in ROLES.items()}
+    assert prov["fmu_guids"] == guids  # the run's FMUs are this kind's, built from the fitted file
+    assert metrics["status"] == "ok" and metrics["steps"] == round(SHORT_S / 1e-4)
+    assert rows.shape == (metrics["steps"] + 1, len(columns))
+    assert np.ptp(rows[:, columns.index("plant.x")]) > 0.5e-6  # the loop moved X by half a micrometre
+
+
+def _path_classes(columns: list[str], rows: np.ndarray) -> np.ndarray:
+    return np.vectorize(PATH_CLASS.get)(rows[:, columns.index("controller.solver_status")].astype(int))
+
+
+def test_the_native_fitted_loop_agrees_with_the_python_one(short_e5):
+    """tests/test_native_loop.py's tolerances, on the fitted stage."""
+    (pm, cols, py), (nm, ncols, nat) = short_e5["python"], short_e5["native"]
+    assert ncols == cols and nat.shape == py.shape
+    a, b = _path_classes(cols, py), _path_classes(cols, nat)
+    assert np.array_equal(a, b) and not np.any(a == 3)  # the same DMPC path at every step, never held
+    hit = np.nonzero(a != 0)[0]
+    k = int(hit[0]) if hit.size else py.shape[0]
+    assert k > 0
+    reals = [j for j, c in enumerate(cols) if c != "time" and c not in DISCRETE]
+    tol = {"V": VOLT_TOL}
+    for u in ("m", "rad"):
+        tol[u] = REL_TOL * max(float(np.max(np.abs(py[:k, j]))) for j in reals if unit_of(cols[j]) == u)
+    for j, col in enumerate(cols):
+        d = np.abs(py[:k, j] - nat[:k, j])
+        assert np.all(d == 0) if j not in reals else float(d.max()) <= tol[unit_of(col)], (col, float(d.max()))
+    compared = 0
+    for axis, e in pm["axes"].items():
+        for key in ("max_error_pct", "max_error_true_pct"):
+            f = nm["axes"][axis][key]
+            if e[key] is None:
+                assert f is None, (axis, key)
+                continue
+            compared += 1
+            assert abs(e[key] - f) <= POINTS_TOL, (axis, key, e[key], f)
+    assert compared == 4  # E5 scores X and Y, measured and true
+
+
+def test_the_fmi3_fitted_loop_equals_the_native_one_bit_for_bit(short_e5):
+    (_, cols, nat), (m3, cols3, three) = short_e5["native"], short_e5["fmi3"]
+    assert cols3 == cols and np.array_equal(three, nat), float(np.max(np.abs(three - nat)))
+    assert m3["axes"] == short_e5["native"][0]["axes"]
 
 
 def test_the_warning_names_the_fmus_that_differ():
