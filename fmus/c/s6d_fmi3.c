@@ -24,9 +24,6 @@
  * by the build through s6d_fmu_guid.h): fmi3InstantiateCoSimulation refuses another token
  * and resources whose fmu_guid.txt names another FMU.
  */
-#include <math.h>
-#include <stdarg.h>
-#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -44,229 +41,76 @@
 #error "the FMU's <Model>_fmi3_map.h must be included before s6d_fmi3.c"
 #endif
 
-#define G3_MAGIC 0x53364733u       /* "S6G3" */
-#define G3_DEAD_MAGIC 0xdeadbeefu
-/* |t − current time| above this many times max(|current time|, h) is another time. */
-#define G3_TIME_TOLERANCE 1e-9
 /* Values handed to a set hook in one call (no allocation per call). */
 #define G3_CHUNK 64
 
-/* The instance's states (FMI 3.0 §2.3, §4.2). */
-enum {
-    G3_INSTANTIATED = 1 << 0,
-    G3_INIT_MODE = 1 << 1,
-    G3_STEP_MODE = 1 << 2,
-    G3_TERMINATED = 1 << 3,
-    G3_ERROR_STATE = 1 << 4,
-    G3_FATAL_STATE = 1 << 5
-};
+/* The glue's statuses are the FMI status codes (s6d_glue.h). */
+typedef char g3_status_codes_agree[((int)fmi3OK == S6D_MODEL_OK && (int)fmi3Warning == S6D_MODEL_WARNING &&
+                                    (int)fmi3Discard == S6D_MODEL_DISCARD && (int)fmi3Error == S6D_MODEL_ERROR &&
+                                    (int)fmi3Fatal == S6D_MODEL_FATAL) ? 1 : -1];
 
-#define G3_ALIVE (G3_INSTANTIATED | G3_INIT_MODE | G3_STEP_MODE | G3_TERMINATED)
-#define G3_MASK_SetDebugLogging (G3_ALIVE | G3_ERROR_STATE)
-#define G3_MASK_EnterInitializationMode G3_INSTANTIATED
-#define G3_MASK_ExitInitializationMode G3_INIT_MODE
-#define G3_MASK_Terminate G3_STEP_MODE
-#define G3_MASK_Reset (G3_ALIVE | G3_ERROR_STATE)
+/* The states in which each call is allowed (FMI 3.0 §2.3, §4.2; no step failed). */
+#define G3_ALIVE (S6D_GLUE_INSTANTIATED | S6D_GLUE_INIT_MODE | S6D_GLUE_STEP_MODE | S6D_GLUE_TERMINATED)
+#define G3_MASK_SetDebugLogging (G3_ALIVE | S6D_GLUE_ERROR_STATE)
+#define G3_MASK_EnterInitializationMode S6D_GLUE_INSTANTIATED
+#define G3_MASK_ExitInitializationMode S6D_GLUE_INIT_MODE
+#define G3_MASK_Terminate S6D_GLUE_STEP_MODE
+#define G3_MASK_Reset (G3_ALIVE | S6D_GLUE_ERROR_STATE)
 #define G3_MASK_Get G3_ALIVE /* in Instantiated: the start values (FMI 3.0 §2.3, Instantiated) */
-#define G3_MASK_Set (G3_INSTANTIATED | G3_INIT_MODE | G3_STEP_MODE)
+#define G3_MASK_Set (S6D_GLUE_INSTANTIATED | S6D_GLUE_INIT_MODE | S6D_GLUE_STEP_MODE)
 #define G3_MASK_Dependencies G3_ALIVE
-#define G3_MASK_Derivatives (G3_INIT_MODE | G3_STEP_MODE | G3_TERMINATED)
-#define G3_MASK_OutputDerivatives (G3_STEP_MODE | G3_TERMINATED)
+#define G3_MASK_Derivatives (S6D_GLUE_INIT_MODE | S6D_GLUE_STEP_MODE | S6D_GLUE_TERMINATED)
+#define G3_MASK_OutputDerivatives (S6D_GLUE_STEP_MODE | S6D_GLUE_TERMINATED)
 #define G3_MASK_GetFMUState G3_ALIVE
-#define G3_MASK_SetFMUState (G3_ALIVE | G3_ERROR_STATE)
-#define G3_MASK_FreeFMUState (G3_ALIVE | G3_ERROR_STATE)
+#define G3_MASK_SetFMUState (G3_ALIVE | S6D_GLUE_ERROR_STATE)
+#define G3_MASK_FreeFMUState (G3_ALIVE | S6D_GLUE_ERROR_STATE)
 #define G3_MASK_SerializeFMUState G3_ALIVE
-#define G3_MASK_DeserializeFMUState (G3_ALIVE | G3_ERROR_STATE)
-#define G3_MASK_DoStep G3_STEP_MODE
+#define G3_MASK_DeserializeFMUState (G3_ALIVE | S6D_GLUE_ERROR_STATE)
+#define G3_MASK_DoStep S6D_GLUE_STEP_MODE
 #define G3_MASK_Never 0
 
+/* The host's logger (may be NULL: then nothing is logged). */
 typedef struct {
-    uint32_t magic;
-    fmi3LogMessageCallback log_message; /* may be NULL: then nothing is logged */
+    fmi3LogMessageCallback log_message;
     fmi3InstanceEnvironment env;
-    char *instance_name;
-    char *resources;
-    int logging_on;
-    char **categories;
-    size_t ncategories;
-    int mode;
-    double time;
-    int stop_defined;
-    double stop_time;
-    s6d_host host;
-    void *model;
-    s6d_state_records *records; /* scratch for reading a state: no allocation at set time */
+} g3_logger;
+
+/* An instance: the shared core, and the logger it calls. */
+typedef struct {
+    s6d_glue_core core;
+    g3_logger logger;
 } G3Instance;
 
-/* --- logging -------------------------------------------------------------------------- */
-
-static const char *g3_mode_name(int mode)
+/* FMI 3.0's logMessage reads #<vr># as a variable reference: every '#' is doubled (s6d_glue_raw_log). */
+static void g3_emit(const void *ctx, const char *instance, int status, const char *category, const char *message)
 {
-    switch (mode) {
-    case G3_INSTANTIATED: return "instantiated";
-    case G3_INIT_MODE: return "initialization mode";
-    case G3_STEP_MODE: return "step mode";
-    case G3_TERMINATED: return "terminated";
-    case G3_ERROR_STATE: return "error";
-    case G3_FATAL_STATE: return "fatal";
-    }
-    return "unknown";
-}
-
-/* FMI 3.0's logMessage reads #<vr># as a variable reference: every '#' of ours is doubled. */
-static void g3_raw_log(fmi3LogMessageCallback log_message, fmi3InstanceEnvironment env, fmi3Status st,
-                       const char *category, const char *msg)
-{
-    char esc[2048];
-    size_t j = 0;
-    for (const char *p = msg; *p && j + 2 < sizeof esc; ++p) {
-        esc[j++] = *p;
-        if (*p == '#') {
-            esc[j++] = '#';
-        }
-    }
-    esc[j] = '\0';
-    if (log_message != NULL) {
-        log_message(env, st, category ? category : "", esc);
+    const g3_logger *lg = ctx;
+    (void)instance;
+    if (lg->log_message != NULL) {
+        lg->log_message(lg->env, (fmi3Status)status, category, message);
     }
 }
 
-static int g3_category_on(const G3Instance *g, const char *category)
-{
-    if (!g->logging_on) {
-        return 0;
-    }
-    for (size_t i = 0; i < g->ncategories; ++i) {
-        if (category != NULL && strcmp(g->categories[i], category) == 0) {
-            return 1;
-        }
-    }
-    return g->ncategories == 0;
-}
+static const s6d_glue_fmi G3 = {0x53364733u /* "S6G3" */, "FMI 3.0",
+                                "fmi3SetFMUState, fmi3Reset or fmi3FreeInstance", '#', 0, g3_emit};
 
-static void g3_log(G3Instance *g, fmi3Status st, const char *category, const char *fmt, ...)
-{
-    if (st == fmi3OK && !g3_category_on(g, category)) {
-        return;
-    }
-    char msg[1024];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
-    va_end(ap);
-    g3_raw_log(g->log_message, g->env, st, category, msg);
-}
-
-static void g3_model_log(void *glue, s6d_model_status status, const char *category, const char *message)
-{
-    static const fmi3Status map[] = {fmi3OK, fmi3Warning, fmi3Discard, fmi3Error, fmi3Fatal};
-    G3Instance *g = glue;
-    fmi3Status st = (status >= S6D_MODEL_OK && status <= S6D_MODEL_FATAL) ? map[status] : fmi3Error;
-    g3_log(g, st, category, "%s", message);
-}
-
-/* --- the guard ------------------------------------------------------------------------ */
-
-static G3Instance *g3_of(fmi3Instance instance)
-{
-    G3Instance *g = instance;
-    return (g != NULL && g->magic == G3_MAGIC) ? g : NULL;
-}
-
-/* 1 if `call` is allowed in the instance's state; else fmi3Error's log line and the error state. */
-static int g3_allowed(G3Instance *g, int mask, const char *call, const char *why)
-{
-    if (g->mode & mask) {
-        return 1;
-    }
-    g3_log(g, fmi3Error, "logStatusError", "%s: not allowed in state '%s' (FMI 3.0 state machine%s%s)%s", call,
-           g3_mode_name(g->mode), why ? ": " : "", why ? why : "",
-           g->mode == G3_ERROR_STATE ? "; after an error only fmi3SetFMUState, fmi3Reset or fmi3FreeInstance" : "");
-    if (g->mode != G3_FATAL_STATE) {
-        g->mode = G3_ERROR_STATE;
-    }
-    return 0;
-}
-
-#define G3_BEGIN_WHY(call, mask, why)                                                                             \
-    G3Instance *g = g3_of(instance);                                                                               \
-    if (g == NULL) {                                                                                               \
-        return fmi3Error;                                                                                          \
-    }                                                                                                              \
-    if (!g3_allowed(g, (mask), (call), (why))) {                                                                   \
-        return fmi3Error;                                                                                          \
-    }
-
+#define G3_BEGIN_WHY(call, mask, why) S6D_GLUE_BEGIN(g, &G3, instance, call, mask, why, fmi3Error)
 #define G3_BEGIN(call, mask) G3_BEGIN_WHY(call, mask, NULL)
+#define G3_NEED(cond, call, what) S6D_GLUE_NEED(g, cond, call, what)
 
 /* A call this FMU never accepts (its model description declares none of what it needs). */
 #define G3_NEVER(call, why)                                                                                        \
     G3_BEGIN_WHY(call, G3_MASK_Never, why)                                                                         \
     return fmi3Error;
 
-/* An argument error: logged, and the instance is in the error state. */
-static fmi3Status g3_refuse(G3Instance *g, const char *fmt, ...)
+/* Before an instance: log through the host's logger. */
+static void g3_raw_log(fmi3LogMessageCallback log_message, fmi3InstanceEnvironment env, const char *msg)
 {
-    char msg[1024];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
-    va_end(ap);
-    g3_raw_log(g->log_message, g->env, fmi3Error, "logStatusError", msg);
-    g->mode = G3_ERROR_STATE;
-    return fmi3Error;
+    g3_logger lg = {log_message, env};
+    s6d_glue_raw_log(&G3, &lg, "", fmi3Error, "logStatusError", msg);
 }
-
-/* The model's status as the call's: an error puts the instance into the error state. */
-static fmi3Status g3_finish(G3Instance *g, s6d_model_status st)
-{
-    switch (st) {
-    case S6D_MODEL_OK: return fmi3OK;
-    case S6D_MODEL_WARNING: return fmi3Warning;
-    case S6D_MODEL_DISCARD: return fmi3Discard;
-    case S6D_MODEL_FATAL: g->mode = G3_FATAL_STATE; return fmi3Fatal;
-    case S6D_MODEL_ERROR: break;
-    }
-    g->mode = G3_ERROR_STATE;
-    return fmi3Error;
-}
-
-#define G3_NEED(cond, call, what)                                                                                  \
-    do {                                                                                                           \
-        if (!(cond)) {                                                                                             \
-            return g3_refuse(g, "%s: %s", (call), (what));                                                         \
-        }                                                                                                          \
-    } while (0)
 
 /* --- instantiation -------------------------------------------------------------------- */
-
-/* The resources folder of FMI 3.0's resourcePath (a path with a trailing separator), new. */
-static char *g3_resource_dir(const char *path)
-{
-    size_t n = strlen(path);
-    while (n > 1 && (path[n - 1] == '/' || path[n - 1] == '\\')) {
-        --n;
-    }
-    char *out = malloc(n + 1);
-    if (out != NULL) {
-        memcpy(out, path, n);
-        out[n] = '\0';
-    }
-    return out;
-}
-
-static void g3_free_instance(G3Instance *g)
-{
-    for (size_t i = 0; i < g->ncategories; ++i) {
-        free(g->categories[i]);
-    }
-    free(g->categories);
-    free(g->instance_name);
-    free(g->resources);
-    free(g->records);
-    g->magic = G3_DEAD_MAGIC;
-    free(g);
-}
 
 static const char *g3_check_instantiate(fmi3String token, fmi3String resourcePath, fmi3Boolean eventModeUsed,
                                         size_t nRequiredIntermediateVariables)
@@ -295,33 +139,13 @@ static G3Instance *g3_new_instance(const char *name, const char *resourcePath, i
     if (g == NULL) {
         return NULL;
     }
-    g->magic = G3_MAGIC;
-    g->log_message = log_message;
-    g->env = env;
-    g->instance_name = malloc(strlen(name) + 1);
-    g->resources = g3_resource_dir(resourcePath);
-    g->records = malloc(sizeof *g->records);
-    g->logging_on = loggingOn ? 1 : 0;
-    if (g->instance_name == NULL || g->resources == NULL || g->records == NULL) {
-        g3_raw_log(log_message, env, fmi3Error, "logStatusError", "fmi3InstantiateCoSimulation: out of memory");
-        g3_free_instance(g);
+    g->logger = (g3_logger){log_message, env};
+    if (s6d_glue_open(&g->core, &G3, &g->logger, "fmi3InstantiateCoSimulation", name,
+                      s6d_glue_resource_dir(resourcePath), "fmi3InstantiateCoSimulation: out of memory", S6D_FMU_GUID,
+                      visible, loggingOn) != 0) {
+        free(g);
         return NULL;
     }
-    strcpy(g->instance_name, name);
-    char found[300];
-    if (!s6d_glue_resources_are_ours(g->resources, S6D_FMU_GUID, found, sizeof found)) {
-        g3_log(g, fmi3Error, "logStatusError", "fmi3InstantiateCoSimulation: the resources at %s are not this FMU's "
-               "(%s says %s, this binary is %s)", g->resources, S6D_GUID_FILE, found, S6D_FMU_GUID);
-        g3_free_instance(g);
-        return NULL;
-    }
-    g->host = (s6d_host){g, g->instance_name, g->resources, visible, g3_model_log};
-    g->model = s6d_model_instantiate(&g->host);
-    if (g->model == NULL) {
-        g3_free_instance(g);
-        return NULL;
-    }
-    g->mode = G3_INSTANTIATED;
     return g;
 }
 
@@ -342,7 +166,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
         char msg[768];
         snprintf(msg, sizeof msg, "fmi3InstantiateCoSimulation: %s (instantiationToken given %s, this binary %s)",
                  bad, instantiationToken ? instantiationToken : "(null)", S6D_FMU_GUID);
-        g3_raw_log(logMessage, instanceEnvironment, fmi3Error, "logStatusError", msg);
+        g3_raw_log(logMessage, instanceEnvironment, msg);
         return NULL;
     }
     return g3_new_instance(instanceName ? instanceName : "", resourcePath, visible ? 1 : 0, loggingOn ? 1 : 0,
@@ -355,8 +179,7 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3LogMessageCallback logMessage)
 {
     (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
-    g3_raw_log(logMessage, instanceEnvironment, fmi3Error, "logStatusError",
-               "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
+    g3_raw_log(logMessage, instanceEnvironment, "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
     return NULL;
 }
 
@@ -369,19 +192,17 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
 {
     (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
     (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
-    g3_raw_log(logMessage, instanceEnvironment, fmi3Error, "logStatusError",
-               "fmi3InstantiateScheduledExecution: this FMU supports co-simulation only");
+    g3_raw_log(logMessage, instanceEnvironment, "fmi3InstantiateScheduledExecution: this FMU supports co-simulation only");
     return NULL;
 }
 
 void fmi3FreeInstance(fmi3Instance instance)
 {
-    G3Instance *g = g3_of(instance);
-    if (g == NULL) {
-        return;
+    s6d_glue_core *g = s6d_glue_core_of(instance, &G3);
+    if (g != NULL) {
+        s6d_glue_close(g);
+        free(g); /* the G3Instance: its core is its first member */
     }
-    s6d_model_free(g->model);
-    g3_free_instance(g);
 }
 
 /* --- version, logging ----------------------------------------------------------------- */
@@ -395,23 +216,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
                                const fmi3String categories[])
 {
     G3_BEGIN("fmi3SetDebugLogging", G3_MASK_SetDebugLogging)
-    G3_NEED(nCategories == 0 || categories != NULL, "fmi3SetDebugLogging", "categories is NULL");
-    for (size_t i = 0; i < g->ncategories; ++i) {
-        free(g->categories[i]);
-    }
-    free(g->categories);
-    g->categories = NULL;
-    g->ncategories = 0;
-    g->logging_on = loggingOn ? 1 : 0;
-    if (nCategories > 0) {
-        g->categories = calloc(nCategories, sizeof *g->categories);
-        for (size_t i = 0; g->categories != NULL && i < nCategories; ++i) {
-            if (categories[i] != NULL && (g->categories[g->ncategories] = malloc(strlen(categories[i]) + 1))) {
-                strcpy(g->categories[g->ncategories++], categories[i]);
-            }
-        }
-    }
-    return fmi3OK;
+    return s6d_glue_set_logging(g, "fmi3SetDebugLogging", loggingOn, nCategories, categories);
 }
 
 /* --- initialisation, termination, reset ----------------------------------------------- */
@@ -420,26 +225,17 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
 {
     G3_BEGIN("fmi3EnterInitializationMode", G3_MASK_EnterInitializationMode)
-    if (toleranceDefined && !(isfinite(tolerance) && tolerance >= 0)) {
-        return g3_refuse(g, "fmi3EnterInitializationMode: tolerance = %g must be finite and >= 0", tolerance);
-    }
-    if (!(isfinite(startTime) && startTime >= 0)) {
-        return g3_refuse(g, "fmi3EnterInitializationMode: startTime = %g must be finite and >= 0", startTime);
-    }
-    if (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime)) {
-        return g3_refuse(g, "fmi3EnterInitializationMode: stopTime = %g must be finite and >= startTime = %g",
-                         stopTime, startTime);
-    }
-    fmi3Status st = g3_finish(g, s6d_model_setup(g->model, startTime, stopTimeDefined ? 1 : 0, stopTime));
+    fmi3Status st = s6d_glue_setup(g, "fmi3EnterInitializationMode", toleranceDefined, tolerance, startTime,
+                                   stopTimeDefined, stopTime);
     if (st <= fmi3Warning) {
-        fmi3Status st2 = g3_finish(g, s6d_model_enter_init(g->model));
+        fmi3Status st2 = s6d_glue_finish(g, s6d_model_enter_init(g->model));
         st = st2 > st ? st2 : st;
     }
     if (st <= fmi3Warning) {
         g->time = startTime;
         g->stop_defined = stopTimeDefined ? 1 : 0;
         g->stop_time = stopTime;
-        g->mode = G3_INIT_MODE;
+        g->mode = S6D_GLUE_INIT_MODE;
     }
     return st;
 }
@@ -448,11 +244,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
 {
     G3_BEGIN("fmi3ExitInitializationMode", G3_MASK_ExitInitializationMode)
-    fmi3Status st = g3_finish(g, s6d_model_exit_init(g->model));
-    if (st <= fmi3Warning) {
-        g->mode = G3_STEP_MODE;
-    }
-    return st;
+    return s6d_glue_move(g, s6d_model_exit_init(g->model), S6D_GLUE_STEP_MODE);
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance)
@@ -463,23 +255,13 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance)
 fmi3Status fmi3Terminate(fmi3Instance instance)
 {
     G3_BEGIN("fmi3Terminate", G3_MASK_Terminate)
-    fmi3Status st = g3_finish(g, s6d_model_terminate(g->model));
-    if (st <= fmi3Warning) {
-        g->mode = G3_TERMINATED;
-    }
-    return st;
+    return s6d_glue_move(g, s6d_model_terminate(g->model), S6D_GLUE_TERMINATED);
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance)
 {
     G3_BEGIN("fmi3Reset", G3_MASK_Reset)
-    fmi3Status st = g3_finish(g, s6d_model_reset(g->model));
-    if (st <= fmi3Warning) {
-        g->mode = G3_INSTANTIATED;
-        g->time = 0.0;
-        g->stop_defined = 0;
-    }
-    return st;
+    return s6d_glue_reset(g);
 }
 
 /* --- values: checks --------------------------------------------------------------------- */
@@ -491,34 +273,34 @@ static const char *const G3_TYPE_NAMES[] = {"?", "Float64", "Int32", "Boolean", 
 
 /* 1 when every value reference names a variable of `type` (for a set: not `time`) and the
  * variables' sizes sum to nValues; else 0 after refusing the call. */
-static int g3_refs_ok(G3Instance *g, const char *call, int type, int set, const fmi3ValueReference vr[], size_t nvr,
+static int g3_refs_ok(s6d_glue_core *g, const char *call, int type, int set, const fmi3ValueReference vr[], size_t nvr,
                       const void *values, size_t nValues)
 {
     if ((nvr > 0 && vr == NULL) || (nValues > 0 && values == NULL)) {
-        g3_refuse(g, "%s: valueReferences or values is NULL", call);
+        s6d_glue_refuse(g, "%s: valueReferences or values is NULL", call);
         return 0;
     }
     size_t total = 0;
     for (size_t i = 0; i < nvr; ++i) {
         if (vr[i] >= S6D_FMI3_NVARS) {
-            g3_refuse(g, "%s: value reference %u is not a variable of this FMU", call, (unsigned)vr[i]);
+            s6d_glue_refuse(g, "%s: value reference %u is not a variable of this FMU", call, (unsigned)vr[i]);
             return 0;
         }
         const s6d_fmi3_var *v = &S6D_FMI3_VARS[vr[i]];
         if ((int)v->type != type) {
-            g3_refuse(g, "%s: %s (value reference %u) has type %s, not %s", call, v->name, (unsigned)vr[i],
+            s6d_glue_refuse(g, "%s: %s (value reference %u) has type %s, not %s", call, v->name, (unsigned)vr[i],
                       G3_TYPE_NAMES[v->type], G3_TYPE_NAMES[type]);
             return 0;
         }
         if (set && vr[i] == S6D_FMI3_TIME_VR) {
-            g3_refuse(g, "%s: time (value reference %u) is the independent variable: only fmi3DoStep advances it",
+            s6d_glue_refuse(g, "%s: time (value reference %u) is the independent variable: only fmi3DoStep advances it",
                       call, (unsigned)vr[i]);
             return 0;
         }
         total += v->size;
     }
     if (total != nValues) {
-        g3_refuse(g, "%s: nValues = %zu, but the %zu variable(s) given have %zu value(s)", call, nValues, nvr, total);
+        s6d_glue_refuse(g, "%s: nValues = %zu, but the %zu variable(s) given have %zu value(s)", call, nValues, nvr, total);
         return 0;
     }
     return 1;
@@ -565,7 +347,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
         } else {
             s6d_model_status ms = s6d_model_get_float64(g->model, &S6D_FMI3_FMI2_VRS[v->first], v->size, values + at);
             if (ms != S6D_MODEL_OK) {
-                return g3_finish(g, ms);
+                return s6d_glue_finish(g, ms);
             }
         }
         at += v->size;
@@ -583,7 +365,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     while ((n = g3_next(valueReferences, nValueReferences, &c, vrs)) > 0) {
         s6d_model_status ms = s6d_model_set_float64(g->model, vrs, n, values + done);
         if (ms != S6D_MODEL_OK) {
-            return g3_finish(g, ms);
+            return s6d_glue_finish(g, ms);
         }
         done += n;
     }
@@ -591,7 +373,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
 }
 
 /* Int32 and Boolean values one element at a time: the hooks take ints. */
-static fmi3Status g3_get_ints(G3Instance *g, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 *ints,
+static fmi3Status g3_get_ints(s6d_glue_core *g, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 *ints,
                               fmi3Boolean *bools)
 {
     size_t at = 0;
@@ -603,7 +385,7 @@ static fmi3Status g3_get_ints(G3Instance *g, const fmi3ValueReference vr[], size
             s6d_model_status ms = ints ? s6d_model_get_int32(g->model, one, 1, &x)
                                        : s6d_model_get_bool(g->model, one, 1, &x);
             if (ms != S6D_MODEL_OK) {
-                return g3_finish(g, ms);
+                return s6d_glue_finish(g, ms);
             }
             if (ints) {
                 ints[at] = (fmi3Int32)x;
@@ -615,7 +397,7 @@ static fmi3Status g3_get_ints(G3Instance *g, const fmi3ValueReference vr[], size
     return fmi3OK;
 }
 
-static fmi3Status g3_set_ints(G3Instance *g, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 *ints,
+static fmi3Status g3_set_ints(s6d_glue_core *g, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 *ints,
                               const fmi3Boolean *bools)
 {
     g3_cursor c = {0, 0};
@@ -628,7 +410,7 @@ static fmi3Status g3_set_ints(G3Instance *g, const fmi3ValueReference vr[], size
         }
         s6d_model_status ms = ints ? s6d_model_set_int32(g->model, vrs, n, x) : s6d_model_set_bool(g->model, vrs, n, x);
         if (ms != S6D_MODEL_OK) {
-            return g3_finish(g, ms);
+            return s6d_glue_finish(g, ms);
         }
         done += n;
     }
@@ -673,7 +455,7 @@ fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueRe
         const s6d_fmi3_var *v = &S6D_FMI3_VARS[valueReferences[i]];
         s6d_model_status ms = s6d_model_get_string(g->model, &S6D_FMI3_FMI2_VRS[v->first], v->size, values + at);
         if (ms != S6D_MODEL_OK) {
-            return g3_finish(g, ms);
+            return s6d_glue_finish(g, ms);
         }
         at += v->size;
     }
@@ -686,7 +468,7 @@ fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueRe
     G3_VALUES("fmi3SetString", G3_MASK_Set, S6D_FMI3_STRING, 1)
     for (size_t i = 0; i < nValues; ++i) {
         if (values[i] == NULL) {
-            return g3_refuse(g, "fmi3SetString: values[%zu] is NULL", i);
+            return s6d_glue_refuse(g, "fmi3SetString: values[%zu] is NULL", i);
         }
     }
     g3_cursor c = {0, 0};
@@ -695,7 +477,7 @@ fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueRe
     while ((n = g3_next(valueReferences, nValueReferences, &c, vrs)) > 0) {
         s6d_model_status ms = s6d_model_set_string(g->model, vrs, n, values + done);
         if (ms != S6D_MODEL_OK) {
-            return g3_finish(g, ms);
+            return s6d_glue_finish(g, ms);
         }
         done += n;
     }
@@ -763,21 +545,8 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     *terminateSimulation = fmi3False;
     *earlyReturn = fmi3False;
     *lastSuccessfulTime = g->time;
-    const double t = currentCommunicationPoint, h = communicationStepSize;
-    if (!(isfinite(h) && h > 0)) {
-        return g3_refuse(g, "fmi3DoStep: communicationStepSize = %g must be finite and > 0", h);
-    }
-    if (!isfinite(t) || fabs(t - g->time) > G3_TIME_TOLERANCE * fmax(fabs(g->time), h)) {
-        return g3_refuse(g, "fmi3DoStep: currentCommunicationPoint = %.17g is not the instance's current time %.17g",
-                         t, g->time);
-    }
-    if (g->stop_defined && t + h > g->stop_time + G3_TIME_TOLERANCE * fmax(fabs(g->stop_time), h)) {
-        return g3_refuse(g, "fmi3DoStep: the step to %.17g passes stopTime = %.17g", t + h, g->stop_time);
-    }
-    fmi3Status st = g3_finish(g, s6d_model_do_step(g->model, t, h));
-    if (st <= fmi3Warning) {
-        g->time = t + h;
-    } else if (st == fmi3Discard) {
+    fmi3Status st = s6d_glue_step(g, "fmi3DoStep", currentCommunicationPoint, communicationStepSize);
+    if (st == fmi3Discard) {
         *terminateSimulation = fmi3True; /* the model cannot go on from here */
     }
     *lastSuccessfulTime = g->time;
@@ -786,112 +555,42 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 
 /* --- FMU state ------------------------------------------------------------------------ */
 
-/* The container's mode codes (s6d_state.h); 4 (step failed) is FMI 2.0's only. */
-static const int G3_MODES[] = {0, G3_INSTANTIATED, G3_INIT_MODE, G3_STEP_MODE, 0, G3_TERMINATED};
-
-static unsigned g3_mode_code(int mode)
-{
-    for (unsigned i = 1; i < sizeof G3_MODES / sizeof G3_MODES[0]; ++i) {
-        if (G3_MODES[i] == mode) {
-            return i;
-        }
-    }
-    return 0;
-}
-
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
     G3_BEGIN("fmi3GetFMUState", G3_MASK_GetFMUState)
-    G3_NEED(FMUState != NULL, "fmi3GetFMUState", "FMUState is NULL");
-    G3_NEED(*FMUState == NULL || s6d_glue_state_of(*FMUState) != NULL, "fmi3GetFMUState", "*FMUState is not a state of ours");
-    unsigned char *bytes;
-    size_t size;
-    int bounds;
-    s6d_model_status ms = s6d_glue_save(g->model, S6D_FMU_GUID, g->time, g3_mode_code(g->mode), &bytes, &size, &bounds);
-    if (bytes == NULL) {
-        return bounds ? g3_refuse(g, "fmi3GetFMUState: the state exceeds its bounds") : g3_finish(g, ms);
-    }
-    if (s6d_glue_store(FMUState, bytes, size) != 0) {
-        return g3_refuse(g, "fmi3GetFMUState: out of memory");
-    }
-    return fmi3OK;
+    return s6d_glue_get_state(g, "fmi3GetFMUState", "FMUState", FMUState);
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 {
     G3_BEGIN("fmi3SetFMUState", G3_MASK_SetFMUState)
-    s6d_glue_state *s = s6d_glue_state_of(FMUState);
-    G3_NEED(s != NULL, "fmi3SetFMUState", "FMUState is NULL or not a state of ours");
-    s6d_state_header h;
-    char why[512];
-    if (s6d_state_parse(s->bytes, s->size, S6D_FMU_GUID, &h, g->records, why, sizeof why) != 0) {
-        return g3_refuse(g, "fmi3SetFMUState: state refused, nothing changed: %s", why);
-    }
-    if (G3_MODES[h.mode] == 0) {
-        return g3_refuse(g, "fmi3SetFMUState: state refused, nothing changed: mode %u (step failed) is no state of "
-                         "an FMI 3.0 instance", h.mode);
-    }
-    fmi3Status st = g3_finish(g, s6d_model_load_state(g->model, g->records));
-    if (st <= fmi3Warning) {
-        g->time = h.time;
-        g->mode = G3_MODES[h.mode];
-    }
-    return st;
+    return s6d_glue_set_state(g, "fmi3SetFMUState", "FMUState", FMUState);
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
     G3_BEGIN("fmi3FreeFMUState", G3_MASK_FreeFMUState)
-    if (FMUState == NULL || *FMUState == NULL) {
-        return fmi3OK;
-    }
-    G3_NEED(s6d_glue_free_state(FMUState) == 0, "fmi3FreeFMUState", "not a state of ours");
-    return fmi3OK;
+    return s6d_glue_free_fmu_state(g, "fmi3FreeFMUState", FMUState);
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
 {
     G3_BEGIN("fmi3SerializedFMUStateSize", G3_MASK_SerializeFMUState)
-    s6d_glue_state *s = s6d_glue_state_of(FMUState);
-    G3_NEED(s != NULL && size != NULL, "fmi3SerializedFMUStateSize", "FMUState or size is NULL or foreign");
-    *size = s->size;
-    return fmi3OK;
+    return s6d_glue_state_size(g, "fmi3SerializedFMUStateSize", "FMUState", FMUState, size);
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
                                  size_t size)
 {
     G3_BEGIN("fmi3SerializeFMUState", G3_MASK_SerializeFMUState)
-    s6d_glue_state *s = s6d_glue_state_of(FMUState);
-    G3_NEED(s != NULL && serializedState != NULL, "fmi3SerializeFMUState", "FMUState or buffer is NULL or foreign");
-    if (size < s->size) {
-        return g3_refuse(g, "fmi3SerializeFMUState: a buffer of %zu bytes, the state needs %zu", size, s->size);
-    }
-    memcpy(serializedState, s->bytes, s->size);
-    return fmi3OK;
+    return s6d_glue_serialize(g, "fmi3SerializeFMUState", "FMUState", FMUState, serializedState, size);
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState)
 {
     G3_BEGIN("fmi3DeserializeFMUState", G3_MASK_DeserializeFMUState)
-    G3_NEED(FMUState != NULL && (serializedState != NULL || size == 0), "fmi3DeserializeFMUState",
-            "FMUState or serializedState is NULL");
-    G3_NEED(*FMUState == NULL || s6d_glue_state_of(*FMUState) != NULL, "fmi3DeserializeFMUState",
-            "*FMUState is not a state of ours");
-    s6d_state_header h;
-    char why[512];
-    if (s6d_state_parse(serializedState, size, S6D_FMU_GUID, &h, g->records, why, sizeof why) != 0) {
-        return g3_refuse(g, "fmi3DeserializeFMUState: state refused: %s", why);
-    }
-    unsigned char *copy = s6d_glue_copy(serializedState, size);
-    if (copy == NULL) {
-        return g3_refuse(g, "fmi3DeserializeFMUState: out of memory for %zu bytes", size);
-    }
-    if (s6d_glue_store(FMUState, copy, size) != 0) {
-        return g3_refuse(g, "fmi3DeserializeFMUState: out of memory");
-    }
-    return fmi3OK;
+    return s6d_glue_deserialize(g, "fmi3DeserializeFMUState", "FMUState", serializedState, size, FMUState);
 }
 
 /* --- what the model description declares absent: allowed by state, refused ----------- */
@@ -901,7 +600,7 @@ fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueR
 {
     (void)valueReference, (void)nDependencies;
     G3_BEGIN("fmi3GetNumberOfVariableDependencies", G3_MASK_Dependencies)
-    return g3_refuse(g, "fmi3GetNumberOfVariableDependencies: not provided (providesPerElementDependencies is false; "
+    return s6d_glue_refuse(g, "fmi3GetNumberOfVariableDependencies: not provided (providesPerElementDependencies is false; "
                      "the model description lists every output with dependencies=\"\")");
 }
 
@@ -913,7 +612,7 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
     (void)dependent, (void)elementIndicesOfDependent, (void)independents, (void)elementIndicesOfIndependents;
     (void)dependencyKinds, (void)nDependencies;
     G3_BEGIN("fmi3GetVariableDependencies", G3_MASK_Dependencies)
-    return g3_refuse(g, "fmi3GetVariableDependencies: not provided (providesPerElementDependencies is false)");
+    return s6d_glue_refuse(g, "fmi3GetVariableDependencies: not provided (providesPerElementDependencies is false)");
 }
 
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
@@ -923,7 +622,7 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueRe
     (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed, (void)sensitivity;
     (void)nSensitivity;
     G3_BEGIN("fmi3GetDirectionalDerivative", G3_MASK_Derivatives)
-    return g3_refuse(g, "fmi3GetDirectionalDerivative: not provided (providesDirectionalDerivatives is false)");
+    return s6d_glue_refuse(g, "fmi3GetDirectionalDerivative: not provided (providesDirectionalDerivatives is false)");
 }
 
 fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
@@ -933,7 +632,7 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueRefere
     (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed, (void)sensitivity;
     (void)nSensitivity;
     G3_BEGIN("fmi3GetAdjointDerivative", G3_MASK_Derivatives)
-    return g3_refuse(g, "fmi3GetAdjointDerivative: not provided (providesAdjointDerivatives is false)");
+    return s6d_glue_refuse(g, "fmi3GetAdjointDerivative: not provided (providesAdjointDerivatives is false)");
 }
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[],
@@ -942,7 +641,7 @@ fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueRefere
 {
     (void)valueReferences, (void)nValueReferences, (void)orders, (void)values, (void)nValues;
     G3_BEGIN("fmi3GetOutputDerivatives", G3_MASK_OutputDerivatives)
-    return g3_refuse(g, "fmi3GetOutputDerivatives: not provided (maxOutputDerivativeOrder is 0)");
+    return s6d_glue_refuse(g, "fmi3GetOutputDerivatives: not provided (maxOutputDerivativeOrder is 0)");
 }
 
 /* --- what no state of this FMU allows (no Event or Configuration Mode, no clocks, ------
