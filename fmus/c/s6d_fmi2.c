@@ -6,8 +6,10 @@
  * fmi2SetFMUstate, fmi2Reset and fmi2FreeInstance — plus fmi2DeSerializeFMUstate to make
  * the state that recovers it, fmi2FreeFMUstate and fmi2SetDebugLogging — are accepted).
  * A call the state forbids returns fmi2Error with a log line naming the call and the
- * state, and the instance enters the error state. The model sits behind the hooks of
- * s6d_model.h and sees no fmi2 type.
+ * state, and the instance enters the error state. This file is the layer of entry points
+ * over s6d_glue.c (the instance, state machine, logging, argument checks and FMU state,
+ * shared with the FMI 3.0 glue); the model sits behind the hooks of s6d_model.h and sees
+ * no fmi2 type.
  *
  * Compile with -DS6D_FMU_GUID="{…}" (the model description's GUID, compiled in by the
  * build): fmi2Instantiate refuses another GUID, and resources whose fmu_guid.txt names

@@ -7,7 +7,9 @@
  * §1's error state: after fmi3Error only fmi3SetFMUState, fmi3Reset and fmi3FreeInstance —
  * plus fmi3DeserializeFMUState to make the state that recovers it, fmi3FreeFMUState and
  * fmi3SetDebugLogging — are accepted. A call the state forbids returns fmi3Error with a log
- * line naming the call and the state, and the instance enters the error state.
+ * line naming the call and the state, and the instance enters the error state. This file
+ * is the layer of entry points over s6d_glue.c (the instance, state machine, logging,
+ * argument checks and FMU state, shared with the FMI 2.0 glue) and the variable map below.
  *
  * The states: Instantiated, Initialization Mode, Step Mode, Terminated, error, fatal. There
  * is no Event Mode (hasEventMode is false: fmi3InstantiateCoSimulation refuses
@@ -335,17 +337,22 @@ static size_t g3_next(const fmi3ValueReference vr[], size_t nvr, g3_cursor *c, u
 
 /* --- values: the four types of our variables ------------------------------------------ */
 
-fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, fmi3Float64 values[], size_t nValues)
+/* A hook on the n elements of one type at values + at (get) or values + done (set); the
+ * adapters below give each model hook (s6d_model.h) this one shape. */
+typedef s6d_model_status (*g3_get_hook)(void *model, const unsigned vr[], size_t n, void *values, size_t at);
+typedef s6d_model_status (*g3_set_hook)(void *model, const unsigned vr[], size_t n, const void *values, size_t done);
+
+/* Each variable's elements through `get`, in order; `time` is the glue's. */
+static fmi3Status g3_get_each(s6d_glue_core *g, const fmi3ValueReference vr[], size_t nvr, g3_get_hook get,
+                              void *values)
 {
-    G3_VALUES("fmi3GetFloat64", G3_MASK_Get, S6D_FMI3_FLOAT64, 0)
     size_t at = 0;
-    for (size_t i = 0; i < nValueReferences; ++i) {
-        const s6d_fmi3_var *v = &S6D_FMI3_VARS[valueReferences[i]];
-        if (valueReferences[i] == S6D_FMI3_TIME_VR) {
-            values[at] = g->time;
+    for (size_t i = 0; i < nvr; ++i) {
+        const s6d_fmi3_var *v = &S6D_FMI3_VARS[vr[i]];
+        if (vr[i] == S6D_FMI3_TIME_VR) { /* a Float64 (g3_refs_ok) */
+            ((fmi3Float64 *)values)[at] = g->time;
         } else {
-            s6d_model_status ms = s6d_model_get_float64(g->model, &S6D_FMI3_FMI2_VRS[v->first], v->size, values + at);
+            s6d_model_status ms = get(g->model, &S6D_FMI3_FMI2_VRS[v->first], v->size, values, at);
             if (ms != S6D_MODEL_OK) {
                 return s6d_glue_finish(g, ms);
             }
@@ -353,113 +360,138 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
         at += v->size;
     }
     return fmi3OK;
+}
+
+/* The elements through `set`, up to G3_CHUNK in one call (the hooks check every value before storing any). */
+static fmi3Status g3_set_each(s6d_glue_core *g, const fmi3ValueReference vr[], size_t nvr, g3_set_hook set,
+                              const void *values)
+{
+    g3_cursor c = {0, 0};
+    unsigned vrs[G3_CHUNK];
+    size_t done = 0, n;
+    while ((n = g3_next(vr, nvr, &c, vrs)) > 0) {
+        s6d_model_status ms = set(g->model, vrs, n, values, done);
+        if (ms != S6D_MODEL_OK) {
+            return s6d_glue_finish(g, ms);
+        }
+        done += n;
+    }
+    return fmi3OK;
+}
+
+static s6d_model_status g3_get_float64(void *model, const unsigned vr[], size_t n, void *values, size_t at)
+{
+    return s6d_model_get_float64(model, vr, n, (fmi3Float64 *)values + at);
+}
+
+static s6d_model_status g3_set_float64(void *model, const unsigned vr[], size_t n, const void *values, size_t done)
+{
+    return s6d_model_set_float64(model, vr, n, (const fmi3Float64 *)values + done);
+}
+
+/* Int32 and Boolean values one element at a time: the hooks take ints. */
+static s6d_model_status g3_get_int32(void *model, const unsigned vr[], size_t n, void *values, size_t at)
+{
+    for (size_t k = 0; k < n; ++k) {
+        int x = 0;
+        s6d_model_status ms = s6d_model_get_int32(model, &vr[k], 1, &x);
+        if (ms != S6D_MODEL_OK) {
+            return ms;
+        }
+        ((fmi3Int32 *)values)[at + k] = (fmi3Int32)x;
+    }
+    return S6D_MODEL_OK;
+}
+
+static s6d_model_status g3_set_int32(void *model, const unsigned vr[], size_t n, const void *values, size_t done)
+{
+    int x[G3_CHUNK];
+    for (size_t j = 0; j < n; ++j) {
+        x[j] = (int)((const fmi3Int32 *)values)[done + j];
+    }
+    return s6d_model_set_int32(model, vr, n, x);
+}
+
+static s6d_model_status g3_get_boolean(void *model, const unsigned vr[], size_t n, void *values, size_t at)
+{
+    for (size_t k = 0; k < n; ++k) {
+        int x = 0;
+        s6d_model_status ms = s6d_model_get_bool(model, &vr[k], 1, &x);
+        if (ms != S6D_MODEL_OK) {
+            return ms;
+        }
+        ((fmi3Boolean *)values)[at + k] = x ? fmi3True : fmi3False;
+    }
+    return S6D_MODEL_OK;
+}
+
+static s6d_model_status g3_set_boolean(void *model, const unsigned vr[], size_t n, const void *values, size_t done)
+{
+    int x[G3_CHUNK];
+    for (size_t j = 0; j < n; ++j) {
+        x[j] = ((const fmi3Boolean *)values)[done + j] ? 1 : 0;
+    }
+    return s6d_model_set_bool(model, vr, n, x);
+}
+
+/* The strings stay valid until the next call on this instance. */
+static s6d_model_status g3_get_string(void *model, const unsigned vr[], size_t n, void *values, size_t at)
+{
+    return s6d_model_get_string(model, vr, n, (fmi3String *)values + at);
+}
+
+static s6d_model_status g3_set_string(void *model, const unsigned vr[], size_t n, const void *values, size_t done)
+{
+    return s6d_model_set_string(model, vr, n, (const fmi3String *)values + done);
+}
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Float64 values[], size_t nValues)
+{
+    G3_VALUES("fmi3GetFloat64", G3_MASK_Get, S6D_FMI3_FLOAT64, 0)
+    return g3_get_each(g, valueReferences, nValueReferences, g3_get_float64, values);
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues)
 {
     G3_VALUES("fmi3SetFloat64", G3_MASK_Set, S6D_FMI3_FLOAT64, 1)
-    g3_cursor c = {0, 0};
-    unsigned vrs[G3_CHUNK];
-    size_t done = 0, n;
-    while ((n = g3_next(valueReferences, nValueReferences, &c, vrs)) > 0) {
-        s6d_model_status ms = s6d_model_set_float64(g->model, vrs, n, values + done);
-        if (ms != S6D_MODEL_OK) {
-            return s6d_glue_finish(g, ms);
-        }
-        done += n;
-    }
-    return fmi3OK;
-}
-
-/* Int32 and Boolean values one element at a time: the hooks take ints. */
-static fmi3Status g3_get_ints(s6d_glue_core *g, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 *ints,
-                              fmi3Boolean *bools)
-{
-    size_t at = 0;
-    for (size_t i = 0; i < nvr; ++i) {
-        const s6d_fmi3_var *v = &S6D_FMI3_VARS[vr[i]];
-        for (unsigned k = 0; k < v->size; ++k, ++at) {
-            int x = 0;
-            const unsigned *one = &S6D_FMI3_FMI2_VRS[v->first + k];
-            s6d_model_status ms = ints ? s6d_model_get_int32(g->model, one, 1, &x)
-                                       : s6d_model_get_bool(g->model, one, 1, &x);
-            if (ms != S6D_MODEL_OK) {
-                return s6d_glue_finish(g, ms);
-            }
-            if (ints) {
-                ints[at] = (fmi3Int32)x;
-            } else {
-                bools[at] = x ? fmi3True : fmi3False;
-            }
-        }
-    }
-    return fmi3OK;
-}
-
-static fmi3Status g3_set_ints(s6d_glue_core *g, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 *ints,
-                              const fmi3Boolean *bools)
-{
-    g3_cursor c = {0, 0};
-    unsigned vrs[G3_CHUNK];
-    int x[G3_CHUNK];
-    size_t done = 0, n;
-    while ((n = g3_next(vr, nvr, &c, vrs)) > 0) {
-        for (size_t j = 0; j < n; ++j) {
-            x[j] = ints ? (int)ints[done + j] : (bools[done + j] ? 1 : 0);
-        }
-        s6d_model_status ms = ints ? s6d_model_set_int32(g->model, vrs, n, x) : s6d_model_set_bool(g->model, vrs, n, x);
-        if (ms != S6D_MODEL_OK) {
-            return s6d_glue_finish(g, ms);
-        }
-        done += n;
-    }
-    return fmi3OK;
+    return g3_set_each(g, valueReferences, nValueReferences, g3_set_float64, values);
 }
 
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                         fmi3Int32 values[], size_t nValues)
 {
     G3_VALUES("fmi3GetInt32", G3_MASK_Get, S6D_FMI3_INT32, 0)
-    return g3_get_ints(g, valueReferences, nValueReferences, values, NULL);
+    return g3_get_each(g, valueReferences, nValueReferences, g3_get_int32, values);
 }
 
 fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                         const fmi3Int32 values[], size_t nValues)
 {
     G3_VALUES("fmi3SetInt32", G3_MASK_Set, S6D_FMI3_INT32, 1)
-    return g3_set_ints(g, valueReferences, nValueReferences, values, NULL);
+    return g3_set_each(g, valueReferences, nValueReferences, g3_set_int32, values);
 }
 
 fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Boolean values[], size_t nValues)
 {
     G3_VALUES("fmi3GetBoolean", G3_MASK_Get, S6D_FMI3_BOOLEAN, 0)
-    return g3_get_ints(g, valueReferences, nValueReferences, NULL, values);
+    return g3_get_each(g, valueReferences, nValueReferences, g3_get_boolean, values);
 }
 
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Boolean values[], size_t nValues)
 {
     G3_VALUES("fmi3SetBoolean", G3_MASK_Set, S6D_FMI3_BOOLEAN, 1)
-    return g3_set_ints(g, valueReferences, nValueReferences, NULL, values);
+    return g3_set_each(g, valueReferences, nValueReferences, g3_set_boolean, values);
 }
 
-/* The strings stay valid until the next call on this instance. */
 fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                          fmi3String values[], size_t nValues)
 {
     G3_VALUES("fmi3GetString", G3_MASK_Get, S6D_FMI3_STRING, 0)
-    size_t at = 0;
-    for (size_t i = 0; i < nValueReferences; ++i) {
-        const s6d_fmi3_var *v = &S6D_FMI3_VARS[valueReferences[i]];
-        s6d_model_status ms = s6d_model_get_string(g->model, &S6D_FMI3_FMI2_VRS[v->first], v->size, values + at);
-        if (ms != S6D_MODEL_OK) {
-            return s6d_glue_finish(g, ms);
-        }
-        at += v->size;
-    }
-    return fmi3OK;
+    return g3_get_each(g, valueReferences, nValueReferences, g3_get_string, values);
 }
 
 fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -471,17 +503,7 @@ fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueRe
             return s6d_glue_refuse(g, "fmi3SetString: values[%zu] is NULL", i);
         }
     }
-    g3_cursor c = {0, 0};
-    unsigned vrs[G3_CHUNK];
-    size_t done = 0, n;
-    while ((n = g3_next(valueReferences, nValueReferences, &c, vrs)) > 0) {
-        s6d_model_status ms = s6d_model_set_string(g->model, vrs, n, values + done);
-        if (ms != S6D_MODEL_OK) {
-            return s6d_glue_finish(g, ms);
-        }
-        done += n;
-    }
-    return fmi3OK;
+    return g3_set_each(g, valueReferences, nValueReferences, g3_set_string, values);
 }
 
 /* --- values: the types no variable of ours has (only an empty list is accepted) -------- */

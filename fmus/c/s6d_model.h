@@ -1,9 +1,9 @@
 /* The model hooks behind the FMI glue (INTERFACES.md §1, §5).
  *
- * The FMI 2.0 glue (s6d_fmi2.c) owns everything the standard prescribes: the entry
- * points, the state machine (which call is allowed in which state), argument checks,
- * the GUID check, logging, the current time and the FMU-state container
- * (s6d_state.h). A model — the Python bootstrap that drives our pythonfmu slaves
+ * The FMI glue (s6d_fmi2.c, s6d_fmi3.c, over what they share in s6d_glue.c) owns
+ * everything the standard prescribes: the entry points, the state machine (which call is
+ * allowed in which state), argument checks, the GUID check, logging, the current time
+ * and the FMU-state container (s6d_state.h). A model — the Python bootstrap that drives our pythonfmu slaves
  * (s6d_pymodel.c), a native C model, a test fixture — implements the hooks below and
  * sees no fmi2 type, so the same model sits behind an FMI 3.0 glue unchanged.
  *
