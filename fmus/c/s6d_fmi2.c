@@ -270,12 +270,18 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     return fmi2Error;
 }
 
+/* A status this FMU does not have: logged, fmi2Discard. */
+static fmi2Status f2_discard(s6d_glue_core *g, const char *message)
+{
+    s6d_glue_log(g, fmi2Discard, "logStatusDiscard", "%s", message);
+    return fmi2Discard;
+}
+
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
 {
     BEGIN("fmi2GetStatus", MASK_Status)
     (void)s, (void)value;
-    s6d_glue_log(g, fmi2Discard, "logStatusDiscard", "fmi2GetStatus: no status of this kind (no asynchronous step)");
-    return fmi2Discard;
+    return f2_discard(g, "fmi2GetStatus: no status of this kind (no asynchronous step)");
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
@@ -283,8 +289,7 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
     BEGIN("fmi2GetRealStatus", MASK_Status)
     NEED(value != NULL, "fmi2GetRealStatus", "value is NULL");
     if (s != fmi2LastSuccessfulTime) {
-        s6d_glue_log(g, fmi2Discard, "logStatusDiscard", "fmi2GetRealStatus: only fmi2LastSuccessfulTime");
-        return fmi2Discard;
+        return f2_discard(g, "fmi2GetRealStatus: only fmi2LastSuccessfulTime");
     }
     *value = g->time;
     return fmi2OK;
@@ -294,8 +299,7 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 {
     BEGIN("fmi2GetIntegerStatus", MASK_Status)
     (void)s, (void)value;
-    s6d_glue_log(g, fmi2Discard, "logStatusDiscard", "fmi2GetIntegerStatus: no status of this kind");
-    return fmi2Discard;
+    return f2_discard(g, "fmi2GetIntegerStatus: no status of this kind");
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
@@ -303,8 +307,7 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
     BEGIN("fmi2GetBooleanStatus", MASK_Status)
     NEED(value != NULL, "fmi2GetBooleanStatus", "value is NULL");
     if (s != fmi2Terminated) {
-        s6d_glue_log(g, fmi2Discard, "logStatusDiscard", "fmi2GetBooleanStatus: only fmi2Terminated");
-        return fmi2Discard;
+        return f2_discard(g, "fmi2GetBooleanStatus: only fmi2Terminated");
     }
     *value = g->wants_terminate ? fmi2True : fmi2False;
     return fmi2OK;
@@ -314,8 +317,7 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 {
     BEGIN("fmi2GetStringStatus", MASK_Status)
     (void)s, (void)value;
-    s6d_glue_log(g, fmi2Discard, "logStatusDiscard", "fmi2GetStringStatus: no status of this kind");
-    return fmi2Discard;
+    return f2_discard(g, "fmi2GetStringStatus: no status of this kind");
 }
 
 /* --- not supported (the model description declares none of these) --------------------- */
