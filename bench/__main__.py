@@ -285,7 +285,8 @@ def print_table(rows: list[Row], results: dict) -> None:
         t = rec["end_to_end"]["target"]
         print(
             f"target: recording every output to a file adds ≤ {t['overhead_pct']:.0f} % end to end: worst "
-            f"{t['worst_file_overhead_pct']:.1f} % → {'MET' if t['ok'] else 'NOT MET'}"
+            f"{t['worst_file_min_overhead_pct']:.1f} % in the least disturbed runs (medians "
+            f"{t['worst_file_overhead_pct']:.1f} %) → {'MET' if t['ok'] else 'NOT MET'}"
         )
     mem = results["sections"].get("memory")
     if mem:
@@ -323,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
         ("plant", lambda: bench_plant.run(steps=20000)),
         ("loop", lambda: bench_loop.run(duration_s=3.0, preview=10, repeats=2)),
         ("fmus", lambda: bench_fmus.run(steps=5000, repeats=2)),
-        ("recorder", lambda: bench_recorder.run(duration_s=3.0, repeats=2)),
+        ("recorder", lambda: bench_recorder.run(duration_s=3.0, repeats=5)),
         ("native", lambda: bench_native.run(quick=args.quick)),
     ]
     if not args.quick:

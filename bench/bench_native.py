@@ -442,7 +442,8 @@ def summary_lines(res: dict[str, Any]) -> list[str]:
 
     lines = [
         f"target: native loop in the C host ≤ {TARGETS['c_host_us']:.0f} µs/step (≥ 50x real time): "
-        f"{us['c_host']:.2f} µs → {met(lp['targets']['c_host_ok'])}",
+        f"{us['c_host']:.2f} µs → {met(lp['targets']['c_host_ok'])} (least disturbed run "
+        f"{min(lp['runs_us']['c_host']):.2f} µs)",
         f"target: native FMUs through our master ≤ {TARGETS['master_us']:.0f} µs/step (≥ 10x real time): "
         f"C loop {us['master_native']:.1f} µs → {met(lp['targets']['master_ok'])}; Python loop "
         f"{us['master_native_py']:.1f} µs (× {us['master_native_py'] / us['master_native']:.1f}); "
