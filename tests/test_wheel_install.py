@@ -99,5 +99,8 @@ def test_installed_wheel_builds_and_runs_in_an_empty_folder(dist, tmp_path):
     assert metrics["status"] == "ok"
     site = Path(_run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]).stdout.strip())
     present = {p.name for p in site.iterdir()}
-    assert not present & {"build", "plant_model", "controller", "fmus", "harness"}, present
+    assert not present & {"plant_model", "controller", "fmus", "harness"}, present
+    assert not list(site.rglob("*.fmu")), "FMUs were written into site-packages"
+    if "build" in present:  # only PyPA's build (a dev dependency in the lock), never an FMU folder of ours
+        assert (site / "build" / "__init__.py").is_file() and list(site.glob("build-*.dist-info")), present
     assert list(work.iterdir()) == [work / "run"]  # nothing written into the folder but the run
