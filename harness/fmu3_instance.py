@@ -12,7 +12,6 @@ elements outside the list at their current values (an FMI 3.0 set writes whole a
 from __future__ import annotations
 
 import ctypes
-import shutil
 from collections import deque
 from collections.abc import Sequence
 from ctypes import POINTER, byref, c_bool, c_double, c_int, c_int32, c_size_t, c_uint, c_void_p
@@ -23,8 +22,8 @@ from fmpy import extract
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription
 
-from .errors import FmuCallError
 from .fmi3_view import Element, scalar_view
+from .fmu_base import InstanceBase
 
 __all__ = ["Fmu3Instance"]
 
@@ -61,8 +60,11 @@ class _Plan:
         return len(self.pos)
 
 
-class Fmu3Instance:
+class Fmu3Instance(InstanceBase):
     """Extracts, loads and instantiates one FMI 3.0 co-simulation FMU; removes its folder on close."""
+
+    FMI = "fmi3"
+    STATUS_NAMES = STATUS_NAMES
 
     def __init__(self, name: str, fmu_path: str | Path, model: ModelDescription, log_limit: int = 200) -> None:
         self.name = name
@@ -102,21 +104,9 @@ class Fmu3Instance:
         self.log.append(f"[{label}] {text}")
 
     # --- status ------------------------------------------------------------------------
-    def _fail(self, call: str, status: int | str) -> FmuCallError:
-        return FmuCallError(self.name, call, self.time, status, list(self.log), self.fmu)
-
     def _check(self, call: str, st: int) -> None:
         if st > 1:
             raise self._fail(call, STATUS_NAMES[st] if st < len(STATUS_NAMES) else st)
-
-    def _guarded(self, call: str, fn: Any) -> Any:
-        try:
-            return fn()
-        except FmuCallError:
-            raise
-        except Exception as exc:  # fmpy raises FMICallException or plain Exception
-            status = getattr(exc, "status", "failed")
-            raise self._fail(call, STATUS_NAMES[status] if isinstance(status, int) and status < 5 else status) from exc
 
     # --- set-up ------------------------------------------------------------------------
     def set_value(self, name: str, value: Any) -> None:
@@ -213,25 +203,6 @@ class Fmu3Instance:
     @property
     def slave(self) -> FMU3Slave:
         return self._slave
-
-    def terminate(self) -> None:
-        self._guarded("fmi3Terminate", self._slave.terminate)
-
-    def reset(self) -> None:
-        self._guarded("fmi3Reset", self._slave.reset)
-        self.log.clear()
-        self.time = 0.0
-
-    def close(self) -> None:
-        slave, self._slave = self._slave, None
-        if slave is not None and getattr(slave, "component", None) is not None:
-            try:
-                slave.freeInstance()
-            except Exception:  # teardown must not mask the run's own error
-                pass
-        if self._unzip is not None:
-            shutil.rmtree(self._unzip, ignore_errors=True)
-            self._unzip = None
 
 
 def _fn(dll: ctypes.CDLL, name: str, argtypes: list) -> Any:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import ctypes
 import itertools
-import shutil
 from collections import deque
 from collections.abc import Sequence
 from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
@@ -28,6 +27,7 @@ from fmpy.fmi2 import (
 from fmpy.model_description import ModelDescription
 
 from .errors import FmuCallError
+from .fmu_base import InstanceBase
 
 __all__ = ["FmuInstance", "STATUS_NAMES", "HOT_CALLS"]
 
@@ -41,8 +41,11 @@ HOT_CALLS = (
 )  # fmt: skip
 
 
-class FmuInstance:
+class FmuInstance(InstanceBase):
     """Extracts, loads and instantiates one co-simulation FMU; removes its folder on close."""
+
+    FMI = "fmi2"
+    STATUS_NAMES = STATUS_NAMES
 
     def __init__(self, name: str, fmu_path: str | Path, model: ModelDescription, log_limit: int = 200) -> None:
         self.name = name
@@ -84,9 +87,6 @@ class FmuInstance:
             raise self._fail("loading the binary", "failed") from exc
 
     # --- logging and status ----------------------------------------------------------
-    def _fail(self, call: str, status: int | str) -> FmuCallError:
-        return FmuCallError(self.name, call, self.time, status, list(self.log), self.fmu)
-
     def failure(self, call: str, st: int) -> FmuCallError:
         """The error of ``call`` returning status code ``st`` (> fmi2Warning) at :attr:`time`."""
         return self._fail(call, STATUS_NAMES[st] if st < 6 else st)
@@ -94,17 +94,6 @@ class FmuInstance:
     def address(self, name: str) -> int:
         """The address of one of :data:`HOT_CALLS` in the FMU's binary (for the C loop)."""
         return ctypes.cast(self.raw[name], c_void_p).value
-
-    def _guarded(self, call: str, fn: Any) -> Any:
-        try:
-            return fn()
-        except FmuCallError:
-            raise
-        except Exception as exc:  # fmpy raises FMICallException or plain Exception
-            status = getattr(exc, "status", "failed")
-            status = STATUS_NAMES[status] if isinstance(status, int) and status < len(STATUS_NAMES) else status
-            err = self._fail(call, status)
-            raise err from exc
 
     # --- set-up ------------------------------------------------------------------------
     def set_value(self, name: str, value: Any) -> None:
@@ -191,27 +180,8 @@ class FmuInstance:
         """fmpy's object, for what the hot path does not cover (FMU state, reset)."""
         return self._slave
 
-    def terminate(self) -> None:
-        self._guarded("fmi2Terminate", self._slave.terminate)
-
-    def reset(self) -> None:
-        """fmi2Reset: back to the state after instantiation (the instance can run again)."""
-        self._guarded("fmi2Reset", self._slave.reset)
-        self.log.clear()
-        self.time = 0.0
-
-    def close(self) -> None:
-        """Free the instance (if any) and remove the extracted folder; safe to call twice."""
-        slave, self._slave = self._slave, None
-        if slave is not None and getattr(slave, "component", None) is not None:
-            try:
-                slave.freeInstance()
-            except Exception:  # teardown must not mask the run's own error
-                pass
+    def _forget_log(self) -> None:
         _LOGS.pop(self._log_key, None)
-        if self._unzip is not None:
-            shutil.rmtree(self._unzip, ignore_errors=True)
-            self._unzip = None
 
 
 # fmpy's logger proxy (which formats the FMU's printf-style message) keeps ONE Python
