@@ -62,6 +62,7 @@ def main(fmu_dir: Path, stop_s: float, out_csv: Path) -> None:
         fmu.terminate()
         fmu.freeInstance()
         shutil.rmtree(fmu.unzipDirectory, ignore_errors=True)
+    out_csv.parent.mkdir(parents=True, exist_ok=True)
     with open(out_csv, "w") as f:
         f.write("time," + ",".join(AXES) + "\n")
         f.writelines(",".join(repr(v) for v in row) + "\n" for row in rows)
