@@ -31,12 +31,15 @@ from pathlib import Path
 
 from ..plant_model.conventions import FMU_PACKAGE, VERSION, fmu_dir, fmu_dir_origin
 from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, ParameterError, file_sha256, load_parameters
-from . import archive, binary
+from . import archive, binary, md_fmi2
+from .interfaces import Context, Interface, interfaces
+from .kinds import BUILD_CHOICES, C_KINDS, KINDS, kind
 from .pid_gains import pid_gains_file
 
 __all__ = [
     "FmuSpec",
-    "FMUS",
+    "python_specs",
+    "build_compiled",
     "build_fmu",
     "build_all",
     "build_native",
@@ -85,7 +88,11 @@ from {package}.{module} import {name}  # noqa: E402,F401
 
 @dataclass(frozen=True)
 class FmuSpec:
-    """One FMU: its model identifier, the adapter module (inside the package), its options."""
+    """One Python FMU: its model identifier, the adapter module (inside the package), its options.
+
+    ``interface``: the FMU's interface (its model description is written from it,
+    :mod:`.md_fmi2`); None for the benchmarks' trivial slaves (pythonfmu writes theirs).
+    """
 
     name: str
     module: str
@@ -93,14 +100,19 @@ class FmuSpec:
     # more modules staged into the package: (path inside it, source file); the benchmarks'
     # trivial slaves use this to be built exactly like our FMUs
     extra_modules: tuple[tuple[str, Path], ...] = ()
+    interface: Interface | None = None
+
+    @classmethod
+    def of(cls, fmu: Interface) -> FmuSpec:
+        """The Python FMU of an interface with an adapter."""
+        if fmu.adapter is None:
+            raise ValueError(f"{fmu.name} has no Python adapter: it is not built as a Python FMU")
+        return cls(fmu.name, f"fmus.adapters.{fmu.adapter[0]}", fmu.variable_step, interface=fmu)
 
 
-FMUS: tuple[FmuSpec, ...] = (
-    FmuSpec("StagePlant", "fmus.adapters.stage_plant", True),
-    FmuSpec("DMPC", "fmus.adapters.controllers", False),
-    FmuSpec("PID", "fmus.adapters.controllers", False),
-    FmuSpec("Trajectory", "fmus.adapters.trajectory", False),
-)
+def python_specs() -> tuple[FmuSpec, ...]:
+    """Every FMU of ours that has the Python kind, in FMU_NAMES order."""
+    return tuple(FmuSpec.of(f) for f in interfaces() if "python" in f.kinds)
 
 
 def _copy_tree(src: Path, dst: Path) -> None:
@@ -122,7 +134,8 @@ def stage_packages(staging: Path, extra_modules: tuple[tuple[str, Path], ...] = 
         _copy_tree(PACKAGE_ROOT / lib, pkg / lib)
     (pkg / "fmus").mkdir()
     (pkg / "fmus" / "__init__.py").write_text('"""The adapters, as carried inside an FMU."""\n', encoding="utf-8")
-    _copy_tree(PACKAGE_ROOT / "fmus" / "adapters", pkg / "fmus" / "adapters")
+    for part in ("adapters", "interfaces"):
+        _copy_tree(PACKAGE_ROOT / "fmus" / part, pkg / "fmus" / part)
     for rel, src in extra_modules:
         target = pkg / rel
         for folder in reversed(target.relative_to(pkg).parents[:-1]):
@@ -178,6 +191,8 @@ def build_fmu(
     members = {k: v for k, v in members.items() if not k.startswith("binaries/") or k == linux}
     if not use_our_binary:  # pythonfmu's own binaries, for the benchmarks only
         return archive.write_fmu(Path(out_dir) / f"{spec.name}.fmu", members)
+    if spec.interface is not None:
+        members["modelDescription.xml"] = python_model_description(spec.interface, Path(parameter_file))
     md = members["modelDescription.xml"]
     guid = archive.content_guid(md, members, binary.source_bytes())
     members["modelDescription.xml"] = archive.set_guid(md, guid)
@@ -188,45 +203,69 @@ def build_fmu(
     return archive.write_fmu(Path(out_dir) / f"{spec.name}.fmu", members)
 
 
+def python_model_description(fmu: Interface, parameter_file: Path) -> bytes:
+    """The Python FMU's FMI 2.0 model description, from its interface and the parameter file it carries."""
+    with tempfile.TemporaryDirectory(prefix=f"s6d_{fmu.name}_md_") as tmp:
+        resources = Path(tmp)
+        shutil.copyfile(parameter_file, resources / PARAMETER_FILE_NAME)
+        if fmu.name == "PID":
+            pid_gains_file(resources, parameter_file)
+        ctx = Context(load_parameters(parameter_file), resources, resources / PARAMETER_FILE_NAME)
+        starts = fmu.starts(ctx)
+        profile = kind("python")
+        tool = f"stage6dof {VERSION} {profile.generation_tool}"
+        return md_fmi2.model_description(fmu, starts, fmu.step_size(ctx, starts), md_fmi2.Flavour(tool, True))
+
+
 def build_all(
     out_dir: Path | None = None, use_our_binary: bool = True, parameter_file: Path = DEFAULT_PARAMETER_FILE
 ) -> list[Path]:
-    """Build every FMU of :data:`FMUS` into ``out_dir`` (default: :func:`fmu_dir`)."""
+    """Build every Python FMU (:func:`python_specs`) into ``out_dir`` (default: :func:`fmu_dir`)."""
     out = Path(out_dir) if out_dir is not None else fmu_dir()
-    return [build_fmu(spec, out, use_our_binary, parameter_file) for spec in FMUS]
+    return [build_fmu(spec, out, use_our_binary, parameter_file) for spec in python_specs()]
+
+
+def build_compiled(
+    kind_name: str,
+    out_dir: Path | None = None,
+    parameter_file: Path = DEFAULT_PARAMETER_FILE,
+    settings: Sequence[str] = (),
+    fmus: Sequence[Interface] | None = None,
+) -> list[Path]:
+    """Build the FMUs of a compiled kind (native, fmi3; :mod:`.kinds`) into ``out_dir`` (default: its FMU folder).
+
+    ``settings``: ``NAME=VALUE`` items of ``--set``, what the native FMUs fix at generation
+    (:func:`native.parse_settings`; the fmus/native.py docstring lists them). ``fmus``:
+    the interfaces to build (default: every FMU of ours that has this kind).
+    """
+    from . import native
+
+    profile = kind(kind_name)
+    generation = native.parse_settings(settings)
+    native.check_generation(native.Inputs(Path(parameter_file), load_parameters(parameter_file), generation))
+    out = Path(out_dir) if out_dir is not None else fmu_dir(kind_name)
+    todo = [f for f in (fmus if fmus is not None else interfaces()) if kind_name in f.kinds]
+    # Two at a time: the PID's margins search (Python, ~35 s) runs while the others compile.
+    first = sorted(todo, key=lambda f: f.name != "PID")
+    with ThreadPoolExecutor(2) as pool:
+        jobs = {
+            f.name: pool.submit(native.build_c_fmu, f, profile, out, Path(parameter_file), generation) for f in first
+        }
+        return [jobs[f.name].result() for f in todo]
 
 
 def build_native(
     out_dir: Path | None = None, parameter_file: Path = DEFAULT_PARAMETER_FILE, settings: Sequence[str] = ()
 ) -> list[Path]:
-    """Build every native FMU (:data:`native.NATIVE`) into ``out_dir`` (default: the native FMU folder).
-
-    ``settings``: ``NAME=VALUE`` items of ``--set``, what the native FMUs fix at generation
-    (:func:`native.parse_settings`; the fmus/native.py docstring lists them).
-    """
-    from . import native
-
-    generation = native.parse_settings(settings)
-    native.check_generation(native.Inputs(Path(parameter_file), load_parameters(parameter_file), generation))
-    out = Path(out_dir) if out_dir is not None else fmu_dir("native")
-    # Two at a time: the PID's margins search (Python, ~35 s) runs while the others compile.
-    specs = sorted(native.NATIVE.values(), key=lambda s: s.name != "PID")
-    with ThreadPoolExecutor(2) as pool:
-        jobs = {s.name: pool.submit(native.build_native_fmu, s, out, Path(parameter_file), generation) for s in specs}
-        return [jobs[name].result() for name in native.NATIVE]
+    """Every native FMU (:func:`build_compiled` of kind native)."""
+    return build_compiled("native", out_dir, parameter_file, settings)
 
 
 def build_fmi3(
     out_dir: Path | None = None, parameter_file: Path = DEFAULT_PARAMETER_FILE, settings: Sequence[str] = ()
 ) -> list[Path]:
-    """The native FMUs as FMI 3.0 FMUs (:mod:`.fmi3`) into ``out_dir`` (default: the fmi3 FMU folder);
-    ``settings`` as for :func:`build_native`."""
-    from . import fmi3, native
-
-    generation = native.parse_settings(settings)
-    native.check_generation(native.Inputs(Path(parameter_file), load_parameters(parameter_file), generation))
-    out = Path(out_dir) if out_dir is not None else fmu_dir("fmi3")
-    return [fmi3.build_fmi3_fmu(spec, out, Path(parameter_file), generation) for spec in native.NATIVE.values()]
+    """Every FMI 3.0 FMU (:func:`build_compiled` of kind fmi3)."""
+    return build_compiled("fmi3", out_dir, parameter_file, settings)
 
 
 def parameter_fmu_dir(parameter_file: Path) -> Path:
@@ -237,7 +276,7 @@ def parameter_fmu_dir(parameter_file: Path) -> Path:
 
 def build_kinds(
     out: Path | None,
-    kind: str = "all",
+    kind_name: str = "all",
     parameter_file: Path | None = None,
     use_our_binary: bool = True,
     settings: Sequence[str] = (),
@@ -252,20 +291,21 @@ def build_kinds(
     if out is None and parameter_file is not None:
         out = parameter_fmu_dir(file)
     paths = []
-    if kind in ("all", "python"):
-        paths += build_all(out, use_our_binary=use_our_binary, parameter_file=file)
-    if kind in ("all", "native"):
-        paths += build_native(out / "native" if out else None, parameter_file=file, settings=settings)
-    if kind in ("all", "fmi3"):
-        paths += build_fmi3(out / "fmi3" if out else None, parameter_file=file, settings=settings)
+    for profile in KINDS.values():
+        if kind_name not in ("all", profile.name):
+            continue
+        if not profile.compiled:
+            paths += build_all(out, use_our_binary=use_our_binary, parameter_file=file)
+        else:
+            folder = out / profile.folder if out else None
+            paths += build_compiled(profile.name, folder, parameter_file=file, settings=settings)
     return paths
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m stage6dof.fmus.build", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: stage6dof where)")
-    kinds = ("all", "python", "native", "fmi3")
-    parser.add_argument("--kind", choices=kinds, default="all", help="which FMUs (default all)")
+    parser.add_argument("--kind", choices=BUILD_CHOICES, default="all", help="which FMUs (default all)")
     parser.add_argument(
         "--params", type=Path, default=None, help="parameter file (default: the shipped one) → <FMU folder>-<sha8>"
     )
@@ -282,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
         "sample_time, preview_samples_max, parameter_overrides (DMPC: fixed; PID: added to its margins-gains grid)",
     )
     args = parser.parse_args(argv)
-    if args.set and args.kind not in ("native", "fmi3"):
+    if args.set and args.kind not in C_KINDS:
         parser.error("--set applies to the native FMUs: use it with --kind native or --kind fmi3")
     file = Path(args.params) if args.params is not None else DEFAULT_PARAMETER_FILE
     try:  # a bad parameter file, --set item or value: one line, no traceback, before anything is built

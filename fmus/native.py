@@ -39,10 +39,9 @@ import subprocess
 import tempfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
-from xml.etree import ElementTree as ET
 
 from ..controller import codegen as dmpc_codegen
 from ..controller import codegen_pid_trajectory as pid_traj_codegen
@@ -51,16 +50,22 @@ from ..controller.settings import DMPCSettings
 from ..plant_model import codegen as plant_codegen
 from ..plant_model.conventions import VERSION
 from ..plant_model.parameters import StageParameters, load_parameters, parse_overrides
-from . import archive, native_osqp
+from . import archive, fmi3, md_fmi2, md_fmi3, native_osqp
+from .interfaces import Context, Interface, interface
+from .kinds import Kind, kind
 from .pid_gains import pid_gains_file
+from .vartable import c_text, vars_header
 
 __all__ = [
-    "NativeSpec",
-    "NATIVE",
+    "Hooks",
+    "HOOKS",
     "Generation",
     "Inputs",
     "parse_settings",
+    "build_c_fmu",
     "build_native_fmu",
+    "build_fmi3_fmu",
+    "generated_interface",
     "mingw",
     "CFLAGS",
     "SET_COMMAND",
@@ -70,27 +75,17 @@ __all__ = [
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 GLUE = PACKAGE_ROOT / "fmus" / "c"
+MODELS = GLUE / "models"
 PLANT_C = PACKAGE_ROOT / "plant_model" / "c"
 CONTROLLER_C = PACKAGE_ROOT / "controller" / "c"
+PARAMETER_FILE = "stage6dof.toml"
 CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror")
 GUID_HEADER = "s6d_fmu_guid.h"
 # What the native FMUs' messages tell the user to run (followed by NAME=VALUE …).
 SET_COMMAND = "python -m stage6dof.fmus.build --kind native --out DIR --set"
-# The glue, in the unity file's order after the model file: its hooks, the value table,
-# the state container, what the FMI 2.0 and 3.0 glues share, the FMI functions last.
-MODEL_GLUE = ("s6d_native.c", "s6d_vartable.c", "s6d_state.c", "s6d_glue.c")
-FMI2_GLUE = ("s6d_fmi2.c",)
-GLUE_SOURCES = MODEL_GLUE + FMI2_GLUE
-GLUE_HEADERS = (
-    "s6d_native.h",
-    "s6d_vartable.h",
-    "s6d_state.h",
-    "s6d_glue.h",
-    "s6d_model.h",
-    "fmi2Functions.h",
-    "fmi2FunctionTypes.h",
-    "fmi2TypesPlatform.h",
-)
+# A native class's hooks and its value table (fmus/c/s6d_native.h), first after the model file.
+NATIVE_CLASS_GLUE = ("s6d_native.c", "s6d_vartable.c")
+GLUE_HEADERS = ("s6d_native.h", "s6d_vartable.h", "s6d_state.h", "s6d_glue.h", "s6d_model.h")
 COMMON = (PLANT_C / "s6d_common.h", CONTROLLER_C / "s6d_format.h", CONTROLLER_C / "s6d_format.c")
 # Reproducible DLLs: no time stamp, no symbol table (it names gcc's temporary objects), an
 # image base that does not hash the (temporary) output path.
@@ -147,6 +142,15 @@ class Inputs:
     parameter_file: Path
     params: StageParameters
     generation: Generation = Generation()
+    resources: Path | None = None  # the FMU's resources folder being staged (start values may read it)
+
+    @property
+    def context(self) -> Context:
+        """What the interface's start values are computed from."""
+        return Context(self.params, self.resources or self.parameter_file.parent, self.parameter_file)
+
+    def with_resources(self, resources: Path) -> Inputs:
+        return replace(self, resources=resources, parameter_file=resources / PARAMETER_FILE)
 
 
 def dmpc_generation(inputs: Inputs) -> tuple[StageParameters, DMPCSettings]:
@@ -178,34 +182,32 @@ def check_generation(inputs: Inputs) -> None:
     """ValueError, naming the value, when a native FMU cannot be generated for ``inputs.generation``.
 
     The DMPC's settings as DMPCSettings checks them, the fixed values within the
-    adapter's limits (a parameter_overrides text as the parameter file is checked).
+    interface's limits (a parameter_overrides text as the parameter file is checked).
     """
     try:
         dmpc_generation(inputs)
-        with tempfile.TemporaryDirectory(prefix="s6d_native_check_") as tmp:
-            shutil.copyfile(inputs.parameter_file, Path(tmp) / "stage6dof.toml")
-            _adapter(NATIVE["DMPC"], Path(tmp), NATIVE["DMPC"].fixed(inputs))
+        dmpc = interface("DMPC")
+        for name, value in HOOKS["DMPC"].fixed(inputs).items():
+            dmpc.variable(name).check(value)  # the interface's limits, its message
     except ValueError as exc:
         raise ValueError(f"--set: the native DMPC cannot be generated: {exc}") from None
 
 
 # --------------------------------------------------------------------------------------
-# the four FMUs
+# what each FMU's native build generates (FMUs without hooks: nothing)
 
 
 @dataclass(frozen=True)
-class NativeSpec:
-    """One native FMU: its adapter (variables), model file, algorithm sources, generated headers."""
+class Hooks:
+    """What one FMU's native build generates besides the interface's tables."""
 
-    name: str
-    adapter: tuple[str, str]  # (module inside fmus.adapters, class)
-    model_file: str
-    algorithms: tuple[Path, ...]
-    generate: Callable[[Path, Inputs], None]  # writes the generated files into sources/
+    generate: Callable[[Path, Inputs], None] = field(default=lambda out, inputs: None)  # into sources/
     # parameters fixed at generation: name → value (start; min = max for numbers)
     fixed: Callable[[Inputs], dict[str, Any]] = field(default=lambda inputs: {})
-    # other maxima of the model description than the adapter's (compiled limits)
+    # other maxima of the model description than the interface's (compiled limits)
     maxima: Callable[[Inputs], dict[str, Any]] = field(default=lambda inputs: {})
+    # what the FMU reads at instantiation besides the parameter file (into resources/)
+    resources: Callable[[Path, Path], None] = field(default=lambda resources, parameter_file: None)
 
 
 def _plant_generate(out: Path, inputs: Inputs) -> None:
@@ -224,8 +226,8 @@ def _dmpc_generate(out: Path, inputs: Inputs) -> None:
         "/* The native DMPC FMU's generation (stage6dof.fmus.native): do not edit. */",
         "#ifndef S6D_DMPC_FMU_CONFIG_H",
         "#define S6D_DMPC_FMU_CONFIG_H",
-        f"#define S6D_DMPC_FMU_OVERRIDES {_c_text(text)}",
-        f"#define S6D_DMPC_FMU_SET_COMMAND {_c_text(SET_COMMAND)}",
+        f"#define S6D_DMPC_FMU_OVERRIDES {c_text(text)}",
+        f"#define S6D_DMPC_FMU_SET_COMMAND {c_text(SET_COMMAND)}",
         "#endif",
         "",
     ]
@@ -265,182 +267,67 @@ def _trajectory_generate(out: Path, inputs: Inputs) -> None:
     (out / pid_traj_codegen.TRAJECTORY_HEADER).write_text(text, encoding="utf-8")
 
 
-NATIVE: dict[str, NativeSpec] = {
-    "StagePlant": NativeSpec(
-        "StagePlant",
-        ("stage_plant", "StagePlant"),
-        "s6d_stageplant.c",
-        tuple(PLANT_C / f for f in ("s6d_plant.c", "s6d_plant_params.c", "s6d_linalg.c", "s6d_rng.c")),
-        _plant_generate,
-    ),
-    "DMPC": NativeSpec(
-        "DMPC",
-        ("controllers", "DMPC"),
-        "s6d_dmpc_fmu.c",
-        (CONTROLLER_C / "s6d_dmpc.c", CONTROLLER_C / "s6d_dmpc_osqp.c", PLANT_C / "s6d_linalg.c"),
-        _dmpc_generate,
-        _dmpc_fixed,
-        _dmpc_maxima,
-    ),
-    "PID": NativeSpec("PID", ("controllers", "PID"), "s6d_pid_fmu.c", (CONTROLLER_C / "s6d_pid.c",), _pid_generate),
-    "Trajectory": NativeSpec(
-        "Trajectory",
-        ("trajectory", "Trajectory"),
-        "s6d_trajectory_fmu.c",
-        (CONTROLLER_C / "s6d_trajectory.c", CONTROLLER_C / "s6d_csvref.c"),
-        _trajectory_generate,
-    ),
+HOOKS: dict[str, Hooks] = {
+    "StagePlant": Hooks(_plant_generate),
+    "DMPC": Hooks(_dmpc_generate, _dmpc_fixed, _dmpc_maxima),
+    "PID": Hooks(_pid_generate, resources=lambda res, file: pid_gains_file(res, file) and None),
+    "Trajectory": Hooks(_trajectory_generate),
 }
 
 
-# --------------------------------------------------------------------------------------
-# the model description and the variables header, from the Python adapter
+def hooks(fmu: Interface) -> Hooks:
+    """The native build's hooks of ``fmu`` (none: an FMU that generates nothing)."""
+    return HOOKS.get(fmu.name, Hooks())
 
 
-def _adapter(spec: NativeSpec, resources: Path, fixed: dict[str, Any]) -> Any:
-    """The Python adapter, its start values those of the generation (``fixed``), checked against its limits."""
-    from importlib import import_module
-
-    module = import_module(f"{__package__}.adapters.{spec.adapter[0]}")
-    slave = getattr(module, spec.adapter[1])(instance_name="native-build", resources=str(resources))
-    for vr, info in enumerate(slave._info):
-        if info.name in fixed:
-            value = slave._checks[vr](fixed[info.name])  # the adapter's own limits, its message
-            slave._values[vr] = slave._starts[vr] = value
-    return slave
-
-
-def _c_name(name: str) -> str:
-    out = "".join(ch if ch.isalnum() or ch == "_" else "_" for ch in name)
-    return out if out[:1].isalpha() or out[:1] == "_" else f"_{out}"
-
-
-def _num(x: Any) -> str:
-    return repr(float(x)) if not isinstance(x, bool) else ("1.0" if x else "0.0")
-
-
-def _c_text(s: str) -> str:
-    """A C string literal of ``s`` (its UTF-8 bytes; quotes, backslashes, '?' and non-ASCII escaped)."""
-    out = []
-    for b in s.encode("utf-8"):
-        out.append(chr(b) if 0x20 <= b < 0x7F and chr(b) not in '"\\?' else f"\\{b:03o}")
-    return '"' + "".join(out) + '"'
-
-
-def vars_header(spec: NativeSpec, slave: Any) -> str:
-    """``<Model>_vars.h``: the variable table (S6D_VARS) and one S6D_VR_<name> per variable.
-
-    The limits are the adapter's, so a value the Python FMU takes is taken at set time;
-    a value a generation fixes otherwise is refused at initialisation by the model file,
-    with the ``--set`` that generates it.
-    """
-    kinds = {
-        "real": "S6D_VAR_REAL",
-        "integer": "S6D_VAR_INTEGER",
-        "boolean": "S6D_VAR_BOOLEAN",
-        "string": "S6D_VAR_STRING",
-    }
-    caus = {"parameter": "S6D_CAUS_PARAMETER", "input": "S6D_CAUS_INPUT", "output": "S6D_CAUS_OUTPUT"}
-    lines = [
-        f"/* Generated by stage6dof.fmus.native from the {spec.name} adapter's variables: do not edit. */",
-        f"#ifndef S6D_{spec.name.upper()}_VARS_H",
-        f"#define S6D_{spec.name.upper()}_VARS_H",
-        "",
-        '#include "s6d_vartable.h"',
-        "",
-    ]
-    rows = []
-    for vr, (info, start) in enumerate(zip(slave._info, slave._starts, strict=True)):
-        lo, hi = info.minimum, info.maximum
-        text = _c_text(start) if info.kind == "string" else "NULL"
-        number = "0.0" if info.kind == "string" else _num(start)
-        rows.append(
-            f"    {{{_c_text(info.name)}, {kinds[info.kind]}, {caus[info.causality.name]}, {number}, {text}, "
-            f"{int(lo is not None)}, {int(hi is not None)}, {_num(lo or 0)}, {_num(hi or 0)}}},"
-        )
-        lines.append(f"#define S6D_VR_{_c_name(info.name)} {vr}")
-    lines += [
-        "",
-        f"#define S6D_NVARS {len(rows)}",
-        "static const s6d_var S6D_VARS[S6D_NVARS] = {",
-        *rows,
-        "};",
-        "",
-        "#endif",
-        "",
-    ]
-    return "\n".join(lines)
-
-
-def _limit_text(x: Any) -> str:
-    return repr(float(x)) if isinstance(x, float) else str(x)
-
-
-def model_description(spec: NativeSpec, slave: Any, inputs: Inputs, separate: Sequence[str]) -> bytes:
-    """The adapter's model description, as a native co-simulation FMU with its sources."""
-    root = slave.to_xml()
-    root.set("generationTool", f"stage6dof {VERSION} (native C)")
-    cs = root.find("CoSimulation")
-    cs.set("needsExecutionTool", "false")
-    cs.set("canBeInstantiatedOnlyOncePerProcess", "false")
-    cs.set("canGetAndSetFMUstate", "true")
-    cs.set("canSerializeFMUstate", "true")
-    cs.set("canHandleVariableCommunicationStepSize", "true" if spec.name in ("StagePlant", "Trajectory") else "false")
-    files = ET.SubElement(cs, "SourceFiles")
-    for name in (f"{spec.name}.c", *separate):
-        ET.SubElement(files, "File", {"name": name})
-    fixed, maxima = spec.fixed(inputs), spec.maxima(inputs)
-    for sv in root.find("ModelVariables"):
-        name = sv.get("name")
-        if name in fixed and not isinstance(fixed[name], str):
-            for attr in ("min", "max"):
-                sv[0].set(attr, _limit_text(fixed[name]))
-        if name in fixed:
-            sv.set("description", f"{sv.get('description', '')}; fixed in this native FMU: {SET_COMMAND} {name}=…")
-        if name in maxima:
-            sv[0].set("max", _limit_text(maxima[name]))
-    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+def generated_interface(fmu: Interface, inputs: Inputs, profile: Kind) -> Interface:
+    """The interface as this build fixes it (docs/fmus/README.md §2): ``--set`` values fixed, compiled maxima."""
+    if not profile.fixes_at_generation:
+        return fmu
+    h = hooks(fmu)
+    return fmu.generated(h.fixed(inputs), h.maxima(inputs), f"fixed in this native FMU: {SET_COMMAND}")
 
 
 # --------------------------------------------------------------------------------------
-# sources, binaries, archive
+# sources, binaries, archive: one path for every compiled kind (fmus/kinds.py)
 
 
-def _unity_names(spec: NativeSpec, glue: Sequence[str] = FMI2_GLUE) -> list[str]:
-    return [spec.model_file, *MODEL_GLUE, "s6d_format.c", *(p.name for p in spec.algorithms), *glue]
+def model_glue(fmu: Interface) -> tuple[str, ...]:
+    """The glue between the model file and the FMI functions, in the unity file's order: a native
+    class's hooks and value table (``c_model = "native"``), then the state container and what the
+    FMI 2.0 and 3.0 glues share; a model implementing ``s6d_model.h`` itself needs the last two only."""
+    return (*(NATIVE_CLASS_GLUE if fmu.c_model == "native" else ()), "s6d_state.c", "s6d_glue.c")
 
 
-def unity_source(spec: NativeSpec, prelude: Sequence[str] = (), glue: Sequence[str] = FMI2_GLUE) -> str:
-    """``<Model>.c``: the GUID, then ``prelude`` headers, then every source of ours, ending with
-    ``glue`` (the FMI glue: s6d_fmi2.c, or the FMI 3.0 build's variable map and s6d_fmi3.c)."""
+def unity_glue(fmu: Interface, profile: Kind) -> tuple[str, ...]:
+    """What ends the unity file: the kind's FMI glue (FMI 3.0: the generated value-reference map first)."""
+    if profile.fmi_version == "3.0":
+        return (f"{fmu.name}_fmi3_map.h", *(g for g in profile.glue if g.endswith(".c")))
+    return tuple(g for g in profile.glue if g.endswith(".c"))
+
+
+def _unity_names(fmu: Interface, profile: Kind) -> list[str]:
+    algorithms = [p.name for p in fmu.algorithms]
+    return [fmu.model_file, *model_glue(fmu), "s6d_format.c", *algorithms, *unity_glue(fmu, profile)]
+
+
+def unity_source(fmu: Interface, profile: Kind, prelude: Sequence[str] = ()) -> str:
+    """``<Model>.c``: the GUID, then ``prelude`` headers, then every source of ours, ending with the kind's glue."""
     lines = [
-        f"/* {spec.name}: every source of this FMU in one translation unit (written by stage6dof). */",
+        f"/* {fmu.name}: every source of this FMU in one translation unit (written by stage6dof). */",
         "#define S6D_UNITY 1",
         f'#include "{GUID_HEADER}"',
         *(f'#include "{n}"' for n in prelude),
-        *(f'#include "{n}"' for n in _unity_names(spec, glue)),
+        *(f'#include "{n}"' for n in _unity_names(fmu, profile)),
         "",
     ]
     return "\n".join(lines)
 
 
-def separate_sources(spec: NativeSpec, sources: Path, glue: Sequence[str] = FMI2_GLUE) -> list[str]:
+def separate_sources(fmu: Interface, profile: Kind, sources: Path) -> list[str]:
     """Sources compiled on their own beside the unity file: every .c it does not include (the DMPC's OSQP)."""
-    unity = {f"{spec.name}.c", *_unity_names(spec, glue)}
+    unity = {f"{fmu.name}.c", *_unity_names(fmu, profile)}
     return sorted(p.name for p in sources.glob("*.c") if p.name not in unity)
-
-
-def _stage_sources(spec: NativeSpec, inputs: Inputs, sources: Path) -> list[str]:
-    """Fill ``sources/``; returns the separately compiled sources."""
-    sources.mkdir(parents=True)
-    for name in GLUE_SOURCES + GLUE_HEADERS:
-        shutil.copyfile(GLUE / name, sources / name)
-    shutil.copyfile(GLUE / "models" / spec.model_file, sources / spec.model_file)
-    for path in (*COMMON, *spec.algorithms, *_headers_of(spec.algorithms)):
-        shutil.copyfile(path, sources / path.name)
-    spec.generate(sources, inputs)
-    (sources / f"{spec.name}.c").write_text(unity_source(spec, unity_prelude(sources)), encoding="utf-8")
-    return separate_sources(spec, sources)
 
 
 def unity_prelude(sources: Path) -> list[str]:
@@ -466,23 +353,41 @@ def _headers_of(sources: Sequence[Path]) -> list[Path]:
     return sorted(out)
 
 
+def _stage_sources(fmu: Interface, profile: Kind, inputs: Inputs, sources: Path) -> None:
+    """``sources/``: the glue, the FMI headers, the model file, the algorithms and what the hooks generate."""
+    sources.mkdir(parents=True)
+    glue = [g for g in (*model_glue(fmu), *profile.glue) if not g.startswith(f"{fmu.name}_")]
+    for name in (*glue, *GLUE_HEADERS):
+        shutil.copyfile(GLUE / name, sources / name)
+    for name in profile.fmi_headers:
+        shutil.copyfile(fmi_header_dir() / name, sources / name)
+    shutil.copyfile((fmu.model_dir or MODELS) / fmu.model_file, sources / fmu.model_file)
+    for path in (*COMMON, *fmu.algorithms, *_headers_of(fmu.algorithms)):
+        shutil.copyfile(path, sources / path.name)
+    hooks(fmu).generate(sources, inputs)
+    (sources / f"{fmu.name}.c").write_text(unity_source(fmu, profile, unity_prelude(sources)), encoding="utf-8")
+
+
+def fmi_header_dir() -> Path:
+    """Where the FMI standard's headers come from."""
+    return GLUE
+
+
 def mingw() -> str | None:
     """Debian's mingw-w64 C compiler for win64 binaries, if installed."""
     return shutil.which("x86_64-w64-mingw32-gcc")
 
 
-def compile_binary(
-    sources: Path, spec: NativeSpec, out: Path, compiler: str = "gcc", glue: Sequence[str] = FMI2_GLUE
-) -> Path:
-    """The shared library of a staged ``sources/`` folder (linux64 .so, or win64 .dll with mingw)."""
-    files = [sources / f"{spec.name}.c", *(sources / n for n in separate_sources(spec, sources, glue))]
+def compile_binary(sources: Path, fmu: Interface, profile: Kind, out: Path, compiler: str = "gcc") -> Path:
+    """The shared library of a staged ``sources/`` folder (linux .so, or windows .dll with mingw)."""
+    files = [sources / f"{fmu.name}.c", *(sources / n for n in separate_sources(fmu, profile, sources))]
     pic = [] if "mingw" in compiler else ["-fPIC", "-fvisibility=hidden"]
     link = list(MINGW_LINK) if "mingw" in compiler else []
     cmd = [compiler, *CFLAGS, *pic, "-shared", f"-I{sources}", *map(str, files), "-o", str(out), *link, "-lm"]
     out.parent.mkdir(parents=True, exist_ok=True)
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
-        raise RuntimeError(f"compiling the native {spec.name} failed:\n{' '.join(cmd)}\n{proc.stderr[-4000:]}")
+        raise RuntimeError(f"compiling the {profile.name} {fmu.name} failed:\n{' '.join(cmd)}\n{proc.stderr[-4000:]}")
     return out
 
 
@@ -490,36 +395,69 @@ def _members_of(folder: Path) -> dict[str, bytes]:
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def build_native_fmu(
-    spec: NativeSpec, out_dir: Path, parameter_file: Path, generation: Generation = Generation()
+def _targets(fmu: Interface, profile: Kind, root: Path) -> list[tuple[str, Path]]:
+    """(compiler, binary path) of every platform of the kind whose compiler is here."""
+    suffix = {"gcc": "so", "mingw": "dll"}
+    compilers = {"gcc": "gcc", "mingw": mingw()}
+    return [
+        (compilers[cc], root / "binaries" / folder / f"{fmu.name}.{suffix[cc]}")
+        for cc, folder in profile.platforms
+        if compilers[cc]
+    ]
+
+
+def model_description(fmu: Interface, profile: Kind, inputs: Inputs, starts: Sequence[Any], separate: Sequence[str]):
+    """The kind's model description (no GUID yet) and, for FMI 3.0, its variables."""
+    step = fmu.step_size(inputs.context, starts)
+    tool = f"stage6dof {VERSION} {profile.generation_tool}"
+    if profile.fmi_version == "3.0":
+        return md_fmi3.model_description(fmu, starts, step, tool)
+    flavour = md_fmi2.Flavour(tool, needs_execution_tool=False, source_files=(f"{fmu.name}.c", *separate))
+    return md_fmi2.model_description(fmu, starts, step, flavour), None
+
+
+def build_c_fmu(
+    fmu: Interface, profile: Kind, out_dir: Path, parameter_file: Path, generation: Generation = Generation()
 ) -> Path:
-    """Build ``out_dir/<name>.fmu`` from ``parameter_file`` and the ``--set`` values; returns its path."""
+    """Build ``out_dir/<name>.fmu`` of a compiled kind from ``parameter_file`` and the ``--set`` values."""
     inputs = Inputs(Path(parameter_file), load_parameters(parameter_file), generation)
-    with tempfile.TemporaryDirectory(prefix=f"s6d_native_{spec.name}_") as tmp:
+    with tempfile.TemporaryDirectory(prefix=f"s6d_{profile.name}_{fmu.name}_") as tmp:
         root = Path(tmp) / "fmu"
-        resources = root / "resources"
+        resources, sources = root / "resources", root / "sources"
         resources.mkdir(parents=True)
-        shutil.copyfile(parameter_file, resources / "stage6dof.toml")
-        _prepare_resources(spec, resources, parameter_file)
-        slave = _adapter(spec, resources, spec.fixed(inputs))
-        sources = root / "sources"
-        separate = _stage_sources(spec, inputs, sources)
-        (sources / f"{spec.name}_vars.h").write_text(vars_header(spec, slave), encoding="utf-8")
-        md = model_description(spec, slave, inputs, separate)
+        shutil.copyfile(parameter_file, resources / PARAMETER_FILE)
+        hooks(fmu).resources(resources, Path(parameter_file))
+        made = generated_interface(fmu, inputs, profile)
+        inputs = inputs.with_resources(resources)
+        starts = made.starts(inputs.context)
+        _stage_sources(made, profile, inputs, sources)
+        (sources / f"{fmu.name}_vars.h").write_text(vars_header(made, starts), encoding="utf-8")
+        separate = separate_sources(made, profile, sources)
+        md, variables = model_description(made, profile, inputs, starts, separate)
+        if variables is not None:
+            fmi3.stage_fmi3_sources(made, sources, variables, separate)
         guid = archive.content_guid(md, _members_of(root))
         (sources / GUID_HEADER).write_text(f'#define S6D_FMU_GUID "{guid}"\n', encoding="utf-8")
         (resources / "fmu_guid.txt").write_text(guid + "\n", encoding="utf-8")
-        (root / "modelDescription.xml").write_bytes(archive.set_guid(md, guid))
-        targets = [("gcc", root / "binaries" / "linux64" / f"{spec.name}.so")]
-        if mingw():
-            targets.append((mingw(), root / "binaries" / "win64" / f"{spec.name}.dll"))
-        with ThreadPoolExecutor(len(targets)) as pool:  # the compilers in parallel
-            for job in [pool.submit(compile_binary, sources, spec, out, cc) for cc, out in targets]:
+        (root / "modelDescription.xml").write_bytes(archive.set_guid(md, guid, profile.token_attribute))
+        with ThreadPoolExecutor(2) as pool:  # the compilers in parallel
+            targets = _targets(fmu, profile, root)
+            for job in [pool.submit(compile_binary, sources, made, profile, out, cc) for cc, out in targets]:
                 job.result()
-        return archive.write_fmu(Path(out_dir) / f"{spec.name}.fmu", _members_of(root))
+        return archive.write_fmu(Path(out_dir) / f"{fmu.name}.fmu", _members_of(root))
 
 
-def _prepare_resources(spec: NativeSpec, resources: Path, parameter_file: Path) -> None:
-    """What the adapter reads at instantiation besides the parameter file (the PID's gains)."""
-    if spec.name == "PID":
-        pid_gains_file(resources, parameter_file)
+def build_native_fmu(
+    fmu: Interface | str, out_dir: Path, parameter_file: Path, generation: Generation = Generation()
+) -> Path:
+    """The native FMI 2.0 FMU of ``fmu`` (an interface or an FMU name)."""
+    spec = interface(fmu) if isinstance(fmu, str) else fmu
+    return build_c_fmu(spec, kind("native"), out_dir, parameter_file, generation)
+
+
+def build_fmi3_fmu(
+    fmu: Interface | str, out_dir: Path, parameter_file: Path, generation: Generation | None = None
+) -> Path:
+    """The FMI 3.0 FMU of ``fmu`` (an interface or an FMU name)."""
+    spec = interface(fmu) if isinstance(fmu, str) else fmu
+    return build_c_fmu(spec, kind("fmi3"), out_dir, parameter_file, generation or Generation())

@@ -20,7 +20,7 @@ def pid_gains_file(folder: Path, parameter_file: Path) -> Path:
     from ..controller.defaults import DMPCDefaults
     from ..controller.pid import PID
     from ..controller.settings import PIDSettings
-    from .adapters.controllers import PID_GAINS_FILE
+    from .interfaces.pid import PID_GAINS_FILE
 
     params = load_parameters(parameter_file)
     pid = PID(params, PIDSettings.from_parameters(params))

@@ -1,23 +1,24 @@
-"""Common base of our pythonfmu slaves (spec INTERFACES.md §5).
+"""Common base of our pythonfmu slaves (docs/interfaces.md §5; docs/fmus/README.md §1).
 
 What pythonfmu 0.7 leaves out and every FMU of ours needs:
 
-- units and ``UnitDefinitions``, ``min``/``max``;
-- ``dependencies=""`` on every output (all our FMUs act inside ``doStep``: no direct
-  feedthrough, so importers see no algebraic loop);
+- the variables registered from the FMU's interface (:mod:`..interfaces`): names, types,
+  causalities, units, ``min``/``max``, start values for the parameter file carried;
 - a value table indexed by value reference, so ``get_real``/``set_real`` are one list
   comprehension (the C layer calls them once per FMI call, not once per variable);
 - NaN/inf inputs and out-of-range parameters refused with a message naming the variable;
 - an FMU state as typed records (:mod:`.state_records`): the value table, the step count
   and the wrapped library object's complete snapshot — data, never pickled code;
 - ``reset()`` (``fmi2Reset``): back to the state after instantiation.
+
+The model description is written from the interface (:mod:`stage6dof.fmus.md_fmi2`), not by pythonfmu.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
@@ -27,24 +28,14 @@ from pythonfmu.enums import Fmi2Initial
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 from ...plant_model.conventions import POSE_AXES, POSE_UNITS, VERSION
+from ...plant_model.parameters import load_parameters
+from ..interfaces.spec import UNIT_DEFINITIONS, Context, FmuInputError, Interface, Variable
 from . import state_records
 
-__all__ = ["AdapterSlave", "FmuInputError", "UNIT_DEFINITIONS"]
+__all__ = ["AdapterSlave", "FmuInputError", "UNIT_DEFINITIONS", "PARAMETER_FILE"]
 
-# FMI 2.0 BaseUnit exponents (kg, m, s, A, K, mol, cd, rad).
-UNIT_DEFINITIONS: dict[str, dict[str, int]] = {
-    "m": {"m": 1},
-    "rad": {"rad": 1},
-    "s": {"s": 1},
-    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
-    "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
-    "V/(m.s)": {"kg": 1, "m": 1, "s": -4, "A": -1},
-    "1": {},
-}
-
-
-class FmuInputError(ValueError):
-    """A value set on the FMU is not acceptable (names the variable and the value)."""
+PARAMETER_FILE = "stage6dof.toml"
+_CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
 
 
 @dataclass(frozen=True)
@@ -58,16 +49,23 @@ class _VarInfo:
 
 
 class AdapterSlave(Fmi2Slave):
-    """Base class: declare variables with :meth:`add`, build the model lazily.
+    """Base class: the variables of :attr:`interface` registered, the model built lazily.
 
-    Subclasses implement ``_build()`` (construct the library object from the current
-    parameter values) and ``do_step``; they read inputs from and write outputs into
-    ``self._values`` by value reference.
+    Subclasses set ``interface`` (an :class:`~..interfaces.spec.Interface`), implement
+    ``_build()`` (construct the library object from the current parameter values) and
+    ``do_step``; they read inputs from and write outputs into ``self._values`` by value
+    reference (:meth:`vr`, :meth:`vrs`). Without an interface (the benchmarks' trivial
+    slaves) variables are declared one by one with :meth:`add`.
+
+    The C layer (``fmus/c/s6d_pymodel.c``, :mod:`.contract`) reads the value table through
+    the public :attr:`value_table`, :attr:`value_is_real`, :attr:`value_is_real_input`
+    and :attr:`value_kinds`.
     """
 
     author = "stage6dof"
     license = "MIT"
     version = VERSION
+    interface: Interface | None = None
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -87,6 +85,58 @@ class AdapterSlave(Fmi2Slave):
         self._table_kinds: list[int] = []
         self._steps = 0
         self._initialized = False
+        self._vr_of: dict[str, int] = {}
+        if self.interface is not None:
+            self._register(self.interface)
+
+    # --- the C layer's view of the value table (contract.SlaveContract) --------------
+    @property
+    def value_table(self) -> list[Any]:
+        """The value table itself (indexed by value reference): the C layer reads and writes it."""
+        return self._values
+
+    @property
+    def value_is_real(self) -> list[bool]:
+        return self._real_vars
+
+    @property
+    def value_is_real_input(self) -> list[bool]:
+        return self._real_inputs
+
+    @property
+    def value_kinds(self) -> list[int]:
+        """Per value reference: 2 an Integer, 3 a Boolean variable, else 0."""
+        return self._table_kinds
+
+    # --- registration from the interface ------------------------------------------------
+    def _register(self, interface: Interface) -> None:
+        self._file = Path(self.resources or ".") / PARAMETER_FILE
+        self.nominal = load_parameters(self._file)
+        ctx = Context(self.nominal, Path(self.resources or "."), self._file)
+        for var, start in zip(interface.variables, interface.starts(ctx), strict=True):
+            self._add_variable(var, start)
+
+    def _add_variable(self, var: Variable, start: Any) -> int:
+        vr = self.add(
+            var.type.lower(),
+            var.name,
+            _CAUSALITY[var.causality],
+            start,
+            unit=var.unit,
+            description=var.description,
+            minimum=var.minimum,
+            maximum=var.maximum,
+            check=var.check,
+        )
+        self._vr_of[var.name] = vr
+        return vr
+
+    def vr(self, name: str) -> int:
+        """The value reference of variable ``name``."""
+        return self._vr_of[name]
+
+    def vrs(self, *names: str) -> list[int]:
+        return [self._vr_of[n] for n in names]
 
     # --- declaration ---------------------------------------------------------------
     def add(
@@ -101,6 +151,7 @@ class AdapterSlave(Fmi2Slave):
         minimum: float | None = None,
         maximum: float | None = None,
         variability: Fmi2Variability | None = None,
+        check: Callable[[Any], Any] | None = None,
     ) -> int:
         """Register one scalar variable with its start value; returns its value reference."""
         vr = len(self.vars)
@@ -135,7 +186,10 @@ class AdapterSlave(Fmi2Slave):
         if causality == Fmi2Causality.parameter:
             self._param_vrs.append(vr)
         self._info.append(_VarInfo(name, kind, causality, unit, minimum, maximum))
-        self._checks.append(self._make_check(kind, name, causality, minimum, maximum))
+        if check is None:
+            typed = {"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"}[kind]
+            check = Variable(name, typed, causality.name, start, description or "", unit, minimum, maximum).check
+        self._checks.append(check)
         self._real_vars.append(kind == "real")
         self._real_inputs.append(kind == "real" and causality == Fmi2Causality.input)
         self._table_kinds.append({"integer": 2, "boolean": 3}.get(kind, 0))
@@ -147,29 +201,6 @@ class AdapterSlave(Fmi2Slave):
             self.add("real", f"{axis}{suffix}", causality, 0.0, unit=unit, description=f"{description} ({axis})")
             for axis, unit in zip(POSE_AXES, POSE_UNITS, strict=True)
         ]
-
-    @staticmethod
-    def _make_check(
-        kind: str, name: str, causality: Fmi2Causality, minimum: float | None, maximum: float | None
-    ) -> Callable[[Any], Any]:
-        def check(value: Any) -> Any:
-            if kind == "real":
-                value = float(value)
-                if not math.isfinite(value):
-                    raise FmuInputError(f"{name} = {value!r} is not a finite number")
-            elif kind == "integer":
-                value = int(value)
-            elif kind == "boolean":
-                value = bool(value)
-            else:
-                value = "" if value is None else str(value)
-            if minimum is not None and value < minimum:
-                raise FmuInputError(f"{name} = {value!r} is below its minimum {minimum!r}")
-            if maximum is not None and value > maximum:
-                raise FmuInputError(f"{name} = {value!r} is above its maximum {maximum!r}")
-            return value
-
-        return check
 
     def _store(self, vr: int, value: Any) -> None:
         info = self._info[vr]
@@ -329,6 +360,7 @@ class AdapterSlave(Fmi2Slave):
 
     # --- model description ------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        """pythonfmu's model description with units, ranges, dependencies (slaves without an interface only)."""
         root = super().to_xml(model_options or {})
         used_units = sorted({i.unit for i in self._info if i.unit})
         insert_at = 1  # after CoSimulation: UnitDefinitions, TypeDefinitions, LogCategories, …

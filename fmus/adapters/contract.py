@@ -20,18 +20,22 @@ __all__ = ["SlaveContract"]
 class SlaveContract(Protocol):
     """The calls and attributes the C layer uses.
 
-    ``_values`` is the value table (indexed by value reference); ``_real_vars[vr]`` says
-    that ``vr`` is a Real variable and ``_real_inputs[vr]`` that it is a Real input: the C
-    layer reads and writes those entries directly (finite values only) and calls
-    ``get_real``/``set_real`` for anything else, which check and name the variable.
-    ``_table_kinds[vr]`` is 2 for an Integer and 3 for a Boolean variable (0 otherwise): Integer
-    and Boolean gets of those entries read ``_values`` directly too.
+    ``value_table`` is the value table (indexed by value reference); ``value_is_real[vr]``
+    says that ``vr`` is a Real variable and ``value_is_real_input[vr]`` that it is a Real
+    input: the C layer reads and writes those entries directly (finite values only) and
+    calls ``get_real``/``set_real`` for anything else, which check and name the variable.
+    ``value_kinds[vr]`` is 2 for an Integer and 3 for a Boolean variable (0 otherwise):
+    Integer and Boolean gets of those entries read ``value_table`` directly too.
     """
 
-    _values: list[Any]
-    _real_vars: list[bool]
-    _real_inputs: list[bool]
-    _table_kinds: list[int]
+    @property
+    def value_table(self) -> list[Any]: ...
+    @property
+    def value_is_real(self) -> list[bool]: ...
+    @property
+    def value_is_real_input(self) -> list[bool]: ...
+    @property
+    def value_kinds(self) -> list[int]: ...
 
     def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None: ...
     def enter_initialization_mode(self) -> None: ...

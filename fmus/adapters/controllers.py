@@ -8,35 +8,21 @@ every ``doStep`` (INTERFACES.md §1).
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 from typing import Any
-
-from pythonfmu import Fmi2Causality
 
 from ...controller.defaults import DMPCDefaults
 from ...controller.dmpc import DMPC as _DMPC
 from ...controller.pid import PID as _PID
 from ...controller.settings import DMPCSettings, PIDSettings
-from ...plant_model.conventions import PREVIEW_MAX
-from ...plant_model.parameters import StageParameters, file_sha256, load_parameters
+from ...plant_model.conventions import POSE_MEAS, POSE_REF, VOLTAGES
+from ...plant_model.parameters import StageParameters, load_parameters
+from ..interfaces.dmpc import INTERFACE as DMPC_INTERFACE
+from ..interfaces.pid import GAINS
+from ..interfaces.pid import INTERFACE as PID_INTERFACE
 from .base import AdapterSlave, FmuInputError
 
-PARAMETER_FILE = "stage6dof.toml"
-PID_GAINS_FILE = "pid_margins_gains.json"  # written by fmus/build.py
-STEP_TOLERANCE = 1e-9  # relative, INTERFACES.md §1
+STEP_TOLERANCE = 1e-9  # relative, docs/interfaces.md §1
 TUNINGS = ("margins", "paper")
-
-
-def _shipped_gains(resources: Path, parameter_file: Path) -> tuple[float, ...] | None:
-    """The margins-rule gains the build computed for the nominal loop, if they fit this parameter file."""
-    path = resources / PID_GAINS_FILE
-    if not path.is_file():
-        return None
-    data = json.loads(path.read_text(encoding="utf-8"))
-    if data.get("parameter_file_sha256") != file_sha256(parameter_file):
-        return None
-    return tuple(float(k) for k in data["k_i"])
 
 
 class _ControllerSlave(AdapterSlave):
@@ -44,47 +30,14 @@ class _ControllerSlave(AdapterSlave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._file = Path(self.resources or ".") / PARAMETER_FILE
-        self.nominal = load_parameters(self._file)
         self.defaults = DMPCDefaults.of(self.nominal)
-        P = Fmi2Causality.parameter
-        self.vr_ts = self.add(
-            "real",
-            "sample_time",
-            P,
-            self.defaults.sample_time,
-            unit="s",
-            minimum=1e-7,
-            description="the controller's design sample time; the communication step must equal it",
+        self.vr_ts, self.vr_delay, self.vr_overrides = self.vrs(
+            "sample_time", "loop_delay_samples", "parameter_overrides"
         )
-        self.vr_delay = self.add(
-            "integer",
-            "loop_delay_samples",
-            P,
-            0,
-            minimum=0,
-            maximum=10,
-            description="extra loop delay put into the design (0: Gauss-Seidel timing)",
-        )
-        self.vr_overrides = self.add(
-            "string",
-            "parameter_overrides",
-            P,
-            "",
-            description="inline TOML overriding parameter-file entries of the design model (default: nominal)",
-        )
-
-    def _add_signals(self) -> None:
-        I, O = Fmi2Causality.input, Fmi2Causality.output
-        self.vr_ref = self.add_pose("_ref", I, "task-space reference")
-        self.vr_meas = self.add_pose("_meas", I, "measured pose")
-        self.vr_volts = [
-            self.add(
-                "real", f"V_{i}", O, self.nominal.actuator.V_bias, unit="V", description=f"voltage command, PEA {i}"
-            )
-            for i in range(1, 7)
-        ]
-        # registration order keeps each group's value references consecutive: slices
+        self.vr_ref = self.vrs(*POSE_REF)
+        self.vr_meas = self.vrs(*POSE_MEAS)
+        self.vr_volts = self.vrs(*VOLTAGES)
+        # the interface keeps each group's value references consecutive: slices
         self._refs = slice(self.vr_ref[0], self.vr_ref[-1] + 1)
         self._meas = slice(self.vr_meas[0], self.vr_meas[-1] + 1)
         self._volts = slice(self.vr_volts[0], self.vr_volts[-1] + 1)
@@ -128,43 +81,17 @@ class DMPC(_ControllerSlave):
 
     description = "Discrete-time MPC of the 6-DOF stage (OSQP for constrained steps), Kalman observer"
 
+    interface = DMPC_INTERFACE
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._u = None
-        p, a, P = self.defaults, self.nominal.actuator, Fmi2Causality.parameter
-        self.vr_np = self.add(
-            "integer", "Np", P, p.Np, minimum=1, maximum=PREVIEW_MAX, description="prediction horizon"
+        names = ("Np", "Nc", "r_w", "u_min", "u_max", "du_max_in", "du_max_out", "preview_samples")
+        self.vr_np, self.vr_nc, self.vr_rw, self.vr_umin, self.vr_umax, self.vr_du_in, self.vr_du_out = self.vrs(
+            *names[:-1]
         )
-        self.vr_nc = self.add("integer", "Nc", P, p.Nc, minimum=1, maximum=40, description="control horizon")
-        self.vr_rw = self.add("real", "r_w", P, p.r_w, minimum=0.0, description="move weight r_w (µm/V scaling)")
-        self.vr_umin = self.add("real", "u_min", P, a.V_min, unit="V", description="lower voltage bound")
-        self.vr_umax = self.add("real", "u_max", P, a.V_max, unit="V", description="upper voltage bound")
-        self.vr_du_in = self.add(
-            "real", "du_max_in", P, p.du_max_in, unit="V", minimum=0.0, description="|Δu| bound per sample, legs 1-3"
-        )
-        self.vr_du_out = self.add(
-            "real", "du_max_out", P, p.du_max_out, unit="V", minimum=0.0, description="|Δu| bound per sample, legs 4-6"
-        )
-        self.vr_preview = self.add(
-            "integer",
-            "preview_samples",
-            P,
-            0,
-            minimum=0,
-            maximum=PREVIEW_MAX,
-            description="reference preview L: the source must run L samples ahead (INTERFACES.md §2)",
-        )
-        self._add_signals()
-        O = Fmi2Causality.output
-        self.vr_status = self.add(
-            "integer",
-            "solver_status",
-            O,
-            0,
-            description="0 fast path, 1 OSQP solved, 2 OSQP inaccurate/max-iter (clipped), 3 failed (u held)",
-        )
-        self.vr_iters = self.add("integer", "qp_iterations", O, 0, description="OSQP iterations of this step")
-        self.vr_bound = self.add("boolean", "bound_active", O, False, description="a bound shaped this step's move")
+        self.vr_preview = self.vr(names[-1])
+        self.vr_status, self.vr_iters, self.vr_bound = self.vrs("solver_status", "qp_iterations", "bound_active")
 
     def _build(self) -> _DMPC:
         v = self._values
@@ -199,37 +126,15 @@ class PID(_ControllerSlave):
 
     description = "Six leg-space integral loops, margins (default) or paper tuning"
 
+    interface = PID_INTERFACE
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._u = None
-        P = Fmi2Causality.parameter
-        self.vr_tuning = self.add(
-            "integer",
-            "tuning",
-            P,
-            1,
-            minimum=1,
-            maximum=2,
-            description="tuning rule: 1 = margins (highest gains with >= 45 deg, >= 6 dB), 2 = paper (25 Hz)",
-        )
-        # The margins search takes seconds; the build ships its result for the nominal loop.
-        self._rule_gains = _shipped_gains(Path(self.resources or "."), self._file)
-        if self._rule_gains is None:
-            default = _PID(self.nominal, PIDSettings.from_parameters(self.nominal))
-            self._rule_gains = tuple(float(k) for k in default.k_i)
-        self.vr_ki = [
-            self.add(
-                "real",
-                f"k_i_{i}",
-                P,
-                self._rule_gains[i - 1],
-                unit="V/(m.s)",
-                minimum=0.0,
-                description=f"integral gain of leg {i}, V per (m s); defaults from the tuning rule",
-            )
-            for i in range(1, 7)
-        ]
-        self._add_signals()
+        self.vr_tuning = self.vr("tuning")
+        self.vr_ki = self.vrs(*GAINS)
+        # the tuning rule's gains: the interface's start values (shipped by the build for the nominal loop)
+        self._rule_gains = tuple(float(self._starts[vr]) for vr in self.vr_ki)
 
     def _build(self) -> _PID:
         v = self._values

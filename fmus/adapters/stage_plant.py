@@ -1,4 +1,4 @@
-"""StagePlant FMU: the 6-DOF stage with actuators and sensors (spec MODEL.md §2-§4).
+"""StagePlant FMU: the 6-DOF stage with actuators and sensors (docs/model.md §2-§4).
 
 Inputs ``V_1 … V_6`` (commanded PEA voltages); outputs the measured pose
 ``x_meas … z_meas``, the true pose ``x … z`` and the leg elongations ``delta_1 …
@@ -9,17 +9,13 @@ step (INTERFACES.md §1).
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
-from pythonfmu import Fmi2Causality
-
+from ...plant_model.conventions import DELTAS, POSE_MEAS, POSE_TRUE, VOLTAGES
 from ...plant_model.parameters import load_parameters
 from ...plant_model.plant import StagePlant as _Plant
+from ..interfaces.stage_plant import INTERFACE, SWITCHES
 from .base import AdapterSlave, FmuInputError
-
-PARAMETER_FILE = "stage6dof.toml"
-SWITCHES = ("hysteresis", "creep", "amplifier", "noise", "quantisation", "misalignment")
 
 
 class StagePlant(AdapterSlave):
@@ -27,31 +23,17 @@ class StagePlant(AdapterSlave):
 
     description = "6-DOF piezo stage: flexure dynamics, PEA hysteresis/creep, amplifiers, pose sensors"
 
+    interface = INTERFACE
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._file = Path(self.resources or ".") / PARAMETER_FILE
-        nominal = load_parameters(self._file)
-        P, I, O = Fmi2Causality.parameter, Fmi2Causality.input, Fmi2Causality.output
-        self.vr_seed = self.add("integer", "seed", P, 0, minimum=0, description="sensor-noise seed of this run")
-        self.vr_switch = [
-            self.add("boolean", name, P, bool(getattr(nominal.realism, name)), description=f"realism switch: {name}")
-            for name in SWITCHES
-        ]
-        self.vr_overrides = self.add(
-            "string", "parameter_overrides", P, "", description="inline TOML overriding parameter-file entries"
-        )
-        self.vr_volts = [
-            self.add("real", f"V_{i}", I, nominal.actuator.V_bias, unit="V", description=f"commanded voltage, PEA {i}")
-            for i in range(1, 7)
-        ]
+        self.vr_seed, self.vr_overrides = self.vrs("seed", "parameter_overrides")
+        self.vr_switch = self.vrs(*SWITCHES)
+        self.vr_volts = self.vrs(*VOLTAGES)
         self._volts = slice(self.vr_volts[0], self.vr_volts[-1] + 1)
-        self.vr_meas = self.add_pose("_meas", O, "measured pose")
-        self.vr_true = self.add_pose("", O, "true pose")
-        self.vr_legs = [
-            self.add("real", f"delta_{i}", O, 0.0, unit="m", description=f"elongation of leg {i}") for i in range(1, 7)
-        ]
+        self.vr_meas, self.vr_true, self.vr_legs = self.vrs(*POSE_MEAS), self.vrs(*POSE_TRUE), self.vrs(*DELTAS)
         out_vrs = self.vr_meas + self.vr_true + self.vr_legs
-        if out_vrs != list(range(out_vrs[0], out_vrs[0] + 18)):  # registration order keeps them contiguous
+        if out_vrs != list(range(out_vrs[0], out_vrs[0] + 18)):  # the interface keeps them contiguous
             raise AssertionError("StagePlant outputs must have consecutive value references")
         self._outs = slice(out_vrs[0], out_vrs[0] + 18)
 

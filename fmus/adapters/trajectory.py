@@ -10,36 +10,19 @@ smoothstep), before the lead: the controller previews the blended reference.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pythonfmu import Fmi2Causality
 
 from ...controller.catalogue import scenario_reference
-from ...controller.defaults import DMPCDefaults
 from ...controller.reference_csv import load_reference_csv
 from ...controller.references import ramp_in, transformed
-from ...plant_model.conventions import PREVIEW_MAX
-from ...plant_model.parameters import load_parameters
+from ...plant_model.conventions import POSE_AXES, POSE_REF
+from ..interfaces.trajectory import INTERFACE
 from .base import AdapterSlave, FmuInputError
 
-PARAMETER_FILE = "stage6dof.toml"
 GRID_TOLERANCE = 1e-6  # of a step: a communication point this close to t_0 + k·h is on the grid
 BLOCK_STEPS = 1000  # reference samples computed per vectorised call
-SCENARIOS = (
-    ("csv", "reference from the CSV file reference_csv"),
-    ("E1_steps", "1 µm steps X, Y, Z"),
-    ("E2_strokes", "open-loop strokes (reference at home)"),
-    ("E3_staircase", "resolution staircase"),
-    ("E4_y_sine", "Y sine 1 Hz, 5 µm p-p"),
-    ("E5_xy_circle", "XY circle, radius 2.5 µm, 1 Hz"),
-    ("E6_axis_sines", "six single-axis sines"),
-    ("E7_yz_circle", "YZ circle"),
-    ("E8_eq21", "eq (21), XY"),
-    ("E9_pentagon", "pentagon, XZ"),
-    ("E10_helix", "helix, eq (22)"),
-)
 
 
 class Trajectory(AdapterSlave):
@@ -47,52 +30,16 @@ class Trajectory(AdapterSlave):
 
     description = "Reference source for the 6-DOF stage: the paper's experiments or a CSV file"
 
+    interface = INTERFACE
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._file = Path(self.resources or ".") / PARAMETER_FILE
-        self.nominal = load_parameters(self._file)
-        P, O = Fmi2Causality.parameter, Fmi2Causality.output
-        self.vr_scenario = self.add(
-            "integer",
-            "scenario",
-            P,
-            5,
-            minimum=0,
-            maximum=len(SCENARIOS) - 1,
-            description="; ".join(f"{k} = {name}" for k, (name, _d) in enumerate(SCENARIOS)),
+        self.vr_scenario, self.vr_csv, self.vr_amp, self.vr_freq = self.vrs(
+            "scenario", "reference_csv", "amplitude_scale", "frequency_scale"
         )
-        self.vr_csv = self.add("string", "reference_csv", P, "", description="CSV file: time, x, y, alpha, …, z (SI)")
-        self.vr_amp = self.add("real", "amplitude_scale", P, 1.0, description="scales the reference about its centre")
-        self.vr_freq = self.add("real", "frequency_scale", P, 1.0, minimum=1e-9, description="speeds the reference up")
-        self.vr_centre = self.add_pose("_centre", P, "offset added to the reference")
-        self.vr_lead = self.add(
-            "integer",
-            "lead_samples",
-            P,
-            0,
-            minimum=0,
-            maximum=PREVIEW_MAX,
-            description="run the reference L samples ahead for a previewing controller (INTERFACES.md §2)",
-        )
-        self.vr_ts = self.add(
-            "real",
-            "sample_time",
-            P,
-            DMPCDefaults.of(self.nominal).sample_time,
-            unit="s",
-            minimum=1e-7,
-            description="the sample the lead counts in; the communication step must equal it when lead_samples > 0",
-        )
-        self.vr_ramp = self.add(
-            "real",
-            "ramp_in_s",
-            P,
-            0.0,
-            unit="s",
-            minimum=0.0,
-            description="blend the reference in from home over this time (quintic smoothstep; 0 = off)",
-        )
-        self.vr_ref = self.add_pose("_ref", O, "task-space reference")
+        self.vr_centre = self.vrs(*(f"{a}_centre" for a in POSE_AXES))
+        self.vr_lead, self.vr_ts, self.vr_ramp = self.vrs("lead_samples", "sample_time", "ramp_in_s")
+        self.vr_ref = self.vrs(*POSE_REF)
         self._refs = slice(self.vr_ref[0], self.vr_ref[-1] + 1)
         self._start = 0.0
         self._h: float | None = None

@@ -3,8 +3,9 @@
  * The slave class (a subclass of pythonfmu.Fmi2Slave named in resources/slavemodule.txt)
  * follows the contract of fmus/adapters/contract.py (a typing.Protocol):
  *
- *  - the value table: `_values` (a list indexed by value reference) with `_real_vars` and
- *    `_real_inputs` (lists of bools of the same length). Real get/set of those entries
+ *  - the value table: `value_table` (a list indexed by value reference) with `value_is_real`,
+ *    `value_is_real_input` (lists of bools of the same length) and `value_kinds` (2 an
+ *    Integer, 3 a Boolean). Real get/set of those entries
  *    read and write the list directly, without a Python call; anything else (a parameter,
  *    a non-finite value, another type) goes to the slave's get_X and set_X methods, which check and
  *    name the variable;
@@ -50,7 +51,7 @@ typedef struct {
     s6d_host host;
     PyObject *cls, *slave, *log_queue;
     PyObject *m_do_step, *m_get_real, *m_set_real;
-    PyObject *table; /* slave._values */
+    PyObject *table; /* slave.value_table */
     unsigned char *table_flags;
     size_t ntable;
     PyObject *str_results; /* keeps get_string's results alive */
@@ -284,10 +285,10 @@ static int list_of(PyObject *o, Py_ssize_t n)
 /* Binds the value table when the slave offers one; never raises. */
 static void bind_value_table(PyModel *m)
 {
-    PyObject *values = PyObject_GetAttrString(m->slave, "_values");
-    PyObject *reals = values ? PyObject_GetAttrString(m->slave, "_real_vars") : NULL;
-    PyObject *inputs = reals ? PyObject_GetAttrString(m->slave, "_real_inputs") : NULL;
-    PyObject *kinds = inputs ? PyObject_GetAttrString(m->slave, "_table_kinds") : NULL;
+    PyObject *values = PyObject_GetAttrString(m->slave, "value_table");
+    PyObject *reals = values ? PyObject_GetAttrString(m->slave, "value_is_real") : NULL;
+    PyObject *inputs = reals ? PyObject_GetAttrString(m->slave, "value_is_real_input") : NULL;
+    PyObject *kinds = inputs ? PyObject_GetAttrString(m->slave, "value_kinds") : NULL;
     PyErr_Clear();
     Py_ssize_t n = list_of(values, -1) ? PyList_GET_SIZE(values) : -1;
     if (n >= 0 && list_of(reals, n) && list_of(inputs, n) && (m->table_flags = calloc((size_t)n + 1, 1)) != NULL) {
