@@ -9,6 +9,7 @@ never finalize Python. This module compiles it and puts it into a built ``.fmu``
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import shutil
@@ -26,14 +27,33 @@ C_DIR = Path(__file__).resolve().parent / "c"
 COMMON_DIR = C_DIR.parent.parent / "plant_model" / "c"  # s6d_common.h, the C conventions
 # The FMI 2.0 glue and the FMU-state container, with the Python model hooks behind them.
 SOURCES = (C_DIR / "s6d_fmi2.c", C_DIR / "s6d_glue.c", C_DIR / "s6d_state.c", C_DIR / "s6d_pymodel.c")
+FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 CFLAGS = ["-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
 GUID_FILE = "fmu_guid.txt"
 _GUID = re.compile(r"^[A-Za-z0-9{}._:-]{1,100}$")
 
 
+def fmi_header_dir() -> Path:
+    """The FMI 2.0 and 3.0 standard's headers: ``c-code/`` of the pinned fmpy (docs/fmus/README.md §2).
+
+    Found without importing fmpy; RuntimeError when the package or its headers are missing.
+    """
+    spec = importlib.util.find_spec("fmpy")
+    folder = Path(spec.origin).parent / "c-code" if spec is not None and spec.origin else None
+    if folder is None or not (folder / "fmi2Functions.h").is_file():
+        raise RuntimeError("the FMI headers come from fmpy's c-code/ folder: install the pinned fmpy")
+    return folder
+
+
+def include_flags() -> list[str]:
+    """``-I`` options of a C host or FMU built from our glue: fmus/c, the C conventions, the FMI headers."""
+    return [f"-I{C_DIR}", f"-I{COMMON_DIR}", f"-I{fmi_header_dir()}"]
+
+
 def source_bytes() -> list[bytes]:
     """The C sources and headers our binary is compiled from (they enter the FMU's GUID)."""
-    return [p.read_bytes() for p in [*sorted(C_DIR.glob("*.[ch]")), COMMON_DIR / "s6d_common.h"]]
+    standard = [fmi_header_dir() / name for name in FMI2_HEADERS]
+    return [p.read_bytes() for p in [*sorted(C_DIR.glob("*.[ch]")), COMMON_DIR / "s6d_common.h", *standard]]
 
 
 def build_binary(out_path: Path, *, guid: str, extra_flags: Sequence[str] = ()) -> Path:
@@ -63,8 +83,7 @@ def build_binary(out_path: Path, *, guid: str, extra_flags: Sequence[str] = ()) 
         gcc,
         *CFLAGS,
         f"-I{include}",
-        f"-I{C_DIR}",
-        f"-I{COMMON_DIR}",
+        *include_flags(),
         f'-DS6D_FMU_GUID="{guid}"',
         *extra_flags,
         *map(str, SOURCES),

@@ -47,7 +47,7 @@ _PROFILES = (
         "2.0",
         FMU_KINDS["native"],
         True,
-        glue=("s6d_fmi2.c",),
+        glue=("s6d_fmi2_names.h", "s6d_fmi2.c"),
         fmi_headers=FMI2_HEADERS,
         platforms=(("gcc", "linux64"), ("mingw", "win64")),
         fixes_at_generation=True,

@@ -50,7 +50,7 @@ from ..controller.settings import DMPCSettings
 from ..plant_model import codegen as plant_codegen
 from ..plant_model.conventions import VERSION
 from ..plant_model.parameters import StageParameters, load_parameters, parse_overrides
-from . import archive, fmi3, md_fmi2, md_fmi3, native_osqp
+from . import archive, binary, fmi3, md_fmi2, md_fmi3, native_osqp
 from .interfaces import Context, Interface, interface
 from .kinds import Kind, kind
 from .pid_gains import pid_gains_file
@@ -360,17 +360,12 @@ def _stage_sources(fmu: Interface, profile: Kind, inputs: Inputs, sources: Path)
     for name in (*glue, *GLUE_HEADERS):
         shutil.copyfile(GLUE / name, sources / name)
     for name in profile.fmi_headers:
-        shutil.copyfile(fmi_header_dir() / name, sources / name)
+        shutil.copyfile(binary.fmi_header_dir() / name, sources / name)
     shutil.copyfile((fmu.model_dir or MODELS) / fmu.model_file, sources / fmu.model_file)
     for path in (*COMMON, *fmu.algorithms, *_headers_of(fmu.algorithms)):
         shutil.copyfile(path, sources / path.name)
     hooks(fmu).generate(sources, inputs)
     (sources / f"{fmu.name}.c").write_text(unity_source(fmu, profile, unity_prelude(sources)), encoding="utf-8")
-
-
-def fmi_header_dir() -> Path:
-    """Where the FMI standard's headers come from."""
-    return GLUE
 
 
 def mingw() -> str | None:

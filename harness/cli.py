@@ -17,7 +17,7 @@ import traceback
 from pathlib import Path
 from typing import Any, NoReturn
 
-from ..plant_model.conventions import COUPLINGS, GAUSS_SEIDEL, MASTER_FMU_KINDS
+from ..plant_model.conventions import COUPLINGS, FMU_KINDS, GAUSS_SEIDEL, MASTER_FMU_KINDS
 from . import model_cli
 from .errors import HarnessError
 from .hil import cli as hil_cli
@@ -255,7 +255,7 @@ def _cmd_host_env(args: argparse.Namespace) -> int:
 def _add_build(sub: Any) -> None:
     p = sub.add_parser("build", help="build the FMUs", description="Build StagePlant, DMPC, PID, Trajectory.")
     p.add_argument("--out", default=None, help="output folder (default: the FMU folder, see stage6dof where)")
-    p.add_argument("--kind", choices=("all", "python", "native", "fmi3"), default="all", help="which kind of FMU")
+    p.add_argument("--kind", choices=("all", *FMU_KINDS), default="all", help="which kind of FMU")
     p.add_argument(
         "--params", default=None, help="build from this parameter file (default: the shipped one) → <FMU folder>-<sha8>"
     )

@@ -1,6 +1,6 @@
 """The native FMUs as FMI 3.0 co-simulation FMUs with array variables (INTERFACES.md §5; FMI 3.0 §2.4, §2.6, §4).
 
-Each FMU of fmus.native.NATIVE, built by fmus.fmi3 from the sources of its native FMI 2.0
+Each FMU of fmus.interfaces, built by fmus.native's FMI 3.0 profile (fmus.fmi3) from the sources of its native FMI 2.0
 twin: validates in fmpy, and its buildDescription.xml and modelDescription.xml against the
 standard's schemas; its variables are the FMI 2.0 ones with every axis group as one array of
 dimension 6, and the compiled-in map names exactly the FMI 2.0 value references of the same
@@ -34,20 +34,31 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
 from stage6dof.fmus import archive, fmi3, native
-from stage6dof.fmus.build import FMUS
 from stage6dof.fmus.build import main as build_main
-from stage6dof.plant_model.conventions import FMI3_TYPES
+from stage6dof.fmus.interfaces import interfaces
+from stage6dof.fmus.kinds import kind
+from stage6dof.plant_model.conventions import (
+    DELTAS,
+    FMI3_TYPES,
+    FMU_NAMES,
+    POSE_MEAS,
+    POSE_REF,
+    POSE_TRUE,
+    VOLTAGES,
+)
 from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE, load_parameters
 from tests.fmi2_driver import unpack
 from tests.fmi3_driver import OK, Binary, Instance, variables_of
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = tuple(native.NATIVE)
+NAMES = FMU_NAMES
+# The FMI 3.0 arrays of docs/interfaces.md §5: name and its FMI 2.0 scalars in order.
+ARRAYS = (("V", VOLTAGES), ("pose", POSE_TRUE), ("pose_meas", POSE_MEAS), ("pose_ref", POSE_REF), ("delta", DELTAS))
 SCHEMAS = Path(__import__("fmpy").__file__).parent / "schema" / "fmi3"
 HOST_SRC = ROOT / "tests" / "c_host" / "fmi3_host.c"
 SEED = 5
 STEPS = (1e-4, 2.5e-4, 5e-5)  # the plant takes any step (canHandleVariableCommunicationStepSize)
-FMI2_OUTPUTS = [f"{a}_meas" for a in fmi3.POSE_TRUE] + list(fmi3.POSE_TRUE) + list(fmi3.DELTAS)
+FMI2_OUTPUTS = [f"{a}_meas" for a in POSE_TRUE] + list(POSE_TRUE) + list(DELTAS)
 
 
 def _inputs(n: int, seed: int = 11) -> np.ndarray:
@@ -157,7 +168,7 @@ def test_variables_are_the_fmi2_ones_with_each_axis_group_as_an_array(unpacked, 
     md2 = read_model_description(str(unpacked[f"native/{name}"] / "modelDescription.xml"))
     md3 = read_model_description(str(unpacked[f"fmi3/{name}"] / "modelDescription.xml"))
     v2, v3 = {v.name: v for v in md2.modelVariables}, {v.name: v for v in md3.modelVariables}
-    expected = {a: list(m) for a, m, _ in fmi3.ARRAYS if all(x in v2 for x in m)}
+    expected = {a: list(m) for a, m in ARRAYS if all(x in v2 for x in m)}
     grouped = {x for m in expected.values() for x in m}
     expected.update({n: [n] for n in v2 if n not in grouped})
     assert set(v3) == set(expected) | {"time"} and v3["time"].causality == "independent"
@@ -196,16 +207,16 @@ ARRAYS_OF = {
 }
 
 
-@pytest.mark.parametrize("fmu", FMUS, ids=[f.name for f in FMUS])
-def test_the_fmi3_description_of_each_adapter_validates_whether_or_not_its_native_model_is_here(fmu, tmp_path):
-    """The model description and the map come from the adapter and the native spec alone."""
-    spec = native.NATIVE[fmu.name]
+@pytest.mark.parametrize("fmu", interfaces(), ids=FMU_NAMES)
+def test_the_fmi3_description_of_each_interface_validates_whether_or_not_its_native_model_is_here(fmu, tmp_path):
+    """The model description and the map come from the interface alone (no adapter instantiated)."""
     inputs = native.Inputs(DEFAULT_PARAMETER_FILE, load_parameters(), native.Generation())
     (tmp_path / "resources").mkdir()
     shutil.copyfile(DEFAULT_PARAMETER_FILE, tmp_path / "resources" / "stage6dof.toml")
-    native._prepare_resources(spec, tmp_path / "resources", DEFAULT_PARAMETER_FILE)
-    slave = native._adapter(spec, tmp_path / "resources", spec.fixed(inputs))
-    md, variables = fmi3.model_description(spec, native.model_description(spec, slave, inputs, ()))
+    native.hooks(fmu).resources(tmp_path / "resources", DEFAULT_PARAMETER_FILE)
+    inputs = inputs.with_resources(tmp_path / "resources")
+    spec = native.generated_interface(fmu, inputs, kind("fmi3"))
+    md, variables = native.model_description(spec, kind("fmi3"), inputs, spec.starts(inputs.context), ())
     (tmp_path / "modelDescription.xml").write_bytes(archive.set_guid(md, "{token}", "instantiationToken"))
     assert validate_fmu(str(tmp_path)) == []
     assert {v.name for v in variables if v.is_array} == ARRAYS_OF[fmu.name]

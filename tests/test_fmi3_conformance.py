@@ -1,6 +1,6 @@
 """The FMI 3.0 glue, call by call (FMI 3.0 §2.3, §4.2; INTERFACES.md §1, §5).
 
-For every FMI 3.0 FMU of fmus.native.NATIVE, an instance is brought to each state —
+For every FMI 3.0 FMU of ours (plant_model.conventions.FMU_NAMES), an instance is brought to each state —
 Instantiated, Initialization Mode, Step Mode, Terminated, error — and every FMI 3.0 function
 is called with valid arguments: what the state machine forbids (with INTERFACES.md §1's
 error state; everything of Event Mode, Configuration Mode, clocks, Model Exchange and
@@ -28,13 +28,14 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from stage6dof.fmus import fmi3, native
+from stage6dof.fmus import fmi3
+from stage6dof.plant_model.conventions import FMU_NAMES
 from tests.fmi2_driver import unpack
 from tests.fmi3_driver import ERROR, OK, Binary, Instance, doubles, step_rows, variables_of, vrs
 from tests.test_fmu_state import _crafted, _reasons, _with_crc
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = tuple(native.NATIVE)
+NAMES = FMU_NAMES
 STATES = ("instantiated", "initialization mode", "step mode", "terminated", "error")
 ALL = set(STATES)
 ALIVE = ALL - {"error"}

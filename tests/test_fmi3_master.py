@@ -100,13 +100,12 @@ def test_cli_runs_the_fmi3_kind(fmu_dir, native_fmu_dirs, tmp_path):
 def test_set_generates_the_same_dmpc_for_fmi3(loops, tmp_path):
     """``--kind fmi3 --set Np=30 Nc=3``: the FMI 3.0 DMPC fixes them as the native FMI 2.0 one
     generated with the same --set, and the loop with either is the same bit for bit."""
-    from stage6dof.fmus import fmi3, native
+    from stage6dof.fmus import native
     from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE
 
     generation = native.parse_settings(["Np=30", "Nc=3"])
-    spec = native.NATIVE["DMPC"]
-    two = native.build_native_fmu(spec, tmp_path / "fmi2", DEFAULT_PARAMETER_FILE, generation)
-    three = fmi3.build_fmi3_fmu(spec, tmp_path / "fmi3", DEFAULT_PARAMETER_FILE, generation)
+    two = native.build_native_fmu("DMPC", tmp_path / "fmi2", DEFAULT_PARAMETER_FILE, generation)
+    three = native.build_fmi3_fmu("DMPC", tmp_path / "fmi3", DEFAULT_PARAMETER_FILE, generation)
     cols, rows = _run(_swap(loops["native"], "controller", two.parent))
     cols3, rows3 = _run(_swap(loops["native"], "controller", three.parent))
     _, nominal = _run(loops["native"])

@@ -617,7 +617,7 @@ def test_set_generates_the_dmpc_the_message_asks_for(fmus, recordings, tmp_path)
     """--set Np=30 Nc=3 preview_samples_max=5: that DMPC fixes them, refuses a preview of 6 with
     the command for it, and replays like the Python DMPC FMU set to the same values."""
     generation = native.parse_settings(["Np=30", "Nc=3", "preview_samples_max=5"])
-    path = native.build_native_fmu(native.NATIVE["DMPC"], tmp_path, DEFAULT_PARAMETER_FILE, generation)
+    path = native.build_native_fmu("DMPC", tmp_path, DEFAULT_PARAMETER_FILE, generation)
     other = open_fmu(path, tmp_path / "x")
     by = {v.name: v for v in other.md.modelVariables}
     assert (by["Np"].start, by["Np"].min, by["Np"].max) == ("30", "30", "30")

@@ -21,7 +21,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from stage6dof.fmus import archive, build, fmi3, native
+from stage6dof.fmus import archive, build, native
 from stage6dof.plant_model.conventions import FMU_NAMES
 from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE
 
@@ -40,12 +40,12 @@ def _build_twice(tmp_path: Path, make) -> tuple[list[Path], list[Path]]:
 
 def _builder(kind: str, name: str) -> Callable[[Path], Path]:
     if kind == "python":
-        spec = next(s for s in build.FMUS if s.name == name)
+        spec = next(s for s in build.python_specs() if s.name == name)
         return lambda out: build.build_fmu(spec, out)
-    nat = native.NATIVE[name]
+    nat = name
     if kind == "native":
         return lambda out: native.build_native_fmu(nat, out, DEFAULT_PARAMETER_FILE)
-    return lambda out: fmi3.build_fmi3_fmu(nat, out, DEFAULT_PARAMETER_FILE)
+    return lambda out: native.build_fmi3_fmu(nat, out, DEFAULT_PARAMETER_FILE)
 
 
 # one FMU per kind in the default tier (the Python Trajectory too: its build is cheap), the rest slow
@@ -88,11 +88,11 @@ def test_one_changed_parameter_entry_changes_the_guid(tmp_path):
     text = DEFAULT_PARAMETER_FILE.read_text(encoding="utf-8")
     assert "zeta      = { value = 0.03," in text
     changed.write_text(text.replace("zeta      = { value = 0.03,", "zeta      = { value = 0.031,"), encoding="utf-8")
-    spec = next(s for s in build.FMUS if s.name == "StagePlant")
+    spec = next(s for s in build.python_specs() if s.name == "StagePlant")
     nominal = build.build_fmu(spec, tmp_path / "nominal")
     other = build.build_fmu(spec, tmp_path / "other", parameter_file=changed)
     assert read_model_description(str(nominal)).guid != read_model_description(str(other)).guid
-    nat = native.NATIVE["StagePlant"]
+    nat = "StagePlant"
     n1 = native.build_native_fmu(nat, tmp_path / "n1", DEFAULT_PARAMETER_FILE)
     n2 = native.build_native_fmu(nat, tmp_path / "n2", changed)
     assert read_model_description(str(n1)).guid != read_model_description(str(n2)).guid

@@ -19,7 +19,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
+#include "s6d_fmi2_names.h"
 #include "s6d_glue.h"
 #include "s6d_model.h"
 #include "s6d_state.h"
