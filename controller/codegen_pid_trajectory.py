@@ -14,7 +14,7 @@ PID, §6 experiments; INTERFACES.md §1-§2):
   :mod:`controller.references` derives them (step events, angular frequencies, the
   pentagon's vertices, …) and what the CSV check needs (strokes, G⁻¹, the voltage range).
 
-``python -m controller.codegen_pid_trajectory --out DIR [--delays 0 1 2] …`` writes both.
+``python -m stage6dof.controller.codegen_pid_trajectory --out DIR [--delays 0 1 2] …`` writes both.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ __all__ = ["pid_header", "trajectory_header", "write_headers", "PID_HEADER", "TR
 PID_HEADER = "s6d_pid_config.h"
 TRAJECTORY_HEADER = "s6d_trajectory_config.h"
 # What the C error message tells the user to run for gains the header lacks (+ " name=value").
-REBUILD_COMMAND = "python -m fmus.build --native --set"
+REBUILD_COMMAND = "python -m stage6dof.fmus.build --kind native --out DIR --set"
 DEFAULT_DELAYS = (0, 1, 2)
 
 
@@ -295,7 +295,7 @@ def write_headers(
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m controller.codegen_pid_trajectory", description=__doc__.split("\n")[0]
+        prog="python -m stage6dof.controller.codegen_pid_trajectory", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--out", type=Path, required=True, help="folder for the generated headers")
     parser.add_argument("--parameters", type=Path, default=None, help="parameter file (default: the shipped one)")

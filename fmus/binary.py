@@ -22,12 +22,12 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from . import archive
+from .kinds import FMI2_HEADERS
 
 C_DIR = Path(__file__).resolve().parent / "c"
 COMMON_DIR = C_DIR.parent.parent / "plant_model" / "c"  # s6d_common.h, the C conventions
 # The FMI 2.0 glue and the FMU-state container, with the Python model hooks behind them.
 SOURCES = (C_DIR / "s6d_fmi2.c", C_DIR / "s6d_glue.c", C_DIR / "s6d_state.c", C_DIR / "s6d_pymodel.c")
-FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 CFLAGS = ["-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
 GUID_FILE = "fmu_guid.txt"
 _GUID = re.compile(r"^[A-Za-z0-9{}._:-]{1,100}$")

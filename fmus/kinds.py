@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from ..plant_model.conventions import FMU_KINDS
 
-__all__ = ["Kind", "KINDS", "C_KINDS", "kind", "BUILD_CHOICES"]
+__all__ = ["Kind", "KINDS", "C_KINDS", "FMI2_KINDS", "kind", "BUILD_CHOICES"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,7 @@ KINDS: dict[str, Kind] = {k.name: k for k in _PROFILES}
 if tuple(KINDS) != tuple(FMU_KINDS):  # the one list of kinds is conventions.FMU_KINDS
     raise AssertionError(f"fmus.kinds profiles {tuple(KINDS)} differ from FMU_KINDS {tuple(FMU_KINDS)}")
 C_KINDS = tuple(k.name for k in _PROFILES if k.compiled)
+FMI2_KINDS = tuple(k.name for k in _PROFILES if k.fmi_version == "2.0")
 BUILD_CHOICES = ("all", *KINDS)
 
 

@@ -1,20 +1,25 @@
-"""Build the native FMUs: the C twins behind the FMI 2.0 glue, as source and binary FMUs.
+"""Build the compiled FMUs: the C twins behind the FMI 2.0 or 3.0 glue, as source and binary FMUs.
 
-``python -m stage6dof.fmus.build --kind native`` (``make fmus``) writes
-``<fmu folder>/native/{StagePlant,DMPC,PID,Trajectory}.fmu``. Each holds:
+One staging-and-compile path (:func:`build_c_fmu`) for every compiled kind of
+:mod:`.kinds` (``native``: FMI 2.0, ``fmi3``: FMI 3.0); ``python -m stage6dof.fmus.build
+--kind native`` (``make fmus``) writes ``<fmu folder>/native/<Model>.fmu`` for every FMU
+of :mod:`.interfaces`. Each holds:
 
-- ``modelDescription.xml``: the Python adapter's variables — the same names, causalities,
-  units, value references and defaults as the Python FMU, so a host swaps one kind for the
-  other without rewiring — with ``<SourceFiles>`` and no execution tool; a parameter fixed
-  at generation (:class:`Generation`) has min = max = its value;
-- ``sources/``: every C file it is made of, flat: the glue (``fmus/c``), the model file
-  (``fmus/c/models``), the algorithms (``plant_model/c``, ``controller/c``) and the headers
-  generated here from the parameter file through the Python libraries; ``<Model>.c``
+- ``modelDescription.xml`` written from the FMU's interface (:mod:`.md_fmi2`,
+  :mod:`.md_fmi3`) — the same names, causalities, units, value references and defaults as
+  the Python FMU, so a host swaps one kind for the other without rewiring — with its
+  sources and no execution tool; a parameter fixed at generation (:class:`Generation`)
+  has min = max = its value;
+- ``sources/``: every C file it is made of, flat: the glue (``fmus/c``), the FMI
+  standard's headers (from the pinned fmpy, :func:`.binary.fmi_header_dir`), the model
+  file (``fmus/c/models``), the algorithms (``plant_model/c``, ``controller/c``), the
+  variable table written from the interface (:mod:`.vartable`) and the headers generated
+  from the parameter file through the Python libraries (:class:`Hooks`); ``<Model>.c``
   compiles all of them as one translation unit (only the FMI functions are global), so the
   four source FMUs link into one application. The DMPC also lists OSQP's generated C,
   compiled beside it with its symbols renamed (:mod:`.native_osqp`). C99 and libm only;
-- ``binaries/linux64/<Model>.so`` (gcc -O2 -ffp-contract=off) and, when Debian's
-  mingw-w64 is installed, ``binaries/win64/<Model>.dll``;
+- the binaries of the kind's platforms (gcc -O2 -ffp-contract=off; with Debian's mingw-w64
+  also the Windows DLL);
 - ``resources/``: the parameter file it was generated from and ``fmu_guid.txt``.
 
 The GUID is a digest of the content (:mod:`.archive`), compiled into the binaries.

@@ -11,7 +11,9 @@ HIL bridge, the sweeps, the benchmarks and the tests all take their names from h
 - the coupling names of the master (INTERFACES.md §1);
 - the largest reference preview (INTERFACES.md §2);
 - the FMI type names and the Python type a value of each travels as (:func:`fmi_value`);
-- the FMU kinds and the FMU folder in use (:func:`fmu_dir`).
+- the one list of our FMUs (:data:`FMU_NAMES`; each one's interface is
+  ``fmus/interfaces/<fmu>.py``) and of the FMU kinds (:data:`FMU_KINDS`; what each kind is:
+  ``fmus/kinds.py``), and the FMU folder in use (:func:`fmu_dir`).
 """
 
 from __future__ import annotations
@@ -93,8 +95,9 @@ def fmi_value(fmi_type: str, value: Any) -> Any:
     return FMI_TYPES[FMI_VALUE_TYPES[fmi_type]](value)
 
 
+# Our FMUs, in build order (docs/fmus/README.md §3: adding one).
 FMU_NAMES = ("StagePlant", "DMPC", "PID", "Trajectory")
-# Kind → sub-folder of the FMU folder.
+# Kind → sub-folder of the FMU folder (the kinds' profiles: fmus/kinds.py).
 FMU_KINDS: dict[str, str] = {"python": "", "native": "native", "fmi3": "fmi3"}
 # The kinds our master runs: --fmu-kind of run, reproduce and sweep, a sweep file's fmu_kind.
 MASTER_FMU_KINDS = tuple(FMU_KINDS)  # every kind (FMI 3.0 through harness.fmu3_instance)

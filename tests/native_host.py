@@ -38,7 +38,8 @@ def compile_host(out_dir: Path, compiler: str = "gcc") -> Path:
     """gcc (or mingw: ``fmi_host.exe``) the host into ``out_dir``; raises with the compiler's message."""
     exe = Path(out_dir) / ("fmi_host.exe" if compiler == MINGW else "fmi_host")
     libs = [] if compiler == MINGW else ["-ldl"]
-    cmd = [compiler, "-O2", "-Wall", "-Wextra", "-Werror", f"-I{binary.C_DIR}", str(HOST_SRC), "-o", str(exe), *libs]
+    flags = ["-O2", "-Wall", "-Wextra", "-Werror", *binary.include_flags()]
+    cmd = [compiler, *flags, str(HOST_SRC), "-o", str(exe), *libs]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)}\n{proc.stderr}")

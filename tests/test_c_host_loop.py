@@ -53,7 +53,7 @@ def host(tmp_path_factory, fmu_dir) -> dict:
     tmp = tmp_path_factory.mktemp("c_host_loop")
     exe = tmp / "fmi_host"
     proc = subprocess.run(
-        ["gcc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{binary.C_DIR}", str(HOST_SRC), "-o", str(exe), "-ldl"],
+        ["gcc", "-O2", "-Wall", "-Wextra", "-Werror", *binary.include_flags(), str(HOST_SRC), "-o", str(exe), "-ldl"],
         capture_output=True,
         text=True,
         check=False,

@@ -83,7 +83,7 @@ def built(tmp_path_factory) -> dict[str, Path]:
 def host_exe(built) -> Path:
     exe = built["tmp"] / "fmi_host"
     proc = subprocess.run(
-        ["gcc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{binary.C_DIR}", str(HOST_SRC), "-o", str(exe), "-ldl"],
+        ["gcc", "-O2", "-Wall", "-Wextra", "-Werror", *binary.include_flags(), str(HOST_SRC), "-o", str(exe), "-ldl"],
         capture_output=True,
         text=True,
         check=False,

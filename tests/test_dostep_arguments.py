@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
+from stage6dof.fmus.kinds import FMI2_KINDS
 from stage6dof.plant_model.conventions import FMU_NAMES
 from stage6dof.plant_model.parameters import load_parameters
 from stage6dof.plant_model.plant import StagePlant
@@ -25,7 +26,7 @@ from tests.fmi2_driver import ERROR, OK, Binary, Instance, unpack
 
 H = 1e-4
 NAMES = FMU_NAMES
-KINDS = ("python", "native")  # plant_model/conventions.py FMU_KINDS, the FMI 2.0 ones
+KINDS = FMI2_KINDS
 
 
 @pytest.fixture(scope="module")

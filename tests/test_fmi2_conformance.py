@@ -83,7 +83,7 @@ def _counter_fmu(tmp: Path) -> Path:
     so = folder / "binaries" / "linux64" / "Counter.so"
     so.parent.mkdir(parents=True)
     flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
-    includes = [f'-DS6D_FMU_GUID="{COUNTER_GUID}"', f"-I{C_DIR}", f"-I{ROOT / 'plant_model' / 'c'}"]
+    includes = [f'-DS6D_FMU_GUID="{COUNTER_GUID}"', *fmu_binary.include_flags()]
     files = [str(C_DIR / n) for n in ("s6d_fmi2.c", "s6d_glue.c", "s6d_state.c")] + [str(FIXTURE)]
     cmd = ["gcc", *flags, *includes, *files, "-o", str(so), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)

@@ -33,7 +33,7 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
-from stage6dof.fmus import archive, fmi3, native
+from stage6dof.fmus import archive, binary, fmi3, native
 from stage6dof.fmus.build import main as build_main
 from stage6dof.fmus.interfaces import interfaces
 from stage6dof.fmus.kinds import kind
@@ -344,7 +344,7 @@ def test_two_builds_are_byte_identical(native_fmu_dirs, tmp_path):
 
 
 def _fmi3_function_names() -> set[str]:
-    text = (ROOT / "fmus" / "c" / "fmi3Functions.h").read_text()
+    text = (binary.fmi_header_dir() / "fmi3Functions.h").read_text()
     return set(re.findall(r"^#define (fmi3\w+)\s+fmi3FullName\(", text, re.M))
 
 
@@ -377,7 +377,7 @@ def host(tmp_path_factory) -> Path:
         "-Wall",
         "-Wextra",
         "-Werror",
-        f"-I{ROOT / 'fmus' / 'c'}",
+        *binary.include_flags(),
         str(HOST_SRC),
         "-o",
         str(exe),

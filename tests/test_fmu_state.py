@@ -25,6 +25,8 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
+from stage6dof.fmus import binary
+from stage6dof.fmus.kinds import FMI2_KINDS
 from stage6dof.plant_model.conventions import FMU_NAMES
 from stage6dof.plant_model.plant import NOISE_BLOCK
 from tests.fmi2_driver import ERROR, OK, Binary, Instance, unpack
@@ -32,7 +34,7 @@ from tests.fmu_state_runner import run_from_state, signals, step_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 K, N = 25, 60
-KINDS = ("python", "native")  # the FMI 2.0 kinds (plant_model/conventions.py FMU_KINDS); FMI 3.0: test_fmi3.py
+KINDS = FMI2_KINDS  # FMI 3.0: test_fmi3.py
 
 
 def _inputs(name: str, n: int) -> np.ndarray:
@@ -264,8 +266,7 @@ def test_random_mutations_of_a_state_under_valgrind(all_cases, tmp_path):
             "-Wall",
             "-Wextra",
             "-Werror",
-            f"-I{c_dir}",
-            f"-I{ROOT / 'plant_model' / 'c'}",
+            *binary.include_flags(),
             '-DS6D_FMU_GUID="{fuzz}"',
             str(script),
             str(c_dir / "s6d_state.c"),

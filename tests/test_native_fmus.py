@@ -33,6 +33,7 @@ from stage6dof.controller.dmpc import DMPC
 from stage6dof.controller.settings import DMPCSettings
 from stage6dof.fmus import native, native_osqp
 from stage6dof.fmus.build import main as build_main
+from stage6dof.fmus.kinds import FMI2_KINDS
 from stage6dof.plant_model.conventions import DELTAS, FMU_NAMES, POSE_MEAS, POSE_REF, POSE_TRUE, VOLTAGES
 from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE, load_parameters
 from stage6dof.plant_model.plant import StagePlant
@@ -168,7 +169,7 @@ def run_both(fmus, name: str, inputs, outputs, params=None, n=None, h=1e-4, star
     """The Python and the native FMU of ``name`` on the same inputs: (python, native) outputs."""
     n = n if n is not None else len(next(iter(inputs.values())))
     res = []
-    for kind in ("python", "native"):
+    for kind in FMI2_KINDS:
         fmu = fmus[kind, name]
         inst = started(fmu, params, start_time)
         try:
@@ -345,7 +346,7 @@ def test_trajectory_csv_by_relative_path(fmus, tmp_path, monkeypatch):
     py, nat = run_both(fmus, "Trajectory", {}, POSE_REF, values, n=2500)
     assert np.ptp(py[:, 0]) > 1e-7
     assert_scaled_close(py, nat, "Trajectory CSV")
-    for kind in ("python", "native"):  # a file that is not there: refused at initialisation, the same words
+    for kind in FMI2_KINDS:  # a file that is not there: refused at initialisation, the same words
         inst = fmus[kind, "Trajectory"].instance()
         assert set_values(inst, fmus[kind, "Trajectory"], {**values, "reference_csv": "nope.csv"}) == OK
         assert inst.f("EnterInitializationMode") == OK and inst.f("ExitInitializationMode") == ERROR
@@ -419,7 +420,7 @@ def test_another_step_refused_at_every_step(fmus, recordings, name):
     """The controllers, and the Trajectory when it leads, take only sample_time: at the fourth step too."""
     values, want = STEP_RULES[name]
     inputs = dmpc_inputs(recordings["E1"]) if name != "Trajectory" else {}
-    for kind in ("python", "native"):
+    for kind in FMI2_KINDS:
         fmu = fmus[kind, name]
         inst = started(fmu, values)
         s = Stepper(fmu, inst, tuple(inputs), ())
@@ -443,7 +444,7 @@ def test_non_finite_values_refused_naming_the_variable(fmus, name):
     """An input (the Trajectory: a Real parameter) set to NaN/inf: fmi2Error with the Python FMU's message."""
     var, value = INPUTS.get(name, ("amplitude_scale", float("nan")))
     msgs = {}
-    for kind in ("python", "native"):
+    for kind in FMI2_KINDS:
         fmu = fmus[kind, name]
         inst = started(fmu) if name != "Trajectory" else fmu.instance()
         assert set_values(inst, fmu, {var: value}) == ERROR

@@ -193,7 +193,7 @@ def fmi2_functions() -> list[str]:
     """Every function of the FMI 2.0 API a co-simulation FMU implements (FMI 2.0 §2.1, §4.2):
     the common and the co-simulation functions of fmi2Functions.h (its fmi2FullName
     defines), not the model-exchange ones."""
-    text = (binary.C_DIR / "fmi2Functions.h").read_text()
+    text = (binary.fmi_header_dir() / "fmi2Functions.h").read_text()
     head = text[: text.index("Functions for FMI2 for Co-Simulation", text.index("fmi2FullName(fmi2GetTypesPlatform)"))]
     me = head[head.index("Functions for FMI2 for Model Exchange") :]
     cs = text[text.index("Functions for FMI2 for Co-Simulation") :]

@@ -22,7 +22,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from stage6dof.fmus import archive, build, native
-from stage6dof.plant_model.conventions import FMU_NAMES
+from stage6dof.plant_model.conventions import FMU_KINDS, FMU_NAMES
 from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE
 
 
@@ -52,7 +52,7 @@ def _builder(kind: str, name: str) -> Callable[[Path], Path]:
 DEFAULT_TIER = {("python", "StagePlant"), ("python", "Trajectory"), ("native", "StagePlant"), ("fmi3", "Trajectory")}
 CASES = [
     pytest.param(kind, name, id=f"{kind}-{name}", marks=() if (kind, name) in DEFAULT_TIER else pytest.mark.slow)
-    for kind in ("python", "native", "fmi3")
+    for kind in FMU_KINDS
     for name in FMU_NAMES
 ]
 

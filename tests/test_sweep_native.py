@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from stage6dof.fmus.kinds import FMI2_KINDS
 from stage6dof.harness.sweep.driver import run_sweep
 from stage6dof.harness.sweep.results import read_parquet
 from stage6dof.harness.sweep.spec import SweepError, load_sweep, parse_sweep
@@ -65,7 +66,7 @@ def tables(fmu_dir, native_fmu_dir, tmp_path_factory) -> dict[str, list[dict]]:
     tmp = tmp_path_factory.mktemp("sweep_kinds")
     doc = {**DOC, "grid": {"seed": [0, 1, 2]}}
     out = {}
-    for kind in ("python", "native"):
+    for kind in FMI2_KINDS:
         spec = parse_sweep(doc, fmu_dir=fmu_dir, fmu_kind=kind)
         summary = run_sweep(spec, tmp / kind, engine="local", workers=2, progress=False, report=False)
         out[kind] = sorted(read_parquet(summary.parquet), key=lambda r: r["seed"])

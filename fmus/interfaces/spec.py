@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from ...plant_model.conventions import POSE_AXES, POSE_UNITS
+from ...plant_model.conventions import FMU_KINDS, POSE_AXES, POSE_UNITS
 from ...plant_model.parameters import StageParameters
 
 __all__ = [
@@ -153,7 +153,7 @@ class Interface:
     model_file: str
     adapter: tuple[str, str] | None = None
     stop_time_s: float = 1.0
-    kinds: tuple[str, ...] = ("python", "native", "fmi3")
+    kinds: tuple[str, ...] = tuple(FMU_KINDS)  # every kind (plant_model.conventions.FMU_KINDS)
     model_dir: Path | None = None  # where model_file is (default: fmus/c/models)
     algorithms: tuple[Path, ...] = ()  # the C sources of its algorithm (plant_model/c, controller/c)
     # "native": the model file is an s6d_native_class over the value table (fmus/c/s6d_native.h);
