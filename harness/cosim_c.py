@@ -1,21 +1,24 @@
-"""The master's stepping loop in C (``c/s6d_cosim.c``), the Python loop's twin (INTERFACES.md §1).
+"""The master's stepping loop in C (``c/s6d_cosim.c``), the Python loop's twin (docs/interfaces.md §1).
 
-The Python loop (:mod:`harness.stepping`) spends ~0.4 µs per FMI call and ~3 µs per
+The Python loop (:mod:`harness.stepping`) spends ~1 µs per FMI call and ~3 µs per
 recorded row in the interpreter; with native FMUs that is most of a step. The C loop
-makes the same calls in the same order on the same buffers — the FMI 2.0 function
-pointers of each instance's binary (``fmi2SetReal``, ``fmi2DoStep``, ``fmi2GetReal``,
-``fmi2GetInteger``/``fmi2GetBoolean``), its component, value references and buffers —
-and writes each recorded row straight into the recorder's current block
-(:meth:`Recorder.slots`). Python is entered once per block of rows (at most
-:data:`CHUNK_STEPS` steps), to hand a full block to the sinks and update the progress
-bar; the first status above fmi2Warning ends the call and is raised as the Python loop
-raises it (the same component, call, time, status and log).
+makes the same calls in the same order on the same buffers — each instance describes
+its own calls (``c_step``, ``c_vector`` of :mod:`harness.fmu_base`'s protocol: FMI 2.0
+or FMI 3.0 function pointers of its binary, its component, value references and
+buffers), so one plan runs FMI 2.0, FMI 3.0 and mixed systems — and writes each
+recorded row straight into the recorder's current block (:meth:`Recorder.slots`).
+Python is entered once per block of rows (at most :data:`CHUNK_STEPS` steps), to hand a
+full block to the sinks and update the progress bar; the first status above Warning
+ends the call and is raised as the Python loop raises it (the same component, call,
+time, status and log).
 
-It is compiled like ``c/s6d_csv.c`` (:mod:`harness.csvformat`): with gcc on first use
-into the user cache folder, one file per hash of the source and flags, and loaded with
-``ctypes.CDLL``, which releases the GIL during the call — the Python FMUs' binary takes
-the GIL for each FMI call, and the recorder's writer thread runs meanwhile. Without gcc
-:func:`library` is None and the master keeps the Python loop.
+:func:`build` compiles it (``make fmus``, ``stage6dof build``; ``python -m
+stage6dof.harness.cosim_c``) with gcc into the user cache folder, one file per hash of
+the source and flags; :func:`library` loads it with ``ctypes.CDLL``, which releases the
+GIL during the call — the Python FMUs' binary takes the GIL for each FMI call, and the
+recorder's writer thread runs meanwhile. A library missing at first use is compiled
+then (a note says so, once); without gcc :func:`library` is None and the master keeps
+the Python loop.
 """
 
 from __future__ import annotations
@@ -25,40 +28,50 @@ import hashlib
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 import time
-from ctypes import POINTER, Structure, byref, c_double, c_int, c_longlong, c_size_t, c_uint, c_void_p
+from ctypes import POINTER, Structure, byref, c_double, c_int, c_longlong, c_size_t, c_void_p
 from pathlib import Path
 from typing import Any
 
-from .errors import FmuCallError
+from .errors import FmuCallError, HarnessError
 from .recorder import Recorder
-from .stepping import DiscreteFetch, FastWired
+from .stepping import DiscreteFetch, Wired
 
-__all__ = ["CLoop", "library", "unavailable", "library_path", "SOURCE", "CHUNK_STEPS"]
+__all__ = ["CLoop", "build", "library", "unavailable", "library_path", "SOURCE", "CHUNK_STEPS"]
 
 C_DIR = Path(__file__).resolve().parent / "c"
 SOURCE = C_DIR / "s6d_cosim.c"
 FLAGS = ("-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off", "-fPIC", "-fvisibility=hidden")
 CHUNK_STEPS = 4096  # steps per call at most: Ctrl-C and the progress bar are seen at least this often
-CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")  # the C side's call codes 0, 1, 2 (3: a discrete fetch)
+BAD_PLAN = 101  # s6d_cosim_run's refusal of a plan outside its bounds (S6D_BAD_PLAN)
 _LOCK = threading.Lock()
 _CACHE: dict[str, Any] = {}
 
 
+class _Vec(Structure):
+    _fields_ = [
+        ("call", c_void_p),
+        ("vr", c_void_p),
+        ("n_vr", c_size_t),
+        ("full", c_void_p),
+        ("n_values", c_size_t),
+        ("buf", c_void_p),
+        ("pos", POINTER(c_size_t)),
+        ("n", c_size_t),
+        ("elem", c_int),
+    ]
+
+
 class _Comp(Structure):
     _fields_ = [
+        ("fmi", c_int),
         ("component", c_void_p),
-        ("set_real", c_void_p),
-        ("get_real", c_void_p),
         ("do_step", c_void_p),
-        ("in_vr", POINTER(c_uint)),
-        ("in_buf", POINTER(c_double)),
-        ("n_in", c_size_t),
-        ("out_vr", POINTER(c_uint)),
-        ("out_buf", POINTER(c_double)),
-        ("n_out", c_size_t),
+        ("vec_in", _Vec),
+        ("vec_out", _Vec),
         ("copy_to", POINTER(c_size_t)),
         ("copy_from", POINTER(c_void_p)),
         ("n_copies", c_size_t),
@@ -67,7 +80,7 @@ class _Comp(Structure):
 
 
 class _Fetch(Structure):
-    _fields_ = [("comp", c_size_t), ("get", c_void_p), ("vr", POINTER(c_uint)), ("buf", c_void_p), ("n", c_size_t)]
+    _fields_ = [("comp", c_size_t), ("vec", _Vec)]
 
 
 class _Copy(Structure):
@@ -102,7 +115,7 @@ class _Result(Structure):
     ]
 
 
-_LAYOUT = (_Comp, _Fetch, _Copy, _Plan, _Result)  # s6d_cosim_layout(0 … 4)
+_LAYOUT = (_Comp, _Fetch, _Copy, _Plan, _Result, _Vec)  # s6d_cosim_layout(0 … 5)
 
 
 # --- the library -------------------------------------------------------------------------
@@ -128,10 +141,24 @@ def _compile(target: Path) -> None:
     os.replace(tmp, target)  # atomic: concurrent processes see a whole library or none
 
 
+def build() -> Path:
+    """Compile the loop (if this source and these flags are not compiled yet); its path.
+    Raises :class:`HarnessError` (one line) where it cannot be compiled."""
+    path = library_path()
+    if not path.exists():
+        try:
+            _compile(path)
+        except OSError as exc:
+            raise HarnessError(f"the C loop cannot be built ({' '.join(str(exc).split())[:300]})") from None
+    return path
+
+
 def _load() -> tuple[Any, str | None]:
     try:
         path = library_path()
         if not path.exists():
+            print("note: the C stepping loop was not built (make fmus, stage6dof build): compiling it now",
+                  file=sys.stderr, flush=True)  # fmt: skip
             _compile(path)
         lib = ctypes.CDLL(str(path))
     except OSError as exc:
@@ -165,31 +192,36 @@ def unavailable() -> str | None:
 
 
 # --- the plan ----------------------------------------------------------------------------
-def _pointer(buf: Any, ctype: Any) -> Any:
-    return ctypes.cast(buf, POINTER(ctype)) if len(buf) else POINTER(ctype)()
+def _vec(inst: Any, role: str, ref: Any, buf: Any, keep: list) -> tuple[_Vec, str]:
+    """One call's struct from the instance's own description of it, and the call's name."""
+    v, name = inst.c_vector(role, ref, buf)
+    keep += [ref, buf, v.pos]
+    pos = ctypes.cast(v.pos, POINTER(c_size_t)) if v.pos is not None else POINTER(c_size_t)()
+    return _Vec(v.call, v.vr, v.n_vr, v.full, v.n_values, v.buf, pos, v.n, v.elem), name
 
 
-def _comp(w: FastWired, keep: list) -> _Comp:
-    """One component's struct; ``keep`` holds the arrays it points into."""
-    inst = w.inst
+def _comp(w: Wired, keep: list) -> tuple[_Comp, tuple[str, str, str]]:
+    """One component's struct and its calls' names; ``keep`` holds the arrays it points into."""
+    fmi, component, do_step = w.inst.c_step()
+    vin, set_name = _vec(w.inst, "set_real", w.in_vr, w.in_buf, keep)
+    vout, get_name = _vec(w.inst, "get_real", w.out_vr, w.out_buf, keep)
     to = (c_size_t * len(w.sources))(*(i for i, _, _ in w.sources))
     src = (c_void_p * len(w.sources))(*(ctypes.addressof(b) + j * ctypes.sizeof(c_double) for _, b, j in w.sources))
     keep += [to, src]
-    return _Comp(
-        inst.handle.value, inst.address("fmi2SetReal"), inst.address("fmi2GetReal"), inst.address("fmi2DoStep"),
-        _pointer(w.in_vr, c_uint), _pointer(w.in_buf, c_double), len(w.in_buf),
-        _pointer(w.out_vr, c_uint), _pointer(w.out_buf, c_double), len(w.out_buf),
-        _pointer(to, c_size_t), _pointer(src, c_void_p), len(w.sources), inst.time,
+    comp = _Comp(
+        fmi, component, do_step, vin, vout,
+        ctypes.cast(to, POINTER(c_size_t)), ctypes.cast(src, POINTER(c_void_p)), len(w.sources), w.inst.time,
     )  # fmt: skip
+    return comp, (set_name, w.inst.CALL_NAMES["do_step"], get_name)
 
 
 class CLoop:
-    """The C loop over ``order`` (FMI 2.0 components without input functions or non-Real
-    inputs), the recorded discrete ``fetchers`` and ``recorder`` (None: no rows)."""
+    """The C loop over ``order`` (components without input functions or non-Real inputs, of
+    either FMI version), the recorded discrete ``fetchers`` and ``recorder`` (None: no rows)."""
 
     def __init__(
         self,
-        order: list[FastWired],
+        order: list[Wired],
         jacobi: bool,
         fetchers: list[DiscreteFetch],
         recorder: Recorder | None,
@@ -197,16 +229,19 @@ class CLoop:
     ) -> None:
         t0, h, every = steps
         self._run = library()
-        self.order, self.fetchers, self.recorder = order, fetchers, recorder
+        self.order, self.recorder = order, recorder
         self._keep: list = []
-        self._comps = (_Comp * len(order))(*(_comp(w, self._keep) for w in order))
+        built = [_comp(w, self._keep) for w in order]
+        self._comps = (_Comp * len(order))(*(c for c, _ in built))
+        self._names = [names for _, names in built]
         index = {id(w.inst): i for i, w in enumerate(order)}
-        fetches = [
-            _Fetch(
-                index[id(f.inst)], f.inst.address(f.call), _pointer(f.vr, c_uint), ctypes.addressof(f.buf), len(f.vr)
-            )
-            for f in (fetchers if recorder is not None else [])
-        ]
+        self.fetchers = fetchers if recorder is not None else []
+        fetches = []
+        self._fetch_names = []
+        for f in self.fetchers:
+            vec, name = _vec(f.inst, f.kind, f.vr, f.buf, self._keep)
+            fetches.append(_Fetch(index[id(f.inst)], vec))
+            self._fetch_names.append(name)
         self._fetches = (_Fetch * len(fetches))(*fetches)
         copies, times = [], None
         if recorder is not None:
@@ -236,10 +271,11 @@ class CLoop:
         return r
 
     def _failure(self, r: _Result) -> Exception:
-        if r.call < len(CALLS):
-            return self.order[r.comp].inst.failure(CALLS[r.call], r.status)
-        fetch = self.fetchers[r.fetch]
-        return fetch.inst.failure(fetch.call, r.status)
+        if r.status == BAD_PLAN:  # the master checks every bound first: this is a bug, said as one
+            raise RuntimeError("the C loop refused its plan (a bound the master should have checked)")
+        if r.call < 3:
+            return self.order[r.comp].inst.failure(self._names[r.comp][r.call], r.status)
+        return self.fetchers[r.fetch].inst.failure(self._fetch_names[r.fetch], r.status)
 
     def run(self, n_steps: int, bar: Any = None) -> tuple[int, float]:
         """Steps 0 … n_steps − 1; returns (steps done, wall seconds). A failure (or Ctrl-C)
@@ -262,3 +298,10 @@ class CLoop:
             exc.wall_s = time.perf_counter() - wall_start  # type: ignore[attr-defined]
             raise
         return k, time.perf_counter() - wall_start
+
+
+if __name__ == "__main__":  # python -m stage6dof.harness.cosim_c: what make fmus runs
+    try:
+        print(build())
+    except HarnessError as exc:
+        raise SystemExit(f"error: {exc}") from None

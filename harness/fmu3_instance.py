@@ -22,13 +22,16 @@ from fmpy import extract
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription
 
+from .errors import FmuCallError
 from .fmi3_view import Element, scalar_view
-from .fmu_base import InstanceBase
+from .fmu_base import CVector, InstanceBase
 
-__all__ = ["Fmu3Instance"]
+__all__ = ["Fmu3Instance", "STATUS_NAMES", "TERMINATE"]
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal")
+TERMINATE = 100  # not an fmi3Status: a doStep that returned terminateSimulation (c/s6d_cosim.c)
 _CTYPES = {"Float64": c_double, "Int32": c_int32, "Boolean": c_bool}
+_ELEM = {"Float64": 0, "Int32": 1, "Boolean": 2}  # s6d_cosim_vec's element types
 
 
 class _Plan:
@@ -64,7 +67,9 @@ class Fmu3Instance(InstanceBase):
     """Extracts, loads and instantiates one FMI 3.0 co-simulation FMU; removes its folder on close."""
 
     FMI = "fmi3"
+    FMI_VERSION = "3.0"
     STATUS_NAMES = STATUS_NAMES
+    CALL_NAMES = {"do_step": "fmi3DoStep"}  # the stepping loops' calls by role (sets and gets: by type)
 
     def __init__(self, name: str, fmu_path: str | Path, model: ModelDescription, log_limit: int = 200) -> None:
         self.name = name
@@ -104,9 +109,15 @@ class Fmu3Instance(InstanceBase):
         self.log.append(f"[{label}] {text}")
 
     # --- status ------------------------------------------------------------------------
+    def failure(self, call: str, st: int) -> FmuCallError:
+        """The error of ``call`` returning status code ``st`` (> fmi3Warning, or :data:`TERMINATE`)."""
+        if st == TERMINATE:
+            return self._fail(call, "terminateSimulation requested")
+        return self._fail(call, STATUS_NAMES[st] if st < len(STATUS_NAMES) else st)
+
     def _check(self, call: str, st: int) -> None:
         if st > 1:
-            raise self._fail(call, STATUS_NAMES[st] if st < len(STATUS_NAMES) else st)
+            raise self.failure(call, st)
 
     # --- set-up ------------------------------------------------------------------------
     def set_value(self, name: str, value: Any) -> None:
@@ -196,8 +207,40 @@ class Fmu3Instance(InstanceBase):
         if st > 1:
             self._check("fmi3DoStep", st)
         if self._flags[1].value:
-            raise self._fail("fmi3DoStep", "terminateSimulation requested")
+            raise self.failure("fmi3DoStep", TERMINATE)
         self.time = t + h
+
+    # --- the C loop's view (harness.cosim_c) ----------------------------------------------
+    def c_step(self) -> tuple[int, int, int]:
+        """(FMI major version, instance, fmi3DoStep's address)."""
+        return 3, self._c, ctypes.cast(self._do_step, c_void_p).value
+
+    def c_vector(self, role: str, plan: _Plan, buf: ctypes.Array) -> tuple[CVector, str]:
+        """One hot call of the C loop (``role``: set_real, get_real, Integer, Boolean) and its name:
+        the call on the plan's whole arrays, ``buf`` gathered or scattered unless it is them."""
+        setting = role == "set_real"
+        if setting and buf is not plan.full and not plan.filled:  # as set_real's first call does
+            self._call_get(plan)
+            plan.filled = True
+        name = f"fmi3{'Set' if setting else 'Get'}{plan.kind}"
+        fn = (self._set if setting else self._get)[plan.kind]
+        pos = None if buf is plan.full else (c_size_t * len(plan.pos))(*plan.pos)
+        n = len(plan.pos)
+        full = ctypes.addressof(plan.full) if plan.n_values else None
+        vrs = ctypes.addressof(plan.vrs) if len(plan.vrs) else None
+        data = ctypes.addressof(buf) if n else None
+        vec = CVector(ctypes.cast(fn, c_void_p).value, vrs, len(plan.vrs), full, plan.n_values, data, pos, n,
+                      _ELEM[plan.kind])  # fmt: skip
+        return vec, name
+
+    @staticmethod
+    def scalars(model: ModelDescription) -> dict[str, Any]:
+        """The FMU's variables by name as the master wires them: every array element a scalar."""
+        return scalar_view(model)[0]
+
+    def _state_calls(self) -> tuple[Any, Any, Any]:
+        s = self._slave
+        return s.getFMUState, s.setFMUState, s.freeFMUState
 
     # --- state and teardown ------------------------------------------------------------
     @property

@@ -1,16 +1,43 @@
 """What our FMI 2.0 and FMI 3.0 instance wrappers share: errors that name the FMU, the call,
-the time and the log (INTERFACES.md §6), fmpy calls guarded into such errors, and the
-teardown (terminate, reset, close) through fmpy's slave object."""
+the time and the log (docs/interfaces.md §6), fmpy calls guarded into such errors, the
+teardown (terminate, reset, close) through fmpy's slave object, and the protocol every
+caller uses whatever the FMI version (the master, its two stepping loops, the HIL bridge):
+
+- ``FMI_VERSION`` ("2.0", "3.0") and :func:`instance_class` / :func:`open_instance`, the
+  one place that picks the class from a model description;
+- ``scalars(model)``: the variables by name as they are wired (FMI 3.0 arrays as scalars);
+- the hot path ``arrays``, ``set_real``, ``get_real``, ``get_int``, ``do_step``, ``failure``;
+- the C loop's view ``c_step`` and ``c_vector`` (:class:`CVector`);
+- the FMU state ``get_state``, ``set_state``, ``free_state``.
+"""
 
 from __future__ import annotations
 
 import shutil
 from collections import deque
-from typing import Any
+from pathlib import Path
+from typing import Any, NamedTuple
 
 from .errors import FmuCallError
 
-__all__ = ["InstanceBase"]
+__all__ = ["InstanceBase", "CVector", "instance_class", "open_instance"]
+
+
+class CVector(NamedTuple):
+    """One hot call of the C loop (``s6d_cosim_vec`` in ``c/s6d_cosim.c``): the function, the
+    value references, the buffer the call reads or writes (``full``, ``n_values``), the caller's
+    ``n`` values (``buf``) and where each sits in ``full`` (``pos``: None when ``buf`` is ``full``),
+    the element type of ``full`` (0 double, 1 int, 2 bool). Addresses as ints (None: empty)."""
+
+    call: int
+    vr: int | None
+    n_vr: int
+    full: int | None
+    n_values: int
+    buf: int | None
+    pos: Any
+    n: int
+    elem: int
 
 
 class InstanceBase:
@@ -41,6 +68,20 @@ class InstanceBase:
         except Exception as exc:  # fmpy raises FMICallException or plain Exception
             raise self._fail(call, self._status_name(getattr(exc, "status", "failed"))) from exc
 
+    # --- the FMU state (fmpy spells the calls differently per version) --------------------
+    def get_state(self) -> Any:
+        return self._guarded(f"{self.FMI}GetFMUstate", self._state_calls()[0])
+
+    def set_state(self, state: Any) -> None:
+        self._guarded(f"{self.FMI}SetFMUstate", lambda: self._state_calls()[1](state))
+
+    def free_state(self, state: Any) -> None:
+        self._guarded(f"{self.FMI}FreeFMUstate", lambda: self._state_calls()[2](state))
+
+    def _state_calls(self) -> tuple[Any, Any, Any]:
+        """fmpy's get, set and free of the FMU state (each subclass names its version's)."""
+        raise NotImplementedError
+
     def terminate(self) -> None:
         self._guarded(f"{self.FMI}Terminate", self._slave.terminate)
 
@@ -65,3 +106,20 @@ class InstanceBase:
         if self._unzip is not None:
             shutil.rmtree(self._unzip, ignore_errors=True)
             self._unzip = None
+
+
+def instance_class(model: Any) -> type:
+    """The instance class of the model description's FMI version (2.0 or 3.0)."""
+    from .fmu3_instance import Fmu3Instance
+    from .fmu_instance import Fmu2Instance
+
+    version = str(model.fmiVersion)
+    for cls in (Fmu2Instance, Fmu3Instance):
+        if version == cls.FMI_VERSION:
+            return cls
+    raise ValueError(f"fmiVersion {version!r} is not supported (2.0 or 3.0)")
+
+
+def open_instance(name: str, fmu: str | Path, model: Any) -> Any:
+    """An instance of the FMU in the class of its FMI version."""
+    return instance_class(model)(name, fmu, model)

@@ -27,9 +27,9 @@ from fmpy.fmi2 import (
 from fmpy.model_description import ModelDescription
 
 from .errors import FmuCallError
-from .fmu_base import InstanceBase
+from .fmu_base import CVector, InstanceBase
 
-__all__ = ["FmuInstance", "STATUS_NAMES", "HOT_CALLS"]
+__all__ = ["Fmu2Instance", "FmuInstance", "STATUS_NAMES", "HOT_CALLS", "CALL_NAMES"]
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
 # The calls of the master's stepping loop, also as ctypes function objects without argtypes
@@ -39,13 +39,20 @@ HOT_CALLS = (
     "fmi2SetReal", "fmi2GetReal", "fmi2SetInteger", "fmi2GetInteger", "fmi2SetBoolean", "fmi2GetBoolean",
     "fmi2DoStep",
 )  # fmt: skip
+# the calls of the stepping loops by role (harness.stepping, harness.cosim_c)
+CALL_NAMES = {
+    "set_real": "fmi2SetReal", "do_step": "fmi2DoStep", "get_real": "fmi2GetReal",
+    "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean",
+}  # fmt: skip
 
 
-class FmuInstance(InstanceBase):
-    """Extracts, loads and instantiates one co-simulation FMU; removes its folder on close."""
+class Fmu2Instance(InstanceBase):
+    """Extracts, loads and instantiates one FMI 2.0 co-simulation FMU; removes its folder on close."""
 
     FMI = "fmi2"
+    FMI_VERSION = "2.0"
     STATUS_NAMES = STATUS_NAMES
+    CALL_NAMES = CALL_NAMES
 
     def __init__(self, name: str, fmu_path: str | Path, model: ModelDescription, log_limit: int = 200) -> None:
         self.name = name
@@ -94,6 +101,21 @@ class FmuInstance(InstanceBase):
     def address(self, name: str) -> int:
         """The address of one of :data:`HOT_CALLS` in the FMU's binary (for the C loop)."""
         return ctypes.cast(self.raw[name], c_void_p).value
+
+    # --- the C loop's view (harness.cosim_c) ----------------------------------------------
+    def c_step(self) -> tuple[int, int, int]:
+        """(FMI major version, component, fmi2DoStep's address)."""
+        return 2, self.handle.value, self.address("fmi2DoStep")
+
+    def c_vector(self, role: str, ref: ctypes.Array, buf: ctypes.Array) -> tuple[CVector, str]:
+        """One hot call of the C loop on ``buf`` (``role``: set_real, get_real, Integer, Boolean)
+        and the call's name: FMI 2.0 calls take the caller's buffer itself."""
+        name = CALL_NAMES[role]
+        n = len(ref)
+        data = ctypes.addressof(buf) if n else None
+        vr = ctypes.addressof(ref) if n else None
+        elem = 0 if role in ("set_real", "get_real") else 1
+        return CVector(self.address(name), vr, n, data, n, data, None, n, elem), name
 
     # --- set-up ------------------------------------------------------------------------
     def set_value(self, name: str, value: Any) -> None:
@@ -183,6 +205,18 @@ class FmuInstance(InstanceBase):
     def _forget_log(self) -> None:
         _LOGS.pop(self._log_key, None)
 
+    def _state_calls(self) -> tuple[Any, Any, Any]:
+        s = self._slave
+        return s.getFMUstate, s.setFMUstate, s.freeFMUstate
+
+    @staticmethod
+    def scalars(model: ModelDescription) -> dict[str, Any]:
+        """The FMU's variables by name, as the master wires them (FMI 2.0: as declared)."""
+        return {v.name: v for v in model.modelVariables}
+
+
+FmuInstance = Fmu2Instance  # the name before FMI 3.0 had its twin
+
 
 # fmpy's logger proxy (which formats the FMU's printf-style message) keeps ONE Python
 # logger for the whole process: every instance uses this one, kept alive for the life of
@@ -205,7 +239,7 @@ _ALLOCATE = fmi2CallbackAllocateMemoryTYPE(calloc)
 _FREE = fmi2CallbackFreeMemoryTYPE(free)
 
 
-def _callbacks_for(inst: FmuInstance) -> fmi2CallbackFunctions:
+def _callbacks_for(inst: Fmu2Instance) -> fmi2CallbackFunctions:
     inst._log_key = next(_next_key)
     _LOGS[inst._log_key] = inst.log
     cb = fmi2CallbackFunctions()

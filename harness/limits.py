@@ -15,6 +15,8 @@ import math
 
 __all__ = [
     "DEFAULT_MAX_STEPS",
+    "MAX_COUNT",
+    "count_problem",
     "RAISE_HINT",
     "step_limit_problem",
     "max_steps_value",
@@ -23,6 +25,10 @@ __all__ = [
 ]
 
 DEFAULT_MAX_STEPS = 10**8
+# The largest count the stepping loops take (steps, record_every, max_steps): 2^53, so that
+# every step index k and k + 1 is a double exactly and Python's int and C's long long agree;
+# one rule for both loops (c/s6d_cosim.c refuses a plan beyond it too).
+MAX_COUNT = 2**53
 RAISE_HINT = "raise the limit with --max-steps N (max_steps = N in a system or sweep file)"
 
 
@@ -42,13 +48,21 @@ def step_limit_problem(stop_s: float, step_s: float, max_steps: int, what: str =
     return None
 
 
-def max_steps_value(value: object) -> str | None:
-    """Why ``value`` is not a usable step limit (a positive integer), or None."""
+def count_problem(what: str, value: object) -> str | None:
+    """Why ``value`` is not a count the loops take (an integer from 1 to :data:`MAX_COUNT`), or
+    None; checked before it is narrowed to C. ``what`` names it (``record_every =``)."""
     if isinstance(value, bool) or not isinstance(value, int):
-        return f"max_steps = {value!r} must be a positive integer"
+        return f"{what} {value!r} must be a positive integer"
     if value < 1:
-        return f"max_steps = {value!r} must be >= 1"
+        return f"{what} {value!r} must be >= 1"
+    if value > MAX_COUNT:
+        return f"{what} {value!r} is above the largest count the loops take, 2^53 = {MAX_COUNT}"
     return None
+
+
+def max_steps_value(value: object) -> str | None:
+    """Why ``value`` is not a usable step limit (a positive integer up to 2^53), or None."""
+    return count_problem("max_steps =", value)
 
 
 MAX_STEPS_HELP = f"refuse a run of more steps (default {DEFAULT_MAX_STEPS}: ~2.8 h at 10 kHz)"

@@ -1,4 +1,4 @@
-"""The master algorithm: fixed-step co-simulation on fmpy's FMI 2.0 API (INTERFACES §1).
+"""The master algorithm: fixed-step co-simulation of FMI 2.0 and FMI 3.0 FMUs (INTERFACES §1).
 
 - Gauss-Seidel (default): the FMUs step one after another in the system's ``order``
   (ours: controller, plant, trajectory), each reading the newest outputs; Jacobi: all
@@ -6,7 +6,12 @@
 - Before the first step the connected outputs' values are copied into the inputs (as
   libcosim does), so the plant sees the controller's 50 V bias from t_0
   (``start_inputs="zero"`` starts them at 0 instead, as fmpy's SSP simulator does).
-- Times are t_k = t_0 + k·h from the integer k (no drift).
+- Times are t_k = t_0 + k·h from the integer k (no drift); t_0 is the description's
+  ``start_s`` (0 s unless given), refused where a step does not advance the time
+  (t + h == t, e.g. at 1e300 s).
+- Every count the loops take (the step count, ``record_every``, ``max_steps``) is an
+  integer from 1 to 2^53, checked before it reaches C (:func:`harness.limits.count_problem`):
+  both loops run the same rows or the run is refused with the same one-line message.
 - A run of more than ``max_steps`` steps (the description's, or ``Master(max_steps=…)``;
   default 10^8, :mod:`harness.limits`) is refused before any FMU is loaded.
 - Every FMI status is checked. On error/discard/fatal the run stops, the rows up to
@@ -18,16 +23,19 @@
   (:mod:`harness.recorder`); full blocks go to the file writer and the other sinks in
   the recorder's writer thread.
 - Two stepping loops make the same calls on the same buffers, bit for bit:
-  ``loop="python"`` (:mod:`harness.stepping`) and ``loop="c"`` (:mod:`harness.cosim_c`,
-  the GIL released while it steps). ``"auto"`` (default) takes the C loop unless the
-  run needs Python each step (``on_step``, real-time pacing, input functions), has an
-  FMI 3.0 component or a non-Real connection, or gcc is missing
-  (:attr:`Master.c_loop_obstacle` says which); ``RunResult.loop`` says which ran.
+  ``loop="python"`` (:mod:`harness.stepping`, the readable reference) and ``loop="c"``
+  (:mod:`harness.cosim_c`, the GIL released while it steps), each on any mix of FMI 2.0
+  and FMI 3.0 components through the instances' shared protocol (:mod:`harness.fmu_base`).
+  ``"auto"`` (default) takes the C loop unless the run needs Python each step
+  (``on_step``, real-time pacing, input functions), has a non-Real connection, or the C
+  loop cannot be built (:attr:`Master.c_loop_obstacle` says which); ``RunResult.loop``
+  says which ran.
 """
 
 from __future__ import annotations
 
 import ctypes
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -36,12 +44,10 @@ from typing import Any
 
 from ..plant_model.conventions import JACOBI
 from .errors import FmuCallError, HarnessError, SystemError_
-from .fmu3_instance import Fmu3Instance
-from .fmu_instance import FmuInstance
-from .limits import max_steps_value, step_limit_problem
+from .fmu_base import InstanceBase, open_instance
+from .limits import count_problem, max_steps_value, step_limit_problem
 from .recorder import Recorder, Source
-from .stepping import DiscreteFetch, FastWired, Wired, python_loop
-from .stepping import wired as make_wired
+from .stepping import DiscreteFetch, Wired, python_loop
 from .system import CheckedSystem, SystemDescription, check_system
 
 __all__ = ["RunResult", "Master", "InstancePool", "run_system", "LOOPS"]
@@ -58,13 +64,13 @@ class InstancePool:
     """
 
     def __init__(self) -> None:
-        self._free: dict[tuple[str, str], list[FmuInstance]] = {}
+        self._free: dict[tuple[str, str], list[InstanceBase]] = {}
 
-    def take(self, name: str, fmu: Path, model: Any) -> FmuInstance:
+    def take(self, name: str, fmu: Path, model: Any) -> InstanceBase:
         free = self._free.get((name, str(fmu)))
         return free.pop() if free else open_instance(name, fmu, model)
 
-    def give_back(self, name: str, fmu: Path, inst: FmuInstance) -> None:
+    def give_back(self, name: str, fmu: Path, inst: InstanceBase) -> None:
         try:
             inst.reset()
         except FmuCallError:
@@ -106,12 +112,6 @@ class RunResult:
         return self.recorder.rows()
 
 
-def open_instance(name: str, fmu: Path, model: Any) -> FmuInstance | Fmu3Instance:
-    """An instance of the FMU's FMI version (2.0 or 3.0), with the master's hot path."""
-    cls = Fmu3Instance if str(model.fmiVersion).startswith("3") else FmuInstance
-    return cls(name, fmu, model)
-
-
 class Master:
     """Runs one :class:`SystemDescription` (validated by :func:`check_system`)."""
 
@@ -140,9 +140,9 @@ class Master:
                 system = replace(system, max_steps=max_steps)
         self.checked = system if isinstance(system, CheckedSystem) else check_system(system)
         self.n_steps = _steps_of(self.checked.description)
-        if record_every < 1:
-            raise HarnessError(f"record_every must be >= 1, got {record_every!r}")
-        self.record_every = int(record_every)
+        if problem := count_problem("record_every =", record_every):
+            raise HarnessError(problem)
+        self.record_every = record_every
         self.out_csv = Path(out_csv) if out_csv is not None else None  # the time-series file, any format
         self.record_format = record_format  # csv | arrow | parquet (default: from the file name)
         self.sinks = list(sinks)  # more block sinks (a streaming scorer …), harness.recorder
@@ -198,9 +198,6 @@ class Master:
             return "real-time pacing runs in the Python loop"
         if self.inputs:
             return "input functions of t are Python callables"
-        for name, model in self.checked.models.items():
-            if not str(model.fmiVersion).startswith("2"):
-                return f"component {name!r} is FMI {model.fmiVersion} (the C loop calls FMI 2.0)"
         for sc, s, tc, t in self.checked.connections:
             if s.type != "Real":
                 return f"{sc}.{s.name} -> {tc}.{t.name} is {s.type} (the C loop copies Reals only)"
@@ -214,13 +211,13 @@ class Master:
         self.loop_used: str | None = None
         self.loop_cpu_s = 0.0
         t_setup = time.perf_counter()
-        instances: dict[str, FmuInstance] = {}
+        instances: dict[str, InstanceBase] = {}
         recorder: Recorder | None = None
         steps_done = 0
         wall = 0.0
         setup_s: float | None = None
         status = "error"  # until the run ends well (an unexpected exception frees, never pools)
-        t0 = 0.0
+        t0 = desc.start_s
         h = desc.step_s
         n_steps = self.n_steps
         try:
@@ -280,7 +277,7 @@ class Master:
             self.loop_cpu_s,
         )
 
-    def _instantiate(self, instances: dict[str, FmuInstance], t0: float, t_end: float) -> None:
+    def _instantiate(self, instances: dict[str, InstanceBase], t0: float, t_end: float) -> None:
         """Every component into ``instances`` (from the pool or loaded), its parameters set, set up
         for [t0, t_end] and initialised; ``instances`` holds what was opened also when this fails."""
         desc = self.checked.description
@@ -298,7 +295,7 @@ class Master:
         for c in desc.components:
             instances[c.name].exit_initialization()
 
-    def _wire(self, instances: dict[str, FmuInstance], h: float) -> tuple[dict[str, Wired], list]:
+    def _wire(self, instances: dict[str, InstanceBase], h: float) -> tuple[dict[str, Wired], list]:
         chk = self.checked
         real_in: dict[str, list] = {c: [] for c in instances}
         real_out: dict[str, list[int]] = {c: [] for c in instances}
@@ -331,7 +328,7 @@ class Master:
             comp, _, var = ref.partition(".")
             fn_in[comp].append((chk.variables[comp][var].valueReference, fn))
         wired = {
-            c: make_wired(instances[c], [vr for vr, _, _ in real_in[c]] + [vr for vr, _ in fn_in[c]], real_out[c], h)
+            c: Wired(instances[c], [vr for vr, _, _ in real_in[c]] + [vr for vr, _ in fn_in[c]], real_out[c])
             for c in instances
         }
         for c, items in real_in.items():
@@ -406,9 +403,6 @@ class Master:
         order = [wired[name] for name in self.checked.order]
         jacobi = desc.coupling == JACOBI
         use_c = self.loop != "python" and self.c_loop_obstacle is None
-        use_c = use_c and all(isinstance(w, FastWired) for w in order)
-        if self.loop == "c" and not use_c:
-            raise HarnessError("loop='c': a component is not an FMI 2.0 FmuInstance")
         self.loop_used = "c" if use_c else "python"
         bar = _progress(n_steps) if self.progress else None
         cpu = time.thread_time()
@@ -428,11 +422,23 @@ class Master:
 
 
 def _steps_of(desc: SystemDescription) -> int:
-    """The run's step count, refused above ``desc.max_steps`` (also for a pre-checked system)."""
+    """The run's step count, refused above ``desc.max_steps`` or where a step from the start
+    time does not advance the time (also for a pre-checked system)."""
     problem = max_steps_value(desc.max_steps) or step_limit_problem(desc.stop_s, desc.step_s, desc.max_steps)
+    n = 0 if problem else int(round(desc.stop_s / desc.step_s))
+    problem = problem or _time_problem(desc.start_s, desc.step_s, n)
     if problem:
         raise SystemError_((f"{desc.origin}: " if desc.origin else "") + problem)
-    return int(round(desc.stop_s / desc.step_s))
+    return n
+
+
+def _time_problem(t0: float, h: float, n: int) -> str | None:
+    """Why t_k = t0 + k·h is not a strictly increasing, finite sequence for k = 0 … n, or None."""
+    if not math.isfinite(t0):
+        return f"start = {t0!r} s must be a finite time"
+    if not (t0 + h > t0 and t0 + n * h > t0 + (n - 1) * h and math.isfinite(t0 + n * h)):
+        return f"start = {t0!r} s: a step of {h!r} s does not advance the time there (t + h == t)"
+    return None
 
 
 def _no_row(t: float) -> None:

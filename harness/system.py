@@ -39,7 +39,7 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 
 from ..plant_model.conventions import COUPLINGS, FMI_VALUE_TYPES, GAUSS_SEIDEL
 from .errors import SystemError_
-from .fmi3_view import scalar_view
+from .fmu_base import instance_class
 from .limits import DEFAULT_MAX_STEPS, max_steps_value, step_limit_problem
 from .userfiles import suggestion
 
@@ -94,6 +94,7 @@ class SystemDescription:
     connect_by_name: bool = False
     max_steps: int = DEFAULT_MAX_STEPS  # stop / step above it is refused (harness.limits)
     origin: str | None = None  # the file it was read from (named in every error)
+    start_s: float = 0.0  # t_0, the FMUs' start time: the run is stop / step steps from there
 
     def component(self, name: str) -> Component:
         for c in self.components:
@@ -199,7 +200,7 @@ def _read_models(
         except Exception as exc:  # fmpy raises plain exceptions for bad files
             problems.append(f"component {c.name!r}: {str(fmu)!r} is not a readable FMU ({exc})")
             continue
-        if md.fmiVersion not in ("2.0", "3.0") or md.coSimulation is None:
+        if md.coSimulation is None or not _supported(md):
             problems.append(f"component {c.name!r}: {fmu} is not an FMI 2.0 or 3.0 co-simulation FMU")
             continue
         if problem := binary_problem(fmu, md.coSimulation.modelIdentifier, md.fmiVersion):
@@ -315,11 +316,19 @@ _ELF_MACHINES = {"x86_64": 62, "amd64": 62, "aarch64": 183, "arm64": 183, "i686"
 _MACHO = (b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe", b"\xca\xfe\xba\xbe")
 
 
+def _supported(md: ModelDescription) -> bool:
+    """Whether an instance class of ours opens the model description's FMI version."""
+    try:
+        instance_class(md)
+    except ValueError:
+        return False
+    return True
+
+
 def scalar_variables(md: ModelDescription) -> dict[str, ScalarVariable]:
-    """The FMU's variables by name; an FMI 3.0 array's elements as scalars (:mod:`.fmi3_view`)."""
-    if md.fmiVersion == "3.0":
-        return scalar_view(md)[0]
-    return {v.name: v for v in md.modelVariables}
+    """The FMU's variables by name as its instance class wires them (:mod:`.fmu_base`: an FMI
+    3.0 array's elements as scalars, :mod:`.fmi3_view`)."""
+    return instance_class(md).scalars(md)
 
 
 def binary_problem(fmu: str | Path, model_identifier: str, fmi_version: str = "2.0") -> str | None:

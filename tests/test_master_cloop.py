@@ -7,7 +7,8 @@ Boolean ``bound_active``, the time), and the same RunResult status, step count, 
 component, failed call, error text and FMU log (the Python FMUs name the folder they
 were extracted to, a fresh temp folder every run: that name is masked, nothing else).
 
-Cases: the native and the Python FMUs; E5 with the DMPC (L = 10) and E1 with the PID
+Cases: the native, the Python and the FMI 3.0 FMUs, and mixed systems (FMI 3.0 plant and
+trajectory with the native FMI 2.0 or the Python DMPC); E5 with the DMPC (L = 10) and E1 with the PID
 and with the DMPC under tight Δu bounds (OSQP on hundreds of steps: solver_status and
 bound_active take several values); Gauss-Seidel and Jacobi; record_every 1, 3, 5 and 7;
 runs of more than one recorder block (4096 rows) whose length is no multiple of the
@@ -17,7 +18,7 @@ in fmi2SetReal) with rows, and without; a pass-through FMU whose fmi2DoStep fail
 step 30. The sinks get the same blocks: the CSV file is the same bytes, the streaming
 scorer the same scores. ``loop="auto"`` runs the C loop in an ordinary run
 (``RunResult.loop``), and the Python loop where a per-step Python callable is needed,
-an FMI 3.0 component is in the system or no gcc is found (``unavailable()`` says so);
+or no gcc is found (``unavailable()`` says so); FMI 3.0 and mixed systems run in C;
 ``loop="c"`` then refuses naming the obstacle. ``stage6dof run --loop`` writes the loop
 that ran to metrics.json, the same timeseries.csv bytes either way, and a one-line
 error for a C loop that cannot run or a bad value.
@@ -28,7 +29,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -87,7 +88,15 @@ CASES = [
     Case("native", "e5", "dmpc", "jacobi", 5, 0.2, {}, NAN_REFERENCE),
     Case("python", "e5", "dmpc", "gauss-seidel", 1, 0.2, {}, NAN_REFERENCE),
     Case("python", "e5", "dmpc", "jacobi", 5, 0.2, {}, NAN_REFERENCE),
+    Case("fmi3", "e5", "dmpc", "gauss-seidel", 1, 0.45),  # 4 501 rows: one full block and a part
+    Case("fmi3", "e1", "dmpc", "jacobi", 3, 0.3, TIGHT),
+    Case("fmi3", "e1", "pid", "gauss-seidel", 7, 0.3),
+    Case("mixed", "e5", "dmpc", "jacobi", 1, 0.45),
+    Case("mixed-python", "e1", "dmpc", "gauss-seidel", 3, 0.1, TIGHT),
+    Case("fmi3", "e5", "dmpc", "gauss-seidel", 1, 0.2, {}, NAN_REFERENCE),
+    Case("mixed", "e5", "dmpc", "jacobi", 5, 0.2, {}, NAN_REFERENCE),
 ]
+FMI3_SIDE = ("plant", "trajectory")  # the FMI 3.0 components of a mixed case
 
 
 def test_the_c_loop_builds_here():
@@ -97,11 +106,16 @@ def test_the_c_loop_builds_here():
 
 def system_of(case: Case, fmu_dir: Path) -> SystemDescription:
     preview = 10 if case.controller == "dmpc" else 0
+    kind = {"mixed": "native", "mixed-python": "python"}.get(case.kind, case.kind)
     spec = RunSpec(
         case.scenario, case.controller, preview=preview, duration_s=case.duration_s, coupling=case.coupling, seed=3,
-        fmu_kind=case.kind,
+        fmu_kind=kind,
     )  # fmt: skip
     system = build_system(spec, load_parameters(), fmu_dir)
+    if case.kind.startswith("mixed"):  # the FMI 3.0 plant and trajectory beside the FMI 2.0 controller
+        fmi3 = build_system(replace(spec, fmu_kind="fmi3"), load_parameters(), fmu_dir)
+        comps = tuple(fmi3.component(c.name) if c.name in FMI3_SIDE else c for c in system.components)
+        system = replace(system, components=comps)
     if case.controller_params:
         system = system.with_parameters("controller", **case.controller_params)
     if case.trajectory_params:
@@ -127,7 +141,7 @@ def assert_same_rows(py: RunResult, c: RunResult) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def pair(request, fmu_dir, native_fmu_dir) -> tuple[Case, RunResult, RunResult]:
+def pair(request, fmu_dir, native_fmu_dirs) -> tuple[Case, RunResult, RunResult]:
     case = request.param
     system = system_of(case, fmu_dir)
     py = Master(system, record_every=case.every, loop="python").run()
@@ -143,7 +157,8 @@ def test_the_c_loop_equals_the_python_loop_bit_for_bit(pair):
     rows = assert_same_rows(py, c)
     n = round(case.duration_s / 1e-4)
     if case.trajectory_params:  # the failing runs: every row up to the failure, none after it
-        assert c.status == "error" and (c.failed_component, c.failed_call) == ("controller", "fmi2SetReal")
+        call = "fmi3SetFloat64" if case.kind == "fmi3" else "fmi2SetReal"
+        assert c.status == "error" and (c.failed_component, c.failed_call) == ("controller", call)
         assert c.steps == FAIL_STEP and "x_ref = nan is not a finite number" in c.error
         assert rows.shape[0] == FAIL_STEP // case.every + 1
     else:
@@ -160,7 +175,7 @@ def test_the_c_loop_equals_the_python_loop_bit_for_bit(pair):
 def test_the_cases_cross_block_and_call_boundaries():
     """The long cases above span a recorder block and several C calls, at lengths no multiple of either."""
     long = [c for c in CASES if round(c.duration_s / 1e-4) // c.every + 1 > BLOCK_ROWS]
-    assert {c.kind for c in long} == {"native", "python"}
+    assert {c.kind for c in long} == {"native", "python", "fmi3", "mixed"}
     assert any(round(c.duration_s / 1e-4) > 3 * CHUNK_STEPS and c.every > 1 for c in long)
     assert all((round(c.duration_s / 1e-4) // c.every + 1) % BLOCK_ROWS for c in long)
 
@@ -231,7 +246,7 @@ def test_auto_picks_the_c_loop_unless_a_python_callable_runs_each_step(fmu_dir, 
     open_loop = build_system(RunSpec("e2", "none", duration_s=0.01, fmu_kind="native"), p, fmu_dir)
     assert Master(open_loop, inputs=inputs).run().loop == "python"
     fmi3 = build_system(RunSpec("e5", "dmpc", duration_s=0.01, fmu_kind="fmi3"), p, fmu_dir)
-    assert "FMI 3.0" in Master(fmi3).c_loop_obstacle
+    assert Master(fmi3).c_loop_obstacle is None and Master(fmi3).run().loop == "c"
     with pytest.raises(HarnessError, match=r"loop='c': an on_step hook"):
         Master(system, on_step=lambda k, t: None, loop="c")
     with pytest.raises(HarnessError, match="loop must be one of auto, python, c"):
