@@ -39,8 +39,9 @@ wine-tools:
 	@command -v wine >/dev/null 2>&1 || $(APT_INSTALL) wine64 wine || \
 		echo "note: wine could not be installed: the win64 host tests will skip"
 
-$(FMU_STAMP): $(STAMP) $(FMU_SOURCES) | native-tools
+$(FMU_STAMP): $(STAMP) $(FMU_SOURCES) harness/c/s6d_cosim.c | native-tools
 	$(PY) -m stage6dof.fmus.build --out $(FMU_DIR)
+	$(PY) -m stage6dof.harness.cosim_c
 	touch $(FMU_STAMP)
 
 # make fmus PARAMS=my-stage.toml: every FMU kind from another parameter file, into build/fmus-<sha8>/
@@ -48,6 +49,7 @@ $(FMU_STAMP): $(STAMP) $(FMU_SOURCES) | native-tools
 ifdef PARAMS
 fmus: $(STAMP) | native-tools
 	$(PY) -m stage6dof.fmus.build --params $(PARAMS)
+	$(PY) -m stage6dof.harness.cosim_c
 else
 fmus: $(FMU_STAMP)
 endif

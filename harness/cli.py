@@ -85,6 +85,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
     paths = build_kinds(out, args.kind, Path(args.params) if args.params else None)
     for path in paths:
         print(path)
+    from .cosim_c import build  # the master's C stepping loop, beside the FMUs
+
+    print(build())
     return 0
 
 

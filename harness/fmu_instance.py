@@ -12,7 +12,7 @@ import ctypes
 import itertools
 from collections import deque
 from collections.abc import Sequence
-from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
+from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
 from pathlib import Path
 from typing import Any
 
@@ -68,14 +68,10 @@ class Fmu2Instance(InstanceBase):
             self._callbacks = _callbacks_for(self)
             self._guarded("fmi2Instantiate", lambda: self._slave.instantiate(callbacks=self._callbacks, loggingOn=True))
             dll = self._slave.dll
-            self._c = self._slave.component
-            self._do_step = _fn(dll, "fmi2DoStep", [c_void_p, c_double, c_double, c_int])
-            self._set_real = _fn(dll, "fmi2SetReal", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)])
-            self._get_real = _fn(dll, "fmi2GetReal", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)])
-            self._get_integer = _fn(dll, "fmi2GetInteger", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)])
-            self._get_boolean = _fn(dll, "fmi2GetBoolean", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)])
-            self.handle = c_void_p(self._c)  # the component, as the raw calls take it
+            self.handle = c_void_p(self._slave.component)  # the component, as the raw calls take it
             self.raw = {name: _raw(dll, name) for name in HOT_CALLS}
+            self._t, self._h = c_double(), c_double()  # doStep's arguments, reused
+            self._sizes: dict[int, c_size_t] = {}  # the counts the raw calls take, one object per count
         except BaseException:
             self.close()
             raise
@@ -171,29 +167,37 @@ class Fmu2Instance(InstanceBase):
         """A value-reference array and a value buffer (c_double, or c_int) for the hot path."""
         return (c_uint * len(vrs))(*vrs), (ctype * len(vrs))()
 
-    def set_real(self, vr_array: ctypes.Array, values: ctypes.Array) -> None:
-        st = self._set_real(self._c, vr_array, len(vr_array), values)
+    # The calls below are the raw function objects of HOT_CALLS on prebuilt ctypes arguments
+    # (~0.4 µs a call instead of ~0.9 µs through argtypes): the Python loop's hot path.
+    def _size(self, n: int) -> c_size_t:
+        size = self._sizes.get(n)
+        if size is None:
+            size = self._sizes[n] = c_size_t(n)
+        return size
+
+    def _vector(self, call: str, vr_array: ctypes.Array, values: ctypes.Array) -> None:
+        st = self.raw[call](self.handle, vr_array, self._size(len(vr_array)), values)
         if st > 1:
-            raise self._fail("fmi2SetReal", STATUS_NAMES[st] if st < 6 else st)
+            raise self.failure(call, st)
+
+    def set_real(self, vr_array: ctypes.Array, values: ctypes.Array) -> None:
+        self._vector("fmi2SetReal", vr_array, values)
 
     def get_real(self, vr_array: ctypes.Array, values: ctypes.Array) -> None:
-        st = self._get_real(self._c, vr_array, len(vr_array), values)
-        if st > 1:
-            raise self._fail("fmi2GetReal", STATUS_NAMES[st] if st < 6 else st)
+        self._vector("fmi2GetReal", vr_array, values)
 
     def get_int(self, kind: str, vr_array: ctypes.Array, values: ctypes.Array) -> None:
         """fmi2GetInteger (Integer, Enumeration) or fmi2GetBoolean into a c_int array."""
-        boolean = kind == "Boolean"
-        st = (self._get_boolean if boolean else self._get_integer)(self._c, vr_array, len(vr_array), values)
-        if st > 1:
-            raise self._fail("fmi2GetBoolean" if boolean else "fmi2GetInteger", STATUS_NAMES[st] if st < 6 else st)
+        self._vector("fmi2GetBoolean" if kind == "Boolean" else "fmi2GetInteger", vr_array, values)
 
     def do_step(self, t: float, h: float) -> None:
         """fmi2DoStep from t over h; afterwards :attr:`time` is t + h (a later failure names that time)."""
         self.time = t
-        st = self._do_step(self._c, t, h, 1)
+        self._t.value = t
+        self._h.value = h
+        st = self.raw["fmi2DoStep"](self.handle, self._t, self._h, 1)
         if st > 1:
-            raise self._fail("fmi2DoStep", STATUS_NAMES[st] if st < 6 else st)
+            raise self.failure("fmi2DoStep", st)
         self.time = t + h
 
     # --- state and teardown --------------------------------------------------------------
@@ -259,12 +263,5 @@ def _callbacks_for(inst: Fmu2Instance) -> fmi2CallbackFunctions:
 def _raw(dll: ctypes.CDLL, name: str) -> Any:
     """A function object of its own (no argtypes: the caller passes ctypes objects), returning fmi2Status."""
     f = dll._FuncPtr((name, dll))
-    f.restype = c_int
-    return f
-
-
-def _fn(dll: ctypes.CDLL, name: str, argtypes: list) -> Any:
-    f = dll[name]
-    f.argtypes = argtypes
     f.restype = c_int
     return f

@@ -11,7 +11,7 @@ Off the hot path (INTERFACES.md §6: every step by default, a minute at 10 kHz i
   sinks — file writers of :mod:`harness.timeseries`, the streaming scorer of
   :mod:`harness.scoring`, :class:`KeepRows` — in a writer thread, through a queue of at
   most :data:`QUEUE_BLOCKS` blocks: memory stays flat whatever the run's length, and the
-  writers' bulk work (in C — :mod:`harness.csvformat`, Arrow — with the GIL released)
+  writers' bulk work (Arrow's CSV, IPC and Parquet writers, with the GIL released)
   overlaps the stepping.
 - :meth:`Recorder.close` hands over the last, partial block and waits for the sinks.
   A sink's error (a full disk) is raised in the recording thread at the next block or

@@ -5,9 +5,9 @@ Integer and Boolean outputs too). A writer takes whole blocks of rows (the recor
 :mod:`harness.recorder`) and writes each in one bulk call:
 
 - ``csv`` → ``timeseries.csv``: header row, then every double as its shortest round-trip
-  digits laid out as ``repr`` writes them (``50.0``, ``1e-07``, ``nan``, ``inf``;
-  :mod:`harness.csvformat`, in C; Arrow's CSV writer where that cannot be built, which
-  writes ``50``, ``1e-7``), so a file read back is bit-identical.
+  digits, written by Arrow's CSV writer (the pinned pyarrow; ``50``, ``1e-7``, ``-0``,
+  ``5e-324``, ``nan``, ``inf``), so a file read back is bit-identical (every double,
+  subnormals, ±0 and the extremes included: tests/test_recorder.py).
 - ``arrow`` → ``timeseries.arrows``: the Arrow IPC *stream* format (one record batch per
   block; ``pyarrow.ipc.open_stream``). A stream needs no footer.
 - ``parquet`` → ``timeseries.parquet``: one row group per block, its footer written at
@@ -78,27 +78,18 @@ def _batch(block: np.ndarray, schema: pa.Schema) -> pa.RecordBatch:
 
 
 class CsvWriter:
-    """``timeseries.csv``: the header at open, then one bulk write per block.
-
-    The values are laid out as ``repr`` writes them by the C formatter of
-    :mod:`harness.csvformat`; where it cannot be built, by Arrow's CSV writer.
-    """
+    """``timeseries.csv``: the header at open, then one bulk write per block (Arrow's CSV
+    writer: shortest round-trip digits, the GIL released while it formats)."""
 
     def __init__(self, path: str | Path, columns: Sequence[str]) -> None:
-        from .csvformat import formatter
-
         self.path = Path(path)
         self.schema = _schema(columns)
-        self._format = formatter()
         self._sink = pa.OSFile(str(self.path), "wb")
         self._sink.write((",".join(columns) + "\n").encode())
         self._options = pacsv.WriteOptions(include_header=False, quoting_style="none", batch_size=1 << 16)
 
     def write(self, block: np.ndarray) -> None:
-        if self._format is not None:
-            self._sink.write(self._format(block))
-        else:
-            pacsv.write_csv(_batch(block, self.schema), self._sink, self._options)
+        pacsv.write_csv(_batch(block, self.schema), self._sink, self._options)
 
     def close(self) -> None:
         self._sink.close()

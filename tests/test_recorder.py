@@ -67,30 +67,40 @@ def test_one_run_to_csv_arrow_parquet_and_memory_is_the_same_array(fmu_dir, tmp_
     np.testing.assert_array_equal(memory[:, 0], np.arange(4501) * system.step_s)
 
 
-def test_csv_values_are_written_exactly_as_repr_writes_them():
-    from stage6dof.harness.csvformat import formatter
-
-    fmt = formatter()
-    assert fmt is not None  # gcc is a requirement of the project (README)
+def test_every_double_round_trips_through_the_csv_file_exactly(tmp_path):
+    """The CSV text (Arrow's writer) reads back to the same float64 bits, whatever the reader:
+    every kind of double (random bit patterns), subnormals, ±0, the extremes, nan and ±inf;
+    judged on the round trip, not on ``repr``'s spelling."""
     rng = np.random.default_rng(3)
     x = np.concatenate(
         [
             rng.integers(0, 2**64, size=60_000, dtype=np.uint64).view(np.float64),  # every kind of double
+            rng.integers(1, 2**52, size=4_000, dtype=np.uint64).view(np.float64),  # subnormals
             rng.normal(size=20_000) * 10.0 ** rng.integers(-20, 20, 20_000),
             np.arange(-500, 500) * 0.5,
-            [0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, 1e16, 9999999999999998.0, 1e-4, 1e-5, 2.0**53, 1 / 3],
+            [0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, -5e-324, 2.2250738585072014e-308, 2.225073858507201e-308],
+            [1.7976931348623157e308, -1.7976931348623157e308, 1e16, 9999999999999998.0, 1e-4, 1e-5, 2.0**53, 1 / 3],
         ]
     )
     x = x[: x.size - x.size % 6].reshape(-1, 6)
-    lines = bytes(fmt(x)).decode().splitlines()
-    assert lines == [",".join(map(repr, row)) for row in x.tolist()]
+    path = tmp_path / "timeseries.csv"
+    rec = Recorder(["a", "b", "c", "d", "e"], path=path, block_rows=5000)
+    for row in x:
+        rec.append(list(row))
+    rec.close()
+    nan = np.isnan(x)
+    assert 0 < nan.sum() < 200  # NaNs with payloads among the random patterns: read back as NaN
+    _, back = read_timeseries(path)
+    lines = path.read_text().splitlines()[1:]
+    parsed = np.array([[float(v) for v in line.split(",")] for line in lines])  # Python's own parser
+    for read in (back, parsed, np.loadtxt(path, delimiter=",", skiprows=1)):
+        np.testing.assert_array_equal(np.isnan(read), nan)
+        np.testing.assert_array_equal(_bits(read)[~nan], _bits(x)[~nan])
+    assert len(path.read_bytes()) < 26 * x.size  # shortest digits, not fixed-width padding
 
 
-@pytest.mark.parametrize("fmt", ["csv", "csv-arrow", "arrow", "parquet"])
-def test_special_values_round_trip_bit_for_bit_across_blocks(tmp_path, fmt, monkeypatch):
-    if fmt == "csv-arrow":  # the fallback where the C formatter cannot be built
-        monkeypatch.setattr("stage6dof.harness.csvformat.formatter", lambda: None)
-        fmt = "csv"
+@pytest.mark.parametrize("fmt", ["csv", "arrow", "parquet"])
+def test_special_values_round_trip_bit_for_bit_across_blocks(tmp_path, fmt):
     rng = np.random.default_rng(7)
     rows = rng.normal(size=(23, 5)) * 10.0 ** rng.integers(-12, 12, size=(23, 5))
     rows[0] = [0.0, -0.0, np.nan, np.inf, -np.inf]
