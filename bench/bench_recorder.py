@@ -51,12 +51,12 @@ def _end_to_end_once(variant: str, system: Any, reference: Any, out: Path) -> di
     else:
         fmt = variant.split("-")[0]
         path = None if fmt == "memory" else timeseries_path(out, fmt)
-        master = Master(system, out_csv=path, record_format=None if path is None else fmt, keep_rows=path is None)
+        master = Master(system, out_path=path, record_format=None if path is None else fmt, keep_rows=path is None)
         if variant.endswith("-reals"):  # without the DMPC's Integer/Boolean outputs: no extra FMI call per row
             reals = [
                 r for r in master.record if master.checked.variables[r.split(".")[0]][r.split(".")[1]].type == "Real"
             ]
-            master = Master(system, record=reals, out_csv=path, record_format=fmt)
+            master = Master(system, record=reals, out_path=path, record_format=fmt)
         columns = ["time", *master.record]
         scorer = BlockScorer(reference, columns, None)
         meas, true = pose_columns(columns)

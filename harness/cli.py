@@ -178,7 +178,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     master = Master(
         desc,
         record_every=args.record_every,
-        out_csv=timeseries_path(out, args.format),
+        out_path=timeseries_path(out, args.format),
         record_format=args.format,
         progress=not args.quiet,
         max_steps=args.max_steps,

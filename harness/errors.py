@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
-__all__ = ["HarnessError", "SystemError_", "FmuCallError", "explaining_line"]
+__all__ = ["HarnessError", "SystemDescriptionError", "SystemError_", "FmuCallError", "explaining_line"]
 
 
 class HarnessError(Exception):
     """A user-facing error of the harness (bad file, bad option, failed run)."""
 
 
-class SystemError_(HarnessError, ValueError):  # noqa: N818 - "SystemError" is a builtin
+class SystemDescriptionError(HarnessError, ValueError):
     """A system description that cannot run (unknown FMU or variable, bad connection, …)."""
+
+
+SystemError_ = SystemDescriptionError  # the name before; new code says SystemDescriptionError
 
 
 class FmuCallError(HarnessError):

@@ -20,7 +20,7 @@ from typing import Any, NamedTuple
 
 from .errors import FmuCallError
 
-__all__ = ["InstanceBase", "CVector", "instance_class", "open_instance"]
+__all__ = ["InstanceBase", "CVector", "instance_class", "open_instance", "scalar_model"]
 
 
 class CVector(NamedTuple):
@@ -121,5 +121,25 @@ def instance_class(model: Any) -> type:
 
 
 def open_instance(name: str, fmu: str | Path, model: Any) -> Any:
-    """An instance of the FMU in the class of its FMI version."""
+    """An instance of the FMU in the class of its FMI version (``model``: its model description,
+    or the :func:`scalar_model` of it)."""
+    model = getattr(model, "described", model)
     return instance_class(model)(name, fmu, model)
+
+
+def scalar_model(model: Any) -> Any:
+    """The model description as the callers of the protocol see it: ``modelVariables`` the
+    scalars the instance wires (``scalars(model)``: FMI 3.0 arrays' elements with the FMI 2.0
+    names), ``described`` the description itself (what :func:`open_instance` opens)."""
+    return _ScalarModel(model)
+
+
+class _ScalarModel:
+    """A model description with its variables as scalars; every other attribute the description's."""
+
+    def __init__(self, model: Any) -> None:
+        self.described = model
+        self.modelVariables = list(instance_class(model).scalars(model).values())
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.described, name)

@@ -43,14 +43,14 @@ from pathlib import Path
 from typing import Any
 
 from ..plant_model.conventions import JACOBI
-from .errors import FmuCallError, HarnessError, SystemError_
+from .errors import FmuCallError, HarnessError, SystemDescriptionError
 from .fmu_base import InstanceBase, open_instance
 from .limits import count_problem, max_steps_value, step_limit_problem
 from .recorder import Recorder, Source
 from .stepping import DiscreteFetch, Wired, python_loop
 from .system import CheckedSystem, SystemDescription, check_system
 
-__all__ = ["RunResult", "Master", "InstancePool", "run_system", "LOOPS"]
+__all__ = ["RunResult", "RunOptions", "Master", "InstancePool", "run_system", "LOOPS"]
 
 LOOPS = ("auto", "python", "c")  # Master(loop=…): the C loop where it can run, or either one
 
@@ -112,57 +112,62 @@ class RunResult:
         return self.recorder.rows()
 
 
+@dataclass(frozen=True)
+class RunOptions:
+    """How :class:`Master` runs a system; each field is also a keyword of ``Master(system, …)``."""
+
+    record: Sequence[str] | None = None  # component.variable to record (None: every non-String output)
+    record_every: int = 1  # a row after every N-th step (harness.limits.count_problem)
+    out_path: str | Path | None = None  # the time-series file, any format (None: no file)
+    record_format: str | None = None  # csv | arrow | parquet (default: from the file name)
+    sinks: Sequence[Any] = ()  # more block sinks (a streaming scorer …), harness.recorder
+    keep_rows: bool | None = None  # rows in memory (default: when there is no file)
+    progress: bool = False
+    realtime: bool = False  # pace the steps to the wall clock (the Python loop)
+    on_step: Callable[[int, float], bool | None] | None = None  # called after each step; False stops
+    inputs: dict[str, Callable[[float], float]] | None = None  # input functions of t_k
+    start_inputs: str = "copy"  # "copy": connected outputs into the inputs before step 0; "zero"
+    pool: InstancePool | None = None  # instances kept between runs
+    max_steps: int | None = None  # replaces the description's limit
+    loop: str = "auto"  # LOOPS
+
+
 class Master:
-    """Runs one :class:`SystemDescription` (validated by :func:`check_system`)."""
+    """Runs one :class:`SystemDescription` (validated by :func:`check_system`) with
+    :class:`RunOptions` (``options``, and/or its fields as keywords)."""
 
     def __init__(
-        self,
-        system: SystemDescription | CheckedSystem,
-        record: Sequence[str] | None = None,
-        record_every: int = 1,
-        out_csv: str | Path | None = None,
-        progress: bool = False,
-        realtime: bool = False,
-        on_step: Callable[[int, float], bool | None] | None = None,
-        inputs: dict[str, Callable[[float], float]] | None = None,
-        start_inputs: str = "copy",
-        pool: InstancePool | None = None,
-        max_steps: int | None = None,
-        record_format: str | None = None,
-        sinks: Sequence[Any] = (),
-        keep_rows: bool | None = None,
-        loop: str = "auto",
+        self, system: SystemDescription | CheckedSystem, options: RunOptions | None = None, **fields: Any
     ) -> None:
-        if max_steps is not None:  # the caller's limit replaces the description's
+        o = replace(options or RunOptions(), **fields)
+        if o.max_steps is not None:  # the caller's limit replaces the description's
             if isinstance(system, CheckedSystem):
-                system = replace(system, description=replace(system.description, max_steps=max_steps))
+                system = replace(system, description=replace(system.description, max_steps=o.max_steps))
             else:
-                system = replace(system, max_steps=max_steps)
+                system = replace(system, max_steps=o.max_steps)
         self.checked = system if isinstance(system, CheckedSystem) else check_system(system)
         self.n_steps = _steps_of(self.checked.description)
-        if problem := count_problem("record_every =", record_every):
+        if problem := count_problem("record_every =", o.record_every):
             raise HarnessError(problem)
-        self.record_every = record_every
-        self.out_csv = Path(out_csv) if out_csv is not None else None  # the time-series file, any format
-        self.record_format = record_format  # csv | arrow | parquet (default: from the file name)
-        self.sinks = list(sinks)  # more block sinks (a streaming scorer …), harness.recorder
-        self.keep_rows = (self.out_csv is None) if keep_rows is None else bool(keep_rows)
-        self.progress = progress
-        self.realtime = realtime
-        self.on_step = on_step
-        self.record = list(record) if record is not None else self._default_record()
+        self.record_every = o.record_every
+        self.out_path = Path(o.out_path) if o.out_path is not None else None
+        self.record_format = o.record_format
+        self.sinks = list(o.sinks)
+        self.keep_rows = (self.out_path is None) if o.keep_rows is None else bool(o.keep_rows)
+        self.progress, self.realtime, self.on_step = o.progress, o.realtime, o.on_step
+        self.record = list(o.record) if o.record is not None else self._default_record()
         self._check_record()
-        self.inputs = dict(inputs or {})
+        self.inputs = dict(o.inputs or {})
         self._check_inputs()
-        if start_inputs not in ("copy", "zero"):
-            raise HarnessError(f"start_inputs must be 'copy' or 'zero', got {start_inputs!r}")
-        self.start_inputs = start_inputs
-        self.pool = pool
-        if loop not in LOOPS:
-            raise HarnessError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
-        self.loop = loop
-        self.c_loop_obstacle = None if loop == "python" else self._c_loop_obstacle()
-        if loop == "c" and self.c_loop_obstacle:
+        if o.start_inputs not in ("copy", "zero"):
+            raise HarnessError(f"start_inputs must be 'copy' or 'zero', got {o.start_inputs!r}")
+        self.start_inputs = o.start_inputs
+        self.pool = o.pool
+        if o.loop not in LOOPS:
+            raise HarnessError(f"loop must be one of {', '.join(LOOPS)}, got {o.loop!r}")
+        self.loop = o.loop
+        self.c_loop_obstacle = None if o.loop == "python" else self._c_loop_obstacle()
+        if o.loop == "c" and self.c_loop_obstacle:
             raise HarnessError(f"loop='c': {self.c_loop_obstacle}")
 
     # --- what is recorded ------------------------------------------------------------------
@@ -267,7 +272,7 @@ class Master:
             wall,
             setup_s,
             recorder.columns if recorder else ["time", *self.record],
-            self.out_csv,
+            self.out_path,
             comp,
             call,
             log,
@@ -370,7 +375,7 @@ class Master:
             placed.setdefault(id(buf), (buf, []))[1].append((i, col))
         recorder = Recorder(
             self.record,
-            path=self.out_csv,
+            path=self.out_path,
             fmt=self.record_format,
             sinks=self.sinks,
             keep=self.keep_rows,
@@ -428,7 +433,7 @@ def _steps_of(desc: SystemDescription) -> int:
     n = 0 if problem else int(round(desc.stop_s / desc.step_s))
     problem = problem or _time_problem(desc.start_s, desc.step_s, n)
     if problem:
-        raise SystemError_((f"{desc.origin}: " if desc.origin else "") + problem)
+        raise SystemDescriptionError((f"{desc.origin}: " if desc.origin else "") + problem)
     return n
 
 

@@ -29,7 +29,7 @@ from .master import Master
 from .policy import HarnessPolicy, start_offsets
 from .provenance import provenance
 from .recorder import KeepRows
-from .scenarios import RunSpec, build_system, input_functions, reference_for, score_window
+from .scenarios import RunSpec, resolve_run
 from .scoring import BlockScorer, pose_columns
 from .timeseries import FORMATS, timeseries_path
 
@@ -97,18 +97,16 @@ def run_scenario(
     try:
         if record_format not in FORMATS:
             raise HarnessError(f"--format {record_format!r} is not one of {', '.join(FORMATS)}")
-        spec = spec.resolved(p)
-        reference = reference_for(spec, p)
-        system = build_system(spec, p, fmu_dir)
-        window = score_window(spec.window_start_s, reference, spec.ramp_in_s)
+        run = resolve_run(spec, p, fmu_dir)  # worked out once: reference, system, window, inputs
+        spec, reference, system, window = run.spec, run.reference, run.system, run.window_start_s
         master = Master(
             system,
             record_every=spec.record_every,
-            out_csv=timeseries_path(out, record_format),
+            out_path=timeseries_path(out, record_format),
             record_format=record_format,
             progress=progress,
             realtime=realtime,
-            inputs=input_functions(spec, p),
+            inputs=run.inputs,
             loop=loop,
         )
         columns = ["time", *master.record]

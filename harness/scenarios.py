@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import zipfile
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +31,8 @@ from .system import Component, SystemDescription
 
 __all__ = [
     "RunSpec",
+    "ResolvedRun",
+    "resolve_run",
     "CONTROLLERS",
     "build_system",
     "reference_for",
@@ -64,9 +66,12 @@ class RunSpec:
     max_steps: int | None = None  # None: harness.limits.DEFAULT_MAX_STEPS
     fmu_kind: str = "python"  # which FMUs: the Python ones or the native (C) ones (conventions.FMU_KINDS)
     ramp_in_s: float = 0.0  # Trajectory's ramp_in_s: blend in from home; scored from then on
+    is_resolved: bool = field(default=False, compare=False, repr=False)  # resolved() made it: a no-op again
 
     def resolved(self, params: StageParameters) -> RunSpec:
-        """Defaults filled in and checked (each error names the option and the value)."""
+        """Defaults filled in and checked (each error names the option and the value); once."""
+        if self.is_resolved:
+            return self
         if self.fmu_kind not in FMU_KINDS:
             raise HarnessError(f"--fmu-kind {self.fmu_kind!r} is not one of {', '.join(FMU_KINDS)}")
         if self.controller not in CONTROLLERS:
@@ -107,7 +112,7 @@ class RunSpec:
                 raise HarnessError(problem)
         if self.window_start_s is not None and not (math.isfinite(self.window_start_s) and self.window_start_s >= 0):
             raise HarnessError(f"--window-start {self.window_start_s} must be a number of seconds >= 0")
-        return replace(self, preview=preview, controller=controller, step_s=step, max_steps=max_steps)
+        return replace(self, preview=preview, controller=controller, step_s=step, max_steps=max_steps, is_resolved=True)
 
     def _max_steps(self) -> int:
         n = DEFAULT_MAX_STEPS if self.max_steps is None else self.max_steps
@@ -143,13 +148,38 @@ def score_window(window_start_s: float | None, reference: Reference, ramp_in_s: 
     return max(float(w), float(ramp_in_s))
 
 
+@dataclass(frozen=True)
+class ResolvedRun:
+    """One run worked out once: the resolved spec, its reference (a CSV parsed once), the
+    system, the error window and the input functions (E2's voltages)."""
+
+    spec: RunSpec
+    reference: Reference
+    system: SystemDescription
+    window_start_s: float | None
+    inputs: dict[str, Callable[[float], float]]
+
+
+def resolve_run(spec: RunSpec, params: StageParameters, fmu_dir: Path | None = None) -> ResolvedRun:
+    """Everything a run needs before the master starts, each worked out once."""
+    spec = spec.resolved(params)
+    reference = reference_for(spec, params)
+    system = _system_of(spec, reference, params, fmu_dir)
+    window = score_window(spec.window_start_s, reference, spec.ramp_in_s)
+    return ResolvedRun(spec, reference, system, window, input_functions(spec, params, reference))
+
+
 def build_system(
     spec: RunSpec, params: StageParameters | None = None, fmu_dir: Path | None = None
 ) -> SystemDescription:
     """The system description of one run (``spec`` resolved first)."""
     p = params if params is not None else load_parameters()
     spec = spec.resolved(p)
-    reference = reference_for(spec, p)
+    return _system_of(spec, reference_for(spec, p), p, fmu_dir)
+
+
+def _system_of(spec: RunSpec, reference: Reference, p: StageParameters, fmu_dir: Path | None) -> SystemDescription:
+    """The system of a resolved ``spec`` and its ``reference``."""
     duration = spec.duration_s if spec.duration_s is not None else reference.duration_s
     fmu_dir = (Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()) / FMU_KINDS[spec.fmu_kind]
     plant = Component("plant", fmu_dir / "StagePlant.fmu", {"seed": int(spec.seed)})
@@ -184,12 +214,15 @@ def build_system(
     )
 
 
-def input_functions(spec: RunSpec, params: StageParameters) -> dict[str, Callable[[float], float]]:
-    """E2's open-loop voltages as per-input functions of t_k (empty for closed loops)."""
+def input_functions(
+    spec: RunSpec, params: StageParameters, reference: Reference | None = None
+) -> dict[str, Callable[[float], float]]:
+    """E2's open-loop voltages as per-input functions of t_k (empty for closed loops);
+    ``reference``: the run's, if loaded already."""
     spec = spec.resolved(params)
     if spec.controller != "none":
         return {}
-    ref = reference_for(spec, params)
+    ref = reference if reference is not None else reference_for(spec, params)
 
     def leg(i: int) -> Callable[[float], float]:
         return lambda t: float(ref.sample_volts(np.array([t]))[0, i])

@@ -38,7 +38,7 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 from ..plant_model.conventions import COUPLINGS, FMI_VALUE_TYPES, GAUSS_SEIDEL
-from .errors import SystemError_
+from .errors import SystemDescriptionError
 from .fmu_base import instance_class
 from .limits import DEFAULT_MAX_STEPS, max_steps_value, step_limit_problem
 from .userfiles import suggestion
@@ -77,7 +77,7 @@ class Connection:
 def _split(ref: str) -> tuple[str, str]:
     comp, sep, var = ref.partition(".")
     if not sep or not comp or not var:
-        raise SystemError_(f"connection end {ref!r} must be 'component.variable'")
+        raise SystemDescriptionError(f"connection end {ref!r} must be 'component.variable'")
     return comp, var
 
 
@@ -100,7 +100,8 @@ class SystemDescription:
         for c in self.components:
             if c.name == name:
                 return c
-        raise SystemError_(f"unknown component {name!r} (components: {', '.join(c.name for c in self.components)})")
+        names = ", ".join(c.name for c in self.components)
+        raise SystemDescriptionError(f"unknown component {name!r} (components: {names})")
 
     def with_parameters(self, name: str, **values: Any) -> SystemDescription:
         """A copy with parameters of one component added or replaced."""
@@ -127,7 +128,7 @@ def _var_type(v: ScalarVariable) -> str:
 
 
 def check_system(desc: SystemDescription) -> CheckedSystem:
-    """Validate ``desc``; raise :class:`SystemError_` listing every problem found, on one line.
+    """Validate ``desc``; raise :class:`SystemDescriptionError` listing every problem found, on one line.
 
     The message starts with the file the description came from (``desc.origin``).
     """
@@ -150,7 +151,7 @@ def check_system(desc: SystemDescription) -> CheckedSystem:
             problems.append(msg)
     if problems:
         prefix = f"{desc.origin}: " if desc.origin else ""
-        raise SystemError_(f"{prefix}the system cannot run: " + "; ".join(problems))
+        raise SystemDescriptionError(f"{prefix}the system cannot run: " + "; ".join(problems))
     return CheckedSystem(desc, models, variables, wiring, order or list(names))
 
 
@@ -260,13 +261,13 @@ def _wire(
     if desc.connect_by_name:
         try:
             conns += _by_name(desc, variables, conns)
-        except SystemError_ as exc:
+        except SystemDescriptionError as exc:
             problems.append(str(exc))
     targets: dict[str, str] = {}
     for conn in conns:
         try:
             (sc, sv), (tc, tv) = conn.split()
-        except SystemError_ as exc:
+        except SystemDescriptionError as exc:
             problems.append(str(exc))
             continue
         here = f"connection {conn.source} → {conn.target}"
@@ -394,7 +395,8 @@ def _by_name(
                 continue
             sources = [s for s in outputs.get(v.name, []) if s != comp]
             if len(sources) > 1:
-                raise SystemError_(f"input {ref}: several outputs named {v.name!r} ({', '.join(sources)}); connect it")
+                several = ", ".join(sources)
+                raise SystemDescriptionError(f"input {ref}: several outputs named {v.name!r} ({several}); connect it")
             if sources:
                 out.append(Connection(f"{sources[0]}.{v.name}", ref))
     return out

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ..plant_model.conventions import COUPLINGS, GAUSS_SEIDEL
-from .errors import SystemError_
+from .errors import SystemDescriptionError
 from .limits import DEFAULT_MAX_STEPS, max_steps_value
 from .system import Component, Connection, SystemDescription
 from .userfiles import check_keys, read_toml
@@ -28,8 +28,8 @@ COMPONENT_KEYS = ("fmu", "parameters")
 CONNECTION_KEYS = ("from", "to")
 
 
-def _fail(file: Path, msg: str) -> SystemError_:
-    return SystemError_(f"{file}: {msg}")
+def _fail(file: Path, msg: str) -> SystemDescriptionError:
+    return SystemDescriptionError(f"{file}: {msg}")
 
 
 def _table(file: Path, where: str, value: Any) -> Mapping[str, Any]:
@@ -46,7 +46,7 @@ def _seconds(file: Path, key: str, value: Any) -> float:
 
 def _system(file: Path, doc: Mapping[str, Any]) -> dict[str, Any]:
     system = _table(file, "[system]", doc.get("system", {}))
-    check_keys(f"{file}: [system]", system, SYSTEM_KEYS, SystemError_)
+    check_keys(f"{file}: [system]", system, SYSTEM_KEYS, SystemDescriptionError)
     out: dict[str, Any] = {}
     for key, name in (("step", "step_s"), ("stop", "stop_s")):
         if key in system:
@@ -78,7 +78,7 @@ def _components(file: Path, doc: Mapping[str, Any]) -> tuple[Component, ...]:
     for name, entry in _table(file, "[components]", doc["components"]).items():
         where = f"[components.{name}]"
         entry = _table(file, where, entry)
-        check_keys(f"{file}: {where}", entry, COMPONENT_KEYS, SystemError_)
+        check_keys(f"{file}: {where}", entry, COMPONENT_KEYS, SystemDescriptionError)
         fmu = entry.get("fmu")
         if not isinstance(fmu, str) or not fmu.strip():
             raise _fail(file, f"{where} fmu = {fmu!r} must be the path of an .fmu file")
@@ -97,7 +97,7 @@ def _connections(file: Path, doc: Mapping[str, Any]) -> tuple[Connection, ...]:
     for i, entry in enumerate(entries, 1):
         where = f"[[connections]] #{i}"
         entry = _table(file, where, entry)
-        check_keys(f"{file}: {where}", entry, CONNECTION_KEYS, SystemError_)
+        check_keys(f"{file}: {where}", entry, CONNECTION_KEYS, SystemDescriptionError)
         for key in CONNECTION_KEYS:
             if not isinstance(entry.get(key), str):
                 raise _fail(file, f"{where} needs {key} = 'component.variable' (got {entry.get(key)!r})")
@@ -108,7 +108,7 @@ def _connections(file: Path, doc: Mapping[str, Any]) -> tuple[Connection, ...]:
 def load_system_toml(path: str | Path) -> SystemDescription:
     """Read a TOML system description; FMU paths are relative to the file."""
     file = Path(path)
-    doc = read_toml(file, "system description", SystemError_)
-    check_keys(str(file), doc, SECTIONS, SystemError_)
+    doc = read_toml(file, "system description", SystemDescriptionError)
+    check_keys(str(file), doc, SECTIONS, SystemDescriptionError)
     settings = _system(file, doc)
     return SystemDescription(_components(file, doc), _connections(file, doc), origin=str(file), **settings)

@@ -599,7 +599,7 @@ def test_plant_error_names_the_plant_its_call_and_time(fmu_dir, tmp_path):
     system = build_system(RunSpec("e2", "none", duration_s=0.05), p, fmu_dir)
     inputs = {f"plant.V_{i}": (lambda t: p.actuator.V_bias) for i in range(2, 7)}
     inputs["plant.V_1"] = lambda t: float("nan") if t >= 0.02 - 1e-12 else p.actuator.V_bias
-    result = Master(system, out_csv=None, inputs=inputs).run()
+    result = Master(system, out_path=None, inputs=inputs).run()
     assert result.status == "error" and "\n" not in result.error
     assert result.error.startswith("FMU 'plant' (StagePlant.fmu) failed in fmi2SetReal at t = 0.02 s")
     line = explaining_line(result.log)

@@ -60,6 +60,23 @@ def test_two_native_bridges_close_the_loop(native_fmu_dir: Path, offline_native:
     _closed_loop(native_fmu_dir, tmp_path, offline_native, 2.0, check)
 
 
+def test_two_fmi3_bridges_close_the_loop(fmi3_fmu_dir: Path, offline_native: dict, tmp_path: Path) -> None:
+    """The bridge opens FMI 3.0 FMUs through the same instance protocol: the FMI 3.0 plant and
+    DMPC (array variables, seen as the FMI 2.0 scalars) close the loop as the native ones do."""
+
+    def check(ctrl: dict, plant: dict) -> None:
+        assert ctrl["status"] == "completed" and ctrl["steps"] == int(RUN_S / 1e-4)
+        assert plant["status"] == "peer stopped"
+        assert ctrl["safe_state_events"] == [] and plant["safe_state_events"] == []
+        assert ctrl["bridge"]["fmu"] == str(fmi3_fmu_dir / "DMPC.fmu") and ctrl["bridge"]["warm_up_steps"] > 0
+        assert plant["bridge"]["signals"]["send"] == [f"{a}_meas" for a in AXES]
+        for s in (ctrl, plant):
+            d = s["datagrams"]
+            assert d["malformed"] == 0 and d["received"] > 0 and d["sent"] >= s["steps"]
+
+    _closed_loop(fmi3_fmu_dir, tmp_path, offline_native, 2.0, check)
+
+
 def test_native_plant_bridge_counts_malformed_datagrams_and_never_applies_them(
     native_fmu_dir: Path, tmp_path: Path
 ) -> None:

@@ -77,7 +77,7 @@ def test_fmu_failure_mid_run_keeps_rows_and_reports(fmu_dir, tmp_path):
     inputs = {f"plant.V_{i}": (lambda t: p.actuator.V_bias) for i in range(2, 7)} | {"plant.V_1": v1}
     csv = tmp_path / "timeseries.csv"
     before = _extracted_fmus()
-    result = Master(system, out_csv=csv, inputs=inputs).run()
+    result = Master(system, out_path=csv, inputs=inputs).run()
     assert _extracted_fmus() == before  # the FMU's folder is removed, also on error
     assert result.status == "error"
     assert result.failed_component == "plant" and result.failed_call == "fmi2SetReal"
@@ -90,17 +90,17 @@ def test_fmu_failure_mid_run_keeps_rows_and_reports(fmu_dir, tmp_path):
 
 def test_run_scenario_error_writes_metrics(fmu_dir, tmp_path, monkeypatch):
     """A run that fails mid-way: timeseries.csv up to the failure, metrics.json status error."""
-    import stage6dof.harness.run as run_mod
+    import stage6dof.harness.scenarios as scenarios_mod  # resolve_run works the inputs out
 
     p = load_parameters()
-    real = run_mod.input_functions
+    real = scenarios_mod.input_functions
 
-    def failing_inputs(spec, params):
-        funcs = real(spec, params)
+    def failing_inputs(spec, params, reference=None):
+        funcs = real(spec, params, reference)
         funcs["plant.V_3"] = lambda t: float("inf") if t >= 0.03 else p.actuator.V_bias
         return funcs
 
-    monkeypatch.setattr(run_mod, "input_functions", failing_inputs)
+    monkeypatch.setattr(scenarios_mod, "input_functions", failing_inputs)
     out = tmp_path / "run"
     metrics = run_scenario(RunSpec("e2", duration_s=0.1), out, fmu_dir=fmu_dir, plots=False)
     saved = json.loads((out / "metrics.json").read_text())

@@ -210,7 +210,7 @@ def test_the_sinks_get_the_same_blocks(fmu_dir, native_fmu_dir, tmp_path):
     system = build_system(spec, p, fmu_dir)
     out = {}
     for loop in ("python", "c"):
-        master = Master(system, out_csv=tmp_path / f"{loop}.csv", loop=loop)
+        master = Master(system, out_path=tmp_path / f"{loop}.csv", loop=loop)
         scorer = BlockScorer(reference_for(spec, p), ["time", *master.record], 0.0)
         master.sinks.append(scorer)
         result = master.run()

@@ -45,7 +45,7 @@ def _bits(a: np.ndarray) -> np.ndarray:
 def test_one_run_to_csv_arrow_parquet_and_memory_is_the_same_array(fmu_dir, tmp_path):
     p = load_parameters()
     system = build_system(RunSpec("e5", "dmpc", duration_s=0.45), p, fmu_dir)  # 4501 rows: two blocks
-    master = Master(system, out_csv=tmp_path / "timeseries.csv", keep_rows=True)
+    master = Master(system, out_path=tmp_path / "timeseries.csv", keep_rows=True)
     columns = ["time", *master.record]
     arrow = ArrowStreamWriter(tmp_path / "timeseries.arrows", columns)
     parquet = ParquetBlockWriter(tmp_path / "timeseries.parquet", columns)
@@ -159,7 +159,7 @@ def test_scorer_fed_blocks_gives_the_scores_of_the_whole_arrays(fmu_dir, tmp_pat
     p = load_parameters()
     ref = scenario_reference("e5", p)
     system = build_system(RunSpec("e5", "dmpc", duration_s=1.2), p, fmu_dir)
-    master = Master(system, out_csv=tmp_path / "timeseries.arrows", keep_rows=True)
+    master = Master(system, out_path=tmp_path / "timeseries.arrows", keep_rows=True)
     columns = ["time", *master.record]
     scorer = BlockScorer(ref, columns, None)
     master.sinks.append(scorer)

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from stage6dof.harness import cosim_c
-from stage6dof.harness.errors import HarnessError, SystemError_
+from stage6dof.harness.errors import HarnessError, SystemDescriptionError
 from stage6dof.harness.limits import MAX_COUNT
 from stage6dof.harness.master import Master
 from stage6dof.harness.scenarios import RunSpec, build_system
@@ -64,15 +64,15 @@ def test_the_largest_record_every_gives_the_same_single_row(short):
 
 
 def test_a_max_steps_beyond_the_rule_is_refused_naming_it(short):
-    with pytest.raises(SystemError_, match=r"max_steps = 18446744073709551616 is above the largest count"):
+    with pytest.raises(SystemDescriptionError, match=r"max_steps = 18446744073709551616 is above the largest count"):
         Master(short, max_steps=2**64)
 
 
 def test_a_start_time_where_a_step_does_not_advance_is_refused(short):
-    with pytest.raises(SystemError_) as exc:
+    with pytest.raises(SystemDescriptionError) as exc:
         Master(replace(short, start_s=1e300))
     assert str(exc.value) == "start = 1e+300 s: a step of 0.0001 s does not advance the time there (t + h == t)"
-    with pytest.raises(SystemError_, match=r"start = inf s must be a finite time"):
+    with pytest.raises(SystemDescriptionError, match=r"start = inf s must be a finite time"):
         Master(replace(short, start_s=float("inf")))
 
 

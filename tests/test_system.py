@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from stage6dof.harness.errors import SystemError_
+from stage6dof.harness.errors import SystemDescriptionError
 from stage6dof.harness.system import check_system
 from stage6dof.harness.system_io import load_system
 
@@ -58,7 +58,7 @@ def write(
 
 
 def refused(path: Path) -> str:
-    with pytest.raises(SystemError_) as info:
+    with pytest.raises(SystemDescriptionError) as info:
         check_system(load_system(path))
     return str(info.value)
 
@@ -167,7 +167,7 @@ def test_jacobi_needs_no_order(tmp_path, fmu_dir):
 def test_bad_toml_and_bad_coupling(tmp_path, fmu_dir):
     path = tmp_path / "bad.toml"
     path.write_text("[system\nstep = 1")
-    with pytest.raises(SystemError_, match="not valid TOML"):
+    with pytest.raises(SystemDescriptionError, match="not valid TOML"):
         load_system(path)
     path = write(tmp_path, fmu_dir)
     path.write_text(path.read_text().replace('"gauss-seidel"', '"newton"'))

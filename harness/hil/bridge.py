@@ -60,7 +60,7 @@ from ...controller.reference_csv import load_reference_csv
 from ...controller.references import LeadingReference, Reference
 from ...plant_model.parameters import load_parameters
 from ..errors import FmuCallError, HarnessError
-from ..fmu_instance import FmuInstance
+from ..fmu_base import InstanceBase, open_instance, scalar_model
 from .datagram import Codec
 from .inject import InjectSpec
 from .limits import safe_limits
@@ -142,7 +142,10 @@ def _read_model(fmu: Path) -> Any:
         raise HarnessError(f"--fmu {fmu}: not a readable FMU: {describe(exc, where=False)}") from exc
     if getattr(model, "coSimulation", None) is None:
         raise HarnessError(f"--fmu {fmu}: not a co-simulation FMU (the bridge steps it with fmi2DoStep)")
-    return model
+    try:
+        return scalar_model(model)  # FMI 2.0 or 3.0: the scalars the instance wires
+    except ValueError as exc:
+        raise HarnessError(f"--fmu {fmu}: {exc}") from None
 
 
 class Bridge:
@@ -244,7 +247,7 @@ class Bridge:
             return h
         return float(file_step)
 
-    def _set_parameters(self, inst: FmuInstance, model: Any, side: str, h: float) -> dict[str, Any]:
+    def _set_parameters(self, inst: InstanceBase, model: Any, side: str, h: float) -> dict[str, Any]:
         cfg = self.cfg
         names = {v.name: v for v in model.modelVariables}
         applied: dict[str, Any] = {}
@@ -304,7 +307,7 @@ class Bridge:
             "error": None,
         }
 
-    def _start_fmu(self, inst: FmuInstance, st: _Setup, link: Link) -> Session:
+    def _start_fmu(self, inst: InstanceBase, st: _Setup, link: Link) -> Session:
         """Parameters, initialisation, warm-up, safe-state limits: the session, ready to connect."""
         cfg, bridge = self.cfg, self.stats["bridge"]
         bridge["parameters"] = self._set_parameters(inst, st.model, st.side, st.h)
@@ -344,12 +347,12 @@ class Bridge:
         st = self._prepare()
         link = Link(st.bind, st.peer, Codec(len(st.signals.send), len(st.signals.receive)), Schedule(st.h))
         self.stats = self._bridge_stats(st, link)
-        inst: FmuInstance | None = None
+        inst: InstanceBase | None = None
         error: Exception | None = None
         interrupted = False
         old_term = None
         try:
-            inst = FmuInstance(st.side, cfg.fmu, st.model)
+            inst = open_instance(st.side, cfg.fmu, st.model)
             self._session = session = self._start_fmu(inst, st, link)
             if threading.current_thread() is threading.main_thread():
                 old_term = signal.signal(signal.SIGTERM, self._on_sigterm)
@@ -370,7 +373,7 @@ class Bridge:
         return self.stats
 
     def _close(
-        self, inst: FmuInstance | None, link: Link, st: _Setup, error: Exception | None, interrupted: bool
+        self, inst: InstanceBase | None, link: Link, st: _Setup, error: Exception | None, interrupted: bool
     ) -> None:
         """Final statistics, FMU and socket released, the statistics file written."""
         stats, session = self.stats, self._session
@@ -416,7 +419,7 @@ class Bridge:
                 stats["record_error"] = f"--record {self.cfg.record}: cannot write: {exc.strerror or exc}"
 
     @staticmethod
-    def _warm_up(inst: FmuInstance, model: Any, h: float, steps: int = WARM_UP_STEPS) -> int:
+    def _warm_up(inst: InstanceBase, model: Any, h: float, steps: int = WARM_UP_STEPS) -> int:
         """A few doSteps on the initial inputs, then the FMU state restored (fmi2Get/SetFMUstate).
 
         The first doStep of a Python FMU costs milliseconds (first calls, allocations); the
@@ -424,14 +427,13 @@ class Bridge:
         """
         if not getattr(model.coSimulation, "canGetAndSetFMUstate", False):
             return 0
-        slave = inst.slave
-        state = inst._guarded("fmi2GetFMUstate", slave.getFMUstate)
+        state = inst.get_state()
         try:
             for k in range(steps):
                 inst.do_step(k * h, h)
         finally:
-            inst._guarded("fmi2SetFMUstate", lambda: slave.setFMUstate(state))
-            inst._guarded("fmi2FreeFMUstate", lambda: slave.freeFMUstate(state))
+            inst.set_state(state)
+            inst.free_state(state)
         inst.time = 0.0
         return steps
 

@@ -29,7 +29,7 @@ from ...controller.defaults import DMPCDefaults
 from ...plant_model.conventions import VOLTAGES
 from ...plant_model.parameters import StageParameters, parse_overrides, parse_parameters
 from ..errors import HarnessError
-from ..fmu_instance import FmuInstance
+from ..fmu_base import InstanceBase
 from .watchdog import Ramp
 
 __all__ = ["SafeLimits", "safe_limits", "FMU_PARAMETER_FILE"]
@@ -65,7 +65,7 @@ class SafeLimits:
         }
 
 
-def safe_limits(inst: FmuInstance, model: Any, send: tuple[str, ...], fmu: str | Path) -> SafeLimits:
+def safe_limits(inst: InstanceBase, model: Any, send: tuple[str, ...], fmu: str | Path) -> SafeLimits:
     """The limits above for the voltages in ``send`` (an initialised instance of ``fmu``)."""
     names = {v.name: v for v in model.modelVariables}
     slots = tuple(i for i, n in enumerate(send) if n in VOLTAGES)
@@ -105,7 +105,7 @@ def _check(fmu: str | Path, volts: tuple[str, ...], bias: list[float], du: tuple
             raise HarnessError(f"{fmu}: the Δu bound of {n} is {d!r} V: the safe-state ramp needs a finite bound > 0")
 
 
-def _own_parameters(inst: FmuInstance, names: dict[str, Any], fmu: str | Path) -> StageParameters:
+def _own_parameters(inst: InstanceBase, names: dict[str, Any], fmu: str | Path) -> StageParameters:
     """The parameter file inside the FMU, with the instance's ``parameter_overrides`` (if any)."""
     try:
         with zipfile.ZipFile(fmu) as z:

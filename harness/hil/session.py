@@ -33,7 +33,7 @@ import numpy as np
 
 from ...plant_model.conventions import POSE_REF
 from ..errors import FmuCallError, HarnessError
-from ..fmu_instance import FmuInstance
+from ..fmu_base import InstanceBase
 from .datagram import HOLDING, RAMPING, RUNNING, STATUS_NAMES, STOPPED
 from .inject import Injector, InjectSpec
 from .limits import SafeLimits
@@ -86,14 +86,14 @@ class SessionPlan:
 class Session:
     """The connect and run phases of one bridge; see the module docstring."""
 
-    def __init__(self, inst: FmuInstance, model: Any, link: Link, signals: SignalLists, plan: SessionPlan) -> None:
+    def __init__(self, inst: InstanceBase, model: Any, link: Link, signals: SignalLists, plan: SessionPlan) -> None:
         self.inst, self.link, self.signals, self.plan = inst, link, signals, plan
         self.sch, self.codec = link.schedule, link.codec
         self.h = plan.step_s
         self.controller = plan.side == CONTROLLER
         names = {v.name: v for v in model.modelVariables}
-        self.recv_vr, self.recv_buf = FmuInstance.arrays([names[n].valueReference for n in signals.receive])
-        self.send_vr, self.send_buf = FmuInstance.arrays([names[n].valueReference for n in signals.send])
+        self.recv_vr, self.recv_buf = inst.arrays([names[n].valueReference for n in signals.receive])
+        self.send_vr, self.send_buf = inst.arrays([names[n].valueReference for n in signals.send])
         for i, n in enumerate(signals.receive):
             start = names[n].start
             self.recv_buf[i] = float(start) if start not in (None, "") else 0.0
@@ -105,7 +105,7 @@ class Session:
         if self.controller:
             if plan.reference_rows is None:
                 raise ValueError("the controller side needs its reference rows")
-            self.ref_vr, self.ref_buf = FmuInstance.arrays([names[n].valueReference for n in POSE_REF])
+            self.ref_vr, self.ref_buf = inst.arrays([names[n].valueReference for n in POSE_REF])
             self._ref_rows = np.ascontiguousarray(plan.reference_rows, dtype=np.float64)
             self._ref_ptr = self._ref_rows.ctypes.data
         self.ramp = plan.limits.ramp() if plan.limits is not None else None
