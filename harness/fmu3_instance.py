@@ -12,13 +12,11 @@ elements outside the list at their current values (an FMI 3.0 set writes whole a
 from __future__ import annotations
 
 import ctypes
-from collections import deque
 from collections.abc import Sequence
 from ctypes import POINTER, byref, c_bool, c_double, c_int, c_int32, c_size_t, c_uint, c_void_p
 from pathlib import Path
 from typing import Any
 
-from fmpy import extract
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription
 
@@ -72,15 +70,9 @@ class Fmu3Instance(InstanceBase):
     CALL_NAMES = {"do_step": "fmi3DoStep"}  # the stepping loops' calls by role (sets and gets: by type)
 
     def __init__(self, name: str, fmu_path: str | Path, model: ModelDescription, log_limit: int = 200) -> None:
-        self.name = name
-        self.fmu = Path(fmu_path).name
-        self.model = model
-        self.log: deque[str] = deque(maxlen=log_limit)
-        self.time = 0.0
         self._start_stop: tuple[float, float | None] = (0.0, None)
-        self.scalars, self.elements = scalar_view(model)
-        self._unzip = extract(str(fmu_path))
-        self._slave: FMU3Slave | None = None
+        self.elements = scalar_view(model)[1]
+        self._open(name, fmu_path, model, log_limit)
         try:
             self._slave = FMU3Slave(
                 guid=model.guid, unzipDirectory=self._unzip, modelIdentifier=model.coSimulation.modelIdentifier,
@@ -122,7 +114,7 @@ class Fmu3Instance(InstanceBase):
     # --- set-up ------------------------------------------------------------------------
     def set_value(self, name: str, value: Any) -> None:
         """One scalar by name (a parameter or a start value)."""
-        var = self.scalars.get(name)
+        var = self.variables.get(name)
         if var is None:
             raise self._fail(f"set {name}", "unknown variable")
         self.set_values(var.type, [var.valueReference], [value])

@@ -53,6 +53,24 @@ class InstanceBase:
     _slave: Any
     _unzip: str | None
 
+    def _open(self, name: str, fmu_path: str | Path, model: Any, log_limit: int) -> None:
+        """What every instance holds before its binary is loaded; the FMU extracted."""
+        from fmpy import extract
+
+        self.name = name
+        self.fmu = Path(fmu_path).name
+        self.model = model
+        self.variables = self.scalars(model)  # by name, as wired
+        self.log = deque(maxlen=log_limit)
+        self.time = 0.0
+        self._slave = None
+        self._unzip = extract(str(fmu_path))
+
+    @staticmethod
+    def scalars(model: Any) -> dict[str, Any]:
+        """The FMU's variables by name as the master wires them (each subclass: its version's)."""
+        raise NotImplementedError
+
     def _status_name(self, st: Any) -> Any:
         """A status code's name (as the standard spells it), anything else as it is."""
         return self.STATUS_NAMES[st] if isinstance(st, int) and 0 <= st < len(self.STATUS_NAMES) else st

@@ -16,7 +16,7 @@ from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
 from pathlib import Path
 from typing import Any
 
-from fmpy import calloc, extract, free
+from fmpy import calloc, free
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -55,14 +55,8 @@ class Fmu2Instance(InstanceBase):
     CALL_NAMES = CALL_NAMES
 
     def __init__(self, name: str, fmu_path: str | Path, model: ModelDescription, log_limit: int = 200) -> None:
-        self.name = name
-        self.fmu = Path(fmu_path).name
-        self.model = model
-        self.log: deque[str] = deque(maxlen=log_limit)
-        self.time = 0.0
         self._log_key = 0
-        self._unzip = extract(str(fmu_path))
-        self._slave: FMU2Slave | None = None
+        self._open(name, fmu_path, model, log_limit)
         try:
             self._slave = self._load(model)
             self._callbacks = _callbacks_for(self)
@@ -116,7 +110,7 @@ class Fmu2Instance(InstanceBase):
     # --- set-up ------------------------------------------------------------------------
     def set_value(self, name: str, value: Any) -> None:
         """Set one variable by name through fmpy (parameters and start values)."""
-        var = next((v for v in self.model.modelVariables if v.name == name), None)
+        var = self.variables.get(name)
         if var is None:
             raise self._fail(f"set {name}", "unknown variable")
         vr = [var.valueReference]
