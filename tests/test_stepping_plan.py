@@ -113,3 +113,14 @@ def test_build_compiles_the_loop_and_first_use_notes_a_missing_one_once(monkeypa
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "C stepping loop was not built (make fmus, stage6dof build)" in err
     assert cosim_c.unavailable() is None and capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize("loop", ["python", "c"])
+@pytest.mark.parametrize("every", ["18446744073709551616", "18446744073709551617", "0"])
+def test_the_cli_refuses_a_record_every_outside_the_rule_in_one_line(fmu_dir, native_fmu_dir, tmp_path, loop, every):
+    args = ["run", "e1", "--controller", "pid", "--duration", "0.01", "--fmu-kind", "native", "--quiet"]
+    args += ["--fmu-dir", str(fmu_dir), "--loop", loop, "--record-every", every, "--out", str(tmp_path / "run")]
+    proc = subprocess.run([sys.executable, "-m", "stage6dof.harness", *args], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and f"--record-every {every} " in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
