@@ -124,3 +124,22 @@ def test_the_cli_refuses_a_record_every_outside_the_rule_in_one_line(fmu_dir, na
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and f"--record-every {every} " in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_the_c_loop_refuses_a_plan_outside_the_rule_itself():
+    """The C side holds the same bounds (a plan the master cannot build): every < 1, k beyond
+    2^53, a step that does not advance the time — refused before any step."""
+    from ctypes import byref
+
+    run = cosim_c.library()
+
+    def call(every: int, k_end: int, t0: float = 0.0) -> tuple[int, int]:
+        plan, result = cosim_c._Plan(), cosim_c._Result()
+        plan.every, plan.t0, plan.h = every, t0, 1e-4
+        status = run(byref(plan), 0, k_end, 0, 0, byref(result))
+        return status, result.steps_done
+
+    assert call(1, 10) == (0, 10)  # an empty system steps
+    assert call(MAX_COUNT, 10) == (0, 10)
+    for bad in (call(0, 10), call(-(2**63), 10), call(1, MAX_COUNT + 1), call(1, 10, 1e300)):
+        assert bad == (cosim_c.BAD_PLAN, 0)
