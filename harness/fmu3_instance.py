@@ -17,6 +17,7 @@ from ctypes import POINTER, byref, c_bool, c_double, c_int, c_int32, c_size_t, c
 from pathlib import Path
 from typing import Any
 
+from fmpy import platform_tuple
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription
 
@@ -66,6 +67,7 @@ class Fmu3Instance(InstanceBase):
 
     FMI = "fmi3"
     FMI_VERSION = "3.0"
+    BINARY_FOLDER = platform_tuple  # binaries/<this>/ holds this platform's binary (x86_64-linux …)
     STATUS_NAMES = STATUS_NAMES
     CALL_NAMES = {"do_step": "fmi3DoStep"}  # the stepping loops' calls by role (sets and gets: by type)
 

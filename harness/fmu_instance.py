@@ -16,7 +16,7 @@ from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
 from pathlib import Path
 from typing import Any
 
-from fmpy import calloc, free
+from fmpy import calloc, free, platform
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -51,6 +51,7 @@ class Fmu2Instance(InstanceBase):
 
     FMI = "fmi2"
     FMI_VERSION = "2.0"
+    BINARY_FOLDER = platform  # binaries/<this>/ holds this platform's binary (linux64 …)
     STATUS_NAMES = STATUS_NAMES
     CALL_NAMES = CALL_NAMES
 

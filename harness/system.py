@@ -204,7 +204,7 @@ def _read_models(
         if md.coSimulation is None or not _supported(md):
             problems.append(f"component {c.name!r}: {fmu} is not an FMI 2.0 or 3.0 co-simulation FMU")
             continue
-        if problem := binary_problem(fmu, md.coSimulation.modelIdentifier, md.fmiVersion):
+        if problem := binary_problem(fmu, md.coSimulation.modelIdentifier, instance_class(md).BINARY_FOLDER):
             problems.append(f"component {c.name!r}: {fmu} {problem}")
             continue
         try:
@@ -332,13 +332,15 @@ def scalar_variables(md: ModelDescription) -> dict[str, ScalarVariable]:
     return instance_class(md).scalars(md)
 
 
-def binary_problem(fmu: str | Path, model_identifier: str, fmi_version: str = "2.0") -> str | None:
+def binary_problem(fmu: str | Path, model_identifier: str, folder: str | None = None) -> str | None:
     """Why the FMU's binary for this platform cannot load (missing, not a shared library of
     this platform, another machine's), or None. fmpy would fail at instantiation otherwise.
+    ``folder``: where its FMI version keeps this platform's binary (the instance class's
+    ``BINARY_FOLDER``; default FMI 2.0's).
     """
-    from fmpy import platform, platform_tuple, sharedLibraryExtension
+    from fmpy import platform, sharedLibraryExtension
 
-    folder = platform_tuple if fmi_version == "3.0" else platform
+    folder = folder if folder is not None else platform
     member = f"binaries/{folder}/{model_identifier}{sharedLibraryExtension}"
     try:
         with zipfile.ZipFile(fmu) as z:
