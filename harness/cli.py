@@ -85,6 +85,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
     paths = build_kinds(out, args.kind, Path(args.params) if args.params else None)
     for path in paths:
         print(path)
+    from .cosim_c import build  # the master's C stepping loop, beside the FMUs
+
+    print(build())
     return 0
 
 
@@ -175,7 +178,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     master = Master(
         desc,
         record_every=args.record_every,
-        out_csv=timeseries_path(out, args.format),
+        out_path=timeseries_path(out, args.format),
         record_format=args.format,
         progress=not args.quiet,
         max_steps=args.max_steps,

@@ -12,11 +12,11 @@ import ctypes
 import itertools
 from collections import deque
 from collections.abc import Sequence
-from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
+from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
 from pathlib import Path
 from typing import Any
 
-from fmpy import calloc, extract, free
+from fmpy import calloc, free, platform
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -27,9 +27,9 @@ from fmpy.fmi2 import (
 from fmpy.model_description import ModelDescription
 
 from .errors import FmuCallError
-from .fmu_base import InstanceBase
+from .fmu_base import CVector, InstanceBase
 
-__all__ = ["FmuInstance", "STATUS_NAMES", "HOT_CALLS"]
+__all__ = ["Fmu2Instance", "FmuInstance", "STATUS_NAMES", "HOT_CALLS", "CALL_NAMES"]
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
 # The calls of the master's stepping loop, also as ctypes function objects without argtypes
@@ -39,36 +39,34 @@ HOT_CALLS = (
     "fmi2SetReal", "fmi2GetReal", "fmi2SetInteger", "fmi2GetInteger", "fmi2SetBoolean", "fmi2GetBoolean",
     "fmi2DoStep",
 )  # fmt: skip
+# the calls of the stepping loops by role (harness.stepping, harness.cosim_c)
+CALL_NAMES = {
+    "set_real": "fmi2SetReal", "do_step": "fmi2DoStep", "get_real": "fmi2GetReal",
+    "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean",
+}  # fmt: skip
 
 
-class FmuInstance(InstanceBase):
-    """Extracts, loads and instantiates one co-simulation FMU; removes its folder on close."""
+class Fmu2Instance(InstanceBase):
+    """Extracts, loads and instantiates one FMI 2.0 co-simulation FMU; removes its folder on close."""
 
     FMI = "fmi2"
+    FMI_VERSION = "2.0"
+    BINARY_FOLDER = platform  # binaries/<this>/ holds this platform's binary (linux64 …)
     STATUS_NAMES = STATUS_NAMES
+    CALL_NAMES = CALL_NAMES
 
     def __init__(self, name: str, fmu_path: str | Path, model: ModelDescription, log_limit: int = 200) -> None:
-        self.name = name
-        self.fmu = Path(fmu_path).name
-        self.model = model
-        self.log: deque[str] = deque(maxlen=log_limit)
-        self.time = 0.0
         self._log_key = 0
-        self._unzip = extract(str(fmu_path))
-        self._slave: FMU2Slave | None = None
+        self._open(name, fmu_path, model, log_limit)
         try:
             self._slave = self._load(model)
             self._callbacks = _callbacks_for(self)
             self._guarded("fmi2Instantiate", lambda: self._slave.instantiate(callbacks=self._callbacks, loggingOn=True))
             dll = self._slave.dll
-            self._c = self._slave.component
-            self._do_step = _fn(dll, "fmi2DoStep", [c_void_p, c_double, c_double, c_int])
-            self._set_real = _fn(dll, "fmi2SetReal", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)])
-            self._get_real = _fn(dll, "fmi2GetReal", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)])
-            self._get_integer = _fn(dll, "fmi2GetInteger", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)])
-            self._get_boolean = _fn(dll, "fmi2GetBoolean", [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)])
-            self.handle = c_void_p(self._c)  # the component, as the raw calls take it
+            self.handle = c_void_p(self._slave.component)  # the component, as the raw calls take it
             self.raw = {name: _raw(dll, name) for name in HOT_CALLS}
+            self._t, self._h = c_double(), c_double()  # doStep's arguments, reused
+            self._sizes: dict[int, c_size_t] = {}  # the counts the raw calls take, one object per count
         except BaseException:
             self.close()
             raise
@@ -95,10 +93,25 @@ class FmuInstance(InstanceBase):
         """The address of one of :data:`HOT_CALLS` in the FMU's binary (for the C loop)."""
         return ctypes.cast(self.raw[name], c_void_p).value
 
+    # --- the C loop's view (harness.cosim_c) ----------------------------------------------
+    def c_step(self) -> tuple[int, int, int]:
+        """(FMI major version, component, fmi2DoStep's address)."""
+        return 2, self.handle.value, self.address("fmi2DoStep")
+
+    def c_vector(self, role: str, ref: ctypes.Array, buf: ctypes.Array) -> tuple[CVector, str]:
+        """One hot call of the C loop on ``buf`` (``role``: set_real, get_real, Integer, Boolean)
+        and the call's name: FMI 2.0 calls take the caller's buffer itself."""
+        name = CALL_NAMES[role]
+        n = len(ref)
+        data = ctypes.addressof(buf) if n else None
+        vr = ctypes.addressof(ref) if n else None
+        elem = 0 if role in ("set_real", "get_real") else 1
+        return CVector(self.address(name), vr, n, data, n, data, None, n, elem), name
+
     # --- set-up ------------------------------------------------------------------------
     def set_value(self, name: str, value: Any) -> None:
         """Set one variable by name through fmpy (parameters and start values)."""
-        var = next((v for v in self.model.modelVariables if v.name == name), None)
+        var = self.variables.get(name)
         if var is None:
             raise self._fail(f"set {name}", "unknown variable")
         vr = [var.valueReference]
@@ -149,29 +162,37 @@ class FmuInstance(InstanceBase):
         """A value-reference array and a value buffer (c_double, or c_int) for the hot path."""
         return (c_uint * len(vrs))(*vrs), (ctype * len(vrs))()
 
-    def set_real(self, vr_array: ctypes.Array, values: ctypes.Array) -> None:
-        st = self._set_real(self._c, vr_array, len(vr_array), values)
+    # The calls below are the raw function objects of HOT_CALLS on prebuilt ctypes arguments
+    # (~0.4 µs a call instead of ~0.9 µs through argtypes): the Python loop's hot path.
+    def _size(self, n: int) -> c_size_t:
+        size = self._sizes.get(n)
+        if size is None:
+            size = self._sizes[n] = c_size_t(n)
+        return size
+
+    def _vector(self, call: str, vr_array: ctypes.Array, values: ctypes.Array) -> None:
+        st = self.raw[call](self.handle, vr_array, self._size(len(vr_array)), values)
         if st > 1:
-            raise self._fail("fmi2SetReal", STATUS_NAMES[st] if st < 6 else st)
+            raise self.failure(call, st)
+
+    def set_real(self, vr_array: ctypes.Array, values: ctypes.Array) -> None:
+        self._vector("fmi2SetReal", vr_array, values)
 
     def get_real(self, vr_array: ctypes.Array, values: ctypes.Array) -> None:
-        st = self._get_real(self._c, vr_array, len(vr_array), values)
-        if st > 1:
-            raise self._fail("fmi2GetReal", STATUS_NAMES[st] if st < 6 else st)
+        self._vector("fmi2GetReal", vr_array, values)
 
     def get_int(self, kind: str, vr_array: ctypes.Array, values: ctypes.Array) -> None:
         """fmi2GetInteger (Integer, Enumeration) or fmi2GetBoolean into a c_int array."""
-        boolean = kind == "Boolean"
-        st = (self._get_boolean if boolean else self._get_integer)(self._c, vr_array, len(vr_array), values)
-        if st > 1:
-            raise self._fail("fmi2GetBoolean" if boolean else "fmi2GetInteger", STATUS_NAMES[st] if st < 6 else st)
+        self._vector("fmi2GetBoolean" if kind == "Boolean" else "fmi2GetInteger", vr_array, values)
 
     def do_step(self, t: float, h: float) -> None:
         """fmi2DoStep from t over h; afterwards :attr:`time` is t + h (a later failure names that time)."""
         self.time = t
-        st = self._do_step(self._c, t, h, 1)
+        self._t.value = t
+        self._h.value = h
+        st = self.raw["fmi2DoStep"](self.handle, self._t, self._h, 1)
         if st > 1:
-            raise self._fail("fmi2DoStep", STATUS_NAMES[st] if st < 6 else st)
+            raise self.failure("fmi2DoStep", st)
         self.time = t + h
 
     # --- state and teardown --------------------------------------------------------------
@@ -182,6 +203,18 @@ class FmuInstance(InstanceBase):
 
     def _forget_log(self) -> None:
         _LOGS.pop(self._log_key, None)
+
+    def _state_calls(self) -> tuple[Any, Any, Any]:
+        s = self._slave
+        return s.getFMUstate, s.setFMUstate, s.freeFMUstate
+
+    @staticmethod
+    def scalars(model: ModelDescription) -> dict[str, Any]:
+        """The FMU's variables by name, as the master wires them (FMI 2.0: as declared)."""
+        return {v.name: v for v in model.modelVariables}
+
+
+FmuInstance = Fmu2Instance  # the name before FMI 3.0 had its twin
 
 
 # fmpy's logger proxy (which formats the FMU's printf-style message) keeps ONE Python
@@ -205,7 +238,7 @@ _ALLOCATE = fmi2CallbackAllocateMemoryTYPE(calloc)
 _FREE = fmi2CallbackFreeMemoryTYPE(free)
 
 
-def _callbacks_for(inst: FmuInstance) -> fmi2CallbackFunctions:
+def _callbacks_for(inst: Fmu2Instance) -> fmi2CallbackFunctions:
     inst._log_key = next(_next_key)
     _LOGS[inst._log_key] = inst.log
     cb = fmi2CallbackFunctions()
@@ -225,12 +258,5 @@ def _callbacks_for(inst: FmuInstance) -> fmi2CallbackFunctions:
 def _raw(dll: ctypes.CDLL, name: str) -> Any:
     """A function object of its own (no argtypes: the caller passes ctypes objects), returning fmi2Status."""
     f = dll._FuncPtr((name, dll))
-    f.restype = c_int
-    return f
-
-
-def _fn(dll: ctypes.CDLL, name: str, argtypes: list) -> Any:
-    f = dll[name]
-    f.argtypes = argtypes
     f.restype = c_int
     return f

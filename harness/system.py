@@ -38,8 +38,8 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 from ..plant_model.conventions import COUPLINGS, FMI_VALUE_TYPES, GAUSS_SEIDEL
-from .errors import SystemError_
-from .fmi3_view import scalar_view
+from .errors import SystemDescriptionError
+from .fmu_base import instance_class
 from .limits import DEFAULT_MAX_STEPS, max_steps_value, step_limit_problem
 from .userfiles import suggestion
 
@@ -77,7 +77,7 @@ class Connection:
 def _split(ref: str) -> tuple[str, str]:
     comp, sep, var = ref.partition(".")
     if not sep or not comp or not var:
-        raise SystemError_(f"connection end {ref!r} must be 'component.variable'")
+        raise SystemDescriptionError(f"connection end {ref!r} must be 'component.variable'")
     return comp, var
 
 
@@ -94,12 +94,14 @@ class SystemDescription:
     connect_by_name: bool = False
     max_steps: int = DEFAULT_MAX_STEPS  # stop / step above it is refused (harness.limits)
     origin: str | None = None  # the file it was read from (named in every error)
+    start_s: float = 0.0  # t_0, the FMUs' start time: the run is stop / step steps from there
 
     def component(self, name: str) -> Component:
         for c in self.components:
             if c.name == name:
                 return c
-        raise SystemError_(f"unknown component {name!r} (components: {', '.join(c.name for c in self.components)})")
+        names = ", ".join(c.name for c in self.components)
+        raise SystemDescriptionError(f"unknown component {name!r} (components: {names})")
 
     def with_parameters(self, name: str, **values: Any) -> SystemDescription:
         """A copy with parameters of one component added or replaced."""
@@ -126,7 +128,7 @@ def _var_type(v: ScalarVariable) -> str:
 
 
 def check_system(desc: SystemDescription) -> CheckedSystem:
-    """Validate ``desc``; raise :class:`SystemError_` listing every problem found, on one line.
+    """Validate ``desc``; raise :class:`SystemDescriptionError` listing every problem found, on one line.
 
     The message starts with the file the description came from (``desc.origin``).
     """
@@ -149,7 +151,7 @@ def check_system(desc: SystemDescription) -> CheckedSystem:
             problems.append(msg)
     if problems:
         prefix = f"{desc.origin}: " if desc.origin else ""
-        raise SystemError_(f"{prefix}the system cannot run: " + "; ".join(problems))
+        raise SystemDescriptionError(f"{prefix}the system cannot run: " + "; ".join(problems))
     return CheckedSystem(desc, models, variables, wiring, order or list(names))
 
 
@@ -199,10 +201,10 @@ def _read_models(
         except Exception as exc:  # fmpy raises plain exceptions for bad files
             problems.append(f"component {c.name!r}: {str(fmu)!r} is not a readable FMU ({exc})")
             continue
-        if md.fmiVersion not in ("2.0", "3.0") or md.coSimulation is None:
+        if md.coSimulation is None or not _supported(md):
             problems.append(f"component {c.name!r}: {fmu} is not an FMI 2.0 or 3.0 co-simulation FMU")
             continue
-        if problem := binary_problem(fmu, md.coSimulation.modelIdentifier, md.fmiVersion):
+        if problem := binary_problem(fmu, md.coSimulation.modelIdentifier, instance_class(md).BINARY_FOLDER):
             problems.append(f"component {c.name!r}: {fmu} {problem}")
             continue
         try:
@@ -259,13 +261,13 @@ def _wire(
     if desc.connect_by_name:
         try:
             conns += _by_name(desc, variables, conns)
-        except SystemError_ as exc:
+        except SystemDescriptionError as exc:
             problems.append(str(exc))
     targets: dict[str, str] = {}
     for conn in conns:
         try:
             (sc, sv), (tc, tv) = conn.split()
-        except SystemError_ as exc:
+        except SystemDescriptionError as exc:
             problems.append(str(exc))
             continue
         here = f"connection {conn.source} → {conn.target}"
@@ -315,20 +317,30 @@ _ELF_MACHINES = {"x86_64": 62, "amd64": 62, "aarch64": 183, "arm64": 183, "i686"
 _MACHO = (b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe", b"\xca\xfe\xba\xbe")
 
 
+def _supported(md: ModelDescription) -> bool:
+    """Whether an instance class of ours opens the model description's FMI version."""
+    try:
+        instance_class(md)
+    except ValueError:
+        return False
+    return True
+
+
 def scalar_variables(md: ModelDescription) -> dict[str, ScalarVariable]:
-    """The FMU's variables by name; an FMI 3.0 array's elements as scalars (:mod:`.fmi3_view`)."""
-    if md.fmiVersion == "3.0":
-        return scalar_view(md)[0]
-    return {v.name: v for v in md.modelVariables}
+    """The FMU's variables by name as its instance class wires them (:mod:`.fmu_base`: an FMI
+    3.0 array's elements as scalars, :mod:`.fmi3_view`)."""
+    return instance_class(md).scalars(md)
 
 
-def binary_problem(fmu: str | Path, model_identifier: str, fmi_version: str = "2.0") -> str | None:
+def binary_problem(fmu: str | Path, model_identifier: str, folder: str | None = None) -> str | None:
     """Why the FMU's binary for this platform cannot load (missing, not a shared library of
     this platform, another machine's), or None. fmpy would fail at instantiation otherwise.
+    ``folder``: where its FMI version keeps this platform's binary (the instance class's
+    ``BINARY_FOLDER``; default FMI 2.0's).
     """
-    from fmpy import platform, platform_tuple, sharedLibraryExtension
+    from fmpy import platform, sharedLibraryExtension
 
-    folder = platform_tuple if fmi_version == "3.0" else platform
+    folder = folder if folder is not None else platform
     member = f"binaries/{folder}/{model_identifier}{sharedLibraryExtension}"
     try:
         with zipfile.ZipFile(fmu) as z:
@@ -385,7 +397,8 @@ def _by_name(
                 continue
             sources = [s for s in outputs.get(v.name, []) if s != comp]
             if len(sources) > 1:
-                raise SystemError_(f"input {ref}: several outputs named {v.name!r} ({', '.join(sources)}); connect it")
+                several = ", ".join(sources)
+                raise SystemDescriptionError(f"input {ref}: several outputs named {v.name!r} ({several}); connect it")
             if sources:
                 out.append(Connection(f"{sources[0]}.{v.name}", ref))
     return out
