@@ -233,6 +233,7 @@ class _Config(ctypes.Structure):
         ("du_max", ctypes.c_double * 6),
         ("preview_samples", ctypes.c_int),
         ("force_qp", ctypes.c_int),
+        ("max_iter", ctypes.c_int),
     ]
 
 

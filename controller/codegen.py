@@ -254,6 +254,7 @@ def dmpc_config_header(design: DMPCDesign, prefix: str = OSQP_PREFIX, arena_byte
         f"#define S6D_DMPC_DEFAULT_U_MAX {_vec_macro(st.u_max)}",
         f"#define S6D_DMPC_DEFAULT_DU_MAX {_vec_macro(st.du_max)}",
         f"#define S6D_DMPC_DEFAULT_PREVIEW {st.preview_samples}",
+        f"#define S6D_DMPC_DEFAULT_MAX_ITER {st.max_iter}   /* OSQP iteration budget per step */",
         "",
         "/* OSQP: the generated template (embedded mode 2) and its settings */",
         f"#define S6D_DMPC_OSQP_TEMPLATE {prefix}solver",

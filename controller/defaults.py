@@ -20,8 +20,9 @@ __all__ = ["DMPCDefaults", "PIDDefaults"]
 @dataclass(frozen=True)
 class DMPCDefaults(SectionRecord):
     """``[dmpc]``: Ts (s), horizons Np, Nc, move weight r_w, |Δu| per sample (V, legs 1-3
-    and 4-6), the leg-space ``output_scale`` (1/m, INTERFACES.md §3) and the Kalman
-    filter's noise levels (MODEL.md §5)."""
+    and 4-6), the leg-space ``output_scale`` (1/m, INTERFACES.md §3), the Kalman
+    filter's noise levels (MODEL.md §5) and OSQP's iteration budget per step
+    ``qp_max_iter`` (docs/worst-case.md §2)."""
 
     sample_time: float
     Np: int
@@ -33,6 +34,7 @@ class DMPCDefaults(SectionRecord):
     kf_process_std: float
     kf_measurement_std: float
     kf_state_std: float
+    qp_max_iter: int
 
     @property
     def du_max(self) -> tuple[float, ...]:

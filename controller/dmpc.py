@@ -17,9 +17,12 @@ Formulation
   horizon ``u(k) = u(k−1) + Δu(k)``.
 - Constraints (eq 18): when the unconstrained ΔU keeps every cumulative u and every Δu of
   the horizon inside its bounds it is the constrained optimum (solver_status 0);
-  otherwise OSQP (:mod:`controller.qp`) solves it (1), or returns an inaccurate /
-  max-iteration iterate (2), whose first move is applied; 3: the solver failed, u(k−1)
-  is held. The applied move is clipped to its bounds after every solve.
+  otherwise OSQP (:mod:`controller.qp`) solves it (1), or its iteration budget
+  ``max_iter`` runs out (2: OSQP's "inaccurate" and "max iterations" arise only there)
+  and its last iterate's first move is applied; 3: the solver failed, u(k−1) is held.
+  The applied move is clipped to its bounds after every solve, so a budget-exhausted
+  step applies clip(u(k−1) + clip(Δu₁, ±Δu_max), u_min, u_max), the iterate kept as the
+  next warm start (docs/worst-case.md §2).
 
 State estimate and disturbance
 ------------------------------

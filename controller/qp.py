@@ -28,7 +28,7 @@ import scipy.sparse as sp
 __all__ = ["MoveQP", "QP_SOLVED", "QP_INACCURATE", "QP_FAILED"]
 
 QP_SOLVED = 1
-QP_INACCURATE = 2
+QP_INACCURATE = 2  # the iteration budget (max_iter) ran out: the last iterate (docs/worst-case.md §2)
 QP_FAILED = 3
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)

@@ -106,6 +106,9 @@ class DMPCSettings:
         measurement (µm), model states (scaled units).
     eps_abs, eps_rel, max_iter, check_termination, polish, rho, adaptive_rho,
     adaptive_rho_interval : OSQP options (``polish`` maps to OSQP's ``polishing``).
+        ``max_iter`` is the iteration budget of one step (the parameter file's
+        ``qp_max_iter``): when it runs out the step's status is 2 and the last iterate's
+        first move, clipped to the bounds, is applied (docs/worst-case.md §2).
     force_qp : bool
         Solve the QP at every step even when the unconstrained optimum is feasible
         (benchmarks, cross-checks).
@@ -189,6 +192,7 @@ class DMPCSettings:
             kf_process_std=d.kf_process_std,
             kf_measurement_std=d.kf_measurement_std,
             kf_state_std=d.kf_state_std,
+            max_iter=d.qp_max_iter,
         )
         return _apply(base, overrides)
 

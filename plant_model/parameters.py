@@ -172,6 +172,7 @@ SCHEMA: Mapping[str, Mapping[str, Spec]] = MappingProxyType(
             "kf_process_std": _f(_positive),
             "kf_measurement_std": _f(_positive),
             "kf_state_std": _f(_positive),
+            "qp_max_iter": _i(_positive),
         },
         "pid": {n: _f(_positive) for n in ("pid_phase_margin_deg", "pid_gain_margin_db", "pid_paper_hz")},
         "experiments": {

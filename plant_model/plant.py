@@ -28,8 +28,11 @@ sub-steps (one when step_s ≤ max_substep_s). In each sub-step:
 The sensor sample at the step's end (misalignment, noise, quantiser: :mod:`sensors`) is
 fused into the last sub-step's product as six extra rows. The noise is one sample of six
 normals per step (σ per output sample whatever the step), taken in order from the plant's
-seeded generator, which fills a block of ``NOISE_BLOCK`` samples at a time (speed; the
-block and its index are part of the snapshot).
+seeded generator through a ring of ``NOISE_BLOCK`` samples filled once at reset: each
+step takes the next row and refills it with the next six draws, so every step draws
+the same six normals' worth (no block refill every NOISE_BLOCK steps, docs/worst-case.md
+§3) and the rows come out in the stream's order (the ring and its index are part of the
+snapshot).
 """
 
 from __future__ import annotations
@@ -223,12 +226,16 @@ class StagePlant:
         self._meas = self.sensors.quantise(y * self.sensors.scale)
 
     def _next_noise(self) -> np.ndarray:
+        """The next six normals of the stream: ring row ``_nk``, refilled after use (module docstring)."""
         k = self._nk
-        if k == NOISE_BLOCK:
+        if k == NOISE_BLOCK:  # empty: the first sample after a reset
             self.rng.standard_normal(out=self._nblock)
             k = 0
-        self._nk = k + 1
-        return self._nblock[k]
+        row = self._nblock[k]
+        n = row.copy()
+        self.rng.standard_normal(out=row)
+        self._nk = (k + 1) % NOISE_BLOCK
+        return n
 
     def snapshot(self) -> dict[str, Any]:
         """Deep copy of every state (structure + creep, h, amplifier, noise stream, measurement, time)."""
@@ -427,12 +434,7 @@ class StagePlant:
         and its measured sample (misalignment, one noise sample, the quantiser: :mod:`.sensors`)."""
         b = self._bufs[self._cur]
         if self._noise:
-            k = self._nk
-            if k == NOISE_BLOCK:
-                self.rng.standard_normal(out=self._nblock)
-                k = 0
-            self._nk = k + 1
-            b.zn[...] = self._nblock[k]
+            b.zn[...] = self._next_noise()
         self._cur ^= 1
         nb = self._bufs[self._cur]
         np.dot(plan.F_out, b.z, out=nb.zs)  # [x at t + step_s; the scaled measurement in the u slot]

@@ -47,6 +47,7 @@ class Config(ctypes.Structure):
         ("du_max", ctypes.c_double * 6),
         ("preview_samples", ctypes.c_int),
         ("force_qp", ctypes.c_int),
+        ("max_iter", ctypes.c_int),
     ]
 
 
@@ -74,11 +75,15 @@ class Native:
         ]
         self.size = lib.s6d_dmpc_size()
 
-    def config(self, r_w: float | None = None, preview: int = 0, force_qp: bool = False) -> Config:
+    def config(
+        self, r_w: float | None = None, preview: int = 0, force_qp: bool = False, max_iter: int | None = None
+    ) -> Config:
         cfg = Config()
         self.lib.s6d_dmpc_default_config(ctypes.byref(cfg))
         if r_w is not None:
             cfg.r_w = r_w
+        if max_iter is not None:
+            cfg.max_iter = max_iter
         cfg.preview_samples = preview
         cfg.force_qp = int(force_qp)
         return cfg
@@ -288,7 +293,7 @@ def recording(params, name: str) -> Recording:
 
 def c_config(native: Native, st: DMPCSettings, force_qp: bool | None = None) -> Config:
     fq = st.force_qp if force_qp is None else force_qp
-    return native.config(r_w=st.r_w, preview=st.preview_samples, force_qp=fq)
+    return native.config(r_w=st.r_w, preview=st.preview_samples, force_qp=fq, max_iter=st.max_iter)
 
 
 def test_other_design_dimensions(params, tmp_path):

@@ -51,6 +51,7 @@ void s6d_dmpc_default_config(s6d_dmpc_config *cfg) {
     memcpy(cfg->du_max, du_max, sizeof du_max);
     cfg->preview_samples = S6D_DMPC_DEFAULT_PREVIEW;
     cfg->force_qp = 0;
+    cfg->max_iter = S6D_DMPC_DEFAULT_MAX_ITER;
 }
 
 void s6d_dmpc_initial_output(double V[6]) {
@@ -78,6 +79,8 @@ static int dmpc_check_config(const s6d_dmpc_config *c, s6d_error *err) {
                          S6D_DMPC_L_MAX, c->preview_samples);
     if (c->force_qp != 0 && c->force_qp != 1)
         return dmpc_fail(err, "s6d_dmpc_init: force_qp must be 0 or 1, got %d", c->force_qp);
+    if (c->max_iter < 1)
+        return dmpc_fail(err, "s6d_dmpc_init: max_iter must be an integer >= 1, got %d", c->max_iter);
     return S6D_OK;
 }
 

@@ -29,7 +29,7 @@
 enum {
     S6D_DMPC_FAST = 0,       /* unconstrained optimum feasible over the horizon: used as is */
     S6D_DMPC_SOLVED = 1,     /* OSQP solved */
-    S6D_DMPC_INACCURATE = 2, /* OSQP inaccurate or max-iter: its first move applied, clipped */
+    S6D_DMPC_INACCURATE = 2, /* the budget cfg.max_iter ran out: the last iterate's first move, clipped */
     S6D_DMPC_FAILED = 3      /* OSQP failed: u(k-1) held */
 };
 
@@ -46,6 +46,7 @@ typedef struct {
     double du_max[6];     /* |Δu| bound per sample, V, > 0 */
     int preview_samples;  /* L, 0 <= L <= S6D_DMPC_L_MAX (INTERFACES.md §2) */
     int force_qp;         /* 1: solve the QP at every step (benchmarks, cross-checks) */
+    int max_iter;         /* OSQP iteration budget per step, >= 1 (docs/worst-case.md §2) */
 } s6d_dmpc_config;
 
 typedef struct {

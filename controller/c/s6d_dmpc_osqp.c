@@ -330,6 +330,7 @@ int s6d_dmpc_osqp_solve(s6d_dmpc *d, int64_t *iterations) {
     OSQPSolver *s = d->osqp;
     OSQPInt status, rc;
     *iterations = 0;
+    s->settings->max_iter = d->cfg.max_iter; /* the step's budget (docs/worst-case.md §2) */
     if (osqp_update_data_vec(s, d->q, d->l, d->u) != 0) return S6D_DMPC_FAILED;
     if (s->settings->rho != d->rho && osqp_update_rho(s, d->rho) != 0) return S6D_DMPC_FAILED;
     osqp_warm_start(s, d->x0, d->y);

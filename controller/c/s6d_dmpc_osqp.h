@@ -17,9 +17,11 @@ S6D_API int s6d_dmpc_osqp_clone(s6d_dmpc *d, s6d_error *err);
 S6D_API int s6d_dmpc_osqp_set_cost(s6d_dmpc *d, const double *A_x, size_t nnz_a, s6d_error *err);
 
 /* One solve on d->q, d->l, d->u, warm-started from d->x0 and d->y, starting from rho
- * d->rho (applied through osqp_update_rho when the copy's differs). Writes d->qp_x,
- * d->qp_y, d->rho (the rho the solver ended with) and *iterations; returns
- * S6D_DMPC_SOLVED, S6D_DMPC_INACCURATE or S6D_DMPC_FAILED (controller.qp.MoveQP.solve). */
+ * d->rho (applied through osqp_update_rho when the copy's differs), at most
+ * d->cfg.max_iter iterations. Writes d->qp_x, d->qp_y, d->rho (the rho the solver ended
+ * with) and *iterations; returns S6D_DMPC_SOLVED, S6D_DMPC_INACCURATE (the budget ran
+ * out: OSQP reports "inaccurate" or "max iterations" only then; d->qp_x is the last
+ * iterate, docs/worst-case.md §2) or S6D_DMPC_FAILED (controller.qp.MoveQP.solve). */
 S6D_API int s6d_dmpc_osqp_solve(s6d_dmpc *d, int64_t *iterations);
 
 /* Diagnostics: the (address, bytes) of every struct and array the walk of the template

@@ -161,10 +161,19 @@ class DMPC(_ControllerSlave):
             "solver_status",
             O,
             0,
-            description="0 fast path, 1 OSQP solved, 2 OSQP inaccurate/max-iter (clipped), 3 failed (u held)",
+            description="0 fast path, 1 OSQP solved, 2 iteration budget qp_max_iter exhausted: the last iterate's "
+            "first move, clipped to the bounds (docs/worst-case.md §2), 3 failed (u held)",
         )
         self.vr_iters = self.add("integer", "qp_iterations", O, 0, description="OSQP iterations of this step")
         self.vr_bound = self.add("boolean", "bound_active", O, False, description="a bound shaped this step's move")
+        self.vr_budget = self.add(
+            "integer",
+            "qp_max_iter",
+            P,
+            p.qp_max_iter,
+            minimum=1,
+            description="OSQP iteration budget per step: the step's worst case (docs/worst-case.md §2)",
+        )
 
     def _build(self) -> _DMPC:
         v = self._values
@@ -183,6 +192,7 @@ class DMPC(_ControllerSlave):
             du_max=du,
             preview_samples=v[self.vr_preview],
             loop_delay_samples=v[self.vr_delay],
+            max_iter=v[self.vr_budget],
         )
         return _DMPC(design, settings)
 

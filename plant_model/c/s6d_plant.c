@@ -389,13 +389,12 @@ static void plant_compress(const s6d_plant *p, s6d_plant_plan *pl)
     pl->row_start[ns] = k;
 }
 
-/* The plan of a step of length h (StagePlant._plan): n = ceil(h/max_substep_s) sub-steps. */
-static int plant_make_plan(s6d_plant *p, double h, s6d_plant_plan *pl, s6d_error *err)
+/* The sub-steps of a step of length h (StagePlant._plan): *n = ceil(h/max_substep_s) of
+ * *dt = h / *n each, at most S6D_PLANT_MAX_SUBSTEPS. */
+static int plant_substeps(const s6d_plant *p, double h, long *n_out, double *dt, s6d_error *err)
 {
     const double limit = p->params.max_substep_s;
     double n = ceil(h / limit * (1.0 - 1e-12)); /* the (1 − 1e-12) of StagePlant._plan */
-    int i;
-    pl->h = 0.0;
     if (n < 1.0) {
         n = 1.0;
     }
@@ -408,33 +407,49 @@ static int plant_make_plan(s6d_plant *p, double h, s6d_plant_plan *pl, s6d_error
                    plant_num(bh, sizeof bh, h), bn, plant_num(bl, sizeof bl, limit), S6D_PLANT_MAX_SUBSTEPS);
         return S6D_ERROR;
     }
-    pl->n = (long)n;
-    pl->dt = h / n;
-    if (plant_zoh(p, pl->dt, err) != S6D_OK) {
-        return S6D_ERROR;
-    }
-    plant_compress(p, pl);
-    pl->a = exp(-p->two_pi_fc * pl->dt);
-    for (i = 0; i < PLANT_N; i++) {
-        pl->ds[i] = p->slew[i] * pl->dt;
-    }
-    pl->h = h;
+    *n_out = (long)n;
+    *dt = h / n;
     return S6D_OK;
 }
 
-/* The cached plan for h, or a new one in the next slot (round robin). */
-static const s6d_plant_plan *plant_plan(s6d_plant *p, double h, s6d_error *err)
+/* The plan of a sub-step of length dt: one matrix exponential (dynamics.zoh). */
+static int plant_make_plan(s6d_plant *p, double dt, s6d_plant_plan *pl, s6d_error *err)
+{
+    int i;
+    pl->dt = 0.0;
+    if (plant_zoh(p, dt, err) != S6D_OK) {
+        return S6D_ERROR;
+    }
+    plant_compress(p, pl);
+    pl->a = exp(-p->two_pi_fc * dt);
+    for (i = 0; i < PLANT_N; i++) {
+        pl->ds[i] = p->slew[i] * dt;
+    }
+    pl->dt = dt;
+    return S6D_OK;
+}
+
+/* The plan for a step of length h and its sub-step count *n. Plans are kept by sub-step
+ * length: slot 0 holds max_substep_s's, made at initialisation, so every h = k ·
+ * max_substep_s whose h / k rounds to it reuses it; another sub-step length costs one
+ * matrix exponential here, into slots 1 … S6D_PLANT_PLANS − 1 (round robin; slot 0 is
+ * never evicted), docs/worst-case.md §3. */
+static const s6d_plant_plan *plant_plan(s6d_plant *p, double h, long *n, s6d_error *err)
 {
     s6d_plant_plan *pl;
+    double dt;
     int k;
+    if (plant_substeps(p, h, n, &dt, err) != S6D_OK) {
+        return NULL;
+    }
     for (k = 0; k < S6D_PLANT_PLANS; k++) {
-        if (p->plans[k].h == h) {
+        if (p->plans[k].dt == dt) {
             return &p->plans[k];
         }
     }
     pl = &p->plans[p->next_plan];
-    p->next_plan = (p->next_plan + 1) % S6D_PLANT_PLANS;
-    return plant_make_plan(p, h, pl, err) == S6D_OK ? pl : NULL;
+    p->next_plan = p->next_plan % (S6D_PLANT_PLANS - 1) + 1;
+    return plant_make_plan(p, dt, pl, err) == S6D_OK ? pl : NULL;
 }
 
 /* Spectral radius of the structure block Ad (12 × 12) below 1: some ‖Ad^(2^k)‖₁ < 1 with
@@ -540,7 +555,7 @@ static int plant_build(s6d_plant *p, s6d_error *err)
     if (plant_make_plan(p, q->max_substep_s, &p->plans[0], err) != S6D_OK) {
         return S6D_ERROR;
     }
-    p->next_plan = 1 % S6D_PLANT_PLANS;
+    p->next_plan = 1;
     return plant_check_stable(p, p->plans[0].dt, err);
 }
 
@@ -581,15 +596,22 @@ static void plant_quantise(const s6d_plant *p, double *y)
     }
 }
 
-/* The next six normals of the seeded stream, taken from a block of NOISE_BLOCK samples
- * filled at once (StagePlant._next_noise; a block fill equals sequential draws). */
-static const double *plant_next_noise(s6d_plant *p)
+/* The next six normals of the seeded stream into n (StagePlant._next_noise): row
+ * noise_index of a ring of NOISE_BLOCK rows, which is then refilled with the next six
+ * draws, so every sample costs six draws (docs/worst-case.md §3) and the rows come out
+ * in the stream's order. An empty ring (noise_index = NOISE_BLOCK: after a reset without
+ * noise, never while stepping with noise on) is filled first. */
+static void plant_next_noise(s6d_plant *p, double n[PLANT_N])
 {
+    double *row;
     if (p->noise_index >= S6D_PLANT_NOISE_BLOCK) {
         s6d_rng_fill_normal(&p->rng, p->noise_block, (size_t)S6D_PLANT_NOISE_BLOCK * PLANT_N);
         p->noise_index = 0;
     }
-    return p->noise_block + PLANT_N * p->noise_index++;
+    row = p->noise_block + PLANT_N * p->noise_index;
+    memcpy(n, row, PLANT_N * sizeof *row);
+    s6d_rng_fill_normal(&p->rng, row, PLANT_N);
+    p->noise_index = (p->noise_index + 1) % S6D_PLANT_NOISE_BLOCK;
 }
 
 /* outputs[6 … 17] = [q; T q] from the state. */
@@ -617,7 +639,8 @@ S6D_API void s6d_plant_reset(s6d_plant *p, uint64_t seed)
         p->out[i] = 0.0; /* (I + E) q at home */
     }
     if (p->noise) {
-        const double *n = plant_next_noise(p);
+        double n[PLANT_N];
+        plant_next_noise(p, n);
         for (i = 0; i < PLANT_N; i++) {
             p->out[i] = p->out[i] + p->sigma[i] * n[i];
         }
@@ -677,7 +700,7 @@ static double plant_drive(s6d_plant *p, int i, double v0, double v1)
 }
 
 /* Amplifier off: the clipped command holds over the whole step (V and h jump at its start). */
-static void plant_substeps_direct(s6d_plant *p, const s6d_plant_plan *pl, const double *cmd)
+static void plant_substeps_direct(s6d_plant *p, const s6d_plant_plan *pl, long n, const double *cmd)
 {
     long k;
     int i;
@@ -687,19 +710,19 @@ static void plant_substeps_direct(s6d_plant *p, const s6d_plant_plan *pl, const 
         p->v[i] = v1;
         p->lp[i] = v1;
     }
-    for (k = 0; k < pl->n; k++) {
+    for (k = 0; k < n; k++) {
         plant_product(p, pl, p->u);
     }
 }
 
 /* Amplifier on: per sub-step low-pass, slew limit, clip (MODEL.md §4), Bouc-Wen along the
  * monotone path, the drive held = the average of u at the sub-step's start and end. */
-static void plant_substeps_amplifier(s6d_plant *p, const s6d_plant_plan *pl, const double *cmd)
+static void plant_substeps_amplifier(s6d_plant *p, const s6d_plant_plan *pl, long n, const double *cmd)
 {
     double drive[PLANT_N];
     long k;
     int i;
-    for (k = 0; k < pl->n; k++) {
+    for (k = 0; k < n; k++) {
         for (i = 0; i < PLANT_N; i++) {
             const double c = plant_clip(p, cmd[i]);
             const double target = c + (p->lp[i] - c) * pl->a; /* low-pass, exact for the held command */
@@ -723,8 +746,13 @@ static void plant_substeps_amplifier(s6d_plant *p, const s6d_plant_plan *pl, con
 /* The sensors' sample at the step's end: Q(scale ⊙ ((I + E) q + σ ⊙ n)). */
 static void plant_measure(s6d_plant *p)
 {
-    const double *n = p->noise ? plant_next_noise(p) : NULL;
+    double noise[PLANT_N];
+    const double *n = NULL;
     int i, j;
+    if (p->noise) {
+        plant_next_noise(p, noise);
+        n = noise;
+    }
     for (i = 0; i < PLANT_N; i++) {
         double y = 0.0;
         for (j = 0; j < PLANT_N; j++) {
@@ -811,18 +839,19 @@ S6D_API int s6d_plant_step(s6d_plant *p, const double volts[S6D_PLANT_AXES], dou
 {
     const s6d_plant_plan *pl;
     double cmd[PLANT_N];
+    long n;
     if (plant_check_step(volts, h, err) != S6D_OK) {
         return S6D_ERROR;
     }
     memcpy(cmd, volts, sizeof cmd);
-    pl = plant_plan(p, h, err);
+    pl = plant_plan(p, h, &n, err);
     if (pl == NULL) {
         return S6D_ERROR;
     }
     if (p->amplifier) {
-        plant_substeps_amplifier(p, pl, cmd);
+        plant_substeps_amplifier(p, pl, n, cmd);
     } else {
-        plant_substeps_direct(p, pl, cmd);
+        plant_substeps_direct(p, pl, n, cmd);
     }
     plant_measure(p);
     plant_pose_outputs(p);

@@ -10,9 +10,11 @@
  * structure + creep block. At the step's end the sensors sample the pose (misalignment,
  * noise of σ per output sample, quantiser about home).
  *
- * Memory: s6d_plant is the caller's (≈ 230 kB, no allocation anywhere); a step for a new h
- * computes its plan (matrix exponential) inside the step into one of S6D_PLANT_PLANS
- * cached slots. Constants of the parameter file come from the generated header
+ * Memory: s6d_plant is the caller's (≈ 230 kB, no allocation anywhere). The plan of the
+ * sub-step max_substep_s is made at initialisation and kept; a step whose sub-step length
+ * h / ceil(h / max_substep_s) is another computes its plan (one matrix exponential of a
+ * fixed-size matrix: bounded cost, docs/worst-case.md §3) inside the step into one of
+ * the other S6D_PLANT_PLANS − 1 cached slots. Constants of the parameter file come from the generated header
  * s6d_plant_config.h (plant_model.codegen.write_plant_header).
  */
 #ifndef S6D_PLANT_H
@@ -77,13 +79,12 @@ S6D_API const s6d_param_entry *s6d_plant_param_table(void);
 
 /* ------------------------------------------------------------------ model */
 
-/* Everything a step of one length needs: sub-steps, low-pass factor, slew per sub-step
- * and the fused ZOH [Ad | Bd] (ns × (ns + 6)): its structure rows ([q; q'], 12) dense by
- * columns, its creep rows in compressed rows (exact zeros skipped: two entries each). */
+/* Everything a sub-step of one length dt needs: low-pass factor, slew per sub-step and the
+ * fused ZOH [Ad | Bd] (ns × (ns + 6)): its structure rows ([q; q'], 12) dense by columns,
+ * its creep rows in compressed rows (exact zeros skipped: two entries each). */
 typedef struct {
-    double h; /* the step length this plan is for; 0: empty slot */
-    long n;
-    double dt, a, ds[S6D_PLANT_AXES];
+    double dt; /* the sub-step length this plan is for; 0: empty slot */
+    double a, ds[S6D_PLANT_AXES];
     double dense[S6D_PLANT_NZ_MAX * 2 * S6D_PLANT_AXES]; /* column j: dense[j·12 … j·12 + 11] */
     int row_start[S6D_PLANT_NS_MAX + 1];
     uint16_t col[S6D_PLANT_NS_MAX * S6D_PLANT_NZ_MAX];

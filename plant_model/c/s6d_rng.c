@@ -170,24 +170,35 @@ S6D_API int s6d_rng_uniform_check(double lo, double hi, s6d_error *err)
 /* ---------------------------------------------------------------- standard normal
  * numpy's random_standard_normal: 8 bits layer, 1 bit sign, 52 bits magnitude per draw;
  * the rectangle (99.2 %), else the wedge against exp, or (layer 0) the tail beyond r by
- * Marsaglia's exponential method with log1p(−U) (numpy's 1 − U variant). */
+ * Marsaglia's exponential method with log1p(−U) (numpy's 1 − U variant).
+ *
+ * Both rejection loops stop after S6D_RNG_NORMAL_TRIES attempts (docs/worst-case.md §3):
+ * every attempt is accepted with probability > 0.9, so numpy's stream is kept unless
+ * S6D_RNG_NORMAL_TRIES attempts in a row are rejected (probability < 1e-16 per draw);
+ * then the last candidate is returned, where numpy would draw again. */
 static double normal_tail(s6d_pcg64 *g, uint64_t rabs)
 {
-    for (;;) {
-        double xx = -S6D_ZIG_INV_R * log1p(-s6d_rng_double(g));
-        double yy = -log1p(-s6d_rng_double(g));
+    double xx = 0.0;
+    int k;
+    for (k = 0; k < S6D_RNG_NORMAL_TRIES; ++k) {
+        double yy;
+        xx = -S6D_ZIG_INV_R * log1p(-s6d_rng_double(g));
+        yy = -log1p(-s6d_rng_double(g));
         if (yy + yy > xx * xx)
-            return ((rabs >> 8) & 1u) ? -(S6D_ZIG_R + xx) : S6D_ZIG_R + xx;
+            break;
     }
+    return ((rabs >> 8) & 1u) ? -(S6D_ZIG_R + xx) : S6D_ZIG_R + xx;
 }
 
 static double normal_draw(s6d_pcg64 *g)
 {
-    for (;;) {
+    double x = 0.0;
+    int k;
+    for (k = 0; k < S6D_RNG_NORMAL_TRIES; ++k) {
         uint64_t r = s6d_rng_next64(g);
         unsigned idx = (unsigned)(r & 0xffu);
         uint64_t rabs = (r >> 9) & UINT64_C(0x000fffffffffffff);
-        double x = (double)rabs * s6d_zig_wi[idx];
+        x = (double)rabs * s6d_zig_wi[idx];
         if ((r >> 8) & 1u)
             x = -x;
         if (rabs < s6d_zig_ki[idx])
@@ -197,6 +208,7 @@ static double normal_draw(s6d_pcg64 *g)
         if ((s6d_zig_fi[idx - 1] - s6d_zig_fi[idx]) * s6d_rng_double(g) + s6d_zig_fi[idx] < exp(-0.5 * x * x))
             return x;
     }
+    return x; /* past the bound: the last candidate */
 }
 
 S6D_API double s6d_rng_standard_normal(s6d_pcg64 *g)

@@ -29,6 +29,11 @@ typedef struct {
 
 enum { S6D_RNG_NFIELDS = 1, S6D_RNG_WORDS = 4 };
 
+/* The most attempts of each rejection loop of a standard normal (s6d_rng.c): a draw costs
+ * at most 4 · S6D_RNG_NORMAL_TRIES raw outputs, S6D_RNG_NORMAL_TRIES exp and
+ * 2 · S6D_RNG_NORMAL_TRIES log1p (docs/worst-case.md §3). */
+#define S6D_RNG_NORMAL_TRIES 16
+
 /* np.random.SeedSequence(entropy) with entropy a uint32 array of n_words words (entropy
  * may be NULL when n_words is 0), then PCG64 seeded from generate_state(4, uint64). */
 S6D_API void s6d_rng_seed_words(s6d_pcg64 *g, const uint32_t *entropy, size_t n_words);

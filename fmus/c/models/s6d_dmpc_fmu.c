@@ -165,6 +165,7 @@ static int dmpcfmu_build(void *alg, const s6d_table *t, double start_time, s6d_e
     }
     cfg.preview_samples = (int)v[S6D_VR_preview_samples];
     cfg.force_qp = 0;
+    cfg.max_iter = (int)v[S6D_VR_qp_max_iter];
     if (s6d_dmpc_init(alg, &cfg, err) != S6D_OK) {
         s6d_error_prefix(err, "DMPC: ");
         return S6D_ERROR;
