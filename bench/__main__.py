@@ -23,8 +23,14 @@ mean where a run's wall time is what counts):
    with where the master's time goes; the DMPC's OSQP path in C; sweep throughput of
    either kind on 2 local workers (1 000 runs; ``--quick``: fewer, extrapolated).
    Targets: ≤ 2 µs / ≤ 10 µs per step, OSQP median ≤ 30 µs, p99 ≤ 100 µs.
+8. Worst case (bench/bench_worst_case.py, docs/worst-case.md §4): CPU time of every
+   fmi2DoStep of each native FMU, forced worst cases included (DMPC references far
+   outside the stroke, every constraint active), with the DMPC's status counts and
+   iterations. Targets: DMPC max ≤ 50 µs at the default budget, StagePlant max ≤ 5×
+   its median.
 
-``--only NAME[,NAME]`` runs some sections (dmpc, plant, loop, fmus, recorder, native, memory).
+``--only NAME[,NAME]`` runs some sections (dmpc, plant, loop, fmus, recorder, native,
+worst_case, memory).
 
 Every ratio is formed from figures measured in this one run (the machine is shared and
 noisy). Never a timed assertion: the exit code is 0 whether or not a target is met.
@@ -246,6 +252,15 @@ def _native_rows(res: dict) -> list[Row]:
     ]
 
 
+def _worst_case_rows(res: dict) -> list[Row]:
+    from bench import bench_worst_case
+
+    return [
+        _row("8 worst", f"{r['fmu']} {r['case']} ({r['timing']})", r, None, r["note"])
+        for r in bench_worst_case.rows(res)
+    ]
+
+
 def print_table(rows: list[Row], results: dict) -> None:
     m = results["machine"]
     v = m["versions"]
@@ -303,6 +318,11 @@ def print_table(rows: list[Row], results: dict) -> None:
         from bench import bench_native
 
         print("\n".join(bench_native.summary_lines(native)))
+    worst = results["sections"].get("worst_case")
+    if worst:
+        from bench import bench_worst_case
+
+        print(bench_worst_case.summary_lines(worst)[-1].strip())
 
 
 # --------------------------------------------------------------------------------------
@@ -316,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     sys.path.insert(0, str(ROOT))
-    from bench import bench_dmpc, bench_fmus, bench_loop, bench_native, bench_plant, bench_recorder
+    from bench import bench_dmpc, bench_fmus, bench_loop, bench_native, bench_plant, bench_recorder, bench_worst_case
 
     results: dict[str, Any] = {"machine": machine(), "quick": args.quick, "sections": {}, "seconds": {}}
     steps: list[tuple[str, Any]] = [
@@ -326,6 +346,7 @@ def main(argv: list[str] | None = None) -> int:
         ("fmus", lambda: bench_fmus.run(steps=5000, repeats=2)),
         ("recorder", lambda: bench_recorder.run(duration_s=3.0, repeats=5)),
         ("native", lambda: bench_native.run(quick=args.quick)),
+        ("worst_case", lambda: bench_worst_case.run(quick=args.quick)),
     ]
     if not args.quick:
         steps.append(("memory", memory))
@@ -350,6 +371,7 @@ def main(argv: list[str] | None = None) -> int:
         ("fmus", _fmu_rows),
         ("recorder", _recorder_rows),
         ("native", _native_rows),
+        ("worst_case", _worst_case_rows),
     ):
         if name in sec:
             rows += make(sec[name])

@@ -11,10 +11,20 @@ are listed in ``<SourceFiles>`` beside it. Two things make them safe to compile 
   ``#define osqp_solve DMPC_osqp_solve`` lines (:data:`NAMES_HEADER`) that every OSQP
   source copy and the unity file include first: the four source FMUs, and a user's own
   OSQP, link into one application without clashes;
-- every source copy starts with ``#pragma GCC diagnostic ignored`` for the warnings
-  TOOLCHAIN.md lists for the generated code (:data:`controller.codegen.OSQP_WARNING_FLAGS`),
-  so the project's ``gcc -std=c99 -Wall -Wextra -Werror`` compiles each listed source in
-  an empty folder. The headers need no pragma (they compile clean).
+- the 17 warnings ``-Wall -Wextra`` gives on the generated code (the ones
+  :data:`controller.codegen.OSQP_WARNING_FLAGS` silences where the library is compiled
+  from the generator's folder) are fixed in the copies by :data:`FIXES`, textual edits
+  that change no behaviour: braces around an empty ``if`` body, ``(void)`` on parameters
+  the embedded build does not print, parentheses around an ``&&`` inside ``||``, the
+  zero that a positional initializer left implicit, and ``#if 0`` around static helpers
+  the embedded build never calls. No pragma, so any C99 compiler takes the copies, and
+  the project's ``gcc -std=c99 -Wall -Wextra -Werror`` compiles each listed source in an
+  empty folder. An edit that no longer finds its text (another OSQP version) stops the
+  build with the file's name. The headers compile clean as they are.
+- the generated solver (``<prefix>workspace.c``, ~33 kB of structs and arrays) is a
+  template every instance deep-copies and never writes (controller/c/s6d_dmpc_osqp.c),
+  so the copy defines it ``const`` (:func:`const_template`): it goes to read-only memory,
+  where a write would fault instead of corrupting another instance.
 
 Needs gcc and binutils' ``nm`` at build time (as the binaries need gcc).
 """
@@ -28,9 +38,9 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..controller.codegen import OSQP_WARNING_FLAGS, DMPCSources
+from ..controller.codegen import DMPCSources, workspace_globals
 
-__all__ = ["NAMES_HEADER", "external_symbols", "names_header", "stage_osqp"]
+__all__ = ["FIXES", "NAMES_HEADER", "const_template", "external_symbols", "fix_warnings", "names_header", "stage_osqp"]
 
 NAMES_HEADER = "s6d_dmpc_osqp_names.h"
 _SYMBOL = re.compile(r"[A-Za-z_]\w*")
@@ -83,10 +93,85 @@ def names_header(symbols: Sequence[str], prefix: str) -> str:
     return "\n".join(lines)
 
 
+def _unused(name: str) -> tuple[str, str, int]:
+    """``#if 0`` around the static function ``name`` (its body ends at the first unindented ``}``)."""
+    return (
+        rf"(?s)(static \w+\*? {name}\(.*?\n\}}\n)",
+        r"#if 0 /* stage6dof: unused in embedded mode 2 */\n\1#endif\n",
+        1,
+    )
+
+
+_EMPTY_IF = (r"(if \(error_code != OSQP_NO_ERROR\))\n(\s*c_print\([^;]*\);)", r"\1 {\n\2\n  }", 2)
+_ZERO_LAST = (r"(?s)(\n(?:OSQPCscMatrix|qdldl_solver) \w+ = \{\n.*?)(\n\};)", r"\1\n  0,\2", 5)
+
+#: file → (regular expression, replacement, number of matches) edits; see the module docstring.
+FIXES: dict[str, tuple[tuple[str, str, int], ...]] = {
+    "error.c": (
+        _EMPTY_IF,
+        (r"(const char\*\s+function_name\) \{\n)", r"\1  (void)function_name;\n", 1),
+        (r"(OSQPInt\s+line_number\) \{\n)", r"\1  (void)function_name, (void)filename, (void)line_number;\n", 1),
+    ),
+    "auxil.c": (
+        (
+            r"if \(from_setup &&\n(\s*)settings->adaptive_rho < 0 \|\|",
+            r"if ((from_setup &&\n\1settings->adaptive_rho < 0) ||",
+            1,
+        ),
+    ),
+    "kkt.c": (_unused("_kkt_shifts_param1"), _unused("_kkt_shifts_param2")),
+    "csc_utils.c": (_unused("prea_int_vec_copy"), _unused("prea_vec_copy"), _unused("int_vec_set_scalar")),
+    "workspace.c": (_ZERO_LAST,),  # <prefix>workspace.c
+}
+
+
+def fix_warnings(name: str, text: str) -> str:
+    """``text`` of the generated file ``name`` with its :data:`FIXES` applied."""
+    for pattern, repl, count in FIXES.get(name, ()):
+        text, n = re.subn(pattern, repl, text)
+        if n != count:
+            raise RuntimeError(
+                f"OSQP's generated {name}: expected {count} match(es) of {pattern!r}, found {n} "
+                "(not the OSQP this build expects)"
+            )
+    return text
+
+
+_TOP_DEF = re.compile(r"^(\w+)(\s+)(\w+)(\[\d+\])?\s*(=|;)", re.M)
+_REF = re.compile(r"^(\s*)(&?)(\w+)(\+\d+)?(,?)$", re.M)
+
+
+def const_template(workspace_c: str, workspace_h: str) -> tuple[str, str]:
+    """The workspace with every global ``const`` (an array without initializer gets ``= {0}``),
+    every reference to one in an initializer cast back to the non-const pointer OSQP's
+    structs hold, and the header's ``extern`` declarations ``const``."""
+    kinds = {name: (typ, count) for typ, name, count in workspace_globals(workspace_c)}
+
+    def define(m: re.Match) -> str:
+        if m.group(3) not in kinds:
+            return m.group(0)
+        init = "=" if m.group(5) == "=" else "= {0};"
+        return f"const {m.group(1)}{m.group(2)}{m.group(3)}{m.group(4) or ''} {init}"
+
+    def ref(m: re.Match) -> str:
+        indent, amp, name, offset, comma = m.groups()
+        if name not in kinds:
+            return m.group(0)
+        typ, count = kinds[name]
+        if bool(amp) == bool(count):  # &array or a bare struct: not a form the generator writes
+            raise RuntimeError(f"OSQP's generated workspace refers to {amp}{name} in an unexpected form")
+        return f"{indent}({typ} *){amp}{name}{offset or ''}{comma}"
+
+    text = _REF.sub(ref, _TOP_DEF.sub(define, workspace_c))
+    header, n = re.subn(r"\bextern\s+(?!const\b)(\w+\s+\w+\s*;)", r"extern const \1", workspace_h)
+    if n == 0:
+        raise RuntimeError("OSQP's generated workspace header declares no extern solver")
+    return text, header
+
+
 def _prelude() -> str:
-    pragmas = [f'#pragma GCC diagnostic ignored "-W{f.removeprefix("-Wno-")}"' for f in OSQP_WARNING_FLAGS]
-    note = "/* stage6dof: OSQP's generated C, symbols renamed; warnings TOOLCHAIN.md lists for it off. */"
-    return "\n".join([note, f'#include "{NAMES_HEADER}"', *pragmas, ""]) + "\n"
+    note = "/* stage6dof: OSQP's generated C, symbols renamed, warnings fixed (fmus/native_osqp.py). */"
+    return "\n".join([note, f'#include "{NAMES_HEADER}"', ""]) + "\n"
 
 
 def stage_osqp(gen: DMPCSources, sources: Path, prefix: str) -> list[str]:
@@ -100,13 +185,19 @@ def stage_osqp(gen: DMPCSources, sources: Path, prefix: str) -> list[str]:
     clashes = sorted({n for n in names if names.count(n) > 1 or (sources / n).exists()})
     if clashes:
         raise RuntimeError(f"OSQP's generated files cannot sit flat in sources/: {', '.join(clashes)} clash")
+    texts = {f.name: _undated(f.read_text(encoding="utf-8")) for f in files}
+    for src in gen.osqp_sources:
+        key = "workspace.c" if src == gen.workspace else src.name
+        texts[src.name] = fix_warnings(key, texts[src.name])
+    ws_h = gen.workspace.with_suffix(".h").name
+    texts[gen.workspace.name], texts[ws_h] = const_template(texts[gen.workspace.name], texts[ws_h])
     for h in headers:
-        (sources / h.name).write_text(_undated(h.read_text(encoding="utf-8")), encoding="utf-8")
+        (sources / h.name).write_text(texts[h.name], encoding="utf-8")
     symbols = external_symbols(gen.osqp_sources, gen.osqp_include_dirs)
     (sources / NAMES_HEADER).write_text(names_header(symbols, prefix), encoding="utf-8")
     prelude = _prelude()
     for src in gen.osqp_sources:
-        (sources / src.name).write_text(prelude + _undated(src.read_text(encoding="utf-8")), encoding="utf-8")
+        (sources / src.name).write_text(prelude + texts[src.name], encoding="utf-8")
     return [src.name for src in gen.osqp_sources]
 
 

@@ -9,17 +9,23 @@ constant per-step work, in the Python libraries and their C twins alike.
 - Plant (§3): every step draws exactly six normals (the generator state after step k is
   numpy's after 6 (NOISE_BLOCK + 1 + k) draws) and rewrites one row of the noise ring,
   never the whole block.
+- OSQP's generated C in a source FMU (fmus/native_osqp.py): no pragma, clean under
+  -Werror, the template const.
 """
 
 from __future__ import annotations
 
 import ctypes
+import re
+import subprocess
 
 import numpy as np
 import pytest
 
+from stage6dof.controller.codegen import workspace_globals, write_dmpc_sources
 from stage6dof.controller.dmpc import DMPC
 from stage6dof.controller.settings import DMPCSettings
+from stage6dof.fmus.native_osqp import fix_warnings, stage_osqp
 from stage6dof.plant_model.codegen import write_plant_header
 from stage6dof.plant_model.parameters import load_parameters
 from stage6dof.plant_model.plant import NOISE_BLOCK, StagePlant, _pcg64_words
@@ -212,3 +218,30 @@ def test_plant_noise_ring_gives_numpys_stream_in_order():
     assert plant._noise
     seen = [plant._next_noise() for _ in range(3 * NOISE_BLOCK)]
     assert np.array_equal(np.array(seen), expected[1:])
+
+
+# ------------------------------------------------------------------------ OSQP's staged C
+def test_staged_osqp_has_no_pragma_compiles_clean_and_the_template_is_const(params, tmp_path):
+    """The copies in a source FMU: no pragma, each compiles alone with -Wall -Wextra -Werror
+    -pedantic, every global of the workspace is const (also in its header)."""
+    gen = write_dmpc_sources(tmp_path / "gen", params, DMPCSettings.from_parameters(params, preview_samples=L_MAX))
+    src = tmp_path / "sources"
+    src.mkdir()
+    names = stage_osqp(gen, src, "DMPC_")
+    assert len(names) == 14
+    for name in names:
+        text = (src / name).read_text(encoding="utf-8")
+        assert "#pragma" not in text, name
+        cmd = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", name, "-o", "/dev/null"]
+        proc = subprocess.run(cmd, cwd=src, capture_output=True, text=True, check=False)
+        assert proc.returncode == 0, f"{name}: {proc.stderr[-2000:]}"
+    ws = (src / gen.workspace.name).read_text(encoding="utf-8")
+    defined = {n for _, n, _ in workspace_globals(gen.workspace.read_text(encoding="utf-8"))}
+    const = set(re.findall(r"^const \w+\s+(\w+)", ws, re.M))
+    assert defined and const == defined
+    assert "extern const OSQPSolver" in (src / gen.workspace.with_suffix(".h").name).read_text(encoding="utf-8")
+
+
+def test_a_warning_fix_that_finds_no_text_stops_the_build():
+    with pytest.raises(RuntimeError, match="OSQP's generated kkt.c: expected 1 match"):
+        fix_warnings("kkt.c", "/* another OSQP */\n")

@@ -62,6 +62,10 @@ S6D_OSQP_FITS(OSQPWorkspace);
 
 enum { OW_NOTE = 0, OW_RELOC = 1, OW_CHECK = 2, OW_MAX_BLOCKS = 256 };
 
+/* The template, only ever read; the FMU's copy of the workspace defines it const
+ * (fmus/native_osqp.py), the walk takes it through OSQP's non-const types. */
+#define OW_TEMPLATE ((OSQPSolver *)&S6D_DMPC_OSQP_TEMPLATE)
+
 typedef struct {
     uintptr_t src;      /* template address */
     size_t bytes;
@@ -255,8 +259,8 @@ static void ow_note_template(ow_walk *w) {
     w->bad = 0;
     w->n = 0;
     w->lo = w->hi = 0;
-    ow_ref(w, &S6D_DMPC_OSQP_TEMPLATE, sizeof(OSQPSolver));
-    ow_solver(w, &S6D_DMPC_OSQP_TEMPLATE);
+    ow_ref(w, OW_TEMPLATE, sizeof(OSQPSolver));
+    ow_solver(w, OW_TEMPLATE);
 }
 
 /* Sort the noted blocks by address and merge the overlapping ones (views). */
@@ -296,7 +300,7 @@ int s6d_dmpc_osqp_clone(s6d_dmpc *d, s6d_error *err) {
     w.pass = OW_RELOC;
     w.lo = (uintptr_t)base;
     w.hi = (uintptr_t)(base + off);
-    d->osqp = ow_ref(&w, &S6D_DMPC_OSQP_TEMPLATE, sizeof(OSQPSolver));
+    d->osqp = ow_ref(&w, OW_TEMPLATE, sizeof(OSQPSolver));
     ow_solver(&w, d->osqp);
     d->osqp_used = off;
     if (w.bad) return ow_fail(err, "s6d_dmpc_init: a pointer of the OSQP template lies outside its blocks");
