@@ -240,6 +240,7 @@ class Case:
     r_w: float
     saturating: bool = False
     force_qp: bool = False
+    max_iter: int | None = None  # OSQP's budget; None: the parameter file's qp_max_iter
 
 
 CASES = {
@@ -252,6 +253,8 @@ CASES = {
         Case("E5x1.6-rw0.3", "E5x1.6", 0, 0.3, True),
         Case("Xstep5um-preview10-rw3", "Xstep", 10, 3.0, True),
         Case("E5-force_qp", "E5", 0, 1.0, force_qp=True),
+        # a budget above adaptive_rho_interval (25): rho adapts inside a solve
+        Case("Xstep5um-preview10-budget400", "Xstep", 10, 1.0, True, max_iter=400),
     )
 }
 
@@ -280,7 +283,8 @@ def recording(params, name: str) -> Recording:
         ref = x_step()
     else:
         ref = scenario_reference(int(case.scenario[1:]), p)
-    st = DMPCSettings.from_parameters(p, preview_samples=case.preview, r_w=case.r_w, force_qp=case.force_qp)
+    budget = {} if case.max_iter is None else {"max_iter": case.max_iter}
+    st = DMPCSettings.from_parameters(p, preview_samples=case.preview, r_w=case.r_w, force_qp=case.force_qp, **budget)
     res = simulate(
         StagePlant(p, seed=0), DMPC(p, st), ref, 1.0, p.value("sample_time"), lead_samples=case.preview, seed=0
     )
@@ -473,8 +477,9 @@ def test_two_instances_in_threads_equal_each_alone(native, params):
 # ------------------------------------------------------------------------ state
 def test_state_fields_round_trip_bit_identical(native, params):
     """Fields saved mid-run and written back (into the same and into a fresh instance) make
-    every later step bit-identical; without the adaptive rho the continuation differs."""
-    rec = recording(params, "Xstep5um-preview10")
+    every later step bit-identical; without the adaptive rho the continuation differs (a
+    budget of 400 iterations, so that rho adapts)."""
+    rec = recording(params, "Xstep5um-preview10-budget400")
     cfg = c_config(native, rec.settings)
     inst = native.new(cfg)
     names = list(inst.fields())

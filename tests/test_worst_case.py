@@ -18,9 +18,12 @@ from __future__ import annotations
 import ctypes
 import re
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
 
 from stage6dof.controller.codegen import workspace_globals, write_dmpc_sources
 from stage6dof.controller.dmpc import DMPC
@@ -34,9 +37,9 @@ from tests.test_native_dmpc import FAST_TOL, L_MAX, Native, build_native
 from tests.test_native_plant import BENCH, C_DIR, SOURCES, NativePlant, _load
 
 BUDGET = 5
-# V, one budget-limited step from the same state: 5 ADMM iterations from a cold rho keep
-# the rounding differences of P's scaling (a few hundred ulps of ~60 V), which converged
-# solves damp (tests/test_native_dmpc.py: 1e-12)
+# V, one budget-limited step from the same state: measured up to 1.3e-12 V (~60 V: a few
+# hundred ulps) — an unconverged iterate keeps the rounding differences a converged solve
+# damps (tests/test_native_dmpc.py holds those to 1e-12)
 LOCKSTEP_BUDGET_TOL = 1e-11
 FAR = np.array([1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-3])  # m, m, rad, rad, rad, m: far outside the stroke
 
@@ -245,3 +248,48 @@ def test_staged_osqp_has_no_pragma_compiles_clean_and_the_template_is_const(para
 def test_a_warning_fix_that_finds_no_text_stops_the_build():
     with pytest.raises(RuntimeError, match="OSQP's generated kkt.c: expected 1 match"):
         fix_warnings("kkt.c", "/* another OSQP */\n")
+
+
+# ------------------------------------------------------------------------ the FMUs
+def _run_dmpc_fmu(fmu: Path, where: Path, refs: np.ndarray, meas: np.ndarray, budget: int):
+    """The DMPC FMU with qp_max_iter = budget over the inputs: V (n × 6), status (n × 2)."""
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=extract(str(fmu), unzipdir=str(where)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="budget",
+    )
+    s.instantiate()
+    try:
+        s.setupExperiment(startTime=0.0)
+        s.setInteger([vr["qp_max_iter"]], [budget])
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        ins = [vr[f"{a}_{w}"] for w in ("ref", "meas") for a in ("x", "y", "alpha", "theta_x", "theta_y", "z")]
+        volts, ints = [vr[f"V_{i}"] for i in range(1, 7)], [vr["solver_status"], vr["qp_iterations"]]
+        V, S = [], []
+        for k, (r, q) in enumerate(zip(refs, meas, strict=True)):
+            s.setReal(ins, [*r, *q])
+            s.doStep(k * 1e-4, 1e-4)
+            V.append(s.getReal(volts))
+            S.append(s.getInteger(ints))
+        s.terminate()
+    finally:
+        s.freeInstance()
+    return np.array(V), np.array(S)
+
+
+def test_fmus_budget_parameter_python_and_native_alike(fmu_dir, native_fmu_dir, tmp_path):
+    """qp_max_iter = 5 in the Python and the native DMPC FMU: status 2 with 5 iterations on
+    the same steps, V within 1e-9 V, and the library DMPC's commands."""
+    p = load_parameters()
+    refs, meas = far_inputs(300)
+    Vp, Sp = _run_dmpc_fmu(fmu_dir / "DMPC.fmu", tmp_path / "py", refs, meas, BUDGET)
+    Vn, Sn = _run_dmpc_fmu(native_fmu_dir / "DMPC.fmu", tmp_path / "native", refs, meas, BUDGET)
+    np.testing.assert_array_equal(Sp, Sn)
+    assert (Sn[:, 0] == 2).sum() > 250 and (Sn[Sn[:, 0] == 2, 1] == BUDGET).all()
+    assert float(np.abs(Vp - Vn).max()) <= FAST_TOL
+    lib = DMPC(p, budget_settings(p))
+    assert np.array_equal(Vp, np.array([lib.step(r, q) for r, q in zip(refs, meas, strict=True)]))
