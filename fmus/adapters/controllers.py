@@ -92,6 +92,7 @@ class DMPC(_ControllerSlave):
         )
         self.vr_preview = self.vr(names[-1])
         self.vr_status, self.vr_iters, self.vr_bound = self.vrs("solver_status", "qp_iterations", "bound_active")
+        self.vr_budget = self.vr("qp_max_iter")
 
     def _build(self) -> _DMPC:
         v = self._values
@@ -110,6 +111,7 @@ class DMPC(_ControllerSlave):
             du_max=du,
             preview_samples=v[self.vr_preview],
             loop_delay_samples=v[self.vr_delay],
+            max_iter=v[self.vr_budget],
         )
         return _DMPC(design, settings)
 
