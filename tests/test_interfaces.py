@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_TIME_S = load_parameters().value("sample_time")
 # The one exemption: the vendored Ryu, which another change removes (issue 19).
 THIRD_PARTY_EXEMPT = ("harness/c/ryu/",)
-COPYRIGHT = re.compile(r"copyright\b.*?(\(c\)|©|\b(19|20)\d\d\b)", re.IGNORECASE)
+COPYRIGHT = re.compile(r"copyright\b.*?(\(c\)|\u00a9|\b(19|20)\d\d\b)", re.IGNORECASE)
 
 
 def test_the_committed_variable_tables_are_the_interfaces():
