@@ -24,7 +24,12 @@ mean where a run's wall time is what counts):
    either kind on 2 local workers (1 000 runs; ``--quick``: fewer, extrapolated).
    Targets: ≤ 2 µs / ≤ 10 µs per step, OSQP median ≤ 30 µs, p99 ≤ 100 µs.
 
-``--only NAME[,NAME]`` runs some sections (dmpc, plant, loop, fmus, recorder, native, memory).
+8. The user's command as a whole (bench/bench_command.py): ``stage6dof run e5 --duration 3``
+   from start to exit, with the plots and with ``--no-plots``, beside its stepping loop and
+   the C host's start-to-end run of the same native FMUs (fmusim-like). Targets: ≤ 1.0 s,
+   ≤ 0.4 s (seconds, not µs per step).
+
+``--only NAME[,NAME]`` runs some sections (dmpc, plant, loop, fmus, recorder, native, command, memory).
 
 Every ratio is formed from figures measured in this one run (the machine is shared and
 noisy). Never a timed assertion: the exit code is 0 whether or not a target is met.
@@ -303,6 +308,11 @@ def print_table(rows: list[Row], results: dict) -> None:
         from bench import bench_native
 
         print("\n".join(bench_native.summary_lines(native)))
+    command = results["sections"].get("command")
+    if command:
+        from bench import bench_command
+
+        print("\n".join(bench_command.summary_lines(command)))
 
 
 # --------------------------------------------------------------------------------------
@@ -316,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     sys.path.insert(0, str(ROOT))
-    from bench import bench_dmpc, bench_fmus, bench_loop, bench_native, bench_plant, bench_recorder
+    from bench import bench_command, bench_dmpc, bench_fmus, bench_loop, bench_native, bench_plant, bench_recorder
 
     results: dict[str, Any] = {"machine": machine(), "quick": args.quick, "sections": {}, "seconds": {}}
     steps: list[tuple[str, Any]] = [
@@ -326,6 +336,7 @@ def main(argv: list[str] | None = None) -> int:
         ("fmus", lambda: bench_fmus.run(steps=5000, repeats=2)),
         ("recorder", lambda: bench_recorder.run(duration_s=3.0, repeats=5)),
         ("native", lambda: bench_native.run(quick=args.quick)),
+        ("command", lambda: bench_command.run(repeats=3 if args.quick else 5)),
     ]
     if not args.quick:
         steps.append(("memory", memory))

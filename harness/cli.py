@@ -78,6 +78,29 @@ def _fmu_dir(args: argparse.Namespace) -> Path | None:
     return Path(args.fmu_dir) if args.fmu_dir else None
 
 
+FMU_NAMES = ("StagePlant.fmu", "DMPC.fmu", "PID.fmu", "Trajectory.fmu")
+KIND_HELP = (
+    "which FMUs: native (C, the default where they are built), python (the reference implementation, "
+    "pythonfmu) or fmi3 (FMI 3.0, C)"
+)
+
+
+def default_fmu_kind(fmu_dir: Path | None) -> str:
+    """``native`` when all four native FMUs are built in the FMU folder, else ``python`` (docs/running.md §3)."""
+    from ..plant_model.conventions import FMU_KINDS
+    from ..plant_model.conventions import fmu_dir as default_fmu_dir
+
+    folder = (fmu_dir if fmu_dir is not None else default_fmu_dir()) / FMU_KINDS["native"]
+    return "native" if all((folder / n).is_file() for n in FMU_NAMES) else "python"
+
+
+def _fmu_kind(args: argparse.Namespace) -> str:
+    """``--fmu-kind``, or the default kind of the FMU folder in use."""
+    if args.fmu_kind is None:
+        args.fmu_kind = default_fmu_kind(_fmu_dir(args))
+    return args.fmu_kind
+
+
 def _cmd_build(args: argparse.Namespace) -> int:
     from ..fmus.build import build_kinds
 
@@ -109,7 +132,7 @@ def _spec_from(args: argparse.Namespace):
         coupling=args.coupling,
         seed=args.seed,
         window_start_s=args.window_start,
-        fmu_kind=args.fmu_kind,
+        fmu_kind=_fmu_kind(args),
         record_every=args.record_every,
         max_steps=args.max_steps,
         ramp_in_s=args.ramp_in,
@@ -132,6 +155,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         record_format=args.format,
         parameter_file=params_file,
         loop=args.loop,
+        plots=not args.no_plots,
     )
     warning = parameter_file_warning(metrics.get("provenance") or {})
     if warning:
@@ -149,9 +173,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _summary(metrics: dict, out: Path) -> str:
     lines = [
-        f"{metrics['reference']} / {metrics['controller']}: {metrics['steps']} steps, "
+        f"{metrics['reference']} / {metrics['controller']} ({metrics.get('fmu_kind')} FMUs): {metrics['steps']} steps, "
         f"{metrics['sim_time_s']:.4g} s simulated in {metrics['wall_s']:.3g} s wall → {out}"
     ]
+    if metrics.get("axes") and metrics.get("window_start_s") is not None:
+        lines.append(f"  errors scored over t ≥ {metrics['window_start_s']:g} s (docs/running.md §2)")
     for axis, e in metrics.get("axes", {}).items():
         if e.get("max_error_pct") is not None:
             lines.append(
@@ -219,9 +245,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         fmu_dir=_fmu_dir(args),
         experiments=args.experiments,
         seed=args.seed,
-        fmu_kind=args.fmu_kind,
+        fmu_kind=_fmu_kind(args),
     )
-    print(f"report: {report}")
+    print(f"report: {report} ({args.fmu_kind} FMUs)")
     return 0
 
 
@@ -235,8 +261,9 @@ def _cmd_export_ssp(args: argparse.Namespace) -> int:
         scenario=args.scenario,
         preview=args.preview,
         stop_s=args.duration,
+        fmu_kind=_fmu_kind(args),
     )
-    print(path)
+    print(f"{path} ({args.fmu_kind} FMUs)")
     return 0
 
 
@@ -267,18 +294,59 @@ def _add_where(sub: Any) -> None:
     p.set_defaults(func=_cmd_where)
 
 
+EXPERIMENTS_HELP = """experiments (docs/model.md §6; aliases such as circle-xy in brackets):
+  e1   steps on x, y and z, 2 % settling time (steps)
+  e2   open loop: the strokes reached (strokes)
+  e3   staircase: the resolution, steps told apart (staircase)
+  e4   sine on y (sine-y)
+  e5   XY circle (circle-xy)
+  e6   single-axis sines, one axis after another (sines)
+  e7   YZ circle (circle-yz)
+  e8   the Lissajous curve of eq. 21 (lissajous)
+  e9   XZ pentagon (pentagon)
+  e10  the helix of eq. 22 (helix)
+  reference  your own CSV with --reference FILE (scored from t = 0 unless --window-start)"""
+
+
 def _add_run(sub: Any) -> None:
-    p = sub.add_parser("run", help="co-simulate one scenario", description="Co-simulate one experiment (spec §6).")
+    p = sub.add_parser(
+        "run",
+        help="co-simulate one scenario",
+        description="Co-simulate one experiment (docs/model.md §6) through the FMUs and score it.",
+        epilog=EXPERIMENTS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("scenario", help="e1 … e10 (or an alias such as circle-xy), or 'reference' with --reference")
-    p.add_argument("--controller", choices=("dmpc", "pid"), default="dmpc")
+    p.add_argument(
+        "--controller",
+        choices=("dmpc", "pid"),
+        default="dmpc",
+        help="dmpc: the model predictive controller (default); pid: the PID baseline",
+    )
     p.add_argument("--preview", type=int, default=None, help="DMPC preview samples (default 10; 0 = paper's form)")
-    p.add_argument("--pid-tuning", choices=("margins", "paper"), default="margins")
+    p.add_argument(
+        "--pid-tuning",
+        choices=("margins", "paper"),
+        default="margins",
+        help="with --controller pid: margins (PI tuned for the phase margin, default) or paper (the paper's gains)",
+    )
     p.add_argument("--reference", help="CSV reference: time, x, y, alpha, theta_x, theta_y, z (SI, header row)")
     p.add_argument("--duration", type=float, default=None, help="simulated time, s (default: the scenario's)")
     p.add_argument("--step", type=float, default=None, help="communication step, s (default 1e-4)")
-    p.add_argument("--coupling", choices=COUPLINGS, default=GAUSS_SEIDEL)
+    p.add_argument(
+        "--coupling",
+        choices=COUPLINGS,
+        default=GAUSS_SEIDEL,
+        help="gauss-seidel (default: controller, plant, trajectory in turn, u(k) applied at once) or jacobi "
+        "(all from the step's start outputs: one sample of delay on u)",
+    )
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
-    p.add_argument("--window-start", type=float, default=None, help="error window start, s (default: 1st period)")
+    p.add_argument(
+        "--window-start",
+        type=float,
+        default=None,
+        help="error window start, s (default: the reference's first period; 0 for e1 … e3 and CSV references)",
+    )
     p.add_argument("--record-every", type=int, default=1, help="record every N-th step")
     p.add_argument(
         "--format",
@@ -293,9 +361,14 @@ def _add_run(sub: Any) -> None:
         metavar="S",
         help="blend the reference in from home over S s (Trajectory's ramp_in_s); the error is scored from S on",
     )
-    p.add_argument("--out", default=None, help="output folder")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="output folder: timeseries.csv, metrics.json, the plots (default results/runs/SCENARIO-CONTROLLER)",
+    )
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
-    p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default="python", help="which FMUs (default python)")
+    p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default=None, help=KIND_HELP)
+    p.add_argument("--no-plots", action="store_true", help="write no plots (the CSV and metrics.json only)")
     p.add_argument("--realtime", action="store_true", help="pace the loop to wall-clock time")
     p.add_argument(
         "--loop",
@@ -335,7 +408,7 @@ def _add_reproduce(sub: Any) -> None:
     p = sub.add_parser(
         "reproduce",
         help="all experiments, every controller, and the report",
-        description="Run E1-E10 with the four controllers of spec §6 and write the report.",
+        description="Run E1-E10 with the four controllers of docs/model.md §6 and write the report.",
     )
     p.add_argument("--out", default="results")
     p.add_argument(
@@ -347,7 +420,7 @@ def _add_reproduce(sub: Any) -> None:
     p.add_argument("--experiments", nargs="*", default=None, help="subset, e.g. e4 e5")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
-    p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default="python", help="which FMUs (default python)")
+    p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default=None, help=KIND_HELP)
     p.set_defaults(func=_cmd_reproduce)
 
 
@@ -363,6 +436,12 @@ def _add_export_ssp(sub: Any) -> None:
     p.add_argument("--preview", type=int, default=0)
     p.add_argument("--duration", type=float, default=1.0)
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
+    p.add_argument(
+        "--fmu-kind",
+        choices=("python", "native"),
+        default=None,
+        help=KIND_HELP.replace(" or fmi3 (FMI 3.0, C)", " (SSP 1.0 holds FMI 2.0 FMUs)"),
+    )
     p.set_defaults(func=_cmd_export_ssp)
 
 

@@ -178,12 +178,12 @@ def _time(result: FitResult, residuals, path: Path) -> Path:
     return path
 
 
-def fit_summary(result: FitResult, residuals, parameter_file: Path) -> dict:
+def fit_summary(result: FitResult, residuals, parameter_file: Path | None) -> dict:
     """The report's numbers, machine-readable (``fit-summary.json``; SI)."""
     rows = parameter_rows(result)
     return {
-        "parameter_file": str(parameter_file),
-        "parameter_file_sha256": file_sha256(parameter_file),
+        "parameter_file": str(parameter_file) if parameter_file is not None else None,
+        "parameter_file_sha256": file_sha256(parameter_file) if parameter_file is not None else None,
         "step_s": result.step_s,
         "nyquist_hz": result.nyquist_hz,
         "input_delay_samples": result.delay,
@@ -208,8 +208,10 @@ def fit_summary(result: FitResult, residuals, parameter_file: Path) -> dict:
     }
 
 
-def write_fit_report(result: FitResult, report: Path, parameter_file: Path, prior_file: Path | None) -> Path:
-    """Write ``report`` (fit-report.md), ``fit-summary.json`` and the plots beside it; returns the report."""
+def write_fit_report(result: FitResult, report: Path, parameter_file: Path | None, prior_file: Path | None) -> Path:
+    """Write ``report`` (fit-report.md), ``fit-summary.json`` and the plots beside it; returns the report.
+
+    ``parameter_file`` None: the fit was refused (docs/running.md §5) and no file was written."""
     report = Path(report)
     residuals = record_residuals(result)
     write_json(report.with_name("fit-summary.json"), fit_summary(result, residuals, parameter_file))
@@ -220,8 +222,13 @@ def write_fit_report(result: FitResult, report: Path, parameter_file: Path, prio
     lines = [
         "# Fit report",
         "",
-        f"Prior: {prior_name} (SHA-256 {prior_sha}). Fitted file: {parameter_file} "
-        f"(SHA-256 {file_sha256(parameter_file)}): every fitted entry's source is `measured`.",
+        f"Prior: {prior_name} (SHA-256 {prior_sha}). "
+        + (
+            f"Fitted file: {parameter_file} (SHA-256 {file_sha256(parameter_file)}): every fitted entry's source "
+            "is `measured`."
+            if parameter_file is not None
+            else "No parameter file written: the fit was refused (docs/running.md §5; the command said why)."
+        ),
         "",
         f"Input delay: {result.delay} sample(s) = {result.delay_s:.4g} s (between the recorded voltages and "
         "the pose's response; not a plant entry: give it to the controllers as `loop_delay_samples`).",

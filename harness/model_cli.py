@@ -65,8 +65,19 @@ def _cmd_excite(args: argparse.Namespace) -> int:
     return 0
 
 
+def _refuse_or_force(problems: list[str], force: bool, what: str) -> None:
+    """Refuse (one line naming every reason) unless ``--force``, which says what it overrides."""
+    if not problems:
+        return
+    if not force:
+        raise HarnessError(f"{what}: {'; '.join(problems)} (docs/running.md §5; --force to write it anyway)")
+    for problem in problems:
+        print(f"stage6dof model fit: warning (--force): {problem}", file=sys.stderr)
+
+
 def _cmd_fit(args: argparse.Namespace) -> int:
     from ..plant_model.identification import fit_stage, load_record
+    from ..plant_model.identification.verdict import fit_problems, record_problems
     from ..plant_model.parameters import load_parameters, write_parameter_file
     from .fit_report import write_fit_report
 
@@ -79,23 +90,41 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     progress = None if args.quiet else (lambda line: print(f"  {line}", file=sys.stderr, flush=True))
     try:
         records = [load_record(p, prior) for p in args.records]
+        refused = [problem for r in records for problem in record_problems(r, prior)]
+        _refuse_or_force(refused, args.force, "refused the records")
         fit_names = _names(args.fit) if args.fit is not None else None
         result = fit_stage(records, prior, fit_names, _names(args.fix), args.max_delay, progress=progress)
     except _user_errors() as err:
         raise HarnessError(str(err)) from err
+    distrusted = fit_problems(result.noise_ratio_time, result.at_bound)
+    if distrusted and not args.force:
+        write_fit_report(result, report, None, prior_file)
+    _refuse_or_force(distrusted, args.force, f"refused the fit (the report is in {report}; no parameter file written)")
+    forced = refused + distrusted
+    params = _forced(result.params, forced) if forced else result.params
     header = [
         f"fitted to {', '.join(Path(p).name for p in args.records)} (stage6dof model fit); prior: "
         f"{prior_file or 'the shipped parameter file'}",
         f"input delay: {result.delay} sample(s) = {result.delay_s:.4g} s (not a plant entry: the controllers' "
         "loop_delay_samples)",
+        *(f"FORCED (--force) despite: {problem}" for problem in forced),
     ]
-    write_parameter_file(result.params, out, header=header)
+    write_parameter_file(params, out, header=header)
     write_fit_report(result, report, out, prior_file)
     fitted = ", ".join(result.selection.names)
-    print(f"fitted {fitted}; input delay {result.delay} sample(s) → {out}, {report}")
+    print(f"fitted {fitted}; input delay {result.delay} sample(s) → {out}, {report}{' (FORCED)' if forced else ''}")
     if result.selection.kept:
         print(f"kept at their prior values: {', '.join(result.selection.kept)} (see {report.name})")
     return 0
+
+
+def _forced(params, problems: list[str]):
+    """The fitted entries' notes prefixed with what ``--force`` overrode."""
+    from ..plant_model.parameters import with_metadata
+
+    mark = f"FORCED (--force) despite {len(problems)} refusal(s), see the file's header; "
+    notes = {name: mark + params.notes[name] for name, src in params.sources.items() if src == "measured"}
+    return with_metadata(params, notes=notes)
 
 
 def _cmd_linearise(args: argparse.Namespace) -> int:
@@ -156,6 +185,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--fix", default=None, help="keep these entries at their prior values (e.g. k_amp_4,creep_weight)")
     p.add_argument("--max-delay", type=int, default=10, help="largest input delay tried, samples (default 10)")
     p.add_argument("--report", default=None, help="report path (default: fit-report.md beside --out)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write the file although the records or the fit are refused (stale, saturated, residual far above "
+        "the noise, entries on their bounds); the file says so",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_cmd_fit)
 

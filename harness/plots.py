@@ -2,20 +2,23 @@
 
 reference vs response per moving axis, error over time, the XY/XZ/YZ path, E1's step
 responses with the settling band (±2 %, :class:`harness.policy.HarnessPolicy`), E3's staircase.
+Every time series is drawn from its min and max per pixel column of its panel
+(:func:`harness.decimate.minmax`, docs/running.md §3): peaks survive, and a plot costs the
+same whatever the run's length. Figures are made without pyplot (no GUI backend, no
+global figure registry).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
 from ..controller.references import Reference
 from ..plant_model.conventions import POSE_AXES
+from .decimate import minmax
 from .policy import HarnessPolicy, shipped_policy
 from .scoring import pose_columns
 
@@ -25,6 +28,8 @@ AXIS_SCALE = {"x": 1e6, "y": 1e6, "z": 1e6, "alpha": 1e6, "theta_x": 1e6, "theta
 AXIS_UNIT = {"x": "µm", "y": "µm", "z": "µm", "alpha": "µrad", "theta_x": "µrad", "theta_y": "µrad"}
 MAX_POINTS = 20_000
 ENVELOPE_S = 0.005  # comparison plots: the largest |error| per 5 ms
+DPI = 110
+MARGINS_IN = (0.85, 0.2, 0.5, 0.45)  # left, right, bottom, top (the title): fixed, no layout pass
 
 
 def _load(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -42,24 +47,41 @@ def _load(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rows[:, 0], rows[:, meas], rows[:, true]
 
 
-def _save(fig: plt.Figure, path: Path, files: list[Path]) -> None:
-    fig.tight_layout()
+def _figure(rows: int, cols: int, figsize: tuple[float, float], **kw) -> tuple[Figure, np.ndarray]:
+    fig = Figure(figsize=figsize, dpi=DPI)
+    return fig, fig.subplots(rows, cols, squeeze=False, **kw)
+
+
+def _line(ax: Axes, t: np.ndarray, y: np.ndarray, *fmt: str, **kw) -> None:
+    """``ax.plot`` of a time series from its min and max per pixel column of ``ax``."""
+    columns = int(ax.get_window_extent().width) or 1
+    ax.plot(*minmax(t, y, columns), *fmt, **kw)
+
+
+def _adjust(fig: Figure) -> None:
+    """Fixed margins in inches (a layout engine would draw the figure once more to measure it)."""
+    w, h = fig.get_size_inches()
+    left, right, bottom, top = MARGINS_IN
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h, wspace=0.3, hspace=0.45)
+
+
+def _save(fig: Figure, path: Path, files: list[Path]) -> None:
+    _adjust(fig)
     files.append(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig.savefig(path, dpi=DPI)
 
 
-def _response(t: np.ndarray, r: np.ndarray, ym: np.ndarray, yt: np.ndarray, axes: list[int], title: str) -> plt.Figure:
+def _response(t: np.ndarray, r: np.ndarray, ym: np.ndarray, yt: np.ndarray, axes: list[int], title: str) -> Figure:
     """Reference, measured and true pose (left) and their errors (right), per axis."""
-    fig, ax = plt.subplots(len(axes), 2, figsize=(11, 2.4 * len(axes)), squeeze=False)
+    fig, ax = _figure(len(axes), 2, (11, 2.4 * len(axes)))
     for row, j in enumerate(axes):
         a, s = POSE_AXES[j], AXIS_SCALE[POSE_AXES[j]]
-        ax[row, 0].plot(t, r[:, j] * s, "k--", lw=1, label="reference")
-        ax[row, 0].plot(t, ym[:, j] * s, lw=0.8, label="measured")
-        ax[row, 0].plot(t, yt[:, j] * s, lw=0.8, label="true")
+        _line(ax[row, 0], t, r[:, j] * s, "k--", lw=1, label="reference")
+        _line(ax[row, 0], t, ym[:, j] * s, lw=0.8, label="measured")
+        _line(ax[row, 0], t, yt[:, j] * s, lw=0.8, label="true")
         ax[row, 0].set_ylabel(f"{a} [{AXIS_UNIT[a]}]")
-        ax[row, 1].plot(t, (r[:, j] - ym[:, j]) * s, lw=0.6, label="error (measured)")
-        ax[row, 1].plot(t, (r[:, j] - yt[:, j]) * s, lw=0.6, label="error (true)")
+        _line(ax[row, 1], t, (r[:, j] - ym[:, j]) * s, lw=0.6, label="error (measured)")
+        _line(ax[row, 1], t, (r[:, j] - yt[:, j]) * s, lw=0.6, label="error (true)")
         ax[row, 1].set_ylabel(f"e_{a} [{AXIS_UNIT[a]}]")
     ax[0, 0].legend(fontsize=7)
     ax[0, 1].legend(fontsize=7)
@@ -69,12 +91,14 @@ def _response(t: np.ndarray, r: np.ndarray, ym: np.ndarray, yt: np.ndarray, axes
     return fig
 
 
-def _path(r: np.ndarray, ym: np.ndarray, i: int, j: int, title: str) -> plt.Figure:
-    """The path in the plane of the first two moving axes."""
-    fig, ax = plt.subplots(figsize=(5, 5))
+def _path(r: np.ndarray, ym: np.ndarray, i: int, j: int, title: str) -> Figure:
+    """The path in the plane of the first two moving axes (every n-th sample: a path has no pixel columns)."""
+    fig, axs = _figure(1, 1, (5, 5))
+    ax = axs[0, 0]
+    n = max(1, r.shape[0] // (8 * int(ax.get_window_extent().width or 1)))
     si, sj = AXIS_SCALE[POSE_AXES[i]], AXIS_SCALE[POSE_AXES[j]]
-    ax.plot(r[:, i] * si, r[:, j] * sj, "k--", lw=1, label="reference")
-    ax.plot(ym[:, i] * si, ym[:, j] * sj, lw=0.7, label="measured")
+    ax.plot(r[::n, i] * si, r[::n, j] * sj, "k--", lw=1, label="reference")
+    ax.plot(ym[::n, i] * si, ym[::n, j] * sj, lw=0.7, label="measured")
     ax.set_xlabel(f"{POSE_AXES[i]} [{AXIS_UNIT[POSE_AXES[i]]}]")
     ax.set_ylabel(f"{POSE_AXES[j]} [{AXIS_UNIT[POSE_AXES[j]]}]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -83,18 +107,16 @@ def _path(r: np.ndarray, ym: np.ndarray, i: int, j: int, title: str) -> plt.Figu
     return fig
 
 
-def _steps(
-    t: np.ndarray, r: np.ndarray, yt: np.ndarray, reference: Reference, band_frac: float, title: str
-) -> plt.Figure:
+def _steps(t: np.ndarray, r: np.ndarray, yt: np.ndarray, reference: Reference, band_frac: float, title: str) -> Figure:
     """E1: each step response (true pose) with the settling band about the new level."""
-    fig, ax = plt.subplots(1, len(reference.steps), figsize=(4 * len(reference.steps), 3), squeeze=False)
+    fig, ax = _figure(1, len(reference.steps), (4 * len(reference.steps), 3))
     for n, st in enumerate(reference.steps):
         a, s = POSE_AXES[st.axis], AXIS_SCALE[POSE_AXES[st.axis]]
         sel = (t >= st.time_s - 0.005) & (t < st.end_s)
         level = st.size
         band = band_frac * abs(st.size)
-        ax[0, n].plot((t[sel] - st.time_s) * 1e3, yt[sel, st.axis] * s, lw=0.9, label="true")
-        ax[0, n].plot((t[sel] - st.time_s) * 1e3, r[sel, st.axis] * s, "k--", lw=0.8, label="reference")
+        _line(ax[0, n], (t[sel] - st.time_s) * 1e3, yt[sel, st.axis] * s, lw=0.9, label="true")
+        _line(ax[0, n], (t[sel] - st.time_s) * 1e3, r[sel, st.axis] * s, "k--", lw=0.8, label="reference")
         label = f"±{100 * band_frac:g} % band"
         ax[0, n].axhspan((level - band) * s, (level + band) * s, color="g", alpha=0.2, label=label)
         ax[0, n].set_xlabel("t − t_step [ms]")
@@ -104,16 +126,16 @@ def _steps(
     return fig
 
 
-def _staircase(t: np.ndarray, r: np.ndarray, ym: np.ndarray, reference: Reference, title: str) -> plt.Figure:
+def _staircase(t: np.ndarray, r: np.ndarray, ym: np.ndarray, reference: Reference, title: str) -> Figure:
     """E3: the measured staircase per axis (nm, nrad)."""
     axes_st = sorted({s.axis for s in reference.staircase})
-    fig, ax = plt.subplots(len(axes_st), 1, figsize=(8, 2 * len(axes_st)), squeeze=False)
+    fig, ax = _figure(len(axes_st), 1, (8, 2 * len(axes_st)))
     for n, j in enumerate(axes_st):
         a, s = POSE_AXES[j], 1e9  # nm or nrad
         steps = [st for st in reference.staircase if st.axis == j]
         sel = (t >= min(st.t_start for st in steps)) & (t < max(st.t_end for st in steps))
-        ax[n, 0].plot(t[sel], ym[sel, j] * s, lw=0.6, label="measured")
-        ax[n, 0].plot(t[sel], r[sel, j] * s, "k--", lw=0.8, label="reference")
+        _line(ax[n, 0], t[sel], ym[sel, j] * s, lw=0.6, label="measured")
+        _line(ax[n, 0], t[sel], r[sel, j] * s, "k--", lw=0.8, label="reference")
         ax[n, 0].set_ylabel(f"{a} [n{AXIS_UNIT[a][1:]}]")
     ax[0, 0].legend(fontsize=7)
     ax[-1, 0].set_xlabel("t [s]")
@@ -160,7 +182,7 @@ def comparison_plot(path: Path, reference: Reference, runs: dict[str, Path]) -> 
     loaded = {label: _load(d) for label, d in runs.items() if (d / "timeseries.csv").exists()}
     if not axes or not loaded:
         return None
-    fig, ax = plt.subplots(len(axes), 1, figsize=(9, 2.2 * len(axes)), squeeze=False, sharex=True)
+    fig, ax = _figure(len(axes), 1, (9, 2.2 * len(axes)), sharex=True)
     for label, (t, ym, _yt) in loaded.items():
         r = reference.sample(t)
         n = max(1, int(round(ENVELOPE_S / max(float(np.median(np.diff(t))), 1e-12)))) if t.size > 1 else 1
@@ -173,7 +195,6 @@ def comparison_plot(path: Path, reference: Reference, runs: dict[str, Path]) -> 
     ax[0, 0].legend(fontsize=7, ncol=len(loaded))
     ax[-1, 0].set_xlabel("t [s]")
     fig.suptitle(f"{reference.name}: tracking error (measured pose, largest per {ENVELOPE_S * 1e3:g} ms)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _adjust(fig)
+    fig.savefig(path, dpi=DPI)
     return path

@@ -23,19 +23,18 @@ from typing import Any
 
 from ..controller.references import Reference, ReferenceError
 from ..plant_model.parameters import DEFAULT_PARAMETER_FILE, ParameterError, StageParameters, load_parameters
+from .decimate import EnvelopeRows
 from .errors import HarnessError
 from .jsonio import write_json
 from .master import Master
 from .policy import HarnessPolicy, start_offsets
 from .provenance import provenance
-from .recorder import KeepRows
+from .reference_columns import ReferenceColumns, honest_columns
 from .scenarios import RunSpec, build_system, input_functions, reference_for, score_window
 from .scoring import BlockScorer, pose_columns
-from .timeseries import FORMATS, timeseries_path
+from .timeseries import FORMATS, open_writer, timeseries_path
 
 __all__ = ["run_scenario", "start_offset_note"]
-
-PLOT_POINTS = 20_000  # the plots' thinned copy: at most about this many rows
 
 
 def start_offset_note(offsets: dict[str, float], axes: tuple[str, ...]) -> str:
@@ -104,8 +103,7 @@ def run_scenario(
         master = Master(
             system,
             record_every=spec.record_every,
-            out_csv=timeseries_path(out, record_format),
-            record_format=record_format,
+            keep_rows=False,
             progress=progress,
             realtime=realtime,
             inputs=input_functions(spec, p),
@@ -116,8 +114,8 @@ def run_scenario(
         scorer = BlockScorer(reference, columns, window, policy)
         meas, true = pose_columns(columns)
         rows = int(round(system.stop_s / system.step_s)) // spec.record_every + 1
-        thin = KeepRows([0, *meas, *true], stride=max(1, rows // PLOT_POINTS))
-        master.sinks += [scorer, thin]
+        thin = EnvelopeRows([0, *meas, *true], rows) if plots else None
+        master.sinks += [_file_sink(out, record_format, columns, reference), scorer, *([thin] if thin else [])]
         extra = _offsets(spec, reference, p)
     except (HarnessError, ReferenceError, ParameterError) as exc:
         write_json(out / "metrics.json", _error_metrics(spec, exc, t_start))
@@ -129,14 +127,22 @@ def run_scenario(
         scores.pop("scenario", None)
     prov = provenance(spec.seed, result.guids, file, {c.name: c.fmu for c in system.components})
     metrics = _metrics(spec, reference, result, scores, record_format, prov)
+    metrics["fmu_kind"] = spec.fmu_kind
     metrics.update(extra)
     write_json(out / "metrics.json", metrics)
-    if plots and result.steps > 0:
+    if thin is not None and result.steps > 0:
         from .plots import run_plots
 
-        kept = thin.array(1 + len(meas) + len(true))
+        kept = thin.array()
         run_plots(out, reference, spec, data=(kept[:, 0], kept[:, 1:7], kept[:, 7:13]), policy=policy)
     return metrics
+
+
+def _file_sink(out: Path, record_format: str, columns: list[str], reference: Reference) -> ReferenceColumns:
+    """The time-series file's writer, r(t) beside the Trajectory's led output (docs/running.md §2)."""
+    names, placed, reference_at = honest_columns(columns[1:])
+    writer = open_writer(timeseries_path(out, record_format), ["time", *names], record_format)
+    return ReferenceColumns(writer, reference, [0, *(1 + i for i in placed)], [1 + i for i in reference_at])
 
 
 def _metrics(

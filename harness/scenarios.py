@@ -214,9 +214,11 @@ def export_ssp(
     preview: int = 0,
     stop_s: float = 1.0,
     seed: int = 0,
+    fmu_kind: str = "python",
 ) -> Path:
-    """Write the closed loop Trajectory → controller → StagePlant as an SSP 1.0 archive."""
-    spec = RunSpec(scenario, controller, preview=preview if controller == "dmpc" else 0, duration_s=stop_s, seed=seed)
+    """Write the closed loop Trajectory → controller → StagePlant as an SSP 1.0 archive (FMUs of ``fmu_kind``)."""
+    preview = preview if controller == "dmpc" else 0
+    spec = RunSpec(scenario, controller, preview=preview, duration_s=stop_s, seed=seed, fmu_kind=fmu_kind)
     desc = build_system(spec, load_parameters(), fmu_dir)
     names = {c.name: Path(c.fmu).name for c in desc.components}
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import scipy.linalg
 
 from .kinematics import leg_matrix, radial_matrix
 from .parameters import StageParameters
@@ -30,6 +29,8 @@ class DiscreteModel:
 
 def zoh(A: np.ndarray, B: np.ndarray, step_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order hold of ``x' = A x + B u`` over ``step_s``: the block matrix exponential (spec §2)."""
+    import scipy.linalg  # here, not at import: the references and the run need no scipy
+
     n, m = B.shape
     blk = np.zeros((n + m, n + m))
     blk[:n, :n] = A * step_s
@@ -40,6 +41,8 @@ def zoh(A: np.ndarray, B: np.ndarray, step_s: float) -> tuple[np.ndarray, np.nda
 
 def modes(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Undamped natural frequencies (Hz, ascending) and M-normalised mode shapes of (K, M)."""
+    import scipy.linalg
+
     w2, phi = scipy.linalg.eigh(K, M)
     return np.sqrt(np.maximum(w2, 0.0)) / (2 * np.pi), phi
 

@@ -2,9 +2,12 @@
 ``stage6dof hil play``: drive a real-time target with an excitation, recording a data set.
 
 Picked up by :mod:`harness.cli` through :func:`add_parser`. Exit status: 0 when the run
-completed or the peer stopped it, 3 when it ended in the watchdog's safe state, 130 on
-Ctrl-C/SIGTERM, 2 on a user error (bad option, protocol mismatch, FMU failure) or an
-error in the run (after the safe-state path; the statistics say ``error`` and why).
+completed or the peer stopped it within the limits of :mod:`harness.hil.verdict`
+(docs/running.md §4), 4 when it completed degraded (deadline misses, stale periods or
+saturated rows past their limits; 0 with ``--accept-degraded``), 3 when it ended in the
+watchdog's safe state, 130 on Ctrl-C/SIGTERM, 2 on a user error (bad option, protocol
+mismatch, FMU failure) or an error in the run (after the safe-state path; the statistics
+say ``error`` and why). Every run ends with one ``verdict:`` line.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from ..errors import HarnessError
 __all__ = ["add_parser", "config_from_args"]
 
 EXIT = {"completed": 0, "peer stopped": 0, "safe state": 3, "interrupted": 130, "error": 2}
+EVENTS_SHOWN = 3  # safe-state events of one kind printed in full; the rest summarised
 
 
 def _set_values(items: list[str] | None) -> dict[str, str]:
@@ -66,21 +70,64 @@ def _summary(s: dict) -> str:
         f"({s.get('reason')}), {s.get('steps', 0)} steps, "
         f"{s.get('deadline_misses', 0)} deadline misses"
     ]
+    c = (s.get("connect") or {}).get("datagrams")
+    if c:
+        lines.append(
+            f"  connect phase: {s['connect']['periods']} periods, datagrams sent {c['sent']}, received {c['received']}"
+        )
     if d:
         lines.append(
-            f"  datagrams sent {d['sent']}, received {d['received']}: lost {d['lost']}, "
+            f"  run: datagrams sent {d['sent']}, received {d['received']}: lost {d['lost']}, "
             f"late {d['late']}, duplicate {d['duplicate']}, out-of-order {d['out_of_order']}, "
             f"out-of-window {d['out_of_window']}, malformed {d['malformed']}, "
             f"from other addresses {d['foreign']}"
         )
     if s.get("record_error"):
         lines.append(f"  {s['record_error']}")
-    for e in s.get("safe_state_events", []):
-        lines.append(f"  t = {e['time_s']:.4f} s: {e['event']} ({e['reason']})")
+    lines += _event_lines(s.get("safe_state_events", []))
     tr = s.get("tracking") or {}
     for axis, e in (tr.get("axes") or {}).items():
-        lines.append(f"  {axis:8s} max error {e['max_error']:.4g}, rms {e['rms_error']:.4g} (SI)")
+        if e.get("max_error_pct") is not None:
+            lines.append(f"  {axis:8s} max error {e['max_error_pct']:.3f} % (measured) of range")
+    if tr.get("axes") and tr.get("window_start_s") is not None:
+        lines.append(f"  errors scored over t ≥ {tr['window_start_s']:g} s ({tr.get('samples')} samples)")
     return "\n".join(lines)
+
+
+def _event_lines(events: list[dict]) -> list[str]:
+    """The safe-state events: each kind's first :data:`EVENTS_SHOWN` in full, then one line per kind."""
+    lines, seen = [], {}
+    for e in events:
+        n = seen[e["event"]] = seen.get(e["event"], 0) + 1
+        if n <= EVENTS_SHOWN:
+            lines.append(f"  t = {e['time_s']:.4f} s: {e['event']} ({e['reason']})")
+    for kind, n in seen.items():
+        if n > EVENTS_SHOWN:
+            last = [e for e in events if e["event"] == kind][-1]
+            lines.append(
+                f"  … {kind}: {n - EVENTS_SHOWN} more ({n} in all, the last at t = {last['time_s']:.4f} s; "
+                "every event is in the statistics JSON)"
+            )
+    return lines
+
+
+def _serve_verdict(stats: dict, accept: bool) -> tuple[bool, str]:
+    from .verdict import judge
+
+    counts = {
+        "deadline misses": int(stats.get("deadline_misses") or 0),
+        "stale periods": int((stats.get("datagrams") or {}).get("stale_periods") or 0),
+        "saturated rows": int(stats.get("saturated_rows") or 0),
+    }
+    return judge(stats["status"], counts, int(stats.get("steps") or 0), "periods", accept)
+
+
+def _exit(status: str, degraded: bool, accept: bool) -> int:
+    from .verdict import DEGRADED_EXIT
+
+    if degraded and not accept:
+        return DEGRADED_EXIT
+    return EXIT.get(status, 1)
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
@@ -94,10 +141,17 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("stage6dof hil: interrupted before the run started", file=sys.stderr)
         return 130
+    degraded, verdict = _serve_verdict(stats, args.accept_degraded)
+    stats["verdict"] = verdict
+    if args.stats:
+        from .stats import write_json
+
+        write_json(Path(args.stats), stats)
     print(_summary(stats), flush=True)
+    print(verdict, flush=True)
     if stats["status"] == "error":
         print(f"stage6dof hil: error: {stats.get('reason')}", file=sys.stderr, flush=True)
-    return EXIT.get(stats["status"], 1)
+    return _exit(stats["status"], degraded, args.accept_degraded)
 
 
 def _cmd_play(args: argparse.Namespace) -> int:
@@ -116,6 +170,8 @@ def _cmd_play(args: argparse.Namespace) -> int:
         watchdog_periods=args.watchdog_periods,
         align=args.align,
     )
+    from .verdict import judge
+
     stats = play(cfg)
     d = stats["datagrams"]
     print(
@@ -126,7 +182,10 @@ def _cmd_play(args: argparse.Namespace) -> int:
     )
     for e in stats["events"]:
         print(f"  row {e['row']}: {e['event']} ({e['reason']})")
-    return EXIT.get(stats["status"], 1)
+    counts = {k: int(stats[k.replace(" ", "_")]) for k in ("deadline misses", "stale periods", "saturated rows")}
+    degraded, verdict = judge(stats["status"], counts, int(stats["rows"]), "rows", args.accept_degraded)
+    print(verdict, flush=True)
+    return _exit(stats["status"], degraded, args.accept_degraded)
 
 
 def _add_play(sub: argparse._SubParsersAction) -> None:
@@ -152,7 +211,17 @@ def _add_play(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--align", choices=("lead", "peer"), default="lead", help="lead (default) or align to the target's periods"
     )
+    _add_accept(p)
     p.set_defaults(func=_cmd_play)
+
+
+def _add_accept(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--accept-degraded",
+        action="store_true",
+        help="exit 0 although deadline misses, stale periods or saturated rows pass their limits (1 %% each, "
+        "docs/running.md §4); the verdict says so",
+    )
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -217,5 +286,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="set an FMU parameter (repeatable)")
     p.add_argument("--cpu", type=int, default=None, help="pin the bridge to this CPU")
+    _add_accept(p)
     p.set_defaults(func=_cmd_serve)
     _add_play(sub)

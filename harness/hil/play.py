@@ -40,6 +40,7 @@ from .datagram import HOLDING, RAMPING, RUNNING, STOPPED, Codec
 from .link import Link
 from .pacing import Schedule, percentiles
 from .stats import write_json, write_trace
+from .verdict import RAIL_FRACTION
 from .watchdog import Ramp
 
 __all__ = ["PlayConfig", "play", "DEFAULT_BIND"]
@@ -103,6 +104,7 @@ class _Player:
         self.pose = np.zeros((0, 6))
         self.peer_seq = np.zeros(0, dtype=np.int64)
         self.jitter: list[int] = []
+        self.run_from = 0
         self.stale = 0
         self.events: list[dict[str, Any]] = []
 
@@ -150,6 +152,7 @@ class _Player:
         n = len(self.rows)
         sent, pose, peer = np.empty((n, 6)), np.empty((n, 6)), np.empty(n, dtype=np.int64)
         last_fresh, silent, done, status = self.link.fresh, 0, 0, "completed"
+        self.run_from = len(self.jitter)  # the run's periods in the jitter list (after the connect phase)
         try:
             while done < n:
                 self.wait()
@@ -190,6 +193,13 @@ class _Player:
             self.send(STOPPED, [self.bias] * 6)
 
 
+def _saturated_rows(cfg: PlayConfig, sent: np.ndarray) -> int:
+    """Rows sending a leg voltage at a rail (:data:`harness.hil.verdict.RAIL_FRACTION` of the range)."""
+    a = load_parameters(cfg.params).actuator
+    tol = RAIL_FRACTION * (a.V_max - a.V_min)
+    return int(np.any((sent <= a.V_min + tol) | (sent >= a.V_max - tol), axis=1).sum())
+
+
 def _write(cfg: PlayConfig, player: _Player, status: str) -> dict[str, Any]:
     h = player.h
     n = len(player.sent)
@@ -205,6 +215,8 @@ def _write(cfg: PlayConfig, player: _Player, status: str) -> dict[str, Any]:
         "rows": n,
         "rows_planned": len(player.rows),
         "stale_periods": player.stale,
+        "deadline_misses": sum(1 for j in player.jitter[player.run_from : player.run_from + n] if j > h * 1e9),
+        "saturated_rows": _saturated_rows(cfg, player.sent),
         "datagrams": player.link.counts(),
         "loop_jitter_us": percentiles(player.jitter),
         "events": player.events,

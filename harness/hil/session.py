@@ -40,11 +40,13 @@ from .limits import SafeLimits
 from .link import Link
 from .records import Records
 from .signals import CONTROLLER, SignalLists
+from .verdict import RailCounter, connect_counts_apart, voltage_rails
 from .watchdog import Watchdog
 
 __all__ = ["SessionPlan", "Session", "one_line", "describe"]
 
 STOP_DATAGRAMS = 3
+CONNECT_SILENCE_S = 1.0  # a linked peer silent this long (or the watchdog, if longer) in the connect phase has gone
 RAMP_PERIODS_MAX = 1_000_000  # the safe-state ramp after an error gives up after this many periods
 
 
@@ -121,6 +123,9 @@ class Session:
         self.stop_reason: str | None = None  # set from a signal handler (SIGTERM)
         self.first_start = self.last_end = 0
         self.connect_info: dict[str, Any] | None = None
+        self._connect_counts: dict[str, Any] | None = None
+        volts = signals.send if self.controller else signals.receive
+        self.rails = RailCounter(volts, voltage_rails(inst))  # docs/running.md §4: saturated rows
         self.fmu_log: list[str] | None = None
         self.running = False
         self._finished = False
@@ -175,10 +180,14 @@ class Session:
         link.discard_backlog()  # stale hellos queued while the FMU loaded: not this run's
         sch.epoch_ns = time.perf_counter_ns()
         connect_end = sch.epoch_ns + int(plan.connect_timeout_s * 1e9)
+        last_fresh, silent = link.fresh, 0
         while True:
             now = self.wait(sch.epoch_ns + self.k * sch.period_ns)
             if self.stop_reason is not None:
                 break
+            silent = 0 if link.fresh != last_fresh else silent + 1
+            last_fresh = link.fresh
+            self._check_peer_present(silent)
             self._realign()
             if plan.follower:
                 if link.newest is not None and link.newest[5] == RUNNING:
@@ -193,10 +202,26 @@ class Session:
             self.k += 1
         self.k0 = self.k
         self.connect_info = {"periods": self.k0, "wall_s": self.k0 * self.h, "peer_datagrams": link.received}
+        self._connect_counts = link.counts()
         self.last_fresh = link.fresh - 1 if link.newest is not None else link.fresh  # the held datagram is new
         self.running = True
         if plan.on_running is not None:
             plan.on_running(plan.side)
+
+    def _check_peer_present(self, silent: int) -> None:
+        """Connect phase: a peer that was linked and then stopped or fell silent ends the wait at once."""
+        link = self.link
+        if link.newest is not None and link.newest[5] == STOPPED:
+            raise HarnessError(
+                f"the peer {link.peer_text} reported stopped during the connect phase (its run is over: start "
+                "both sides again)"
+            )
+        limit = max(self.plan.watchdog_periods, int(round(CONNECT_SILENCE_S / self.h)))
+        if link.linked and silent >= limit:
+            raise HarnessError(
+                f"the peer {link.peer_text} fell silent during the connect phase: no datagram for {silent} periods "
+                f"({silent * self.h:g} s) after {link.received} valid ones (has it gone?)"
+            )
 
     def _connect_timeout(self) -> HarnessError:
         link, t = self.link, f"{self.plan.connect_timeout_s:g} s"
@@ -260,6 +285,10 @@ class Session:
         else:
             status = self._hold_or_ramp(status, fresh, newest, j)
         self.status = status
+        if self.controller:
+            self.rails.count(self.last_good)
+        else:
+            self.rails.count_received(fresh, newest)
         peer_seq = link.newest_seq
         rec.period(j, k, status, peer_seq, self.recv_buf, self.send_buf)
         seq = self.seq
@@ -394,7 +423,9 @@ class Session:
             "deadline_misses": self.misses,
             "deadline_miss_pct": 100.0 * self.misses / j if j else None,
             **self.rec.timing(),
-            "datagrams": {**link.counts(), "stale_periods": self.stale},
+            "datagrams": {**connect_counts_apart(link.counts(), self._connect_counts), "stale_periods": self.stale},
+            "saturated_rows": self.rails.rows,
+            "rails_V": list(self.rails.rails) if self.rails.rails else None,
             "injected": self.injector.counts() if self.injector is not None else None,
             "safe_state_events": self.wd.events,
             "alignment": {
@@ -404,7 +435,7 @@ class Session:
             },
         }
         if self.connect_info is not None:
-            out["connect"] = self.connect_info
+            out["connect"] = {**self.connect_info, "datagrams": self._connect_counts}
         if self.fmu_log is not None:
             out["fmu_log"] = self.fmu_log
         return out

@@ -8,7 +8,8 @@
   sample's own simulated time (:func:`pose_times`; the reference is local, the pose comes
   over the link, INTERFACES.md §7), per axis max and RMS, over the periods the bridge was
   running, after the reference's first period if the run is longer than that, else over
-  the whole run.
+  the whole run; and, as ``stage6dof run`` prints it, the max error in % of the
+  reference's range over the running samples (``max_error_pct``, moving axes only).
 - The JSON file holds no NaN (``null`` instead, INTERFACES.md §6).
 """
 
@@ -71,10 +72,18 @@ def tracking_errors(
             "reason": f"no running step at t >= {window_start_s:g} s",
         }
     err = reference.sample(t[mask]) - np.asarray(poses)[mask]
-    axes = {
-        a: {"max_error": float(np.max(np.abs(err[:, j]))), "rms_error": float(np.sqrt(np.mean(err[:, j] ** 2)))}
-        for j, a in enumerate(POSE_AXES)
-    }
+    ran = np.asarray(running, dtype=bool) & np.isfinite(t)
+    span = np.ptp(reference.sample(t[ran]), axis=0)
+    axes = {}
+    for j, a in enumerate(POSE_AXES):
+        e = float(np.max(np.abs(err[:, j])))
+        pct = 100.0 * e / float(span[j]) if j in reference.moving_axes and span[j] > 0 else None
+        axes[a] = {
+            "max_error": e,
+            "rms_error": float(np.sqrt(np.mean(err[:, j] ** 2))),
+            "range": float(span[j]),
+            "max_error_pct": pct,
+        }
     return {"window_start_s": float(window_start_s), "samples": int(mask.sum()), "axes": axes, "reason": None}
 
 

@@ -78,6 +78,7 @@ class FitResult:
     noise_ratio_time: float | None = None
     evaluations: int = 0
     log: list[str] = field(default_factory=list)
+    at_bound: list[str] = field(default_factory=list)  # entries on a bound of the search in the last round
 
     @property
     def step_s(self) -> float:
@@ -186,6 +187,7 @@ def _round(result: FitResult, paths, say: Callable[[str], None], final: bool) ->
     """One structure fit, then one time-domain fit; a round before the last stops early (ftol 1e-4)."""
     tol = 1e-8 if final else ROUGH_TOLERANCE
     sel, params = result.selection, result.params
+    result.at_bound = []
     if sel.structure():
         band = result.band_records
         recs, bpaths = [result.records[i] for i in band], [paths[i] for i in band]
@@ -195,6 +197,7 @@ def _round(result: FitResult, paths, say: Callable[[str], None], final: bool) ->
         result.rel_std.update(sfit.rel_std)
         result.noise_ratio_frequency, result.evaluations = sfit.noise_ratio, result.evaluations + sfit.nfev
         say(f"structure: {', '.join(f'{n} = {v:.6g}' for n, v in sfit.values.items())} ({sfit.nfev} evaluations)")
+        result.at_bound += list(sfit.at_bound)
         for name in sfit.at_bound:
             say(f"warning: {name} ended on a bound of the search: the model may not describe these data")
     tp = TimeProblem(result.records, paths, params, result.delay, sel.gains(), sel.creep(), sel.bouc_wen())
@@ -203,6 +206,7 @@ def _round(result: FitResult, paths, say: Callable[[str], None], final: bool) ->
     result.rel_std.update(tfit.rel_std)
     result.noise_ratio_time, result.evaluations = tfit.noise_ratio, result.evaluations + tfit.nfev
     say(f"hysteresis, creep, gains: RMS residual {tfit.noise_ratio:.3g} × noise ({tfit.nfev} evaluations)")
+    result.at_bound += list(tfit.at_bound)
     for name in tfit.at_bound:
         say(f"warning: {name} ended on a bound of the search: the model may not describe these data")
 
