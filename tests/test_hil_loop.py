@@ -105,6 +105,7 @@ def _serve(fmu: Path, bind: int, peer: int, *extra: str) -> _Proc:
         f"127.0.0.1:{peer}",
         "--connect-timeout",
         "60",
+        "--accept-degraded",  # these tests judge counts, safety and tracking; the verdict: tests/test_hil_verdict.py
         *extra,
     ]
     return _Proc(cmd)

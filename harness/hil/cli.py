@@ -64,7 +64,7 @@ def config_from_args(args: argparse.Namespace):
 
 
 def _summary(s: dict) -> str:
-    b, d = s["bridge"], s.get("datagrams", {})
+    b, d = s["bridge"], s.get("run_datagrams") or s.get("datagrams", {})
     lines = [
         f"hil {b['side']} ({Path(b['fmu']).name}) {b['bind']} ↔ {b['peer']}: {s['status']} "
         f"({s.get('reason')}), {s.get('steps', 0)} steps, "

@@ -403,6 +403,7 @@ class Session:
     def stats(self) -> dict[str, Any]:
         """The run's statistics (README "What the statistics say")."""
         link, j, h = self.link, self.j, self.h
+        counts = link.counts()
         wall = (self.last_end - self.first_start) * 1e-9 if self.j else 0.0
         if not self.running:
             final = STATUS_NAMES[HOLDING]  # what the connect phase sends
@@ -423,7 +424,8 @@ class Session:
             "deadline_misses": self.misses,
             "deadline_miss_pct": 100.0 * self.misses / j if j else None,
             **self.rec.timing(),
-            "datagrams": {**connect_counts_apart(link.counts(), self._connect_counts), "stale_periods": self.stale},
+            "datagrams": {**counts, "stale_periods": self.stale},  # both phases; the run's alone: run_datagrams
+            "run_datagrams": connect_counts_apart(counts, self._connect_counts),
             "saturated_rows": self.rails.rows,
             "rails_V": list(self.rails.rails) if self.rails.rails else None,
             "injected": self.injector.counts() if self.injector is not None else None,

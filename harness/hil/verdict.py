@@ -84,15 +84,28 @@ class RailCounter:
         self.rows += self._now
 
 
+COUNTS = (
+    "sent",
+    "send_errors",
+    "received",
+    "received_unique",
+    "lost",
+    "late",
+    "duplicate",
+    "out_of_order",
+    "out_of_window",
+    "resyncs",
+    "malformed",
+    "foreign",
+)  # the link's counters that both phases add to (first/newest sequence numbers, by-reason tables: as they are)
+
+
 def connect_counts_apart(total: dict[str, Any], at_connect: dict[str, Any] | None) -> dict[str, Any]:
-    """The run's datagram counts: ``total`` less the connect phase's (numbers only; the rest as in ``total``)."""
-    if at_connect is None:
-        return dict(total)
+    """The run's datagram counts: ``total``'s :data:`COUNTS` less the connect phase's; the rest as in ``total``."""
     out = dict(total)
-    for key, value in total.items():
-        before = at_connect.get(key)
-        if isinstance(value, int) and not isinstance(value, bool) and isinstance(before, int):
-            out[key] = value - before
+    for key in COUNTS if at_connect is not None else ():
+        if key in total and key in at_connect:
+            out[key] = total[key] - at_connect[key]
     return out
 
 
