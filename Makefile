@@ -8,7 +8,7 @@ FMU_DIR := build/fmus
 FMU_STAMP := $(FMU_DIR)/.built
 FMU_SOURCES := $(shell find plant_model controller fmus -type f \( -name '*.py' -o -name '*.toml' -o -name '*.c' -o -name '*.h' \) 2>/dev/null)
 
-.PHONY: run test test-slow fmus bench lint lock clean venv native-tools wine-tools
+.PHONY: run test test-slow fmus bench lint lock clean venv native-tools wine-tools tools-note
 
 venv: $(STAMP)
 
@@ -26,9 +26,10 @@ lock: $(STAMP)
 		--generate-hashes --python-version 3.11 --python-platform x86_64-manylinux_2_28 -o requirements.lock
 
 # Debian's mingw-w64 builds the native FMUs' win64 binaries (wine runs them in the slow
-# tier). Installed when missing and possible; without it the win64 binaries are left out
-# and the tests that need them skip, naming what is missing. cmake (Debian's) is what
-# fmpy's build of an FMU from its shipped sources runs; without it those tests skip.
+# tier); cmake (Debian's) is what fmpy's build of an FMU from its shipped sources runs.
+# `make native-tools` installs them when asked (and `make test`, CI's path, asks); `make fmus`
+# and `make run` never install anything: without them the win64 binaries are left out and
+# the tests that need them skip, naming what is missing (tools-note says so at build time).
 native-tools:
 	@command -v x86_64-w64-mingw32-gcc >/dev/null 2>&1 || $(APT_INSTALL) gcc-mingw-w64-x86-64 || \
 		echo "note: mingw-w64 could not be installed: native FMUs without win64 binaries"
@@ -39,14 +40,20 @@ wine-tools:
 	@command -v wine >/dev/null 2>&1 || $(APT_INSTALL) wine64 wine || \
 		echo "note: wine could not be installed: the win64 host tests will skip"
 
-$(FMU_STAMP): $(STAMP) $(FMU_SOURCES) | native-tools
+tools-note:
+	@command -v x86_64-w64-mingw32-gcc >/dev/null 2>&1 || echo "note: no mingw-w64 (x86_64-w64-mingw32-gcc): \
+	the native FMUs are built without win64 binaries; make native-tools installs it"
+	@command -v cmake >/dev/null 2>&1 || echo "note: no cmake: the tests of fmpy's build from the FMUs' \
+	sources will skip; make native-tools installs it"
+
+$(FMU_STAMP): $(STAMP) $(FMU_SOURCES) | tools-note
 	$(PY) -m stage6dof.fmus.build --out $(FMU_DIR)
 	touch $(FMU_STAMP)
 
 # make fmus PARAMS=my-stage.toml: every FMU kind from another parameter file, into build/fmus-<sha8>/
 # (the default FMUs, which make test uses, stay untouched)
 ifdef PARAMS
-fmus: $(STAMP) | native-tools
+fmus: $(STAMP) | tools-note
 	$(PY) -m stage6dof.fmus.build --params $(PARAMS)
 else
 fmus: $(FMU_STAMP)
@@ -55,7 +62,10 @@ endif
 run: $(FMU_STAMP)
 	$(PY) -m stage6dof.harness reproduce --out results
 
-test: $(FMU_STAMP) lint
+# CI's path: the native tools first (installed when missing and possible), then the FMUs with them.
+test: lint
+	$(MAKE) --no-print-directory native-tools
+	$(MAKE) --no-print-directory $(FMU_STAMP)
 	$(PY) -m pytest -q
 
 test-slow: $(FMU_STAMP) | wine-tools

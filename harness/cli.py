@@ -78,25 +78,17 @@ def _fmu_dir(args: argparse.Namespace) -> Path | None:
     return Path(args.fmu_dir) if args.fmu_dir else None
 
 
-FMU_NAMES = ("StagePlant.fmu", "DMPC.fmu", "PID.fmu", "Trajectory.fmu")
 KIND_HELP = (
     "which FMUs: native (C, the default where they are built), python (the reference implementation, "
     "pythonfmu) or fmi3 (FMI 3.0, C)"
 )
 
 
-def default_fmu_kind(fmu_dir: Path | None) -> str:
-    """``native`` when all four native FMUs are built in the FMU folder, else ``python`` (docs/running.md §3)."""
-    from ..plant_model.conventions import FMU_KINDS
-    from ..plant_model.conventions import fmu_dir as default_fmu_dir
-
-    folder = (fmu_dir if fmu_dir is not None else default_fmu_dir()) / FMU_KINDS["native"]
-    return "native" if all((folder / n).is_file() for n in FMU_NAMES) else "python"
-
-
 def _fmu_kind(args: argparse.Namespace) -> str:
     """``--fmu-kind``, or the default kind of the FMU folder in use."""
     if args.fmu_kind is None:
+        from .inventory import default_fmu_kind
+
         args.fmu_kind = default_fmu_kind(_fmu_dir(args))
     return args.fmu_kind
 

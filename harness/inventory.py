@@ -14,7 +14,16 @@ from xml.etree import ElementTree as ET
 
 from ..plant_model.conventions import FMU_KINDS, FMU_NAMES, VERSION, fmu_dir_origin, project_root
 
-__all__ = ["git_commit", "fmu_inventory", "fmu_parameter_sha256", "version_text", "where_text"]
+__all__ = ["git_commit", "fmu_inventory", "fmu_parameter_sha256", "version_text", "where_text", "default_fmu_kind"]
+
+
+def default_fmu_kind(fmu_dir: Path | None = None) -> str:
+    """``native`` when every native FMU is built in the FMU folder (default: the one in use), else ``python``.
+
+    The default ``--fmu-kind`` of run, reproduce, export-ssp and sweep (docs/running.md §3).
+    """
+    folder = (Path(fmu_dir) if fmu_dir is not None else fmu_dir_origin()[0]) / FMU_KINDS["native"]
+    return "native" if all((folder / f"{name}.fmu").is_file() for name in FMU_NAMES) else "python"
 
 
 def git_commit() -> str | None:

@@ -19,4 +19,6 @@ PAPER: dict[str, dict] = {
     "e8": {"dmpc": {"x": 1.92, "y": 1.72}},
     "e9": {"dmpc": {"x": 1.87, "z": 1.65}},
     "e10": {"dmpc": {"x": 2.26, "y": 1.95, "z": 1.55}},
+    # Table I (FEA, without PEAs), by the motion of each mode; modes 5, 8, 9 (the ring) are not rigid-body
+    "modes_hz": {"theta_x": 323.31, "theta_y": 323.33, "alpha": 526.4, "z": 677.75, "x": 1120.1, "y": 1120.3},
 }

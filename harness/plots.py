@@ -29,6 +29,7 @@ AXIS_UNIT = {"x": "µm", "y": "µm", "z": "µm", "alpha": "µrad", "theta_x": "�
 MAX_POINTS = 20_000
 ENVELOPE_S = 0.005  # comparison plots: the largest |error| per 5 ms
 DPI = 110
+TRANSIENT_RATIO = 3.0  # a start transient this many times the scored error does not set the error axis
 MARGINS_IN = (0.85, 0.2, 0.5, 0.45)  # left, right, bottom, top (the title): fixed, no layout pass
 
 
@@ -71,7 +72,27 @@ def _save(fig: Figure, path: Path, files: list[Path]) -> None:
     fig.savefig(path, dpi=DPI)
 
 
-def _response(t: np.ndarray, r: np.ndarray, ym: np.ndarray, yt: np.ndarray, axes: list[int], title: str) -> Figure:
+def _error_limits(ax: Axes, t: np.ndarray, e: np.ndarray, window_s: float) -> None:
+    """The error axis set by the scored window (t ≥ ``window_s``), not by a start transient before it.
+
+    Where the samples before the window reach more than :data:`TRANSIENT_RATIO` × the window's
+    largest error, the axis shows the window's range and a note gives the start's peak.
+    """
+    inside = t >= window_s
+    if window_s <= 0 or not inside.any() or inside.all():
+        return
+    peak_in = float(np.nanmax(np.abs(e[inside])))
+    peak_before = float(np.nanmax(np.abs(e[~inside])))
+    if not (peak_in > 0 and peak_before > TRANSIENT_RATIO * peak_in):
+        return
+    ax.set_ylim(-1.2 * peak_in, 1.2 * peak_in)
+    ax.text(0.01, 0.97, f"axis: t ≥ {window_s:g} s (scored); before it up to {peak_before:.3g}", transform=ax.transAxes,
+            fontsize=7, va="top")  # fmt: skip
+
+
+def _response(
+    t: np.ndarray, r: np.ndarray, ym: np.ndarray, yt: np.ndarray, axes: list[int], title: str, window_s: float = 0.0
+) -> Figure:
     """Reference, measured and true pose (left) and their errors (right), per axis."""
     fig, ax = _figure(len(axes), 2, (11, 2.4 * len(axes)))
     for row, j in enumerate(axes):
@@ -80,8 +101,10 @@ def _response(t: np.ndarray, r: np.ndarray, ym: np.ndarray, yt: np.ndarray, axes
         _line(ax[row, 0], t, ym[:, j] * s, lw=0.8, label="measured")
         _line(ax[row, 0], t, yt[:, j] * s, lw=0.8, label="true")
         ax[row, 0].set_ylabel(f"{a} [{AXIS_UNIT[a]}]")
-        _line(ax[row, 1], t, (r[:, j] - ym[:, j]) * s, lw=0.6, label="error (measured)")
-        _line(ax[row, 1], t, (r[:, j] - yt[:, j]) * s, lw=0.6, label="error (true)")
+        e_m, e_t = (r[:, j] - ym[:, j]) * s, (r[:, j] - yt[:, j]) * s
+        _line(ax[row, 1], t, e_m, lw=0.6, label="error (measured)")
+        _line(ax[row, 1], t, e_t, lw=0.6, label="error (true)")
+        _error_limits(ax[row, 1], t, np.concatenate([e_m[:, None], e_t[:, None]], axis=1), window_s)
         ax[row, 1].set_ylabel(f"e_{a} [{AXIS_UNIT[a]}]")
     ax[0, 0].legend(fontsize=7)
     ax[0, 1].legend(fontsize=7)
@@ -149,19 +172,22 @@ def run_plots(
     spec: object,
     data: tuple[np.ndarray, ...] | None = None,
     policy: HarnessPolicy | None = None,
+    window_s: float | None = None,
 ) -> list[Path]:
     """Write the run's plots into ``out``; returns their paths.
 
     ``data`` = (t, measured pose, true pose), e.g. the recorder's thinned copy; without
     it they are read from ``out/timeseries.csv``. E1's band is ``policy``'s (None: the
-    shipped file's).
+    shipped file's). ``window_s``: the scored window's start (None: the reference's first
+    period), which sets the error axes.
     """
     t, ym, yt = data if data is not None else _load(out)
     r = reference.sample(t)
     axes = list(reference.moving_axes) or [0, 1, 5]
     files: list[Path] = []
     title = f"{reference.name} — {getattr(spec, 'name', '')}"
-    _save(_response(t, r, ym, yt, axes, title), out / "response.png", files)
+    w = window_s if window_s is not None else (reference.period_s or 0.0)
+    _save(_response(t, r, ym, yt, axes, title, float(w)), out / "response.png", files)
     if len(axes) >= 2 and reference.kind == "tracking":
         _save(_path(r, ym, axes[0], axes[1], title), out / "path.png", files)
     if reference.kind == "steps" and reference.steps:

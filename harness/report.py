@@ -217,10 +217,9 @@ def _assumptions() -> list[list[str]]:
     return rows
 
 
-def _bode(out: Path) -> Path:
-    """Bode magnitude of the linear plant's leg channels (own leg per volt), python-control."""
+def _leg_response(f_hz):
+    """The linear plant's own-leg responses δ_i / V_i at ``f_hz`` (complex, 6 × len(f)), python-control."""
     import control
-    import matplotlib.pyplot as plt
     import numpy as np
 
     from ..plant_model.dynamics import StageDynamics
@@ -228,23 +227,65 @@ def _bode(out: Path) -> Path:
     dyn = StageDynamics(load_parameters())
     A, B = dyn.continuous
     C = np.hstack([dyn.T, np.zeros((6, 6))])
-    sys = control.ss(A, B, C, np.zeros((6, 6)))
+    resp = control.frequency_response(control.ss(A, B, C, np.zeros((6, 6))), 2 * np.pi * f_hz)
+    return np.array([resp.complex[i, i] for i in range(6)])
+
+
+LEG_STYLES = ("-", "--", ":")  # legs of one stage share their curve within the k_amp trims: told apart by style
+
+
+def _bode(out: Path) -> Path:
+    """Bode magnitude and phase of the leg channels, in-plane (legs 1-3) and out-of-plane (4-6) apart."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
     f = np.logspace(1, 4.3, 600)
-    resp = control.frequency_response(sys, 2 * np.pi * f)
-    mag = np.abs(resp.complex)
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for i in range(6):
-        ax.loglog(f, mag[i, i] * 1e6, lw=0.9, label=f"leg {i + 1}")
-    ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel("|δ_i / V_i| [µm/V]")
-    ax.set_title("Linear plant, leg channels (no hysteresis, amplifier or sensor)")
-    ax.grid(True, which="both", lw=0.3)
-    ax.legend(fontsize=7, ncol=3)
+    h = _leg_response(f)
+    fig = Figure(figsize=(10, 6), dpi=110)
+    ax = fig.subplots(2, 2, sharex=True)
+    for col, (legs, title) in enumerate((((0, 1, 2), "in-plane legs 1-3"), ((3, 4, 5), "out-of-plane legs 4-6"))):
+        for style, i in zip(LEG_STYLES, legs, strict=True):
+            dc = abs(h[i, 0]) * 1e6
+            ax[0, col].loglog(f, np.abs(h[i]) * 1e6, style, lw=1.1, label=f"leg {i + 1} ({dc:.4g} µm/V at DC)")
+            ax[1, col].semilogx(f, np.degrees(np.unwrap(np.angle(h[i]))), style, lw=1.1, label=f"leg {i + 1}")
+        ax[0, col].set_title(title, fontsize=9)
+        ax[0, col].legend(fontsize=7)
+        ax[1, col].set_xlabel("frequency [Hz]")
+        for a in ax[:, col]:
+            a.grid(True, which="both", lw=0.3)
+    ax[0, 0].set_ylabel("|δ_i / V_i| [µm/V]")
+    ax[1, 0].set_ylabel("phase [°]")
+    fig.suptitle("Linear plant, leg channels (no hysteresis, amplifier or sensor)")
     fig.tight_layout()
     path = out / "bode_legs.png"
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
+
+
+def _modes_by_motion(dyn) -> dict[str, float]:
+    """Each mode's frequency (Hz) under the pose axis that dominates its mass-weighted shape."""
+    import numpy as np
+
+    out = {}
+    for k, f in enumerate(dyn.mode_frequencies_hz):
+        shape = np.abs(np.sqrt(np.diag(dyn.M)) * dyn.mode_shapes[:, k])
+        out[POSE_AXES[int(np.argmax(shape))]] = float(f)
+    return out
+
+
+def _mode_table() -> tuple[list[str], list[list[str]]]:
+    """The model's modes (with and without the PEAs' stiffness), by their dominant motion, beside Table I."""
+    from ..plant_model.dynamics import StageDynamics
+
+    p = load_parameters()
+    with_peas = _modes_by_motion(StageDynamics(p))
+    without = _modes_by_motion(StageDynamics(p, with_peas=False))
+    header = ["motion", "model [Hz]", "model without PEAs [Hz]", "paper Table I, without PEAs [Hz]"]
+    rows = [
+        [axis, _fmt(f, 1), _fmt(without.get(axis), 1), _fmt(PAPER["modes_hz"].get(axis), 1)]
+        for axis, f in sorted(with_peas.items(), key=lambda kv: kv[1])
+    ]
+    return header, rows
 
 
 def write_report(out: Path, results: dict, experiments: list[str]) -> Path:
@@ -290,8 +331,9 @@ def write_report(out: Path, results: dict, experiments: list[str]) -> Path:
             for png in ("response.png", "path.png", "steps.png", "staircase.png"):
                 if (run_dir / png).exists():
                     blocks.append(("img", (str((run_dir / png).relative_to(out)), f"{titles[e]} — {c} — {png}")))
-    blocks.append(("h2", "Plant frequency response"))
-    blocks.append(("img", (str(_bode(out).relative_to(out)), "Bode magnitude of the leg channels")))
+    blocks.append(("h2", "Plant modes and frequency response"))
+    blocks.append(("table", _mode_table()))
+    blocks.append(("img", (str(_bode(out).relative_to(out)), "Bode magnitude and phase of the leg channels")))
     blocks.append(("h2", "Where the simulation differs from the paper, and why"))
     blocks.append(("ul", DIFFERENCES))
     blocks.append(("h2", "Assumptions (parameter file entries that are not measurements)"))

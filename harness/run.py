@@ -134,7 +134,8 @@ def run_scenario(
         from .plots import run_plots
 
         kept = thin.array()
-        run_plots(out, reference, spec, data=(kept[:, 0], kept[:, 1:7], kept[:, 7:13]), policy=policy)
+        data = (kept[:, 0], kept[:, 1:7], kept[:, 7:13])
+        run_plots(out, reference, spec, data=data, policy=policy, window_s=scores.get("window_start_s"))
     return metrics
 
 

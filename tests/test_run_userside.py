@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from stage6dof.controller.catalogue import scenario_reference
-from stage6dof.harness.cli import default_fmu_kind, main
+from stage6dof.harness.cli import main
 from stage6dof.harness.decimate import EnvelopeRows, minmax
+from stage6dof.harness.inventory import default_fmu_kind
 from stage6dof.harness.recorder import read_timeseries
 from stage6dof.plant_model.conventions import POSE_AXES
 

@@ -46,7 +46,7 @@ from .watchdog import Watchdog
 __all__ = ["SessionPlan", "Session", "one_line", "describe"]
 
 STOP_DATAGRAMS = 3
-CONNECT_SILENCE_S = 1.0  # a linked peer silent this long (or the watchdog, if longer) in the connect phase has gone
+CONNECT_SILENCE_S = 5.0  # a linked peer silent this long (or the watchdog, if longer) in the connect phase has gone
 RAMP_PERIODS_MAX = 1_000_000  # the safe-state ramp after an error gives up after this many periods
 
 

@@ -1,5 +1,8 @@
 """``stage6dof sweep SWEEP.toml [--engine local|dask] [--address tcp://HOST:PORT] [--workers N] [--out DIR]
-[--fmu-kind python|native]``.
+[--fmu-kind python|native|fmi3]``.
+
+The FMU kind: ``--fmu-kind``, else the file's ``[sweep] fmu_kind``, else the native FMUs where
+they are built (python otherwise; docs/running.md §3); the summary names the kind used.
 
 Picked up by :mod:`harness.cli` (``add_parser``). A bad sweep file is refused before
 anything runs with one line naming the entry (exit 2); Ctrl-C or SIGTERM stops the
@@ -11,6 +14,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import tomllib
 from pathlib import Path
 
 from ...plant_model.conventions import MASTER_FMU_KINDS
@@ -21,6 +25,22 @@ __all__ = ["add_parser"]
 
 def _sigterm(signum: int, frame: object) -> None:  # signal handler signature
     raise KeyboardInterrupt
+
+
+def _fmu_kind(args: argparse.Namespace) -> str | None:
+    """``--fmu-kind``; None where the file names its kind (or cannot be read: load_sweep says why); else the
+    default kind of the FMU folder."""
+    if args.fmu_kind is not None:
+        return args.fmu_kind
+    try:
+        head = tomllib.loads(Path(args.sweep).read_text(encoding="utf-8")).get("sweep")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return None
+    if isinstance(head, dict) and "fmu_kind" in head:
+        return None
+    from ..inventory import default_fmu_kind
+
+    return default_fmu_kind(Path(args.fmu_dir) if args.fmu_dir else None)
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -34,7 +54,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         args.sweep,
         fmu_dir=Path(args.fmu_dir) if args.fmu_dir else None,
         max_steps=args.max_steps,
-        fmu_kind=args.fmu_kind,
+        fmu_kind=_fmu_kind(args),
     )
     out = Path(args.out) if args.out else Path("results") / "sweeps" / spec.name
     if out.exists() and not out.is_dir():
@@ -42,7 +62,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(
             f"{spec.source}: {len(spec.runs)} runs valid "
-            f"({len(spec.scenarios)} scenario(s), {len(spec.controllers)} controller(s)); nothing run"
+            f"({len(spec.scenarios)} scenario(s), {len(spec.controllers)} controller(s), {spec.fmu_kind} FMUs); "
+            "nothing run"
         )
         return 0
     previous = signal.signal(signal.SIGTERM, _sigterm)
@@ -59,7 +80,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         )
     finally:
         signal.signal(signal.SIGTERM, previous)
-    print(summary.line(), file=sys.stderr if summary.interrupted else sys.stdout)
+    print(f"{summary.line()} ({spec.fmu_kind} FMUs)", file=sys.stderr if summary.interrupted else sys.stdout)
     if summary.interrupted:
         print("stage6dof sweep: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
@@ -89,7 +110,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "--fmu-kind",
         choices=MASTER_FMU_KINDS,
         default=None,
-        help="which FMUs: python or native (default: [sweep] fmu_kind, else python)",
+        help="which FMUs: native (C), python (pythonfmu, the reference) or fmi3 (FMI 3.0, C) (default: [sweep] "
+        "fmu_kind, else native where built, else python)",
     )
     p.add_argument("--retry-failed", action="store_true", help="run the failed runs of a previous attempt again")
     p.add_argument("--dry-run", action="store_true", help="validate and count the runs, run nothing")

@@ -47,6 +47,17 @@ def _moving_axes(rows: Sequence[dict]) -> list[str]:
     return [a for a in POSE_AXES if any(r.get(f"max_error_pct_{a}") is not None for r in rows)]
 
 
+OUTLIER_RATIO = 10.0  # the largest value over the median beyond which a linear axis would flatten the boxes
+
+
+def _log_scale(values: Sequence[float]) -> bool:
+    """A log axis when every value is positive and the largest is :data:`OUTLIER_RATIO` × the median or more
+    (a few 250 % runs beside 0.5 % ones would leave every box a line on a linear axis)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return bool(v.size and np.all(v > 0) and v.max() >= OUTLIER_RATIO * np.median(v))
+
+
 def _box_plot(out: Path, scenario: str, rows: Sequence[dict], controllers: list[str]) -> str | None:
     import matplotlib
 
@@ -64,7 +75,10 @@ def _box_plot(out: Path, scenario: str, rows: Sequence[dict], controllers: list[
         ]
         keep = [(c, d) for c, d in zip(controllers, data, strict=True) if d]
         ax.boxplot([d for _, d in keep], tick_labels=[c for c, _ in keep], showmeans=True)
-        ax.set_title(f"{scenario} {a}")
+        log = _log_scale([x for _, d in keep for x in d])
+        if log:
+            ax.set_yscale("log")
+        ax.set_title(f"{scenario} {a}" + (" (log scale: outliers)" if log else ""), fontsize=9)
         ax.set_ylabel("max error, % of range (measured)")
         ax.tick_params(axis="x", rotation=30)
         ax.grid(alpha=0.3)
