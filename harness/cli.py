@@ -402,7 +402,7 @@ def _add_reproduce(sub: Any) -> None:
         help="all experiments, every controller, and the report",
         description="Run E1-E10 with the four controllers of docs/model.md §6 and write the report.",
     )
-    p.add_argument("--out", default="results")
+    p.add_argument("--out", default="results", help="output folder: report.md, report.html, runs/ (default results)")
     p.add_argument(
         "--duration",
         type=float,
@@ -410,7 +410,7 @@ def _add_reproduce(sub: Any) -> None:
         help="scored seconds after the first period for tracking runs (default: the full runs)",
     )
     p.add_argument("--experiments", nargs="*", default=None, help="subset, e.g. e4 e5")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed of every run (default 0)")
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")
     p.add_argument("--fmu-kind", choices=FMU_KIND_CHOICES, default=None, help=KIND_HELP)
     p.set_defaults(func=_cmd_reproduce)

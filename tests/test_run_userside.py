@@ -130,3 +130,29 @@ def test_a_spike_survives_into_the_drawn_plot():
     drawn = np.asarray(line.get_ydata())
     assert drawn.size <= 2 * ax.get_window_extent().width + 2
     assert drawn.max() == 5e-6 and drawn.min() == -4e-6
+
+
+def _subparser(name: str):
+    from stage6dof.harness.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    return sub.choices[name]
+
+
+@pytest.mark.parametrize("command", ["run", "reproduce", "sweep", "export-ssp"])
+def test_every_option_says_what_it_does_and_every_kind_is_named(command):
+    p = _subparser(command)
+    silent = [a.option_strings or a.dest for a in p._actions if not a.help and a.dest not in ("help",)]
+    if command in ("run", "reproduce", "sweep"):
+        assert silent == [], silent
+        kind = next(a for a in p._actions if a.dest == "fmu_kind")
+        assert kind.default is None  # resolved at run time: native where built
+        assert all(k in kind.help for k in kind.choices), kind.help
+    if command == "export-ssp":
+        assert any(a.dest == "fmu_kind" for a in p._actions)
+
+
+def test_run_help_lists_every_experiment():
+    text = _subparser("run").format_help()
+    for n in range(1, 11):
+        assert f"\n  e{n} " in text, n
