@@ -167,7 +167,8 @@ def test_the_c_loop_equals_the_python_loop_bit_for_bit(pair):
     np.testing.assert_array_equal(rows[:, 0], np.arange(rows.shape[0]) * case.every * 1e-4)
     if case.controller_params:  # the discrete columns really vary
         col = {name: rows[:, py.columns.index(name)] for name in DISCRETE}
-        assert {0, 1} <= set(col["controller.solver_status"].astype(int))
+        status = set(col["controller.solver_status"].astype(int))  # 1 solved, 2 budget spent (docs/worst-case.md §2)
+        assert 0 in status and status & {1, 2}
         assert set(col["controller.bound_active"]) == {0.0, 1.0}
         assert col["controller.qp_iterations"].max() > 0
 

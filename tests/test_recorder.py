@@ -149,7 +149,9 @@ def test_sigkill_leaves_a_file_readable_up_to_its_last_full_block(fmu_dir, tmp_p
     assert rows.shape[0] >= seen >= blocks * BLOCK_ROWS
     assert rows.shape[0] % BLOCK_ROWS == 0 or fmt == "csv"  # whole blocks (CSV: whole lines)
     np.testing.assert_array_equal(rows[:, 0], np.arange(rows.shape[0]) * 1e-4)  # no torn row
-    assert np.isfinite(rows).all() and len(cols) == rows.shape[1] == 34
+    # time, 33 FMU outputs, and r(t) beside the Trajectory's led output (docs/running.md §2)
+    assert np.isfinite(rows).all() and len(cols) == rows.shape[1] == 34 + 6
+    assert "trajectory.x_ref" in cols and "trajectory.x_ref_led" in cols
     if fmt == "parquet":
         assert (tmp_path / PARQUET_FALLBACK).exists()  # no footer: read from the fallback stream
     assert not (tmp_path / "metrics.json").exists()  # it really died mid-run
