@@ -41,6 +41,7 @@ wine-tools:
 
 $(FMU_STAMP): $(STAMP) $(FMU_SOURCES) | native-tools
 	$(PY) -m stage6dof.fmus.build --out $(FMU_DIR)
+	$(PY) -m stage6dof.harness.hil.runner_build
 	touch $(FMU_STAMP)
 
 # make fmus PARAMS=my-stage.toml: every FMU kind from another parameter file, into build/fmus-<sha8>/

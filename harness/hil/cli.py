@@ -84,11 +84,11 @@ def _summary(s: dict) -> str:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
-    from .bridge import Bridge
+    from .runner_cli import make_bridge
 
     cfg = config_from_args(args)
     cfg.on_running = lambda side: print(f"stage6dof hil: {side} running", file=sys.stderr, flush=True)
-    bridge = Bridge(cfg)
+    bridge = make_bridge(cfg, args)
     try:
         stats = bridge.run()
     except KeyboardInterrupt:
@@ -217,5 +217,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="set an FMU parameter (repeatable)")
     p.add_argument("--cpu", type=int, default=None, help="pin the bridge to this CPU")
+    from .runner_cli import add_runner_options
+
+    add_runner_options(p)
     p.set_defaults(func=_cmd_serve)
     _add_play(sub)
