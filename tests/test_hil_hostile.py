@@ -48,8 +48,10 @@ from stage6dof.harness.hil.sequence import (
 )
 from stage6dof.harness.recorder import read_timeseries
 from stage6dof.plant_model.parameters import parse_parameters
+from tests import test_hil_loop
 from tests.test_hil_loop import _finish, _free_ports, _Proc, _serve
 
+hil_fmus = test_hil_loop.hil_fmus  # the fixture: Python bridge and native runner alike
 INF, NAN = math.inf, math.nan
 QUIET = "100000"  # watchdog and hold periods (10 s): a loaded machine's stalls of the test peer never fire them
 BIG = 2.0**53  # the first number a counter may not reach
@@ -362,7 +364,7 @@ def _stats(path: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def plant_run(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+def plant_run(hil_fmus: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
     """A plant bridge whose very first datagram is a forged jump, then valid traffic with hostile datagrams."""
     tmp = tmp_path_factory.mktemp("plant_hostile")
     peer = _Peer()
@@ -370,7 +372,7 @@ def plant_run(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
     peer.dst = ("127.0.0.1", pp)
     stats, trace = tmp / "plant.json", tmp / "plant.csv"
     plant = _serve(
-        fmu_dir / "StagePlant.fmu",
+        hil_fmus / "StagePlant.fmu",
         pp,
         peer.port,
         "--duration",
@@ -455,7 +457,7 @@ RUN_PERIODS = 1500  # the controller runs at least this long before the peer's s
 
 
 @pytest.fixture(scope="module")
-def controller_run(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+def controller_run(hil_fmus: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
     """A DMPC bridge fed by a crafted plant: forged first datagram, hostile datagrams, then the plant's stop."""
     tmp = tmp_path_factory.mktemp("ctrl_hostile")
     peer = _Peer()
@@ -463,7 +465,7 @@ def controller_run(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> d
     peer.dst = ("127.0.0.1", cp)
     stats, trace = tmp / "ctrl.json", tmp / "ctrl.csv"
     ctrl = _serve(
-        fmu_dir / "DMPC.fmu",
+        hil_fmus / "DMPC.fmu",
         cp,
         peer.port,
         *("--scenario", "e5", "--duration", "30", "--stats", str(stats), "--record", str(trace)),
@@ -526,14 +528,14 @@ def test_controller_bridge_applies_none_of_the_hostile_datagrams(controller_run:
     assert ramp.size and ramp[0] >= RUN_PERIODS, "the forged first stop sent the controller to the ramp"
 
 
-def test_a_flood_of_garbage_leaves_exact_counts_and_loses_no_valid_datagram(fmu_dir: Path, tmp_path: Path) -> None:
+def test_a_flood_of_garbage_leaves_exact_counts_and_loses_no_valid_datagram(hil_fmus: Path, tmp_path: Path) -> None:
     """50 000 garbage datagrams in about 2 s, one valid datagram after every 20."""
     peer = _Peer()
     (pp,) = _free_ports(1)
     peer.dst = ("127.0.0.1", pp)
     stats = tmp_path / "plant.json"
     plant = _serve(
-        fmu_dir / "StagePlant.fmu",
+        hil_fmus / "StagePlant.fmu",
         pp,
         peer.port,
         *("--duration", "60", "--stats", str(stats), "--watchdog-periods", QUIET),
@@ -667,13 +669,13 @@ def test_a_plant_loop_that_raises_stops_and_writes_status_error(fmu_dir: Path, t
 # --- the PID FMU ----------------------------------------------------------------------------
 
 
-def test_the_pid_bridge_runs_with_limits_from_its_own_parameter_file(fmu_dir: Path, tmp_path: Path) -> None:
+def test_the_pid_bridge_runs_with_limits_from_its_own_parameter_file(hil_fmus: Path, tmp_path: Path) -> None:
     peer = _Peer()
     (cp,) = _free_ports(1)
     peer.dst = ("127.0.0.1", cp)
     stats = tmp_path / "pid.json"
     ctrl = _serve(
-        fmu_dir / "PID.fmu",
+        hil_fmus / "PID.fmu",
         cp,
         peer.port,
         *("--scenario", "e5", "--duration", "0.5", "--stats", str(stats)),
@@ -693,7 +695,7 @@ def test_the_pid_bridge_runs_with_limits_from_its_own_parameter_file(fmu_dir: Pa
     assert rc == 0, f"{out}\n{err}"  # the bridge takes the PID's FMU state at start
     s = _stats(stats)
     assert s["status"] == "completed" and s["steps"] == 5000
-    with zipfile.ZipFile(fmu_dir / "PID.fmu") as z:
+    with zipfile.ZipFile(hil_fmus / "PID.fmu") as z:
         own = parse_parameters(tomllib.loads(z.read("resources/stage6dof.toml").decode()))
     limits = s["bridge"]["safe_state"]
     assert limits["du_max_per_sample"] == [own.value("du_max_in")] * 3 + [own.value("du_max_out")] * 3

@@ -90,6 +90,13 @@ class _Proc:
         self.p.kill()
 
 
+@pytest.fixture(scope="module", params=["python", "native"])
+def hil_fmus(request: pytest.FixtureRequest) -> Path:
+    """The FMU folder a bridge serves: the Python FMUs (the Python bridge) or the native ones
+    (``--runner auto`` serves them with the native C runner, harness/hil/runner.py)."""
+    return request.getfixturevalue("fmu_dir" if request.param == "python" else "native_fmu_dir")
+
+
 def _serve(fmu: Path, bind: int, peer: int, *extra: str) -> _Proc:
     cmd = [
         sys.executable,
@@ -241,7 +248,7 @@ def _closed_loop(fmu_dir: Path, tmp: Path, offline: dict, factor: float, check, 
     )
 
 
-def test_two_bridges_close_the_loop(fmu_dir: Path, offline: dict, tmp_path: Path) -> None:
+def test_two_bridges_close_the_loop(hil_fmus: Path, offline: dict, tmp_path: Path) -> None:
     def check(ctrl: dict, plant: dict) -> None:
         assert ctrl["status"] == "completed" and ctrl["steps"] == int(RUN_S / 1e-4)
         assert plant["status"] == "peer stopped"
@@ -251,10 +258,10 @@ def test_two_bridges_close_the_loop(fmu_dir: Path, offline: dict, tmp_path: Path
             assert d["malformed"] == 0 and d["duplicate"] == 0 and d["out_of_order"] == 0 and d["lost"] == 0
             assert d["received"] > 0 and d["sent"] >= s["steps"]
 
-    _closed_loop(fmu_dir, tmp_path, offline, 2.0, check)
+    _closed_loop(hil_fmus, tmp_path, offline, 2.0, check)
 
 
-def test_faults_injected_on_the_plant_side(fmu_dir: Path, offline: dict, tmp_path: Path) -> None:
+def test_faults_injected_on_the_plant_side(hil_fmus: Path, offline: dict, tmp_path: Path) -> None:
     def check(ctrl: dict, plant: dict) -> None:
         assert ctrl["status"] == "completed" and plant["status"] == "peer stopped"
         assert ctrl["safe_state_events"] == [] and plant["safe_state_events"] == []
@@ -271,7 +278,7 @@ def test_faults_injected_on_the_plant_side(fmu_dir: Path, offline: dict, tmp_pat
         assert rx["malformed"] == 0
 
     _closed_loop(
-        fmu_dir,
+        hil_fmus,
         tmp_path,
         offline,
         3.0,
@@ -280,14 +287,14 @@ def test_faults_injected_on_the_plant_side(fmu_dir: Path, offline: dict, tmp_pat
     )
 
 
-def test_peer_killed_watchdog_ramps_to_bias(fmu_dir: Path, tmp_path: Path) -> None:
+def test_peer_killed_watchdog_ramps_to_bias(hil_fmus: Path, tmp_path: Path) -> None:
     params = load_parameters()
     cp, pp = _free_ports(2)
     watchdog = 100
     trace, stats = tmp_path / "ctrl.csv", tmp_path / "ctrl.json"
-    plant = _serve(fmu_dir / "StagePlant.fmu", pp, cp, "--duration", "30", "--watchdog-periods", QUIET_WATCHDOG)
+    plant = _serve(hil_fmus / "StagePlant.fmu", pp, cp, "--duration", "30", "--watchdog-periods", QUIET_WATCHDOG)
     ctrl = _serve(
-        fmu_dir / "DMPC.fmu",
+        hil_fmus / "DMPC.fmu",
         cp,
         pp,
         "--scenario",
@@ -375,12 +382,12 @@ class _TestPeer:
         self.sock.close()
 
 
-def test_malformed_datagrams_are_counted_and_never_applied(fmu_dir: Path, tmp_path: Path) -> None:
+def test_malformed_datagrams_are_counted_and_never_applied(hil_fmus: Path, tmp_path: Path) -> None:
     peer = _TestPeer()
     (pp,) = _free_ports(1)
     stats, trace = tmp_path / "plant.json", tmp_path / "plant.csv"
     plant = _serve(
-        fmu_dir / "StagePlant.fmu",
+        hil_fmus / "StagePlant.fmu",
         pp,
         peer.port,
         "--duration",
@@ -451,11 +458,11 @@ def test_malformed_datagrams_are_counted_and_never_applied(fmu_dir: Path, tmp_pa
         ({"count": 4}, ("sends 4 values", "receives 6")),
     ],
 )
-def test_first_datagram_mismatch_stops_the_bridge(fmu_dir: Path, tmp_path: Path, bad: dict, words: tuple) -> None:
+def test_first_datagram_mismatch_stops_the_bridge(hil_fmus: Path, tmp_path: Path, bad: dict, words: tuple) -> None:
     peer = _TestPeer()
     (pp,) = _free_ports(1)
     stats = tmp_path / "plant.json"
-    plant = _serve(fmu_dir / "StagePlant.fmu", pp, peer.port, "--duration", "30", "--stats", str(stats))
+    plant = _serve(hil_fmus / "StagePlant.fmu", pp, peer.port, "--duration", "30", "--stats", str(stats))
     try:
         end = time.monotonic() + 90
         while time.monotonic() < end and not peer.got:
