@@ -26,7 +26,13 @@ void s6d_wd_init(s6d_watchdog *w, int controller, int64_t watchdog_periods, int6
 }
 
 static void event(s6d_watchdog *w, int64_t period, const char *ev, const char *reason) {
-    if (w->nevents >= S6D_MAX_EVENTS) return;
+    if (w->nevents == w->cap_events) {
+        int cap = w->cap_events ? 2 * w->cap_events : 64;
+        s6d_event *grown = realloc(w->events, sizeof(s6d_event) * (size_t)cap);
+        if (!grown) return;
+        w->events = grown;
+        w->cap_events = cap;
+    }
     s6d_event *e = &w->events[w->nevents++];
     e->period = period;
     snprintf(e->event, sizeof e->event, "%s", ev);

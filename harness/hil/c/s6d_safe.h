@@ -6,7 +6,6 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define S6D_MAX_EVENTS 64
 
 typedef struct {
     int64_t period;
@@ -24,8 +23,8 @@ typedef struct {
     int nramp;
     const int *slots;
     const double *bias, *du;
-    s6d_event events[S6D_MAX_EVENTS];
-    int nevents;
+    s6d_event *events; /* grown as needed: a transition is rare, and every one is kept */
+    int nevents, cap_events;
 } s6d_watchdog;
 
 void s6d_wd_init(s6d_watchdog *w, int controller, int64_t watchdog_periods, int64_t hold_periods, int64_t period_ns,
