@@ -37,19 +37,22 @@ def _children(pid: int) -> list[int]:
     return [int(x) for x in text.split()]
 
 
-def _runner_maps(proc, timeout: float = 60.0) -> str:
-    """The memory map of the runner process the bridge command started (its child)."""
-    end = time.monotonic() + timeout
+def _runner_maps(proc, model: str, timeout: float = 90.0) -> str:
+    """The memory map of the runner process the bridge command started (its child), once it has
+    loaded the FMU's library (or the last map read, if it never does)."""
+    end, maps = time.monotonic() + timeout, ""
     while time.monotonic() < end:
         for child in _children(proc.p.pid):
             try:
-                exe = Path(f"/proc/{child}/exe").resolve().name
-                if exe.startswith("s6d_runner"):
-                    return Path(f"/proc/{child}/maps").read_text()
+                if Path(f"/proc/{child}/exe").resolve().name.startswith("s6d_runner"):
+                    maps = Path(f"/proc/{child}/maps").read_text()
             except OSError:
                 continue
+            if f"/{model}.so" in maps:
+                return maps
         time.sleep(0.05)
-    raise AssertionError(f"no runner process under the bridge command within {timeout} s: {''.join(proc.err)}")
+    assert maps, f"no runner process under the bridge command within {timeout} s: {''.join(proc.err)}"
+    return maps
 
 
 @pytest.fixture(scope="module", params=["native", "fmi3"])
@@ -73,7 +76,7 @@ def native_pair(request: pytest.FixtureRequest, native_fmu_dirs: dict, tmp_path_
             *("--scenario", "e5", "--duration", str(RUN_S), "--stats", str(tmp / "ctrl.json")),
             *("--watchdog-periods", QUIET_WATCHDOG),
         )
-        maps = {"plant": _runner_maps(plant), "controller": _runner_maps(ctrl)}
+        maps = {"plant": _runner_maps(plant, "StagePlant"), "controller": _runner_maps(ctrl, "DMPC")}
         rc_c, out_c, err_c = _finish(ctrl, 120)
         rc_p, out_p, err_p = _finish(plant, 60)
     finally:
