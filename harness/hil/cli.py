@@ -222,3 +222,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_runner_options(p)
     p.set_defaults(func=_cmd_serve)
     _add_play(sub)
+    from .dcp_cli import add_dcp_parsers
+
+    add_dcp_parsers(sub)

@@ -33,6 +33,12 @@ def add_runner_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--floor-s", type=float, default=None, help="native: measure the VM floor this long first, s (default 1)"
     )
+    p.add_argument(
+        "--transport",
+        choices=("udp", "dcp"),
+        default="udp",
+        help="udp: our datagram (docs/interfaces.md §7); dcp: the native runner as a DCP 1.0 slave on --bind",
+    )
 
 
 def choose_runner(requested: str, fmu: Path) -> str:
@@ -50,6 +56,8 @@ def make_bridge(cfg, args: argparse.Namespace):
     from .runner import NativeBridge, NativeOptions
 
     runner = choose_runner(args.runner, cfg.fmu)
+    if args.transport == "dcp" and runner == "python":
+        raise HarnessError("--transport dcp: the DCP slave is the native runner (a compiled FMU, not --runner python)")
     tuned = {"--spin-us": args.spin_us, "--fifo": args.fifo, "--floor-s": args.floor_s}
     if runner == "python":
         given = [k for k, v in tuned.items() if v is not None] + (["--mlock"] if args.mlock else [])
@@ -62,4 +70,8 @@ def make_bridge(cfg, args: argparse.Namespace):
         fifo=0 if args.fifo is None else args.fifo,
         floor_s=1.0 if args.floor_s is None else args.floor_s,
     )
+    if args.transport == "dcp":
+        from .dcp_slave import DcpSlave
+
+        return DcpSlave(cfg, opts)
     return NativeBridge(cfg, opts)

@@ -122,6 +122,9 @@ static int line(s6d_plan *p, char *buf) {
     T("out_json", p->out_json);
     T("out_rows", p->out_rows);
     T("out_floor", p->out_floor);
+    I("transport", p->transport);
+    T("dcp_uuid", p->dcp_uuid);
+    I("exit_on_deregister", p->exit_on_deregister);
 #undef I
 #undef D
 #undef T
@@ -173,7 +176,7 @@ int s6d_plan_read(const char *path, s6d_plan *p, char *err, size_t err_len) {
         }
     }
     fclose(f);
-    if (!bad && (p->step_ns < 1000 || p->send.nsig < 1 || p->recv.nsig < 1 || p->window < 1 || p->resync_after < 2)) {
+    if (!bad && (p->step_ns < 1000 || p->send.nsig < 1 || (p->recv.nsig < 1 && !p->transport) || p->window < 1 || p->resync_after < 2)) {
         snprintf(err, err_len, "plan %s: step, signals or sequence window missing", path);
         bad = 1;
     }

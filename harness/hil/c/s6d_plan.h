@@ -58,6 +58,9 @@ typedef struct {
     int64_t window;
     int resync_after;
     char out_json[S6D_TEXT], out_rows[S6D_TEXT], out_floor[S6D_TEXT];
+    int transport;          /* 0: the §7 datagram; 1: DCP 1.0 over UDP_IPv4 (s6d_dcp.c) */
+    char dcp_uuid[64];      /* 32 hex digits: the slave's uuid */
+    int exit_on_deregister; /* DCP: end the process when the master deregisters */
 } s6d_plan;
 
 /* 0, or -1 with err filled (the line and what is wrong with it). */

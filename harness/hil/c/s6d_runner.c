@@ -13,6 +13,7 @@
 #include <sys/mman.h>
 #include <sys/prctl.h>
 
+#include "s6d_dcp.h"
 #include "s6d_report.h"
 
 static void on_signal(int sig) { s6d_stop_signal = sig; }
@@ -83,6 +84,17 @@ static int finish(s6d_session *s, s6d_rt *rt, const char *error) {
     return bad ? 1 : 0;
 }
 
+/* DCP: the FMU is instantiated at STC_configure; the floor first, on the step of the plan. */
+static int serve_dcp(s6d_session *s, s6d_rt *rt) {
+    s->T = s->p->step_ns;
+    s->spin_ns = s->p->spin_ns;
+    measure_floor(s, rt);
+    int bad = s6d_dcp_serve(s, rt) | s6d_write_floor(s, rt);
+    if (s->fmu_ready) s->fmu.ops->release(&s->fmu);
+    s6d_link_close(&s->link);
+    return bad;
+}
+
 int main(int argc, char **argv) {
     static s6d_plan plan;
     static s6d_session s;
@@ -104,6 +116,7 @@ int main(int argc, char **argv) {
     if (s6d_link_open(&s.link, plan.bind_host, plan.bind_port, plan.peer_host, plan.peer_port, plan.send.nsig,
                       plan.recv.nsig, plan.window, plan.resync_after, &s.epoch_ns, plan.step_ns, err, sizeof err))
         return finish(&s, &rt, err);
+    if (plan.transport == 1) return serve_dcp(&s, &rt);
     if (s6d_session_setup(&s, &plan, err, sizeof err)) return finish(&s, &rt, err[0] ? err : s.end_reason);
     measure_floor(&s, &rt);
     if (s6d_connect(&s, err, sizeof err)) {

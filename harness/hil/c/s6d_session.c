@@ -51,7 +51,7 @@ bad:
 
 /* --- records ------------------------------------------------------------------------------- */
 
-static void record(s6d_session *s, int64_t jitter, int64_t steptime) {
+void s6d_record(s6d_session *s, int64_t jitter, int64_t steptime) {
     int64_t c = s->nrows / S6D_CHUNK_ROWS, r = s->nrows % S6D_CHUNK_ROWS;
     if (c >= S6D_MAX_CHUNKS) return;
     if (!s->chunks[c] && !(s->chunks[c] = malloc(sizeof(double) * (size_t)(S6D_CHUNK_ROWS * s->row_width)))) return;
@@ -106,7 +106,7 @@ static int set_io(s6d_session *s, const s6d_io *io, double *vals, const double *
     return 0;
 }
 
-static int step(s6d_session *s, int fresh) {
+int s6d_step(s6d_session *s, int fresh) {
     const s6d_plan *p = s->p;
     if (fresh) {
         memcpy(s->recv_buf, s->link.newest + S6D_HEADER, sizeof(double) * (size_t)p->recv.nsig);
@@ -288,7 +288,7 @@ static int period(s6d_session *s) {
     }
     int status = s6d_wd_tick(&s->wd, s->j, fresh, peer_stopped, start);
     if (status == ST_RUNNING || (status == ST_HOLDING && !s->p->controller)) {
-        if (step(s, fresh)) return -1;
+        if (s6d_step(s, fresh)) return -1;
     } else if (status == ST_RAMPING) {
         s6d_wd_advance_ramp(&s->wd, s->j, s->send_buf);
         status = s->wd.state;
@@ -299,7 +299,7 @@ static int period(s6d_session *s) {
     send_status(s, status);
     if (l->align_blocks_done > s->align_done) realign(s);
     int64_t end = s6d_now_ns();
-    record(s, start - dl, end - start);
+    s6d_record(s, start - dl, end - start);
     if (end > dl + s->T) s->misses++;
     s->last_end = end;
     s->k++;
@@ -318,7 +318,7 @@ static void ramp_out(s6d_session *s) {
         int64_t start = s6d_wait(s, s->epoch_ns + s->k * s->T, &bad);
         s6d_wd_advance_ramp(&s->wd, s->j, s->send_buf);
         s->status = s->wd.state;
-        record(s, -1, -1);
+        s6d_record(s, -1, -1);
         send_status(s, s->wd.state);
         s->last_end = s6d_now_ns();
         if (s->j == 0) s->first_start = start;

@@ -49,5 +49,9 @@ int s6d_connect(s6d_session *s, char *err, size_t err_len);
 void s6d_run(s6d_session *s);
 void s6d_finish(s6d_session *s);
 void s6d_set_end(s6d_session *s, const char *status, const char *reason);
+/* Inputs (when fresh: the newest values), reference row, doStep, outputs read and checked. */
+int s6d_step(s6d_session *s, int fresh);
+/* One row of the records: period, step, status, peer sequence, timing, values held and sent. */
+void s6d_record(s6d_session *s, int64_t jitter_ns, int64_t steptime_ns);
 
 #endif
