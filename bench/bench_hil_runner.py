@@ -13,23 +13,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+try:  # python -m bench, or python bench/bench_hil_runner.py
+    from .bench_hil import _ports
+except ImportError:
+    from bench_hil import _ports  # type: ignore[no-redef]
+
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _ports() -> tuple[int, int]:
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = tuple(s.getsockname()[1] for s in socks)
-    for s in socks:
-        s.close()
-    return ports  # type: ignore[return-value]
 
 
 def _serve(fmu: Path, bind: int, peer: int, stats: str, *extra: str) -> list[str]:

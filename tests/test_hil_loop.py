@@ -170,25 +170,31 @@ def _pair(fmu_dir: Path, tmp: Path, plant_extra: tuple[str, ...] = (), ctrl_extr
     return json.loads((tmp / "ctrl.json").read_text()), json.loads((tmp / "plant.json").read_text())
 
 
-@pytest.fixture(scope="module")
-def offline(fmu_dir: Path) -> dict[str, dict[str, float]]:
-    """Per-axis max and RMS error of the master's offline Jacobi run, same window as the bridge (SI)."""
+def offline_errors(fmu_dir: Path, run_s: float = RUN_S) -> dict[str, dict[str, float]]:
+    """Per-axis max and RMS error of the master's offline Jacobi run of E5 with the FMUs of
+    ``fmu_dir``, in the bridge's window (SI)."""
     from stage6dof.harness.master import Master
     from stage6dof.harness.scenarios import RunSpec, build_system
 
     params = load_parameters()
-    system = build_system(RunSpec("e5", "dmpc", preview=0, coupling="jacobi", duration_s=RUN_S), params, fmu_dir)
+    system = build_system(RunSpec("e5", "dmpc", preview=0, coupling="jacobi", duration_s=run_s), params, fmu_dir)
     result = Master(system).run()
     assert result.status == "ok", result.error
     rows, cols = result.rows(), result.columns
     t = rows[:, 0]
     ref = scenario_reference("e5", params)
-    mask = (t >= ref.period_s) & (t < RUN_S - 1e-12)
+    mask = (t >= ref.period_s) & (t < run_s - 1e-12)
     err = ref.sample(t[mask]) - rows[mask][:, [cols.index(f"plant.{a}_meas") for a in POSE_AXES]]
     return {
         a: {"max_error": float(np.max(np.abs(err[:, j]))), "rms_error": float(np.sqrt(np.mean(err[:, j] ** 2)))}
         for j, a in enumerate(POSE_AXES)
     }
+
+
+@pytest.fixture(scope="module")
+def offline(fmu_dir: Path) -> dict[str, dict[str, float]]:
+    """The offline Jacobi run's errors (:func:`offline_errors`) with the Python FMUs."""
+    return offline_errors(fmu_dir)
 
 
 # A tracking comparison with the offline run only means something if the loop ran in real

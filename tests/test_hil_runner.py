@@ -24,7 +24,15 @@ from stage6dof.harness.hil.runner_build import build_runner
 from stage6dof.harness.hil.runner_cli import choose_runner
 from stage6dof.harness.hil.runner_plan import FmuView, io_block
 from stage6dof.plant_model.conventions import POSE_MEAS, VOLTAGES
-from tests.test_hil_loop import QUIET_WATCHDOG, _finish, _free_ports, _realtime, _serve, _tracking_failures
+from tests.test_hil_loop import (
+    QUIET_WATCHDOG,
+    _finish,
+    _free_ports,
+    _realtime,
+    _serve,
+    _tracking_failures,
+    offline_errors,
+)
 
 RUN_S = 3.0
 
@@ -123,25 +131,7 @@ def test_the_native_pair_runs_the_whole_scenario_and_reports_the_bridge_statisti
 @pytest.fixture(scope="module")
 def offline_native(native_fmu_dirs: dict) -> dict:
     """`stage6dof run --fmu-kind native` of E5, Jacobi (the link's one sample), per-axis errors."""
-    from stage6dof.controller.catalogue import scenario_reference
-    from stage6dof.harness.master import Master
-    from stage6dof.harness.scenarios import RunSpec, build_system
-    from stage6dof.plant_model.conventions import POSE_AXES
-    from stage6dof.plant_model.parameters import load_parameters
-
-    params = load_parameters()
-    spec = RunSpec("e5", "dmpc", preview=0, coupling="jacobi", duration_s=RUN_S)
-    result = Master(build_system(spec, params, native_fmu_dirs["native"])).run()
-    assert result.status == "ok", result.error
-    rows, cols = result.rows(), result.columns
-    t = rows[:, 0]
-    ref = scenario_reference("e5", params)
-    mask = (t >= ref.period_s) & (t < RUN_S - 1e-12)
-    err = ref.sample(t[mask]) - rows[mask][:, [cols.index(f"plant.{a}_meas") for a in POSE_AXES]]
-    return {
-        a: {"max_error": float(np.max(np.abs(err[:, j]))), "rms_error": float(np.sqrt(np.mean(err[:, j] ** 2)))}
-        for j, a in enumerate(POSE_AXES)
-    }
+    return offline_errors(native_fmu_dirs["native"], RUN_S)
 
 
 def test_the_native_pair_tracks_like_the_offline_native_run(native_pair: dict, offline_native: dict) -> None:

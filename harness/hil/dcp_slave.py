@@ -11,21 +11,16 @@ period (:func:`slave_uuid`, :func:`write_dcpx`: the slave description).
 
 from __future__ import annotations
 
-import json
-import tempfile
 import uuid
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fmpy import extract
 
 from ..errors import HarnessError
-from .runner import NativeBridge, _launch, _records
-from .runner_build import ensure_runner
+from .runner import NativeBridge, _floor, _records
 from .signals import CONTROLLER
-from .stats import write_json
 
 __all__ = ["DcpSlave", "slave_uuid", "write_dcpx", "time_resolution"]
 
@@ -57,28 +52,15 @@ class DcpSlave(NativeBridge):
         }
         return out
 
-    def run(self) -> dict[str, Any]:
-        self._checks()
-        st = self._prepare()
-        self.stats = self._bridge_section(st)
-        self.stats["bridge"]["transport"] = "DCP 1.0 UDP_IPv4"
-        runner = ensure_runner()
-        with tempfile.TemporaryDirectory(prefix="s6d_dcp_") as tmp:
-            work = Path(tmp)
-            fmu_dir = Path(extract(str(self.cfg.fmu), unzipdir=str(work / "fmu")))
-            plan = self._plan(st, work, fmu_dir)
-            rc, err = _launch(runner, plan)
-            path = work / "result.json"
-            if not path.is_file():
-                raise HarnessError(f"the DCP slave exited {rc} without results: {' '.join(err.split())[-400:]}")
-            r = json.loads(path.read_text())
-            rows = np.fromfile(work / "rows.f64", dtype="<f8").reshape(-1, int(r["row_width"]))
+    def _bridge_section(self, st) -> dict[str, Any]:
+        out = super()._bridge_section(st)
+        out["bridge"]["transport"] = "DCP 1.0 UDP_IPv4"
+        return out
+
+    def _compose(self, st, r: dict[str, Any], rows: np.ndarray, floor: np.ndarray) -> None:
+        """The slave's results (states visited, PDU and data counts, timing, tracking)."""
         self._dcp_stats(st, r, rows)
-        if self.cfg.stats is not None:
-            write_json(self.cfg.stats, self.stats)
-        if self.stats["status"] == "error":
-            raise HarnessError(self.stats["reason"])
-        return self.stats
+        self.stats["vm_floor"] = _floor(floor, r, st.h)
 
     def _dcp_stats(self, st, r: dict[str, Any], rows: np.ndarray) -> None:
         from .pacing import percentiles

@@ -218,6 +218,19 @@ class NativeBridge(Bridge):
         self._checks()
         st = self._prepare()
         self.stats = self._bridge_section(st)
+        self._compose(st, *self._execute(st))
+        if self.cfg.stats is not None:
+            try:
+                write_json(self.cfg.stats, self.stats)
+            except OSError as exc:
+                if self.stats["status"] != "error":
+                    raise HarnessError(f"--stats {self.cfg.stats}: cannot write: {exc.strerror or exc}") from exc
+        if self.stats["status"] == "error":
+            raise HarnessError(self.stats["reason"])
+        return self.stats
+
+    def _execute(self, st: _Setup) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
+        """Extract the FMU, write the plan, run the runner: its results, per-period rows, floor jitter."""
         runner = ensure_runner()
         with tempfile.TemporaryDirectory(prefix="s6d_runner_") as tmp:
             work = Path(tmp)
@@ -231,16 +244,7 @@ class NativeBridge(Bridge):
             result = json.loads(result_path.read_text())
             rows = np.fromfile(work / "rows.f64", dtype="<f8").reshape(-1, int(result["row_width"]))
             floor = np.fromfile(work / "floor.i64", dtype="<i8")
-        self._compose(st, result, rows, floor)
-        if self.cfg.stats is not None:
-            try:
-                write_json(self.cfg.stats, self.stats)
-            except OSError as exc:
-                if self.stats["status"] != "error":
-                    raise HarnessError(f"--stats {self.cfg.stats}: cannot write: {exc.strerror or exc}") from exc
-        if self.stats["status"] == "error":
-            raise HarnessError(self.stats["reason"])
-        return self.stats
+        return result, rows, floor
 
     # --- the statistics --------------------------------------------------------------------
     def _compose(self, st: _Setup, r: dict[str, Any], rows: np.ndarray, floor: np.ndarray) -> None:

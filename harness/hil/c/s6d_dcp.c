@@ -71,19 +71,6 @@ static uint32_t u32(const unsigned char *p) { return (uint32_t)u16(p) | (uint32_
 static uint64_t u64(const unsigned char *p) { return (uint64_t)u32(p) | (uint64_t)u32(p + 4) << 32; }
 static void put16(unsigned char *p, uint16_t v) { p[0] = (unsigned char)v, p[1] = (unsigned char)(v >> 8); }
 
-static double f64(const unsigned char *p) {
-    uint64_t u = u64(p);
-    double d;
-    memcpy(&d, &u, 8);
-    return d;
-}
-
-static void put64(unsigned char *p, double d) {
-    uint64_t u;
-    memcpy(&u, &d, 8);
-    for (int i = 0; i < 8; i++, u >>= 8) p[i] = (unsigned char)u;
-}
-
 /* --- responses ---------------------------------------------------------------------------- */
 
 static void reply(dcp *d, const struct sockaddr_in *to, size_t n) {
@@ -229,7 +216,7 @@ static void send_outputs(dcp *d) {
     d->tx[0] = DAT_INPUT_OUTPUT;
     put16(d->tx + 1, d->dat_out_seq++);
     put16(d->tx + 3, d->out_id);
-    for (int i = 0; i < d->n_out; i++) put64(d->tx + 5 + 8 * i, d->s->send_buf[d->out_map[i]]);
+    for (int i = 0; i < d->n_out; i++) s6d_put_le(d->tx + 5 + 8 * i, d->s->send_buf[d->out_map[i]]);
     sendto(d->dat >= 0 ? d->dat : d->ctl, d->tx, 5 + 8 * (size_t)d->n_out, 0, (struct sockaddr *)&d->target,
            sizeof d->target);
 }
@@ -425,7 +412,7 @@ static void take_data(dcp *d, const unsigned char *p, size_t n) {
     }
     double v[S6D_MAX_SIG];
     for (int i = 0; i < d->n_in; i++) {
-        v[i] = f64(p + 5 + 8 * i);
+        v[i] = s6d_get_le(p + 5 + 8 * i);
         if (v[i] - v[i] != 0.0) {
             d->dat_bad++;
             return;

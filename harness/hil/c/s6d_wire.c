@@ -10,7 +10,7 @@
 const char *const s6d_reason_names[R_N] = {"short", "magic", "version", "count", "length", "header", "nan"};
 const char *const s6d_field_names[F_N] = {"seq", "echo", "time", "status"};
 
-static double get_le(const unsigned char *p) {
+double s6d_get_le(const unsigned char *p) {
     uint64_t u = 0;
     for (int i = 7; i >= 0; i--) u = (u << 8) | p[i];
     double d;
@@ -18,7 +18,7 @@ static double get_le(const unsigned char *p) {
     return d;
 }
 
-static void put_le(unsigned char *p, double d) {
+void s6d_put_le(unsigned char *p, double d) {
     uint64_t u;
     memcpy(&u, &d, 8);
     for (int i = 0; i < 8; i++, u >>= 8) p[i] = (unsigned char)(u & 0xff);
@@ -38,7 +38,7 @@ int s6d_check(s6d_codec *c, const unsigned char *buf, size_t nbytes, double *out
     double h[S6D_HEADER];
     size_t in_size = 8u * (size_t)(S6D_HEADER + c->n_recv);
     if (nbytes < 8 * S6D_HEADER || nbytes % 8) return R_SHORT;
-    for (int i = 0; i < S6D_HEADER; i++) h[i] = get_le(buf + 8 * i);
+    for (int i = 0; i < S6D_HEADER; i++) h[i] = s6d_get_le(buf + 8 * i);
     if (h[0] != S6D_MAGIC) return R_MAGIC;
     if (h[1] != S6D_VERSION) return R_VERSION;
     if (h[6] != (double)c->n_recv) return R_COUNT;
@@ -48,7 +48,7 @@ int s6d_check(s6d_codec *c, const unsigned char *buf, size_t nbytes, double *out
         c->header_fields[bad]++;
         return R_HEADER;
     }
-    for (int i = 0; i < S6D_HEADER + c->n_recv; i++) out[i] = get_le(buf + 8 * i);
+    for (int i = 0; i < S6D_HEADER + c->n_recv; i++) out[i] = s6d_get_le(buf + 8 * i);
     for (int i = S6D_HEADER; i < S6D_HEADER + c->n_recv; i++)
         if (!isfinite(out[i])) return R_NAN;
     return R_GOOD;
@@ -65,8 +65,8 @@ int s6d_first_check(const s6d_codec *c, const unsigned char *buf, size_t nbytes,
                     size_t msg_len) {
     char t[40];
     if (nbytes < 8 * S6D_HEADER) return 0;
-    if (get_le(buf) != S6D_MAGIC) return 0;
-    double version = get_le(buf + 8), n = get_le(buf + 48);
+    if (s6d_get_le(buf) != S6D_MAGIC) return 0;
+    double version = s6d_get_le(buf + 8), n = s6d_get_le(buf + 48);
     if (version != S6D_VERSION) {
         if (!counter(version, 0.0)) return 0;
         num_text(version, t, sizeof t);
@@ -91,8 +91,8 @@ size_t s6d_pack(const s6d_codec *c, unsigned char *out, int64_t seq, int64_t ech
                 const double *values) {
     double h[S6D_HEADER] = {S6D_MAGIC, S6D_VERSION, (double)seq, (double)echo, time_s, (double)status,
                             (double)c->n_send};
-    for (int i = 0; i < S6D_HEADER; i++) put_le(out + 8 * i, h[i]);
-    for (int i = 0; i < c->n_send; i++) put_le(out + 8 * (S6D_HEADER + i), values[i]);
+    for (int i = 0; i < S6D_HEADER; i++) s6d_put_le(out + 8 * i, h[i]);
+    for (int i = 0; i < c->n_send; i++) s6d_put_le(out + 8 * (S6D_HEADER + i), values[i]);
     return 8u * (size_t)(S6D_HEADER + c->n_send);
 }
 

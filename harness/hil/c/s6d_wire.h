@@ -18,6 +18,10 @@ enum { F_SEQ = 0, F_ECHO, F_TIME, F_STATUS, F_N };
 enum { SQ_NEWEST = 0, SQ_DUPLICATE, SQ_OUT_OF_ORDER, SQ_OUT_OF_WINDOW, SQ_PENDING };
 
 extern const char *const s6d_reason_names[R_N];
+
+/* One little-endian float64 (whatever the host's byte order). */
+double s6d_get_le(const unsigned char *p);
+void s6d_put_le(unsigned char *p, double d);
 extern const char *const s6d_field_names[F_N];
 
 typedef struct {
