@@ -9,8 +9,10 @@ benchmarks (bench/bench_hil_runner.py), never asserted here.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -208,3 +210,30 @@ def test_the_runner_compiles_warning_free(tmp_path: Path) -> None:
     exe = build_runner(tmp_path / "s6d_runner")  # -Wall -Wextra -Werror: a warning fails the build
     proc = subprocess.run([str(exe)], capture_output=True, text=True, timeout=10)
     assert proc.returncode == 2 and "usage: s6d_runner PLAN" in proc.stderr
+
+
+@pytest.mark.parametrize("caps", ["without CAP_SYS_NICE", "as root"])
+def test_the_runner_says_plainly_whether_sched_fifo_was_granted(native_fmu_dirs, tmp_path: Path, caps: str) -> None:
+    drop = caps.startswith("without")
+    if drop and shutil.which("setpriv") is None:
+        pytest.skip("setpriv (util-linux) not installed: cannot drop CAP_SYS_NICE")
+    if not drop and os.geteuid() != 0:
+        pytest.skip("not root: SCHED_FIFO cannot be granted here")
+    bind, peer = _free_ports(2)
+    stats = tmp_path / "plant.json"
+    fmu = native_fmu_dirs["native"] / "StagePlant.fmu"
+    cmd = [sys.executable, "-m", "stage6dof.harness", "hil", "serve", "--fmu", str(fmu), "--bind", f"127.0.0.1:{bind}",
+           "--peer", f"127.0.0.1:{peer}", "--fifo", "10", "--floor-s", "0.1", "--connect-timeout", "0.5",
+           "--stats", str(stats)]  # fmt: skip
+    if drop:
+        cmd = ["setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice", *cmd]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 2 and "no valid datagram from the peer" in proc.stderr, proc.stderr  # no peer here
+    s = json.loads(stats.read_text())
+    sched = s["realtime"]["scheduler"]
+    if drop:
+        assert sched.startswith("SCHED_OTHER: SCHED_FIFO priority 10 refused by the system"), sched
+        assert "SCHED_FIFO priority 10 refused by the system" in proc.stderr
+    else:
+        assert sched == "SCHED_FIFO priority 10" and "refused" not in proc.stderr
+    assert s["vm_floor"]["periods"] == 1000  # the runner went on: floor measured, connect tried

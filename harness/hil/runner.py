@@ -54,7 +54,7 @@ PLATFORM_DIRS = {2: "linux64", 3: "x86_64-linux"}
 class NativeOptions:
     """The runner's real-time options (``--spin-us``, ``--mlock``, ``--fifo``, ``--floor-s``)."""
 
-    def __init__(self, spin_us: float = 20.0, mlock: bool = False, fifo: int = 0, floor_s: float = 1.0) -> None:
+    def __init__(self, spin_us: float = 50.0, mlock: bool = False, fifo: int = 0, floor_s: float = 1.0) -> None:
         if not (0 <= spin_us <= 1e6):
             raise HarnessError(f"--spin-us {spin_us!r} must be 0 … 1000000 µs")
         if not (0 <= fifo <= 99):

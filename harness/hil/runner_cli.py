@@ -26,7 +26,7 @@ def add_runner_options(p: argparse.ArgumentParser) -> None:
         "bridge; auto (default): native where the FMU allows it",
     )
     p.add_argument(
-        "--spin-us", type=float, default=None, help="native: spin this long before each deadline, µs (default 20)"
+        "--spin-us", type=float, default=None, help="native: spin this long before each deadline, µs (default 50)"
     )
     p.add_argument("--mlock", action="store_true", help="native: lock the runner's memory (mlockall)")
     p.add_argument("--fifo", type=int, default=None, help="native: ask for SCHED_FIFO at this priority (1 … 99)")
@@ -65,7 +65,7 @@ def make_bridge(cfg, args: argparse.Namespace):
             raise HarnessError(f"{', '.join(given)}: options of the native runner, not of --runner python")
         return Bridge(cfg)
     opts = NativeOptions(
-        spin_us=20.0 if args.spin_us is None else args.spin_us,
+        spin_us=50.0 if args.spin_us is None else args.spin_us,
         mlock=args.mlock,
         fifo=0 if args.fifo is None else args.fifo,
         floor_s=1.0 if args.floor_s is None else args.floor_s,

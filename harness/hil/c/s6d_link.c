@@ -207,7 +207,7 @@ static int take(s6d_link *l, size_t n, int64_t now_ns, int64_t arrival_ns) {
     int64_t theta = l->aligner.has_theta ? l->aligner.theta_ns : at - sent_ns, p = l->period_ns;
     int64_t e = *l->epoch_ns, rel = sent_ns + theta - e;
     int64_t due = e + ((rel >= 0 ? rel / p : -((-rel + p - 1) / p)) + 1) * p;
-    if (now_ns > due) l->late++;
+    if (at > due) l->late++; /* by its arrival (the kernel's stamp): the link's lateness, not our wake-up's */
     return 1;
 }
 
