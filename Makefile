@@ -49,6 +49,7 @@ tools-note:
 $(FMU_STAMP): $(STAMP) $(FMU_SOURCES) harness/c/s6d_cosim.c | tools-note
 	$(PY) -m stage6dof.fmus.build --out $(FMU_DIR)
 	$(PY) -m stage6dof.harness.cosim_c
+	$(PY) -m stage6dof.harness.hil.runner_build
 	touch $(FMU_STAMP)
 
 # make fmus PARAMS=my-stage.toml: every FMU kind from another parameter file, into build/fmus-<sha8>/
