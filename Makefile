@@ -46,7 +46,9 @@ tools-note:
 	@command -v cmake >/dev/null 2>&1 || echo "note: no cmake: the tests of fmpy's build from the FMUs' \
 	sources will skip; make native-tools installs it"
 
-$(FMU_STAMP): $(STAMP) $(FMU_SOURCES) harness/c/s6d_cosim.c | tools-note
+HARNESS_C := $(wildcard harness/c/*.c harness/c/*.h harness/hil/c/*.c harness/hil/c/*.h)
+
+$(FMU_STAMP): $(STAMP) $(FMU_SOURCES) $(HARNESS_C) | tools-note
 	$(PY) -m stage6dof.fmus.build --out $(FMU_DIR)
 	$(PY) -m stage6dof.harness.cosim_c
 	$(PY) -m stage6dof.harness.hil.runner_build
