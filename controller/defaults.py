@@ -5,7 +5,9 @@ horizons, weights, move bounds and Kalman filter noise levels, the loop's sample
 and the PID's tuning margins. ``DMPCDefaults.of(params)`` reads them from a
 :class:`plant_model.parameters.StageParameters` (the plant's sections it reads through
 their own records, ``params.actuator`` …). ``harness_preview_samples``, also in
-``[dmpc]``, is the harness's (``harness.policy``).
+``[dmpc]``, is the harness's (``harness.policy``). ``[tracking]`` holds the DMPC's
+tracking extensions (docs/tracking.md): reference feedforward, per-axis weights and the
+learning layer's gain, filter and largest period.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from dataclasses import dataclass
 
 from ..plant_model.parameters import SectionRecord
 
-__all__ = ["DMPCDefaults", "PIDDefaults"]
+__all__ = ["DMPCDefaults", "PIDDefaults", "TrackingDefaults"]
 
 
 @dataclass(frozen=True)
@@ -48,3 +50,16 @@ class PIDDefaults(SectionRecord):
     pid_phase_margin_deg: float
     pid_gain_margin_db: float
     pid_paper_hz: float
+
+
+@dataclass(frozen=True)
+class TrackingDefaults(SectionRecord):
+    """``[tracking]`` (docs/tracking.md): reference feedforward on/off (§1), the tracking
+    weight per pose axis (§2), the learning layer's gain γ, Q-filter half-width (samples)
+    and the largest period the native DMPC's memory holds (samples, §3)."""
+
+    tracking_feedforward: bool
+    tracking_weights: tuple[float, ...]
+    learning_gain: float
+    learning_q_halfwidth: int
+    learning_period_max: int

@@ -51,10 +51,12 @@ import numpy as np
 from ..plant_model.parameters import StageParameters
 from .design_model import DesignModel, design_model
 from .inverse_kinematics import LegSpace
+from .learning import PeriodicLearning
 from .observer import SteadyStateKalman
 from .preview import PreviewBuffer
 from .qp import QP_FAILED, MoveQP
 from .settings import DMPCSettings
+from .tracking import TrackingCost
 
 __all__ = ["DMPC", "DMPCStatus", "prediction_matrices", "augmented_model"]
 
@@ -160,10 +162,14 @@ class DMPC:
         self.observer = kf = SteadyStateKalman(dm, st.kf_process_std, st.kf_measurement_std, st.kf_state_std)
         self.legs = LegSpace(params, st.output_scale)
         A, B, C = augmented_model(dm)
-        self.F, self.Phi = F, Phi = prediction_matrices(A, B, C, Np, Nc)
-        self.H = H = Phi.T @ Phi + st.r_w * np.eye(6 * Nc)
-        self.K_mpc = np.linalg.solve(H, Phi.T)  # eq (20)
+        self.F, Phi_full = prediction_matrices(A, B, C, Np, Np)
+        self.Phi = Phi = np.ascontiguousarray(Phi_full[:, : 6 * Nc])
+        self.tracking = trk = TrackingCost.of(self.legs, st, dm, Phi, Phi_full)
+        self.H = H = trk.PhiTQPhi + st.r_w * np.eye(6 * Nc)
+        self.K_mpc = np.linalg.solve(H, trk.QPhi.T)  # eq (20), weighted (docs/tracking.md §2)
         self.reference_selection = _reference_selection(Np, L)
+        self.feedforward_gain = trk.feedforward_gain(H, L)
+        self.learning = PeriodicLearning(st.learning_period, st.learning_gain, st.learning_q_halfwidth)
         z = _Layout.of(kf.n, L)
         self._G = self._stacked_gain(z)
         self._allocate(z)
@@ -193,6 +199,7 @@ class DMPC:
         G_R = np.zeros((6 * Np, nz))
         G_R[:, i_w : i_w + 6 * (L + 1)] = self.reference_selection @ np.kron(np.eye(L + 1), sT)
         G_du = self.K_mpc @ (G_R - self.F @ G_x)
+        G_du[:, i_w : i_w + 6 * (L + 1)] += self.feedforward_gain  # docs/tracking.md §1
         # U_cum = 1⊗u(k−1) + L_Σ ΔU (absolute volts)
         L_sum = np.kron(np.tril(np.ones((Nc, Nc))), np.eye(6))
         ones_u = np.zeros((6 * Nc, nz))
@@ -239,6 +246,7 @@ class DMPC:
         self._prev_y = self._zero_y
         self.solver_status, self.qp_iterations, self.bound_active = 0, 0, False
         self.qp.set_rho(None)
+        self.learning.reset()
 
     @property
     def status(self) -> DMPCStatus:
@@ -262,9 +270,24 @@ class DMPC:
 
     # ------------------------------------------------------------------ step
     def step(self, reference_pose: Any, measured_pose: Any) -> np.ndarray:
-        """One sample: (led) task-space reference and measured pose (SI) → six volts."""
+        """One sample: (led) task-space reference and measured pose (SI) → six volts.
+
+        With learning on (docs/tracking.md §3) the reference pushed into the preview is
+        r(t_k + L Ts) plus the correction learned for that phase, and after the step the
+        error r(t_k) − q_meas(t_k) of this sample updates the learning memory.
+        """
         self._z_q[:] = measured_pose
+        learn = self.learning
+        if learn.on:
+            self.preview.push(learn.corrected(reference_pose, self.preview.L))
+            u = self._step(reference_pose, measured_pose)
+            learn.update(self.preview.oldest, self._z_q)
+            return u
         self.preview.push(reference_pose)
+        return self._step(reference_pose, measured_pose)
+
+    def _step(self, reference_pose: Any, measured_pose: Any) -> np.ndarray:
+        """The step after the push; the caller's inputs only name a bad value."""
         f = self._flip
         self._flip = 1 - f
         out = self._outs[f]
@@ -327,7 +350,8 @@ class DMPC:
 
         Keys: ``xi`` ξ̂(k|k), ``u_prev`` (V), ``preview_count``/``preview_window``, ``du``/``y``
         (OSQP warm start: last ΔU and dual), ``solver_status``, ``qp_iterations``,
-        ``bound_active``, ``rho``.
+        ``bound_active``, ``rho``, and the learning memory ``learning_phase``,
+        ``learning_c``, ``learning_v`` (docs/tracking.md §3).
         """
         return {
             "xi": self._z_xi.copy(),
@@ -340,6 +364,7 @@ class DMPC:
             "qp_iterations": int(self.qp_iterations),
             "bound_active": bool(self.bound_active),
             "rho": self.qp.rho,
+            **self.learning.snapshot(),
         }
 
     def check_snapshot(self, state: dict[str, Any]) -> None:
@@ -356,6 +381,7 @@ class DMPC:
         rho = float(state["rho"])
         if not (math.isfinite(rho) and rho > 0):
             raise ValueError(f"DMPC state: rho must be a finite number > 0, got {rho!r}")
+        self.learning.check(state)
         status = (int(state["solver_status"]), int(state["qp_iterations"]))
         if not (0 <= status[0] <= 3 and status[1] >= 0):
             raise ValueError(
@@ -376,3 +402,5 @@ class DMPC:
         self.qp_iterations = int(state["qp_iterations"])
         self.bound_active = bool(state["bound_active"])
         self.qp.set_rho(state["rho"])
+        if "learning_c" in state:
+            self.learning.restore(state)

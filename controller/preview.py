@@ -73,6 +73,16 @@ class PreviewBuffer:
             self._oldest[:] = self._dropped
 
     @property
+    def oldest(self) -> np.ndarray:
+        """The oldest entry r(t_k) (a view; valid after a push)."""
+        return self._oldest
+
+    @property
+    def newest(self) -> np.ndarray:
+        """The newest entry r(t_k + L) (a view)."""
+        return self._newest
+
+    @property
     def full(self) -> bool:
         """True once L+1 references were received."""
         return self.count > self.L

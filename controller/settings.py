@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from ..plant_model.parameters import StageParameters
-from .defaults import DMPCDefaults, PIDDefaults
+from .defaults import DMPCDefaults, PIDDefaults, TrackingDefaults
 
 __all__ = ["DMPCSettings", "PIDSettings", "SettingsError"]
 
@@ -109,6 +109,17 @@ class DMPCSettings:
     force_qp : bool
         Solve the QP at every step even when the unconstrained optimum is feasible
         (benchmarks, cross-checks).
+    reference_feedforward : bool
+        Reference feedforward over the horizon (docs/tracking.md §1).
+    tracking_weights : tuple of 6 float
+        Tracking weight per pose axis (x, y, α, θx, θy, z), >= 0 (docs/tracking.md §2).
+    learning_period : int
+        Learning across periods: the reference's period in samples, 0 = off; else it must
+        exceed ``preview_samples + learning_q_halfwidth`` (docs/tracking.md §3).
+    learning_gain : float
+        The learning gain γ, 0 < γ < 2.
+    learning_q_halfwidth : int
+        Half-width m of the zero-phase Q filter (a Hann window of 2m + 1 taps), samples.
     """
 
     sample_time: float
@@ -136,6 +147,11 @@ class DMPCSettings:
     adaptive_rho: bool = True
     adaptive_rho_interval: int = 25
     force_qp: bool = False
+    reference_feedforward: bool = True
+    tracking_weights: tuple[float, ...] = (1.0,) * 6
+    learning_period: int = 0
+    learning_gain: float = 0.8
+    learning_q_halfwidth: int = 10
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -167,13 +183,31 @@ class DMPCSettings:
         s(self, "max_iter", _int("max_iter", self.max_iter, 1))
         s(self, "check_termination", _int("check_termination", self.check_termination, 1))
         s(self, "adaptive_rho_interval", _int("adaptive_rho_interval", self.adaptive_rho_interval, 1))
-        for name in ("polish", "adaptive_rho", "force_qp"):
+        for name in ("polish", "adaptive_rho", "force_qp", "reference_feedforward"):
             s(self, name, _bool(name, getattr(self, name)))
+        self._check_tracking()
+
+    def _check_tracking(self) -> None:
+        """The tracking extensions' fields (docs/tracking.md §1-§3)."""
+        s = object.__setattr__
+        s(self, "tracking_weights", _vec6("tracking_weights", self.tracking_weights, _nonneg))
+        s(self, "learning_period", _int("learning_period", self.learning_period, 0))
+        s(self, "learning_q_halfwidth", _int("learning_q_halfwidth", self.learning_q_halfwidth, 0))
+        g = _positive("learning_gain", self.learning_gain)
+        if not g < 2:
+            raise SettingsError(f"setting 'learning_gain' must lie in (0, 2), got {self.learning_gain!r}")
+        s(self, "learning_gain", g)
+        n, need = self.learning_period, self.preview_samples + self.learning_q_halfwidth
+        if n and n <= need:
+            raise SettingsError(
+                f"setting 'learning_period' = {n} must be 0 (off) or exceed preview_samples + "
+                f"learning_q_halfwidth = {need}"
+            )
 
     @classmethod
     def from_parameters(cls, params: StageParameters, **overrides: Any) -> DMPCSettings:
         """Defaults from the parameter file's [dmpc] section, then ``overrides`` by name."""
-        d, act = DMPCDefaults.of(params), params.actuator
+        d, act, trk = DMPCDefaults.of(params), params.actuator, TrackingDefaults.of(params)
         base = cls(
             sample_time=d.sample_time,
             Np=d.Np,
@@ -189,6 +223,10 @@ class DMPCSettings:
             kf_process_std=d.kf_process_std,
             kf_measurement_std=d.kf_measurement_std,
             kf_state_std=d.kf_state_std,
+            reference_feedforward=trk.tracking_feedforward,
+            tracking_weights=trk.tracking_weights,
+            learning_gain=trk.learning_gain,
+            learning_q_halfwidth=trk.learning_q_halfwidth,
         )
         return _apply(base, overrides)
 

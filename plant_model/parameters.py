@@ -174,6 +174,13 @@ SCHEMA: Mapping[str, Mapping[str, Spec]] = MappingProxyType(
             "kf_state_std": _f(_positive),
         },
         "pid": {n: _f(_positive) for n in ("pid_phase_margin_deg", "pid_gain_margin_db", "pid_paper_hz")},
+        "tracking": {
+            "tracking_feedforward": _BOOL,
+            "tracking_weights": _v(6, _nonneg),
+            "learning_gain": _f(_positive),
+            "learning_q_halfwidth": _i(_nonneg),
+            "learning_period_max": _i(_positive),
+        },
         "experiments": {
             "e1_step": _f(_positive),
             "e1_step_time_s": _f(_nonneg),
