@@ -21,6 +21,11 @@ that section are the harness's, :mod:`harness.policy`).
   0 (``A sin 2πf(t − t_i)``) and back at 0 after its segment; scored per segment.
 - E9: regular pentagon in XZ, first vertex at (x, z) = (R, 0), counter-clockwise
   (x towards z), constant speed along the edges, one lap per ``e9_lap_s``.
+- The AFM raster (:func:`raster_reference`, docs/tracking.md §5), not one of E1 … E10:
+  x a triangle of ``raster_pp`` peak to peak at ``raster_freq_hz`` through home at t = 0
+  (rising), y one line of ``raster_line_step`` per half period, each line step a quintic
+  smoothstep over ``raster_step_s`` centred on the x turnaround; ``raster_periods``
+  periods, scored after ``raster_skip_periods``.
 - Periodic references (E4 … E10 except E10's fixed 7.5 s) run ``tracking_periods``
   periods; E10's z ramp holds after ``e10_duration_s``.
 """
@@ -35,9 +40,9 @@ import numpy as np
 from ..plant_model.conventions import POSE_AXES
 from ..plant_model.dynamics import StageDynamics
 from ..plant_model.parameters import SectionRecord, StageParameters, load_parameters
-from .references import AxisSegment, Reference, ReferenceError, StairStep, StepEvent, stroke_voltages
+from .references import AxisSegment, Reference, ReferenceError, StairStep, StepEvent, smoothstep5, stroke_voltages
 
-__all__ = ["Experiments", "E1_AXES", "scenario_reference", "scenario_number"]
+__all__ = ["Experiments", "E1_AXES", "scenario_reference", "scenario_number", "raster_reference"]
 
 _IX = {a: i for i, a in enumerate(POSE_AXES)}
 # E1 steps X, then Y, then Z (spec §6 table: "steps X, Y, Z").
@@ -72,6 +77,12 @@ class Experiments(SectionRecord):
     e10_duration_s: float
     tracking_periods: int
     e2_hold_s: float
+    raster_freq_hz: float
+    raster_pp: float
+    raster_line_step: float
+    raster_step_s: float
+    raster_periods: int
+    raster_skip_periods: int
 
 
 _ALIASES: dict[str, int] = {
@@ -330,3 +341,35 @@ def scenario_reference(k: int | str, params: StageParameters | None = None) -> R
     """Experiment Ek of spec §6 (k = 1 … 10 or an alias), centred on home (§0)."""
     p = params if params is not None else load_parameters()
     return _BUILDERS[scenario_number(k)](Experiments.of(p), p)
+
+
+def _check_raster(name: str, v: float | None, default: float) -> float:
+    x = default if v is None else v
+    if isinstance(x, bool) or not isinstance(x, int | float) or not (np.isfinite(x) and x > 0):
+        raise ReferenceError(f"raster {name} must be a finite number > 0, got {x!r}")
+    return float(x)
+
+
+def raster_reference(
+    params: StageParameters | None = None, freq_hz: float | None = None, pp: float | None = None
+) -> Reference:
+    """The AFM raster (module docstring; docs/tracking.md §5); ``freq_hz``/``pp`` override the file's."""
+    p = params if params is not None else load_parameters()
+    x = Experiments.of(p)
+    f0 = _check_raster("frequency (Hz)", freq_hz, x.raster_freq_hz)
+    amp = _check_raster("peak-to-peak (m)", pp, x.raster_pp) / 2
+    if not x.raster_step_s < 0.5 / f0:
+        raise ReferenceError(f"raster_step_s = {x.raster_step_s!r} s must be shorter than half a period")
+    period = 1.0 / f0
+    turns = (0.25 + 0.5 * np.arange(2 * x.raster_periods)) * period  # x turnarounds: y steps there
+
+    def f(t: np.ndarray) -> np.ndarray:
+        out = _zeros(t)
+        u = np.mod(t * f0 + 0.25, 1.0)
+        out[:, _IX["x"]] = amp * (1.0 - 4.0 * np.abs(u - 0.5))
+        s = (t[:, None] - turns[None, :]) / x.raster_step_s + 0.5
+        out[:, _IX["y"]] = x.raster_line_step * smoothstep5(s).sum(axis=1)
+        return out
+
+    name = f"AFM raster {f0:g} Hz, {2 * amp * 1e6:g} µm"
+    return Reference(name, x.raster_periods * period, period, (_IX["x"], _IX["y"]), f, "tracking", 0)

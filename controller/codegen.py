@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..plant_model.parameters import StageParameters
+from .defaults import TrackingDefaults
 from .dmpc import DMPC
 from .settings import DMPCSettings
 
@@ -80,6 +81,7 @@ _STRUCT_BOUNDS = {
     "OSQPWorkspace": 384,
 }
 _ARRAY_TYPES = ("OSQPFloat", "OSQPInt", "QDLDL_int", "QDLDL_bool", "QDLDL_float")
+LEARN_M_MAX = 64  # the largest Q-filter half-width the C accepts (docs/tracking.md §3)
 _ALIGN = 16  # every block of the arena starts on this boundary (s6d_dmpc_osqp.c uses the same)
 
 
@@ -95,10 +97,13 @@ class DMPCDesign:
     C_m: np.ndarray
     sT: np.ndarray
     F: np.ndarray
-    Phi: np.ndarray
-    PhiTPhi: np.ndarray
+    QPhi: np.ndarray
+    PhiTQPhi: np.ndarray
+    PhiTQPhi_full: np.ndarray
+    Gi_sT: np.ndarray
     A_x: np.ndarray
     dmpc: DMPC
+    learning_period_max: int
 
     @property
     def n_m(self) -> int:
@@ -121,7 +126,12 @@ class DMPCSources:
 
 
 def dmpc_design(params: StageParameters, settings: DMPCSettings | None = None) -> DMPCDesign:
-    """The design of ``DMPC(params, settings)`` (defaults: the parameter file's)."""
+    """The design of ``DMPC(params, settings)`` (defaults: the parameter file's).
+
+    The tracking weights are fixed here (the weighted tables Q̄Φ, ΦᵀQ̄Φ, ΦᵀQ̄Φ_full,
+    docs/tracking.md §2); the feedforward switch, the learning period, gain and Q-filter
+    half-width are run-time settings whose defaults are these settings'.
+    """
     st = settings if settings is not None else DMPCSettings.from_parameters(params)
     if st.force_qp:
         raise ValueError("generate with force_qp=False; force_qp is a runtime option of the C DMPC")
@@ -129,7 +139,10 @@ def dmpc_design(params: StageParameters, settings: DMPCSettings | None = None) -
         # OSQP's embedded code has no polishing: the C twin could not reproduce the Python's solves
         raise ValueError("polish=True cannot be generated: OSQP's embedded C compiles polishing out")
     d = DMPC(params, st)
-    kf = d.observer
+    kf, trk = d.observer, d.tracking
+    n_max = TrackingDefaults.of(params).learning_period_max
+    if st.learning_period > n_max:
+        raise ValueError(f"learning_period = {st.learning_period} exceeds learning_period_max = {n_max}")
     sT = d.legs.matrix
     A_x = np.asarray(sp.csc_matrix(d.qp.A).data, dtype=float)  # as MoveQP handed it to OSQP
     return DMPCDesign(
@@ -141,10 +154,13 @@ def dmpc_design(params: StageParameters, settings: DMPCSettings | None = None) -
         C_m=d.design.C,
         sT=sT,
         F=d.F,
-        Phi=d.Phi,
-        PhiTPhi=d.Phi.T @ d.Phi,
+        QPhi=trk.QPhi,
+        PhiTQPhi=trk.PhiTQPhi,
+        PhiTQPhi_full=trk.PhiTQPhi_full,
+        Gi_sT=trk.Gi_sT,
         A_x=A_x,
         dmpc=d,
+        learning_period_max=n_max,
     )
 
 
@@ -177,8 +193,8 @@ def _vec_macro(v) -> str:
 
 def _digest(design: DMPCDesign) -> str:
     h = hashlib.sha256()
-    tables = (design.M_xi, design.M_u, design.xi_bias, design.L_q, design.C_m, design.sT, design.F, design.Phi)
-    for a in (*tables, design.PhiTPhi, design.A_x):
+    tables = (design.M_xi, design.M_u, design.xi_bias, design.L_q, design.C_m, design.sT, design.F, design.QPhi)
+    for a in (*tables, design.PhiTQPhi, design.PhiTQPhi_full, design.Gi_sT, design.A_x):
         h.update(np.ascontiguousarray(a, dtype="<f8").tobytes())
     h.update(repr(design.settings).encode())
     return h.hexdigest()
@@ -255,6 +271,14 @@ def dmpc_config_header(design: DMPCDesign, prefix: str = OSQP_PREFIX, arena_byte
         f"#define S6D_DMPC_DEFAULT_DU_MAX {_vec_macro(st.du_max)}",
         f"#define S6D_DMPC_DEFAULT_PREVIEW {st.preview_samples}",
         "",
+        "/* tracking (docs/tracking.md): feedforward, learning across periods */",
+        f"#define S6D_DMPC_DEFAULT_FEEDFORWARD {int(st.reference_feedforward)}",
+        f"#define S6D_DMPC_DEFAULT_LEARNING_PERIOD {st.learning_period}",
+        f"#define S6D_DMPC_DEFAULT_LEARNING_GAIN {_num(st.learning_gain)}",
+        f"#define S6D_DMPC_DEFAULT_LEARNING_Q_HALFWIDTH {st.learning_q_halfwidth}",
+        f"#define S6D_DMPC_LEARN_N_MAX {design.learning_period_max}   /* largest learning_period */",
+        f"#define S6D_DMPC_LEARN_M_MAX {LEARN_M_MAX}   /* largest learning_q_halfwidth */",
+        "",
         "/* OSQP: the generated template (embedded mode 2) and its settings */",
         f"#define S6D_DMPC_OSQP_TEMPLATE {prefix}solver",
         f'#define S6D_DMPC_OSQP_WORKSPACE_HEADER "{prefix}workspace.h"',
@@ -291,11 +315,14 @@ def dmpc_data_header(design: DMPCDesign) -> str:
         _array("s6d_dmpc_C_m", design.C_m),
         "/* pose (SI) -> scaled leg space: output_scale * T */",
         _array("s6d_dmpc_sT", design.sT),
-        "/* prediction (eq 15-16): Y = F x(k) + Phi dU */",
+        "/* prediction (eq 15-16): Y = F x(k) + Phi dU; QPhi = (I_Np kron Q) Phi (docs/tracking.md §2) */",
         _array("s6d_dmpc_F", design.F),
-        _array("s6d_dmpc_Phi", design.Phi),
-        "/* Phi^T Phi as numpy computed it (P = 2 (Phi^T Phi + r_w I), eq 18) */",
-        _array("s6d_dmpc_PhiTPhi", design.PhiTPhi),
+        _array("s6d_dmpc_QPhi", design.QPhi),
+        "/* Phi^T Qbar Phi as numpy computed it (P = 2 (Phi^T Qbar Phi + r_w I), eq 18) */",
+        _array("s6d_dmpc_PhiTQPhi", design.PhiTQPhi),
+        "/* feedforward (docs/tracking.md §1): Phi^T Qbar Phi_full and G^-1 sT */",
+        _array("s6d_dmpc_PhiTQPhi_full", design.PhiTQPhi_full),
+        _array("s6d_dmpc_Gi_sT", design.Gi_sT),
         "/* A = [L_sum; I] of eq 18: its CSC values in the template's order (unscaled) */",
         _array("s6d_dmpc_A_x", design.A_x),
         "#endif /* S6D_DMPC_DATA_H */",

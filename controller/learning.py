@@ -20,6 +20,7 @@ reference to measured pose.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -29,9 +30,12 @@ __all__ = ["PeriodicLearning", "q_filter_taps"]
 
 def q_filter_taps(m: int) -> np.ndarray:
     """The Q filter's 2m + 1 taps: q_h ∝ cos²(π h / (2(m + 1))), h = −m … m, summing to 1."""
-    h = np.arange(-m, m + 1, dtype=float)
-    q = np.cos(np.pi * h / (2 * (m + 1))) ** 2
-    return q / q.sum()
+    q = [math.cos(math.pi * h / (2.0 * (m + 1))) for h in range(-m, m + 1)]
+    q = [t * t for t in q]
+    total = 0.0
+    for t in q:  # left to right, as the C twin sums
+        total += t
+    return np.array([t / total for t in q])
 
 
 class PeriodicLearning:

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stage6dof.controller.catalogue import scenario_reference
+from stage6dof.controller.catalogue import raster_reference, scenario_reference
 from stage6dof.controller.closed_loop import simulate
 from stage6dof.controller.codegen import OSQP_PREFIX, OSQP_WARNING_FLAGS, workspace_globals, write_dmpc_sources
 from stage6dof.controller.dmpc import DMPC
@@ -47,6 +47,10 @@ class Config(ctypes.Structure):
         ("du_max", ctypes.c_double * 6),
         ("preview_samples", ctypes.c_int),
         ("force_qp", ctypes.c_int),
+        ("reference_feedforward", ctypes.c_int),
+        ("learning_period", ctypes.c_int),
+        ("learning_gain", ctypes.c_double),
+        ("learning_q_halfwidth", ctypes.c_int),
     ]
 
 
@@ -74,13 +78,14 @@ class Native:
         ]
         self.size = lib.s6d_dmpc_size()
 
-    def config(self, r_w: float | None = None, preview: int = 0, force_qp: bool = False) -> Config:
+    def config(self, r_w: float | None = None, preview: int = 0, force_qp: bool = False, learning: int = 0) -> Config:
         cfg = Config()
         self.lib.s6d_dmpc_default_config(ctypes.byref(cfg))
         if r_w is not None:
             cfg.r_w = r_w
         cfg.preview_samples = preview
         cfg.force_qp = int(force_qp)
+        cfg.learning_period = learning
         return cfg
 
     def new(self, cfg: Config) -> Instance:
@@ -159,6 +164,10 @@ class Instance:
         for key in ("solver_status", "qp_iterations", "bound_active"):
             f[key][0] = s[key]
         f["rho"][0] = s["rho"]
+        for key in ("learning_phase", "learning_seen"):
+            f[key][0] = s[key]
+        f["learning_c"][:] = s["learning_c"]
+        f["learning_v"][:] = s["learning_v"]
 
     def check(self) -> tuple[int, str]:
         err = ctypes.create_string_buffer(512)
@@ -235,6 +244,7 @@ class Case:
     r_w: float
     saturating: bool = False
     force_qp: bool = False
+    learning: int = 0  # learning_period, samples (docs/tracking.md §3)
 
 
 CASES = {
@@ -247,6 +257,7 @@ CASES = {
         Case("E5x1.6-rw0.3", "E5x1.6", 0, 0.3, True),
         Case("Xstep5um-preview10-rw3", "Xstep", 10, 3.0, True),
         Case("E5-force_qp", "E5", 0, 1.0, force_qp=True),
+        Case("Raster-preview10-learning", "Raster", 10, 1.0, learning=500),
     )
 }
 
@@ -273,9 +284,13 @@ def recording(params, name: str) -> Recording:
         ref = scenario_reference(5, p.with_values(circle_radius=1.6 * p.value("circle_radius")))
     elif case.scenario == "Xstep":
         ref = x_step()
+    elif case.scenario == "Raster":
+        ref = raster_reference(p)
     else:
         ref = scenario_reference(int(case.scenario[1:]), p)
-    st = DMPCSettings.from_parameters(p, preview_samples=case.preview, r_w=case.r_w, force_qp=case.force_qp)
+    st = DMPCSettings.from_parameters(
+        p, preview_samples=case.preview, r_w=case.r_w, force_qp=case.force_qp, learning_period=case.learning
+    )
     res = simulate(
         StagePlant(p, seed=0), DMPC(p, st), ref, 1.0, p.value("sample_time"), lead_samples=case.preview, seed=0
     )
@@ -288,7 +303,7 @@ def recording(params, name: str) -> Recording:
 
 def c_config(native: Native, st: DMPCSettings, force_qp: bool | None = None) -> Config:
     fq = st.force_qp if force_qp is None else force_qp
-    return native.config(r_w=st.r_w, preview=st.preview_samples, force_qp=fq)
+    return native.config(r_w=st.r_w, preview=st.preview_samples, force_qp=fq, learning=st.learning_period)
 
 
 def test_other_design_dimensions(params, tmp_path):
@@ -313,6 +328,54 @@ def test_other_design_dimensions(params, tmp_path):
     dv = float(np.abs(V - res.volts).max())
     MEASURED["Np30 Nc3 delay1 preview4 rw2: max |dV|"] = dv
     assert dv <= FAST_TOL
+
+
+def test_weighted_design_follows_python(params, tmp_path):
+    """Per-axis tracking weights are generated into the tables (docs/tracking.md §2): a design
+    weighting x and y 4×, θz 0.25× follows its Python DMPC (feedforward on, preview 8)
+    through an AFM raster with learning on."""
+    w = (4.0, 4.0, 0.25, 1.0, 1.0, 1.0)
+    gen = DMPCSettings.from_parameters(params, preview_samples=8, tracking_weights=w)
+    nat = build_native(tmp_path, params, gen)
+    st = DMPCSettings.from_parameters(params, preview_samples=8, tracking_weights=w, learning_period=500)
+    d = DMPC(params, st)
+    assert not np.allclose(d.tracking.Q, np.eye(6))  # the weights shape the cost
+    ref = raster_reference(params)
+    res = simulate(StagePlant(params, seed=2), d, ref, 0.2, params.value("sample_time"), lead_samples=8, seed=2)
+    k = np.arange(res.t.size, dtype=np.int64)
+    inst = nat.new(c_config(nat, st))
+    V, S, _ = inst.replay(ref.sample((k + 8) * params.value("sample_time")), res.pose_measured)
+    np.testing.assert_array_equal(S[:, 0], res.solver_status)
+    dv = float(np.abs(V - res.volts).max())
+    MEASURED["weighted raster learning: max |dV|"] = dv
+    assert dv <= FAST_TOL
+
+
+def test_state_saved_mid_learning_continues_bit_identical(native, params):
+    """The learning memory is part of the state (docs/tracking.md §3): fields saved in the
+    middle of learning and written into a fresh instance continue bit for bit, and match
+    the Python DMPC restored from its own snapshot at the same sample."""
+    rec = recording(params, "Raster-preview10-learning")
+    cfg = c_config(native, rec.settings)
+    inst = native.new(cfg)
+    k0, n = 2750, 1500  # inside the sixth period: the corrections are learned and moving
+    inst.replay(rec.refs[:k0], rec.meas[:k0])
+    saved = inst.state_bytes()
+    c = np.frombuffer(saved["learning_c"])
+    assert c.size == 6 * 500 and np.abs(c).max() > 1e-9, "the memory holds a learned correction"
+    ref_V, _, _ = inst.replay(rec.refs[k0 : k0 + n], rec.meas[k0 : k0 + n])
+    end = inst.state_bytes()
+    fresh = native.new(cfg)
+    fresh.set_state_bytes(saved)
+    assert fresh.check() == (0, "")
+    V, _, _ = fresh.replay(rec.refs[k0 : k0 + n], rec.meas[k0 : k0 + n])
+    assert V.tobytes() == ref_V.tobytes() and fresh.state_bytes() == end
+    np.testing.assert_allclose(V, rec.volts[k0 : k0 + n], rtol=0, atol=FAST_TOL)
+    forgot = native.new(cfg)
+    zero = np.zeros(6 * 500).tobytes()
+    forgot.set_state_bytes({**saved, "learning_c": zero, "learning_v": zero})
+    V2, _, _ = forgot.replay(rec.refs[k0 : k0 + n], rec.meas[k0 : k0 + n])
+    assert np.abs(V2 - ref_V).max() > 1e-6  # what was learned changes the continuation
 
 
 # ------------------------------------------------------------------------ the OSQP copy
@@ -484,6 +547,10 @@ def test_state_fields_round_trip_bit_identical(native, params):
         "qp_iterations",
         "bound_active",
         "rho",
+        "learning_phase",
+        "learning_seen",
+        "learning_c",
+        "learning_v",
     ]
     assert set(names) == set(DMPC(params, rec.settings).snapshot())  # the Python snapshot's names
     k0, n = 3000, 1500

@@ -20,7 +20,7 @@ import tomllib
 import pytest
 
 from stage6dof.controller.catalogue import Experiments, scenario_reference
-from stage6dof.controller.defaults import DMPCDefaults, PIDDefaults
+from stage6dof.controller.defaults import DMPCDefaults, PIDDefaults, TrackingDefaults
 from stage6dof.fmus.adapters.stage_plant import StagePlant as PlantAdapter
 from stage6dof.harness.policy import HarnessPolicy
 from stage6dof.harness.sweep.runner import overrides_toml
@@ -38,7 +38,7 @@ from stage6dof.plant_model.parameters import (
 DOC = tomllib.loads(DEFAULT_PARAMETER_FILE.read_text(encoding="utf-8"))
 DOC_SECTION = {n: s for s, table in DOC.items() for n in table}
 P = load_parameters()
-OTHER_RECORDS = (DMPCDefaults, PIDDefaults, Experiments, HarnessPolicy)
+OTHER_RECORDS = (DMPCDefaults, PIDDefaults, TrackingDefaults, Experiments, HarnessPolicy)
 
 
 def _file_value(name: str) -> object:
@@ -73,7 +73,8 @@ def test_every_entry_is_read_by_exactly_one_record():
     assert sorted(readers) == sorted(in_file)
     assert {n: r for n, r in readers.items() if len(r) != 1} == {}
     # the records that are not the plant's take from the sections the plant does not read
-    assert {DOC_SECTION[n] for n in readers if "plant" not in readers[n][0]} == {"dmpc", "pid", "experiments"}
+    others = {DOC_SECTION[n] for n in readers if "plant" not in readers[n][0]}
+    assert others == {"dmpc", "pid", "tracking", "experiments"}
 
 
 def test_flat_names_in_load_parameters_overrides_reach_every_record():

@@ -6,8 +6,11 @@
  *   observer ξ̂(k|k) = M_ξ ξ̂(k−1|k−1) + M_u (u(k−1) − V_b) + L_q q_meas(k)  (steady-state
  *           Kalman filter in filtered form, controller.observer);
  *   state   x(k) = [x̂_m(k|k) − x̂_m(k−1|k−1); C_m x̂_m(k|k)]  (eq 15);
- *   eq 20   ΔU = (ΦᵀΦ + r_w I)⁻¹ Φᵀ (R_s − F x(k)) = K_w w − K_x x(k), R_s row block i
- *           holding the leg reference sT r(k + min(i, L));
+ *   eq 20   ΔU = (ΦᵀQ̄Φ + r_w I)⁻¹ ΦᵀQ̄ (R_s − F x(k)) + K_ff w = K_w w − K_x x(k), R_s
+ *           row block i holding the leg reference sT r(k + min(i, L)), Q̄ the tracking
+ *           weights and K_ff the reference feedforward (docs/tracking.md §1, §2);
+ *   learning (docs/tracking.md §3): the pushed reference carries the correction c
+ *           learned for its phase; after the step this sample's error updates c;
  *   eq 18   when ΔU keeps every cumulative u and every Δu of the horizon inside its
  *           bounds it is the constrained optimum (solver_status 0); otherwise OSQP
  *           (s6d_dmpc_osqp.c) solves P = 2(ΦᵀΦ + r_w I), q = −P ΔU, warm-started from
@@ -29,6 +32,7 @@
 #define NXI S6D_DMPC_NXI
 #define NM S6D_DMPC_NM
 #define NY S6D_DMPC_NY
+#define DMPC_PI 3.141592653589793 /* Python's math.pi */
 
 static int dmpc_fail(s6d_error *err, const char *fmt, ...) {
     if (err) {
@@ -51,6 +55,10 @@ void s6d_dmpc_default_config(s6d_dmpc_config *cfg) {
     memcpy(cfg->du_max, du_max, sizeof du_max);
     cfg->preview_samples = S6D_DMPC_DEFAULT_PREVIEW;
     cfg->force_qp = 0;
+    cfg->reference_feedforward = S6D_DMPC_DEFAULT_FEEDFORWARD;
+    cfg->learning_period = S6D_DMPC_DEFAULT_LEARNING_PERIOD;
+    cfg->learning_gain = S6D_DMPC_DEFAULT_LEARNING_GAIN;
+    cfg->learning_q_halfwidth = S6D_DMPC_DEFAULT_LEARNING_Q_HALFWIDTH;
 }
 
 void s6d_dmpc_initial_output(double V[6]) {
@@ -59,6 +67,23 @@ void s6d_dmpc_initial_output(double V[6]) {
 }
 
 /* ------------------------------------------------------------------ initialisation */
+/* The learning settings (DMPCSettings' checks, docs/tracking.md §3). */
+static int dmpc_check_learning(const s6d_dmpc_config *c, s6d_error *err) {
+    const int n = c->learning_period, need = c->preview_samples + c->learning_q_halfwidth;
+    if (c->learning_q_halfwidth < 0 || c->learning_q_halfwidth > S6D_DMPC_LEARN_M_MAX)
+        return dmpc_fail(err, "s6d_dmpc_init: learning_q_halfwidth must lie in 0 … %d, got %d", S6D_DMPC_LEARN_M_MAX,
+                         c->learning_q_halfwidth);
+    if (!(isfinite(c->learning_gain) && c->learning_gain > 0 && c->learning_gain < 2))
+        return dmpc_fail(err, "s6d_dmpc_init: learning_gain must lie in (0, 2), got %.17g", c->learning_gain);
+    if (n < 0 || n > S6D_DMPC_LEARN_N_MAX)
+        return dmpc_fail(err, "s6d_dmpc_init: learning_period must lie in 0 … %d (the generated maximum), got %d",
+                         S6D_DMPC_LEARN_N_MAX, n);
+    if (n != 0 && n <= need)
+        return dmpc_fail(err, "s6d_dmpc_init: learning_period = %d must be 0 (off) or exceed preview_samples + "
+                              "learning_q_halfwidth = %d", n, need);
+    return S6D_OK;
+}
+
 static int dmpc_check_config(const s6d_dmpc_config *c, s6d_error *err) {
     int i;
     if (!(isfinite(c->r_w) && c->r_w > 0))
@@ -78,7 +103,9 @@ static int dmpc_check_config(const s6d_dmpc_config *c, s6d_error *err) {
                          S6D_DMPC_L_MAX, c->preview_samples);
     if (c->force_qp != 0 && c->force_qp != 1)
         return dmpc_fail(err, "s6d_dmpc_init: force_qp must be 0 or 1, got %d", c->force_qp);
-    return S6D_OK;
+    if (c->reference_feedforward != 0 && c->reference_feedforward != 1)
+        return dmpc_fail(err, "s6d_dmpc_init: reference_feedforward must be 0 or 1, got %d", c->reference_feedforward);
+    return dmpc_check_learning(c, err);
 }
 
 /* In-place Cholesky H = G Gᵀ (lower triangle of H overwritten by G); 0 if H is not SPD. */
@@ -115,14 +142,14 @@ static void dmpc_chol_solve(double G[NDU][NDU], double *X, int ncols, int stride
     }
 }
 
-/* K_x ← Φᵀ F; K_w ← Φᵀ Π (I ⊗ sT): window slot j weighs the row blocks i (1 … Np) with
- * min(i, L) = j (controller.dmpc: reference_selection). */
+/* K_x ← (Q̄Φ)ᵀ F; K_w ← (Q̄Φ)ᵀ Π (I ⊗ sT): window slot j weighs the row blocks i (1 … Np)
+ * with min(i, L) = j (controller.dmpc: reference_selection). */
 static void dmpc_right_sides(s6d_dmpc *d) {
     int a, b, r, i, j, c, e, L = d->L;
     for (a = 0; a < NDU; a++)
         for (b = 0; b < NX; b++) {
             double s = 0.0;
-            for (r = 0; r < NY; r++) s += s6d_dmpc_Phi[r][a] * s6d_dmpc_F[r][b];
+            for (r = 0; r < NY; r++) s += s6d_dmpc_QPhi[r][a] * s6d_dmpc_F[r][b];
             d->K_x[a][b] = s;
         }
     memset(d->K_w, 0, sizeof d->K_w);
@@ -131,7 +158,7 @@ static void dmpc_right_sides(s6d_dmpc *d) {
         for (i = 1; i <= S6D_DMPC_NP; i++) {
             if ((i < L ? i : L) != j) continue;
             for (a = 0; a < NDU; a++)
-                for (c = 0; c < 6; c++) S[a][c] += s6d_dmpc_Phi[6 * (i - 1) + c][a];
+                for (c = 0; c < 6; c++) S[a][c] += s6d_dmpc_QPhi[6 * (i - 1) + c][a];
         }
         for (a = 0; a < NDU; a++)
             for (e = 0; e < 6; e++) {
@@ -140,6 +167,39 @@ static void dmpc_right_sides(s6d_dmpc *d) {
                 d->K_w[a][6 * j + e] = s;
             }
     }
+}
+
+/* Add sign · M[:, block i] G⁻¹sT to window slot j of the NDU-row matrix X (stride WINDOW_MAX). */
+static void dmpc_ff_block(double X[NDU][S6D_DMPC_WINDOW_MAX], const double *M, int stride, int i, int j,
+                          double sign) {
+    int a, c, e;
+    for (a = 0; a < NDU; a++)
+        for (e = 0; e < 6; e++) {
+            double s = 0.0;
+            for (c = 0; c < 6; c++) s += M[a * stride + 6 * i + c] * s6d_dmpc_Gi_sT[c][e];
+            X[a][6 * j + e] += sign * s;
+        }
+}
+
+/* The feedforward's right side (docs/tracking.md §1): K_w ← K_w − ΦᵀQ̄Φ_full D, D's row
+ * block i < L taking +G⁻¹sT from slot i+1 and −G⁻¹sT from slot i. */
+static void dmpc_ff_right_side(s6d_dmpc *d) {
+    int i;
+    for (i = 0; i < d->L && i < S6D_DMPC_NP; i++) {
+        dmpc_ff_block(d->K_w, &s6d_dmpc_PhiTQPhi_full[0][0], NY, i, i + 1, -1.0);
+        dmpc_ff_block(d->K_w, &s6d_dmpc_PhiTQPhi_full[0][0], NY, i, i, 1.0);
+    }
+}
+
+/* K_w ← K_w + D_Nc: the feedforward moves themselves (first Nc row blocks of D). */
+static void dmpc_ff_moves(s6d_dmpc *d) {
+    int i, j, e;
+    for (i = 0; i < d->L && i < S6D_DMPC_NC; i++)
+        for (j = 0; j < 6; j++)
+            for (e = 0; e < 6; e++) {
+                d->K_w[6 * i + j][6 * (i + 1) + e] += s6d_dmpc_Gi_sT[j][e];
+                d->K_w[6 * i + j][6 * i + e] -= s6d_dmpc_Gi_sT[j][e];
+            }
 }
 
 /* The transposes of the step's matrices (dmpc_predict's column products). */
@@ -160,14 +220,16 @@ static int dmpc_gains(s6d_dmpc *d, s6d_error *err) {
     int i, j;
     for (i = 0; i < NDU; i++)
         for (j = 0; j < NDU; j++) {
-            G[i][j] = s6d_dmpc_PhiTPhi[i][j] + (i == j ? d->cfg.r_w : 0.0);
+            G[i][j] = s6d_dmpc_PhiTQPhi[i][j] + (i == j ? d->cfg.r_w : 0.0);
             d->neg_P[i][j] = -(2.0 * G[i][j]);
         }
     if (!dmpc_cholesky(G))
-        return dmpc_fail(err, "s6d_dmpc_init: PhiTPhi + r_w I is not positive definite (r_w = %.17g)", d->cfg.r_w);
+        return dmpc_fail(err, "s6d_dmpc_init: PhiTQPhi + r_w I is not positive definite (r_w = %.17g)", d->cfg.r_w);
     dmpc_right_sides(d);
+    if (d->cfg.reference_feedforward) dmpc_ff_right_side(d);
     dmpc_chol_solve(G, &d->K_x[0][0], NX, NX);
     dmpc_chol_solve(G, &d->K_w[0][0], 6 * (d->L + 1), S6D_DMPC_WINDOW_MAX);
+    if (d->cfg.reference_feedforward) dmpc_ff_moves(d);
     for (i = 0; i < 6; i++) {
         d->mid[i] = (d->cfg.u_min[i] + d->cfg.u_max[i]) / 2;
         d->half[i] = (d->cfg.u_max[i] - d->cfg.u_min[i]) / 2;
@@ -176,11 +238,25 @@ static int dmpc_gains(s6d_dmpc *d, s6d_error *err) {
     return S6D_OK;
 }
 
+/* The Q filter's taps q_h ∝ cos²(π h / (2(m + 1))), summed left to right (controller.learning). */
+static void dmpc_learning_taps(s6d_dmpc *d) {
+    const int m = d->cfg.learning_q_halfwidth;
+    double total = 0.0;
+    int h;
+    for (h = -m; h <= m; h++) {
+        const double t = cos(DMPC_PI * h / (2.0 * (m + 1)));
+        d->taps[h + m] = t * t;
+    }
+    for (h = 0; h <= 2 * m; h++) total += d->taps[h];
+    for (h = 0; h <= 2 * m; h++) d->taps[h] = d->taps[h] / total;
+}
+
 int s6d_dmpc_init(s6d_dmpc *d, const s6d_dmpc_config *cfg, s6d_error *err) {
     if (dmpc_check_config(cfg, err) != S6D_OK) return S6D_ERROR;
     memset(d, 0, sizeof *d);
     d->cfg = *cfg;
     d->L = cfg->preview_samples;
+    dmpc_learning_taps(d);
     if (s6d_dmpc_osqp_clone(d, err) != S6D_OK) return S6D_ERROR;
     if (dmpc_gains(d, err) != S6D_OK) return S6D_ERROR;
     if (s6d_dmpc_osqp_set_cost(d, s6d_dmpc_A_x, S6D_DMPC_OSQP_A_NNZ, err) != S6D_OK) return S6D_ERROR;
@@ -198,6 +274,9 @@ void s6d_dmpc_reset(s6d_dmpc *d) {
     memset(d->y, 0, sizeof d->y);
     d->status[0] = d->status[1] = d->status[2] = 0;
     d->rho = S6D_DMPC_OSQP_RHO;
+    d->learn_phase = d->learn_seen = 0;
+    memset(d->learn_c, 0, sizeof d->learn_c);
+    memset(d->learn_v, 0, sizeof d->learn_v);
 }
 
 /* ------------------------------------------------------------------ preview (INTERFACES §2) */
@@ -343,10 +422,56 @@ static int dmpc_check_inputs(const double r[6], const double q[6], s6d_error *er
     return S6D_OK;
 }
 
+static int dmpc_step_pushed(s6d_dmpc *d, const double reference_pose[6], const double measured_pose[6], double V[6],
+                            s6d_error *err);
+
+/* ------------------------------------------------------------------ learning (docs/tracking.md §3) */
+/* r + c((k + L) mod N): the led reference with the correction learned for its phase. */
+static void dmpc_learning_corrected(const s6d_dmpc *d, const double r[6], double out[6]) {
+    const int64_t n = (d->learn_phase + d->L) % d->cfg.learning_period;
+    int i;
+    for (i = 0; i < 6; i++) out[i] = r[i] + d->learn_c[6 * n + i];
+}
+
+/* This sample's error e = (oldest − c(n)) − q updates v(n) and c(n − m); the phase advances. */
+static void dmpc_learning_update(s6d_dmpc *d, const double q[6]) {
+    const int64_t N = d->cfg.learning_period, m = d->cfg.learning_q_halfwidth, n = d->learn_phase;
+    const int64_t j = ((n - m) % N + N) % N;
+    double e[6], acc[6] = {0.0};
+    int64_t h;
+    int i;
+    for (i = 0; i < 6; i++) {
+        e[i] = d->preview[i] - d->learn_c[6 * n + i];
+        e[i] -= q[i];
+    }
+    if (d->learn_seen < N) {
+        d->learn_seen++;
+        memset(e, 0, sizeof e);
+    }
+    for (i = 0; i < 6; i++) d->learn_v[6 * n + i] = d->learn_c[6 * n + i] + d->cfg.learning_gain * e[i];
+    for (h = -m; h <= m; h++) {
+        const double *v = &d->learn_v[6 * ((j + h + N) % N)];
+        for (i = 0; i < 6; i++) acc[i] += d->taps[h + m] * v[i];
+    }
+    memcpy(&d->learn_c[6 * j], acc, sizeof acc);
+    d->learn_phase = (n + 1) % N;
+}
+
 int s6d_dmpc_step(s6d_dmpc *d, const double reference_pose[6], const double measured_pose[6], double V[6],
                   s6d_error *err) {
-    int feasible;
+    double r[6];
     if (dmpc_check_inputs(reference_pose, measured_pose, err) != S6D_OK) return S6D_ERROR;
+    if (d->cfg.learning_period == 0) return dmpc_step_pushed(d, reference_pose, measured_pose, V, err);
+    dmpc_learning_corrected(d, reference_pose, r);
+    if (dmpc_step_pushed(d, r, measured_pose, V, err) != S6D_OK) return S6D_ERROR;
+    dmpc_learning_update(d, measured_pose);
+    return S6D_OK;
+}
+
+/* The step from the push on (inputs checked). */
+static int dmpc_step_pushed(s6d_dmpc *d, const double reference_pose[6], const double measured_pose[6], double V[6],
+                            s6d_error *err) {
+    int feasible;
     dmpc_push(d, reference_pose);
     dmpc_predict(d, measured_pose);
     feasible = dmpc_feasible(d);
@@ -370,6 +495,9 @@ void s6d_dmpc_status(const s6d_dmpc *d, int *solver_status, int *qp_iterations, 
 }
 
 /* ------------------------------------------------------------------ state (INTERFACES §5) */
+/* The learning memory's rows: max(N, 1), as the Python's (controller.learning). */
+static int dmpc_learning_rows(const s6d_dmpc *d) { return d->cfg.learning_period > 0 ? d->cfg.learning_period : 1; }
+
 size_t s6d_dmpc_fields(s6d_dmpc *d, s6d_field *out, size_t cap) {
     const s6d_field f[S6D_DMPC_N_FIELDS] = {
         {"xi", S6D_F64, NXI, d->xi},
@@ -382,10 +510,27 @@ size_t s6d_dmpc_fields(s6d_dmpc *d, s6d_field *out, size_t cap) {
         {"qp_iterations", S6D_I64, 1, &d->status[1]},
         {"bound_active", S6D_I64, 1, &d->status[2]},
         {"rho", S6D_F64, 1, &d->rho},
+        {"learning_phase", S6D_I64, 1, &d->learn_phase},
+        {"learning_seen", S6D_I64, 1, &d->learn_seen},
+        {"learning_c", S6D_F64, (size_t)(6 * dmpc_learning_rows(d)), d->learn_c},
+        {"learning_v", S6D_F64, (size_t)(6 * dmpc_learning_rows(d)), d->learn_v},
     };
     size_t k;
     for (k = 0; k < S6D_DMPC_N_FIELDS && k < cap; k++) out[k] = f[k];
     return S6D_DMPC_N_FIELDS;
+}
+
+static int dmpc_check_learning_state(const s6d_dmpc *d, s6d_error *err) {
+    const int rows = dmpc_learning_rows(d);
+    if (d->learn_phase < 0 || d->learn_phase >= rows)
+        return dmpc_fail(err, "DMPC state: learning_phase must lie in 0 … %d, got %lld", rows - 1,
+                         (long long)d->learn_phase);
+    if (d->learn_seen < 0 || d->learn_seen > d->cfg.learning_period)
+        return dmpc_fail(err, "DMPC state: learning_seen must lie in 0 … %d, got %lld", d->cfg.learning_period,
+                         (long long)d->learn_seen);
+    if (!dmpc_all_finite(d->learn_c, 6 * rows)) return dmpc_fail(err, "DMPC state: learning_c must be finite");
+    if (!dmpc_all_finite(d->learn_v, 6 * rows)) return dmpc_fail(err, "DMPC state: learning_v must be finite");
+    return S6D_OK;
 }
 
 int s6d_dmpc_check_state(const s6d_dmpc *d, s6d_error *err) {
@@ -397,6 +542,7 @@ int s6d_dmpc_check_state(const s6d_dmpc *d, s6d_error *err) {
         return dmpc_fail(err, "DMPC state: xi, u_prev, preview, du and y must be finite");
     if (!(isfinite(d->rho) && d->rho > 0))
         return dmpc_fail(err, "DMPC state: rho must be a finite number > 0, got %.17g", d->rho);
+    if (dmpc_check_learning_state(d, err) != S6D_OK) return S6D_ERROR;
     if (d->status[0] < 0 || d->status[0] > 3 || d->status[1] < 0 || (d->status[2] != 0 && d->status[2] != 1))
         return dmpc_fail(err, "DMPC state: status (%lld, %lld, %lld) is not a DMPC status",
                          (long long)d->status[0], (long long)d->status[1], (long long)d->status[2]);

@@ -8,6 +8,10 @@
  * computes its gains for that r_w, and deep-copies OSQP's generated solver into its own
  * memory (s6d_dmpc_osqp.c), so instances share nothing mutable.
  *
+ * The tracking extensions (docs/tracking.md): the reference feedforward and the learning
+ * across periods are run-time settings, the tracking weights are generated into the
+ * weighted tables (s6d_dmpc_QPhi, s6d_dmpc_PhiTQPhi).
+ *
  * One step (s6d_dmpc_step) at sample k takes the led reference r(t_k + L Ts) and the
  * measured pose q_meas(t_k) (task space, SI) and returns the six voltages for
  * [t_k, t_k+1): u(k) = u(k-1) + Δu(k) (receding horizon, eq 20). No allocation, no
@@ -35,7 +39,8 @@ enum {
 
 #define S6D_DMPC_WINDOW_MAX (6 * (S6D_DMPC_L_MAX + 1))
 #define S6D_DMPC_OSQP_ARENA_DOUBLES ((S6D_DMPC_OSQP_ARENA_BYTES + 7) / 8)
-#define S6D_DMPC_N_FIELDS 10
+#define S6D_DMPC_N_FIELDS 14
+#define S6D_DMPC_LEARN_MAX (6 * S6D_DMPC_LEARN_N_MAX)
 
 /* Runtime settings (the FMU's parameters). s6d_dmpc_default_config() gives the
  * generation-time values. */
@@ -46,6 +51,11 @@ typedef struct {
     double du_max[6];     /* |Δu| bound per sample, V, > 0 */
     int preview_samples;  /* L, 0 <= L <= S6D_DMPC_L_MAX (INTERFACES.md §2) */
     int force_qp;         /* 1: solve the QP at every step (benchmarks, cross-checks) */
+    int reference_feedforward; /* 1: the reference's moves over the preview feed forward (docs/tracking.md §1) */
+    int learning_period;  /* learning across periods: period in samples, 0 = off; else
+                             L + m < N <= S6D_DMPC_LEARN_N_MAX (docs/tracking.md §3) */
+    double learning_gain; /* γ, 0 < γ < 2 */
+    int learning_q_halfwidth; /* m: the Q filter's half-width, 0 … S6D_DMPC_LEARN_M_MAX */
 } s6d_dmpc_config;
 
 typedef struct {
@@ -60,6 +70,7 @@ typedef struct {
     double M_xi_t[S6D_DMPC_NXI][S6D_DMPC_NXI], M_u_t[6][S6D_DMPC_NXI], L_q_t[6][S6D_DMPC_NXI];
     double C_m_t[S6D_DMPC_NM][6], K_x_t[S6D_DMPC_NX][S6D_DMPC_NDU];
     double K_w_t[S6D_DMPC_WINDOW_MAX][S6D_DMPC_NDU];
+    double taps[2 * S6D_DMPC_LEARN_M_MAX + 1];     /* the learning's Q filter */
 
     /* ---- state: what s6d_dmpc_fields lists (the Python DMPC's snapshot keys) ---- */
     double xi[S6D_DMPC_NXI];           /* ξ̂(k|k) = [x̂_m; d̂] */
@@ -70,6 +81,10 @@ typedef struct {
     double y[2 * S6D_DMPC_NDU];        /* last OSQP dual (0 after a fast step) */
     int64_t status[3];                 /* solver_status, qp_iterations, bound_active */
     double rho;                        /* the rho the next OSQP solve starts from */
+    int64_t learn_phase;               /* k mod N */
+    int64_t learn_seen;                /* samples seen, saturating at N (the first period is not learned) */
+    double learn_c[S6D_DMPC_LEARN_MAX]; /* correction c(n), N × 6, SI */
+    double learn_v[S6D_DMPC_LEARN_MAX]; /* c(n) + γ e of the latest sample at phase n */
 
     /* ---- scratch of one step ---- */
     double xi_new[S6D_DMPC_NXI], x[S6D_DMPC_NX], du_new[S6D_DMPC_NDU];
@@ -109,7 +124,8 @@ S6D_API int s6d_dmpc_step(s6d_dmpc *d, const double reference_pose[6], const dou
 S6D_API void s6d_dmpc_status(const s6d_dmpc *d, int *solver_status, int *qp_iterations, int *bound_active);
 
 /* The mutable state, in a fixed order: xi, u_prev, preview_count, preview (6(L+1)), du,
- * y, status, rho. Writes min(cap, S6D_DMPC_N_FIELDS) entries; returns S6D_DMPC_N_FIELDS.
+ * y, status, rho, learning_phase, learning_seen, learning_c, learning_v (6 max(N, 1)
+ * each). Writes min(cap, S6D_DMPC_N_FIELDS) entries; returns S6D_DMPC_N_FIELDS.
  * Restoring every field's bytes makes the following steps bit-identical. */
 S6D_API size_t s6d_dmpc_fields(s6d_dmpc *d, s6d_field *out, size_t cap);
 
