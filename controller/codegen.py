@@ -36,6 +36,7 @@ import scipy.sparse as sp
 from ..plant_model.parameters import StageParameters
 from .defaults import TrackingDefaults
 from .dmpc import DMPC
+from .learning import LEARN_M_MAX
 from .settings import DMPCSettings
 
 __all__ = [
@@ -81,7 +82,6 @@ _STRUCT_BOUNDS = {
     "OSQPWorkspace": 384,
 }
 _ARRAY_TYPES = ("OSQPFloat", "OSQPInt", "QDLDL_int", "QDLDL_bool", "QDLDL_float")
-LEARN_M_MAX = 64  # the largest Q-filter half-width the C accepts (docs/tracking.md §3)
 _ALIGN = 16  # every block of the arena starts on this boundary (s6d_dmpc_osqp.c uses the same)
 
 

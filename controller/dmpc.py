@@ -10,9 +10,10 @@ Formulation
   ``B = [B_m; C_m B_m]``, ``C = [0, I]``.
 - ``F = [CA; …; CA^Np]``, ``Φ`` block lower-Toeplitz with blocks ``C A^(i−j) B``.
 - Reference stack ``R_s``: row block i (i = 1 … Np, predicted y(k+i)) holds the leg
-  reference ``r(k + min(i, L))`` from the preview window r(t_k) … r(t_k+L); L = 0 gives
-  the paper's ``1_Np ⊗ r(k)``. (So y(k+i) is compared with r(k+i) while the preview
-  lasts, and the last previewed reference is held over the rest of the horizon.)
+  reference r(k+i) from the preview window r(t_k) … r(t_k+L) while the preview lasts;
+  beyond it the last previewed reference is held, or, with the reference feedforward on
+  (docs/tracking.md §1), continued along the last previewed move. L = 0 gives the
+  paper's ``1_Np ⊗ r(k)``.
 - Unconstrained optimum (eq 20): ``ΔU = (ΦᵀΦ + r_w I)⁻¹ Φᵀ (R_s − F x(k))``; receding
   horizon ``u(k) = u(k−1) + Δu(k)``.
 - Constraints (eq 18): when the unconstrained ΔU keeps every cumulative u and every Δu of
@@ -103,15 +104,6 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, Np: int, Nc
     return F, Phi
 
 
-def _reference_selection(Np: int, L: int) -> np.ndarray:
-    """Π: row block i−1 of the stacked reference R_s takes preview-window slot min(i, L)."""
-    Pi = np.zeros((6 * Np, 6 * (L + 1)))
-    for i in range(1, Np + 1):
-        j = min(i, L)
-        Pi[6 * (i - 1) : 6 * i, 6 * j : 6 * j + 6] = np.eye(6)
-    return Pi
-
-
 @dataclass(frozen=True)
 class _Layout:
     """Index map of the stacked vector z = [ξ̂; u(k−1); w (L+1 references); q_meas; 1]."""
@@ -167,7 +159,7 @@ class DMPC:
         self.tracking = trk = TrackingCost.of(self.legs, st, dm, Phi, Phi_full)
         self.H = H = trk.PhiTQPhi + st.r_w * np.eye(6 * Nc)
         self.K_mpc = np.linalg.solve(H, trk.QPhi.T)  # eq (20), weighted (docs/tracking.md §2)
-        self.reference_selection = _reference_selection(Np, L)
+        self.reference_selection = np.kron(trk.selection(L)[1:], np.eye(6))
         self.feedforward_gain = trk.feedforward_gain(H, L)
         self.learning = PeriodicLearning(st.learning_period, st.learning_gain, st.learning_q_halfwidth)
         z = _Layout.of(kf.n, L)

@@ -25,7 +25,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PeriodicLearning", "q_filter_taps"]
+__all__ = ["PeriodicLearning", "q_filter_taps", "LEARN_M_MAX"]
+
+LEARN_M_MAX = 64  # the largest Q-filter half-width (the native DMPC's compile-time maximum)
 
 
 def q_filter_taps(m: int) -> np.ndarray:

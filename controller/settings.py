@@ -15,6 +15,7 @@ from typing import Any
 
 from ..plant_model.parameters import StageParameters
 from .defaults import DMPCDefaults, PIDDefaults, TrackingDefaults
+from .learning import LEARN_M_MAX
 
 __all__ = ["DMPCSettings", "PIDSettings", "SettingsError"]
 
@@ -193,6 +194,10 @@ class DMPCSettings:
         s(self, "tracking_weights", _vec6("tracking_weights", self.tracking_weights, _nonneg))
         s(self, "learning_period", _int("learning_period", self.learning_period, 0))
         s(self, "learning_q_halfwidth", _int("learning_q_halfwidth", self.learning_q_halfwidth, 0))
+        if self.learning_q_halfwidth > LEARN_M_MAX:
+            raise SettingsError(
+                f"setting 'learning_q_halfwidth' must lie in 0 … {LEARN_M_MAX}, got {self.learning_q_halfwidth!r}"
+            )
         g = _positive("learning_gain", self.learning_gain)
         if not g < 2:
             raise SettingsError(f"setting 'learning_gain' must lie in (0, 2), got {self.learning_gain!r}")

@@ -6,8 +6,9 @@ factor of ``(sT)⁻¹`` (the pose axes' directions in leg space, orthonormalised
 six pose-axis weights; equal weights give ``Q = w I`` exactly (the unweighted cost).
 
 Reference feedforward (§1): the reference's own moves over the preview,
-``Δu_ff(k+i) = G⁻¹ sT (r(k+i+1) − r(k+i))`` for i < L (G the design model's static gain,
-leg µm per V; zero beyond the preview, where the reference is held), enter the prediction
+``Δu_ff(k+i) = G⁻¹ sT (r(k+i+1) − r(k+i))`` (G the design model's static gain, leg µm
+per V; beyond the preview the reference, and so the feedforward, continues along the last
+previewed move, :func:`reference_selection_rows`), enter the prediction
 over the whole horizon, ``Y = F x + Φ_full ΔU_ff + Φ ΔU_d``; the DMPC optimises the
 deviation ``ΔU_d`` (moves held after Nc, as before) and applies ``ΔU = ΔU_ff + ΔU_d``.
 Both are linear in the preview window w, so the applied moves gain a window term
@@ -26,7 +27,7 @@ from .design_model import DesignModel
 from .inverse_kinematics import LegSpace
 from .settings import DMPCSettings
 
-__all__ = ["TrackingCost", "leg_weight_matrix", "feedforward_moves_selection"]
+__all__ = ["TrackingCost", "leg_weight_matrix", "reference_selection_rows", "feedforward_moves_selection"]
 
 
 def leg_weight_matrix(sT: np.ndarray, weights: tuple[float, ...]) -> np.ndarray:
@@ -40,13 +41,28 @@ def leg_weight_matrix(sT: np.ndarray, weights: tuple[float, ...]) -> np.ndarray:
     return (Q + Q.T) / 2
 
 
-def feedforward_moves_selection(Np: int, L: int) -> np.ndarray:
-    """(Np, L+1): row i picks window slot min(i+1, L) minus slot min(i, L) (zero for i ≥ L)."""
-    D = np.zeros((Np, L + 1))
-    for i in range(min(L, Np)):
-        D[i, i + 1] = 1.0
-        D[i, i] = -1.0
-    return D
+def reference_selection_rows(Np: int, L: int, extrapolate: bool) -> np.ndarray:
+    """(Np+1, L+1): row i (i = 0 … Np) gives r(k+i) from the window r(k) … r(k+L).
+
+    Inside the preview (i ≤ L) it picks slot i. Beyond it the last previewed reference is
+    held (slot L), or with ``extrapolate`` (and L ≥ 1) continued along the last previewed
+    move: ``r(k+L) + (i − L)(r(k+L) − r(k+L−1))``.
+    """
+    S = np.zeros((Np + 1, L + 1))
+    for i in range(Np + 1):
+        if i <= L:
+            S[i, i] = 1.0
+        elif extrapolate and L >= 1:
+            S[i, L], S[i, L - 1] = 1.0 + (i - L), -float(i - L)
+        else:
+            S[i, L] = 1.0
+    return S
+
+
+def feedforward_moves_selection(Np: int, L: int, extrapolate: bool) -> np.ndarray:
+    """(Np, L+1): the reference's move r(k+i+1) − r(k+i), i = 0 … Np−1, from the window."""
+    S = reference_selection_rows(Np, L, extrapolate)
+    return S[1:] - S[:-1]
 
 
 @dataclass(frozen=True)
@@ -83,10 +99,14 @@ class TrackingCost:
             Nc=st.Nc,
         )
 
+    def selection(self, L: int) -> np.ndarray:
+        """The reference rows r(k) … r(k+Np) from the window (extrapolated with the feedforward on)."""
+        return reference_selection_rows(self.Np, L, self.feedforward)
+
     def feedforward_gain(self, H: np.ndarray, L: int) -> np.ndarray:
         """``K_ff`` (6 Nc, 6(L+1)): the applied moves' window term; zero when switched off."""
         n_du = 6 * self.Nc
         if not self.feedforward or L == 0:
             return np.zeros((n_du, 6 * (L + 1)))
-        D = np.kron(feedforward_moves_selection(self.Np, L), self.Gi_sT)
+        D = np.kron(feedforward_moves_selection(self.Np, L, True), self.Gi_sT)
         return D[:n_du] - np.linalg.solve(H, self.PhiTQPhi_full @ D)

@@ -142,10 +142,46 @@ static void dmpc_chol_solve(double G[NDU][NDU], double *X, int ncols, int stride
     }
 }
 
-/* K_x ← (Q̄Φ)ᵀ F; K_w ← (Q̄Φ)ᵀ Π (I ⊗ sT): window slot j weighs the row blocks i (1 … Np)
- * with min(i, L) = j (controller.dmpc: reference_selection). */
+/* Window slot j's weight in r(k+i), i = 0 … Np (controller.tracking.reference_selection_rows):
+ * slot i inside the preview; beyond it slot L held, or with the feedforward on (L >= 1)
+ * continued along the last previewed move, r(k+L) + (i − L)(r(k+L) − r(k+L−1)). */
+static double dmpc_sel(const s6d_dmpc *d, int i, int j) {
+    const int L = d->L;
+    if (i <= L) return i == j ? 1.0 : 0.0;
+    if (d->cfg.reference_feedforward && L >= 1) {
+        if (j == L) return 1.0 + (i - L);
+        if (j == L - 1) return -(double)(i - L);
+        return 0.0;
+    }
+    return j == L ? 1.0 : 0.0;
+}
+
+/* The reference's move r(k+i+1) − r(k+i): slot j's weight (the feedforward's D). */
+static double dmpc_move(const s6d_dmpc *d, int i, int j) { return dmpc_sel(d, i + 1, j) - dmpc_sel(d, i, j); }
+
+/* X[:, slot j] += Σ_i w(i) M[:, block i] B for an NDU-row M (row stride `stride`), B 6 × 6. */
+static void dmpc_add_slot(double X[NDU][S6D_DMPC_WINDOW_MAX], const double *M, int stride, const double *w, int nb,
+                          const double B[6][6], int j) {
+    double S[NDU][6] = {{0.0}};
+    int a, c, e, i;
+    for (i = 0; i < nb; i++) {
+        if (w[i] == 0.0) continue;
+        for (a = 0; a < NDU; a++)
+            for (c = 0; c < 6; c++) S[a][c] += w[i] * M[a * stride + 6 * i + c];
+    }
+    for (a = 0; a < NDU; a++)
+        for (e = 0; e < 6; e++) {
+            double s = 0.0;
+            for (c = 0; c < 6; c++) s += S[a][c] * B[c][e];
+            X[a][6 * j + e] += s;
+        }
+}
+
+/* K_x ← (Q̄Φ)ᵀ F; K_w ← (Q̄Φ)ᵀ Π (I ⊗ sT) − [feedforward] ΦᵀQ̄Φ_full D (I ⊗ G⁻¹sT), Π's
+ * row block i − 1 (i = 1 … Np) and D's row block i (i = 0 … Np − 1) from dmpc_sel. */
 static void dmpc_right_sides(s6d_dmpc *d) {
-    int a, b, r, i, j, c, e, L = d->L;
+    double w[S6D_DMPC_NP];
+    int a, b, r, i, j, L = d->L;
     for (a = 0; a < NDU; a++)
         for (b = 0; b < NX; b++) {
             double s = 0.0;
@@ -155,10 +191,12 @@ static void dmpc_right_sides(s6d_dmpc *d) {
     memset(d->K_w, 0, sizeof d->K_w);
     for (j = 0; j <= L; j++) {
         double S[NDU][6] = {{0.0}};
+        int c, e;
         for (i = 1; i <= S6D_DMPC_NP; i++) {
-            if ((i < L ? i : L) != j) continue;
+            const double c_ij = dmpc_sel(d, i, j);
+            if (c_ij == 0.0) continue;
             for (a = 0; a < NDU; a++)
-                for (c = 0; c < 6; c++) S[a][c] += s6d_dmpc_QPhi[6 * (i - 1) + c][a];
+                for (c = 0; c < 6; c++) S[a][c] += c_ij * s6d_dmpc_QPhi[6 * (i - 1) + c][a];
         }
         for (a = 0; a < NDU; a++)
             for (e = 0; e < 6; e++) {
@@ -166,40 +204,22 @@ static void dmpc_right_sides(s6d_dmpc *d) {
                 for (c = 0; c < 6; c++) s += S[a][c] * s6d_dmpc_sT[c][e];
                 d->K_w[a][6 * j + e] = s;
             }
+        if (!d->cfg.reference_feedforward || L == 0) continue;
+        for (i = 0; i < S6D_DMPC_NP; i++) w[i] = -dmpc_move(d, i, j);
+        dmpc_add_slot(d->K_w, &s6d_dmpc_PhiTQPhi_full[0][0], NY, w, S6D_DMPC_NP, s6d_dmpc_Gi_sT, j);
     }
 }
 
-/* Add sign · M[:, block i] G⁻¹sT to window slot j of the NDU-row matrix X (stride WINDOW_MAX). */
-static void dmpc_ff_block(double X[NDU][S6D_DMPC_WINDOW_MAX], const double *M, int stride, int i, int j,
-                          double sign) {
-    int a, c, e;
-    for (a = 0; a < NDU; a++)
-        for (e = 0; e < 6; e++) {
-            double s = 0.0;
-            for (c = 0; c < 6; c++) s += M[a * stride + 6 * i + c] * s6d_dmpc_Gi_sT[c][e];
-            X[a][6 * j + e] += sign * s;
-        }
-}
-
-/* The feedforward's right side (docs/tracking.md §1): K_w ← K_w − ΦᵀQ̄Φ_full D, D's row
- * block i < L taking +G⁻¹sT from slot i+1 and −G⁻¹sT from slot i. */
-static void dmpc_ff_right_side(s6d_dmpc *d) {
-    int i;
-    for (i = 0; i < d->L && i < S6D_DMPC_NP; i++) {
-        dmpc_ff_block(d->K_w, &s6d_dmpc_PhiTQPhi_full[0][0], NY, i, i + 1, -1.0);
-        dmpc_ff_block(d->K_w, &s6d_dmpc_PhiTQPhi_full[0][0], NY, i, i, 1.0);
-    }
-}
-
-/* K_w ← K_w + D_Nc: the feedforward moves themselves (first Nc row blocks of D). */
+/* K_w ← K_w + D_Nc (I ⊗ G⁻¹sT): the feedforward moves themselves (D's first Nc row blocks). */
 static void dmpc_ff_moves(s6d_dmpc *d) {
-    int i, j, e;
-    for (i = 0; i < d->L && i < S6D_DMPC_NC; i++)
-        for (j = 0; j < 6; j++)
-            for (e = 0; e < 6; e++) {
-                d->K_w[6 * i + j][6 * (i + 1) + e] += s6d_dmpc_Gi_sT[j][e];
-                d->K_w[6 * i + j][6 * i + e] -= s6d_dmpc_Gi_sT[j][e];
-            }
+    int i, j, r, e;
+    for (i = 0; i < S6D_DMPC_NC; i++)
+        for (j = 0; j <= d->L; j++) {
+            const double m = dmpc_move(d, i, j);
+            if (m == 0.0) continue;
+            for (r = 0; r < 6; r++)
+                for (e = 0; e < 6; e++) d->K_w[6 * i + r][6 * j + e] += m * s6d_dmpc_Gi_sT[r][e];
+        }
 }
 
 /* The transposes of the step's matrices (dmpc_predict's column products). */
@@ -226,10 +246,9 @@ static int dmpc_gains(s6d_dmpc *d, s6d_error *err) {
     if (!dmpc_cholesky(G))
         return dmpc_fail(err, "s6d_dmpc_init: PhiTQPhi + r_w I is not positive definite (r_w = %.17g)", d->cfg.r_w);
     dmpc_right_sides(d);
-    if (d->cfg.reference_feedforward) dmpc_ff_right_side(d);
     dmpc_chol_solve(G, &d->K_x[0][0], NX, NX);
     dmpc_chol_solve(G, &d->K_w[0][0], 6 * (d->L + 1), S6D_DMPC_WINDOW_MAX);
-    if (d->cfg.reference_feedforward) dmpc_ff_moves(d);
+    if (d->cfg.reference_feedforward && d->L > 0) dmpc_ff_moves(d);
     for (i = 0; i < 6; i++) {
         d->mid[i] = (d->cfg.u_min[i] + d->cfg.u_max[i]) / 2;
         d->half[i] = (d->cfg.u_max[i] - d->cfg.u_min[i]) / 2;

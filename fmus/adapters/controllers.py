@@ -14,8 +14,9 @@ from typing import Any
 
 from pythonfmu import Fmi2Causality
 
-from ...controller.defaults import DMPCDefaults
+from ...controller.defaults import DMPCDefaults, TrackingDefaults
 from ...controller.dmpc import DMPC as _DMPC
+from ...controller.learning import LEARN_M_MAX
 from ...controller.pid import PID as _PID
 from ...controller.settings import DMPCSettings, PIDSettings
 from ...plant_model.conventions import PREVIEW_MAX
@@ -154,6 +155,7 @@ class DMPC(_ControllerSlave):
             maximum=PREVIEW_MAX,
             description="reference preview L: the source must run L samples ahead (INTERFACES.md §2)",
         )
+        self._add_learning()
         self._add_signals()
         O = Fmi2Causality.output
         self.vr_status = self.add(
@@ -165,6 +167,37 @@ class DMPC(_ControllerSlave):
         )
         self.vr_iters = self.add("integer", "qp_iterations", O, 0, description="OSQP iterations of this step")
         self.vr_bound = self.add("boolean", "bound_active", O, False, description="a bound shaped this step's move")
+
+    def _add_learning(self) -> None:
+        """Learning across periods (docs/tracking.md §3): period (0 = off), gain, Q filter."""
+        t, P = TrackingDefaults.of(self.nominal), Fmi2Causality.parameter
+        self.vr_learn_n = self.add(
+            "integer",
+            "learning_period",
+            P,
+            0,
+            minimum=0,
+            maximum=t.learning_period_max,
+            description="learning across periods: the reference's period in samples (0 = off)",
+        )
+        self.vr_learn_gain = self.add(
+            "real",
+            "learning_gain",
+            P,
+            t.learning_gain,
+            minimum=0.0,
+            maximum=2.0,
+            description="learning gain, 0 < γ < 2",
+        )
+        self.vr_learn_m = self.add(
+            "integer",
+            "learning_q_halfwidth",
+            P,
+            t.learning_q_halfwidth,
+            minimum=0,
+            maximum=LEARN_M_MAX,
+            description="half-width of the learning's zero-phase Q filter, samples",
+        )
 
     def _build(self) -> _DMPC:
         v = self._values
@@ -183,6 +216,9 @@ class DMPC(_ControllerSlave):
             du_max=du,
             preview_samples=v[self.vr_preview],
             loop_delay_samples=v[self.vr_delay],
+            learning_period=v[self.vr_learn_n],
+            learning_gain=v[self.vr_learn_gain],
+            learning_q_halfwidth=v[self.vr_learn_m],
         )
         return _DMPC(design, settings)
 

@@ -5,8 +5,10 @@
  * Spec MODEL.md §5; INTERFACES.md §1 (the step must equal sample_time at every step),
  * §2 (preview), §5 (solver_status, qp_iterations, bound_active).
  *
- * r_w, u_min, u_max, du_max_in, du_max_out and preview_samples (up to the generated
- * S6D_DMPC_L_MAX) are run-time parameters. Np, Nc, loop_delay_samples, sample_time and
+ * r_w, u_min, u_max, du_max_in, du_max_out, preview_samples (up to the generated
+ * S6D_DMPC_L_MAX) and the learning's learning_period, learning_gain and
+ * learning_q_halfwidth (docs/tracking.md §3) are run-time parameters. Np, Nc,
+ * loop_delay_samples, sample_time and
  * the design model (parameter_overrides) are fixed when the FMU is generated
  * (s6d_dmpc_config.h, s6d_dmpc_fmu_config.h): another value is refused at initialisation
  * with the command that generates an FMU for it. Otherwise the checks and messages are
@@ -105,6 +107,31 @@ static int dmpcfmu_check_generation(const s6d_table *t, s6d_error *err)
     return S6D_OK;
 }
 
+/* DMPCSettings' checks of the learning settings (docs/tracking.md §3), in its order. */
+static int dmpcfmu_check_learning(const s6d_table *t, s6d_error *err)
+{
+    const double *v = t->num;
+    const double n = v[S6D_VR_learning_period], m = v[S6D_VR_learning_q_halfwidth], g = v[S6D_VR_learning_gain];
+    const double need = v[S6D_VR_preview_samples] + m;
+    char a[S6D_FORMAT_MAX];
+    if (m > S6D_DMPC_LEARN_M_MAX) {
+        return dmpcfmu_fail(err, "setting 'learning_q_halfwidth' must lie in 0 … %d, got %.0f", S6D_DMPC_LEARN_M_MAX,
+                            m);
+    }
+    s6d_format_repr(g, a);
+    if (!(g > 0)) {
+        return dmpcfmu_fail(err, "setting 'learning_gain' must be > 0, got %s", a);
+    }
+    if (!(g < 2)) {
+        return dmpcfmu_fail(err, "setting 'learning_gain' must lie in (0, 2), got %s", a);
+    }
+    if (n != 0 && n <= need) {
+        return dmpcfmu_fail(err, "setting 'learning_period' = %.0f must be 0 (off) or exceed preview_samples + "
+                            "learning_q_halfwidth = %.0f", n, need);
+    }
+    return S6D_OK;
+}
+
 /* DMPCSettings' checks of the run-time values, in its order and with its messages. */
 static int dmpcfmu_check_settings(const s6d_table *t, s6d_error *err)
 {
@@ -129,7 +156,7 @@ static int dmpcfmu_check_settings(const s6d_table *t, s6d_error *err)
         return dmpcfmu_fail(err, "setting 'preview_samples' = %.0f must not exceed Np = %.0f",
                             v[S6D_VR_preview_samples], v[S6D_VR_Np]);
     }
-    return S6D_OK;
+    return dmpcfmu_check_learning(t, err);
 }
 
 static int dmpcfmu_check(const s6d_table *t, s6d_error *err)
@@ -165,6 +192,9 @@ static int dmpcfmu_build(void *alg, const s6d_table *t, double start_time, s6d_e
     }
     cfg.preview_samples = (int)v[S6D_VR_preview_samples];
     cfg.force_qp = 0;
+    cfg.learning_period = (int)v[S6D_VR_learning_period];
+    cfg.learning_gain = v[S6D_VR_learning_gain];
+    cfg.learning_q_halfwidth = (int)v[S6D_VR_learning_q_halfwidth];
     if (s6d_dmpc_init(alg, &cfg, err) != S6D_OK) {
         s6d_error_prefix(err, "DMPC: ");
         return S6D_ERROR;
