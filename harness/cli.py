@@ -113,6 +113,7 @@ def _spec_from(args: argparse.Namespace):
         record_every=args.record_every,
         max_steps=args.max_steps,
         ramp_in_s=args.ramp_in,
+        learning_period_s=args.period,
     )
 
 
@@ -292,6 +293,13 @@ def _add_run(sub: Any) -> None:
         default=0.0,
         metavar="S",
         help="blend the reference in from home over S s (Trajectory's ramp_in_s); the error is scored from S on",
+    )
+    p.add_argument(
+        "--period",
+        type=float,
+        default=None,
+        metavar="S",
+        help="the reference repeats every S s: the DMPC learns across periods (docs/tracking.md §3)",
     )
     p.add_argument("--out", default=None, help="output folder")
     p.add_argument("--fmu-dir", default=None, help="where the FMUs are (default: see stage6dof where)")

@@ -64,6 +64,7 @@ class RunSpec:
     max_steps: int | None = None  # None: harness.limits.DEFAULT_MAX_STEPS
     fmu_kind: str = "python"  # which FMUs: the Python ones or the native (C) ones (conventions.FMU_KINDS)
     ramp_in_s: float = 0.0  # Trajectory's ramp_in_s: blend in from home; scored from then on
+    learning_period_s: float | None = None  # DMPC learning across periods (docs/tracking.md §3); None: off
 
     def resolved(self, params: StageParameters) -> RunSpec:
         """Defaults filled in and checked (each error names the option and the value)."""
@@ -107,6 +108,7 @@ class RunSpec:
                 raise HarnessError(problem)
         if self.window_start_s is not None and not (math.isfinite(self.window_start_s) and self.window_start_s >= 0):
             raise HarnessError(f"--window-start {self.window_start_s} must be a number of seconds >= 0")
+        learning_period_samples(self.learning_period_s, step, controller)
         return replace(self, preview=preview, controller=controller, step_s=step, max_steps=max_steps)
 
     def _max_steps(self) -> int:
@@ -124,6 +126,18 @@ class RunSpec:
         if self.controller == "pid":
             return f"pid-{self.pid_tuning}"
         return "open-loop"
+
+
+def learning_period_samples(period_s: float | None, step_s: float, controller: str) -> int:
+    """``--period S`` as the DMPC's ``learning_period`` (samples; 0 when not given)."""
+    if period_s is None:
+        return 0
+    if controller != "dmpc":
+        raise HarnessError(f"--period {period_s}: only the DMPC learns across periods")
+    n = round(period_s / step_s) if math.isfinite(period_s) and period_s > 0 else 0
+    if n < 1 or abs(period_s / step_s - n) > 1e-6 * n:
+        raise HarnessError(f"--period {period_s} must be a whole number of steps of {step_s:g} s")
+    return n
 
 
 def reference_for(spec: RunSpec, params: StageParameters) -> Reference:
@@ -165,9 +179,10 @@ def build_system(
         traj_params["ramp_in_s"] = float(spec.ramp_in_s)
     trajectory = Component("trajectory", fmu_dir / "Trajectory.fmu", traj_params)
     if spec.controller == "dmpc":
-        ctrl = Component(
-            "controller", fmu_dir / "DMPC.fmu", {"preview_samples": int(spec.preview), "sample_time": spec.step_s}
-        )
+        ctrl_params = {"preview_samples": int(spec.preview), "sample_time": spec.step_s}
+        if spec.learning_period_s is not None:
+            ctrl_params["learning_period"] = learning_period_samples(spec.learning_period_s, spec.step_s, "dmpc")
+        ctrl = Component("controller", fmu_dir / "DMPC.fmu", ctrl_params)
     else:
         ctrl = Component(
             "controller", fmu_dir / "PID.fmu", {"tuning": PID_TUNINGS[spec.pid_tuning], "sample_time": spec.step_s}
