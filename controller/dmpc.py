@@ -10,9 +10,10 @@ Formulation
   ``B = [B_m; C_m B_m]``, ``C = [0, I]``.
 - ``F = [CA; …; CA^Np]``, ``Φ`` block lower-Toeplitz with blocks ``C A^(i−j) B``.
 - Reference stack ``R_s``: row block i (i = 1 … Np, predicted y(k+i)) holds the leg
-  reference ``r(k + min(i, L))`` from the preview window r(t_k) … r(t_k+L); L = 0 gives
-  the paper's ``1_Np ⊗ r(k)``. (So y(k+i) is compared with r(k+i) while the preview
-  lasts, and the last previewed reference is held over the rest of the horizon.)
+  reference r(k+i) from the preview window r(t_k) … r(t_k+L) while the preview lasts;
+  beyond it the last previewed reference is held, or, with the reference feedforward on
+  (docs/tracking.md §1), continued along the last previewed move. L = 0 gives the
+  paper's ``1_Np ⊗ r(k)``.
 - Unconstrained optimum (eq 20): ``ΔU = (ΦᵀΦ + r_w I)⁻¹ Φᵀ (R_s − F x(k))``; receding
   horizon ``u(k) = u(k−1) + Δu(k)``.
 - Constraints (eq 18): when the unconstrained ΔU keeps every cumulative u and every Δu of
@@ -54,10 +55,12 @@ import numpy as np
 from ..plant_model.parameters import StageParameters
 from .design_model import DesignModel, design_model
 from .inverse_kinematics import LegSpace
+from .learning import PeriodicLearning
 from .observer import SteadyStateKalman
 from .preview import PreviewBuffer
 from .qp import QP_FAILED, MoveQP
 from .settings import DMPCSettings
+from .tracking import TrackingCost
 
 __all__ = ["DMPC", "DMPCStatus", "prediction_matrices", "augmented_model"]
 
@@ -102,15 +105,6 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, Np: int, Nc
         for j in range(min(i + 1, Nc)):
             Phi[ny * i : ny * (i + 1), m * j : m * (j + 1)] = markov[i - j]
     return F, Phi
-
-
-def _reference_selection(Np: int, L: int) -> np.ndarray:
-    """Π: row block i−1 of the stacked reference R_s takes preview-window slot min(i, L)."""
-    Pi = np.zeros((6 * Np, 6 * (L + 1)))
-    for i in range(1, Np + 1):
-        j = min(i, L)
-        Pi[6 * (i - 1) : 6 * i, 6 * j : 6 * j + 6] = np.eye(6)
-    return Pi
 
 
 @dataclass(frozen=True)
@@ -163,10 +157,14 @@ class DMPC:
         self.observer = kf = SteadyStateKalman(dm, st.kf_process_std, st.kf_measurement_std, st.kf_state_std)
         self.legs = LegSpace(params, st.output_scale)
         A, B, C = augmented_model(dm)
-        self.F, self.Phi = F, Phi = prediction_matrices(A, B, C, Np, Nc)
-        self.H = H = Phi.T @ Phi + st.r_w * np.eye(6 * Nc)
-        self.K_mpc = np.linalg.solve(H, Phi.T)  # eq (20)
-        self.reference_selection = _reference_selection(Np, L)
+        self.F, Phi_full = prediction_matrices(A, B, C, Np, Np)
+        self.Phi = Phi = np.ascontiguousarray(Phi_full[:, : 6 * Nc])
+        self.tracking = trk = TrackingCost.of(self.legs, st, dm, Phi, Phi_full)
+        self.H = H = trk.PhiTQPhi + st.r_w * np.eye(6 * Nc)
+        self.K_mpc = np.linalg.solve(H, trk.QPhi.T)  # eq (20), weighted (docs/tracking.md §2)
+        self.reference_selection = np.kron(trk.selection(L)[1:], np.eye(6))
+        self.feedforward_gain = trk.feedforward_gain(H, L)
+        self.learning = PeriodicLearning(st.learning_period, st.learning_gain, st.learning_q_halfwidth)
         z = _Layout.of(kf.n, L)
         self._G = self._stacked_gain(z)
         self._allocate(z)
@@ -196,6 +194,7 @@ class DMPC:
         G_R = np.zeros((6 * Np, nz))
         G_R[:, i_w : i_w + 6 * (L + 1)] = self.reference_selection @ np.kron(np.eye(L + 1), sT)
         G_du = self.K_mpc @ (G_R - self.F @ G_x)
+        G_du[:, i_w : i_w + 6 * (L + 1)] += self.feedforward_gain  # docs/tracking.md §1
         # U_cum = 1⊗u(k−1) + L_Σ ΔU (absolute volts)
         L_sum = np.kron(np.tril(np.ones((Nc, Nc))), np.eye(6))
         ones_u = np.zeros((6 * Nc, nz))
@@ -242,6 +241,7 @@ class DMPC:
         self._prev_y = self._zero_y
         self.solver_status, self.qp_iterations, self.bound_active = 0, 0, False
         self.qp.set_rho(None)
+        self.learning.reset()
 
     @property
     def status(self) -> DMPCStatus:
@@ -265,9 +265,24 @@ class DMPC:
 
     # ------------------------------------------------------------------ step
     def step(self, reference_pose: Any, measured_pose: Any) -> np.ndarray:
-        """One sample: (led) task-space reference and measured pose (SI) → six volts."""
+        """One sample: (led) task-space reference and measured pose (SI) → six volts.
+
+        With learning on (docs/tracking.md §3) the reference pushed into the preview is
+        r(t_k + L Ts) plus the correction learned for that phase, and after the step the
+        error r(t_k) − q_meas(t_k) of this sample updates the learning memory.
+        """
         self._z_q[:] = measured_pose
+        learn = self.learning
+        if learn.on:
+            self.preview.push(learn.corrected(reference_pose, self.preview.L))
+            u = self._step(reference_pose, measured_pose)
+            learn.update(self.preview.oldest, self._z_q)
+            return u
         self.preview.push(reference_pose)
+        return self._step(reference_pose, measured_pose)
+
+    def _step(self, reference_pose: Any, measured_pose: Any) -> np.ndarray:
+        """The step after the push; the caller's inputs only name a bad value."""
         f = self._flip
         self._flip = 1 - f
         out = self._outs[f]
@@ -330,7 +345,8 @@ class DMPC:
 
         Keys: ``xi`` ξ̂(k|k), ``u_prev`` (V), ``preview_count``/``preview_window``, ``du``/``y``
         (OSQP warm start: last ΔU and dual), ``solver_status``, ``qp_iterations``,
-        ``bound_active``, ``rho``.
+        ``bound_active``, ``rho``, and the learning memory ``learning_phase``,
+        ``learning_c``, ``learning_v`` (docs/tracking.md §3).
         """
         return {
             "xi": self._z_xi.copy(),
@@ -343,6 +359,7 @@ class DMPC:
             "qp_iterations": int(self.qp_iterations),
             "bound_active": bool(self.bound_active),
             "rho": self.qp.rho,
+            **self.learning.snapshot(),
         }
 
     def check_snapshot(self, state: dict[str, Any]) -> None:
@@ -359,6 +376,7 @@ class DMPC:
         rho = float(state["rho"])
         if not (math.isfinite(rho) and rho > 0):
             raise ValueError(f"DMPC state: rho must be a finite number > 0, got {rho!r}")
+        self.learning.check(state)
         status = (int(state["solver_status"]), int(state["qp_iterations"]))
         if not (0 <= status[0] <= 3 and status[1] >= 0):
             raise ValueError(
@@ -379,3 +397,5 @@ class DMPC:
         self.qp_iterations = int(state["qp_iterations"])
         self.bound_active = bool(state["bound_active"])
         self.qp.set_rho(state["rho"])
+        if "learning_c" in state:
+            self.learning.restore(state)

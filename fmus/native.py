@@ -50,7 +50,7 @@ from typing import Any
 
 from ..controller import codegen as dmpc_codegen
 from ..controller import codegen_pid_trajectory as pid_traj_codegen
-from ..controller.defaults import DMPCDefaults
+from ..controller.defaults import DMPCDefaults, TrackingDefaults
 from ..controller.settings import DMPCSettings
 from ..plant_model import codegen as plant_codegen
 from ..plant_model.conventions import VERSION
@@ -251,7 +251,10 @@ def _dmpc_fixed(inputs: Inputs) -> dict[str, Any]:
 
 
 def _dmpc_maxima(inputs: Inputs) -> dict[str, Any]:
-    return {"preview_samples": dmpc_generation(inputs)[1].preview_samples}
+    return {
+        "preview_samples": dmpc_generation(inputs)[1].preview_samples,
+        "learning_period": TrackingDefaults.of(inputs.params).learning_period_max,  # the compiled memory
+    }
 
 
 def _pid_generate(out: Path, inputs: Inputs) -> None:

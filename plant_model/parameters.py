@@ -175,6 +175,13 @@ SCHEMA: Mapping[str, Mapping[str, Spec]] = MappingProxyType(
             "qp_max_iter": _i(_positive),
         },
         "pid": {n: _f(_positive) for n in ("pid_phase_margin_deg", "pid_gain_margin_db", "pid_paper_hz")},
+        "tracking": {
+            "tracking_feedforward": _BOOL,
+            "tracking_weights": _v(6, _nonneg),
+            "learning_gain": _f(_positive),
+            "learning_q_halfwidth": _i(_nonneg),
+            "learning_period_max": _i(_positive),
+        },
         "experiments": {
             "e1_step": _f(_positive),
             "e1_step_time_s": _f(_nonneg),
@@ -190,6 +197,9 @@ SCHEMA: Mapping[str, Mapping[str, Spec]] = MappingProxyType(
             "e1_settle_band": _f(_open_unit),
             "e1_settle_guard_s": _f(_nonneg),
             "e2_hold_s": _f(_positive),
+            **{n: _f(_positive) for n in ("raster_freq_hz", "raster_pp", "raster_line_step", "raster_step_s")},
+            "raster_periods": _i(_positive),
+            "raster_skip_periods": _i(_nonneg),
             "e3_window_s": _f(_positive),
             "e3_sigma_factor": _f(_positive),
         },

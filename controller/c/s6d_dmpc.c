@@ -6,8 +6,11 @@
  *   observer ξ̂(k|k) = M_ξ ξ̂(k−1|k−1) + M_u (u(k−1) − V_b) + L_q q_meas(k)  (steady-state
  *           Kalman filter in filtered form, controller.observer);
  *   state   x(k) = [x̂_m(k|k) − x̂_m(k−1|k−1); C_m x̂_m(k|k)]  (eq 15);
- *   eq 20   ΔU = (ΦᵀΦ + r_w I)⁻¹ Φᵀ (R_s − F x(k)) = K_w w − K_x x(k), R_s row block i
- *           holding the leg reference sT r(k + min(i, L));
+ *   eq 20   ΔU = (ΦᵀQ̄Φ + r_w I)⁻¹ ΦᵀQ̄ (R_s − F x(k)) + K_ff w = K_w w − K_x x(k), R_s
+ *           row block i holding the leg reference sT r(k + min(i, L)), Q̄ the tracking
+ *           weights and K_ff the reference feedforward (docs/tracking.md §1, §2);
+ *   learning (docs/tracking.md §3): the pushed reference carries the correction c
+ *           learned for its phase; after the step this sample's error updates c;
  *   eq 18   when ΔU keeps every cumulative u and every Δu of the horizon inside its
  *           bounds it is the constrained optimum (solver_status 0); otherwise OSQP
  *           (s6d_dmpc_osqp.c) solves P = 2(ΦᵀΦ + r_w I), q = −P ΔU, warm-started from
@@ -29,6 +32,7 @@
 #define NXI S6D_DMPC_NXI
 #define NM S6D_DMPC_NM
 #define NY S6D_DMPC_NY
+#define DMPC_PI 3.141592653589793 /* Python's math.pi */
 
 static int dmpc_fail(s6d_error *err, const char *fmt, ...) {
     if (err) {
@@ -52,6 +56,10 @@ void s6d_dmpc_default_config(s6d_dmpc_config *cfg) {
     cfg->preview_samples = S6D_DMPC_DEFAULT_PREVIEW;
     cfg->force_qp = 0;
     cfg->max_iter = S6D_DMPC_DEFAULT_MAX_ITER;
+    cfg->reference_feedforward = S6D_DMPC_DEFAULT_FEEDFORWARD;
+    cfg->learning_period = S6D_DMPC_DEFAULT_LEARNING_PERIOD;
+    cfg->learning_gain = S6D_DMPC_DEFAULT_LEARNING_GAIN;
+    cfg->learning_q_halfwidth = S6D_DMPC_DEFAULT_LEARNING_Q_HALFWIDTH;
 }
 
 void s6d_dmpc_initial_output(double V[6]) {
@@ -60,6 +68,23 @@ void s6d_dmpc_initial_output(double V[6]) {
 }
 
 /* ------------------------------------------------------------------ initialisation */
+/* The learning settings (DMPCSettings' checks, docs/tracking.md §3). */
+static int dmpc_check_learning(const s6d_dmpc_config *c, s6d_error *err) {
+    const int n = c->learning_period, need = c->preview_samples + c->learning_q_halfwidth;
+    if (c->learning_q_halfwidth < 0 || c->learning_q_halfwidth > S6D_DMPC_LEARN_M_MAX)
+        return dmpc_fail(err, "s6d_dmpc_init: learning_q_halfwidth must lie in 0 … %d, got %d", S6D_DMPC_LEARN_M_MAX,
+                         c->learning_q_halfwidth);
+    if (!(isfinite(c->learning_gain) && c->learning_gain > 0 && c->learning_gain < 2))
+        return dmpc_fail(err, "s6d_dmpc_init: learning_gain must lie in (0, 2), got %.17g", c->learning_gain);
+    if (n < 0 || n > S6D_DMPC_LEARN_N_MAX)
+        return dmpc_fail(err, "s6d_dmpc_init: learning_period must lie in 0 … %d (the generated maximum), got %d",
+                         S6D_DMPC_LEARN_N_MAX, n);
+    if (n != 0 && n <= need)
+        return dmpc_fail(err, "s6d_dmpc_init: learning_period = %d must be 0 (off) or exceed preview_samples + "
+                              "learning_q_halfwidth = %d", n, need);
+    return S6D_OK;
+}
+
 static int dmpc_check_config(const s6d_dmpc_config *c, s6d_error *err) {
     int i;
     if (!(isfinite(c->r_w) && c->r_w > 0))
@@ -81,7 +106,9 @@ static int dmpc_check_config(const s6d_dmpc_config *c, s6d_error *err) {
         return dmpc_fail(err, "s6d_dmpc_init: force_qp must be 0 or 1, got %d", c->force_qp);
     if (c->max_iter < 1)
         return dmpc_fail(err, "s6d_dmpc_init: max_iter must be an integer >= 1, got %d", c->max_iter);
-    return S6D_OK;
+    if (c->reference_feedforward != 0 && c->reference_feedforward != 1)
+        return dmpc_fail(err, "s6d_dmpc_init: reference_feedforward must be 0 or 1, got %d", c->reference_feedforward);
+    return dmpc_check_learning(c, err);
 }
 
 /* In-place Cholesky H = G Gᵀ (lower triangle of H overwritten by G); 0 if H is not SPD. */
@@ -118,23 +145,61 @@ static void dmpc_chol_solve(double G[NDU][NDU], double *X, int ncols, int stride
     }
 }
 
-/* K_x ← Φᵀ F; K_w ← Φᵀ Π (I ⊗ sT): window slot j weighs the row blocks i (1 … Np) with
- * min(i, L) = j (controller.dmpc: reference_selection). */
+/* Window slot j's weight in r(k+i), i = 0 … Np (controller.tracking.reference_selection_rows):
+ * slot i inside the preview; beyond it slot L held, or with the feedforward on (L >= 1)
+ * continued along the last previewed move, r(k+L) + (i − L)(r(k+L) − r(k+L−1)). */
+static double dmpc_sel(const s6d_dmpc *d, int i, int j) {
+    const int L = d->L;
+    if (i <= L) return i == j ? 1.0 : 0.0;
+    if (d->cfg.reference_feedforward && L >= 1) {
+        if (j == L) return 1.0 + (i - L);
+        if (j == L - 1) return -(double)(i - L);
+        return 0.0;
+    }
+    return j == L ? 1.0 : 0.0;
+}
+
+/* The reference's move r(k+i+1) − r(k+i): slot j's weight (the feedforward's D). */
+static double dmpc_move(const s6d_dmpc *d, int i, int j) { return dmpc_sel(d, i + 1, j) - dmpc_sel(d, i, j); }
+
+/* X[:, slot j] += Σ_i w(i) M[:, block i] B for an NDU-row M (row stride `stride`), B 6 × 6. */
+static void dmpc_add_slot(double X[NDU][S6D_DMPC_WINDOW_MAX], const double *M, int stride, const double *w, int nb,
+                          const double B[6][6], int j) {
+    double S[NDU][6] = {{0.0}};
+    int a, c, e, i;
+    for (i = 0; i < nb; i++) {
+        if (w[i] == 0.0) continue;
+        for (a = 0; a < NDU; a++)
+            for (c = 0; c < 6; c++) S[a][c] += w[i] * M[a * stride + 6 * i + c];
+    }
+    for (a = 0; a < NDU; a++)
+        for (e = 0; e < 6; e++) {
+            double s = 0.0;
+            for (c = 0; c < 6; c++) s += S[a][c] * B[c][e];
+            X[a][6 * j + e] += s;
+        }
+}
+
+/* K_x ← (Q̄Φ)ᵀ F; K_w ← (Q̄Φ)ᵀ Π (I ⊗ sT) − [feedforward] ΦᵀQ̄Φ_full D (I ⊗ G⁻¹sT), Π's
+ * row block i − 1 (i = 1 … Np) and D's row block i (i = 0 … Np − 1) from dmpc_sel. */
 static void dmpc_right_sides(s6d_dmpc *d) {
-    int a, b, r, i, j, c, e, L = d->L;
+    double w[S6D_DMPC_NP];
+    int a, b, r, i, j, L = d->L;
     for (a = 0; a < NDU; a++)
         for (b = 0; b < NX; b++) {
             double s = 0.0;
-            for (r = 0; r < NY; r++) s += s6d_dmpc_Phi[r][a] * s6d_dmpc_F[r][b];
+            for (r = 0; r < NY; r++) s += s6d_dmpc_QPhi[r][a] * s6d_dmpc_F[r][b];
             d->K_x[a][b] = s;
         }
     memset(d->K_w, 0, sizeof d->K_w);
     for (j = 0; j <= L; j++) {
         double S[NDU][6] = {{0.0}};
+        int c, e;
         for (i = 1; i <= S6D_DMPC_NP; i++) {
-            if ((i < L ? i : L) != j) continue;
+            const double c_ij = dmpc_sel(d, i, j);
+            if (c_ij == 0.0) continue;
             for (a = 0; a < NDU; a++)
-                for (c = 0; c < 6; c++) S[a][c] += s6d_dmpc_Phi[6 * (i - 1) + c][a];
+                for (c = 0; c < 6; c++) S[a][c] += c_ij * s6d_dmpc_QPhi[6 * (i - 1) + c][a];
         }
         for (a = 0; a < NDU; a++)
             for (e = 0; e < 6; e++) {
@@ -142,7 +207,22 @@ static void dmpc_right_sides(s6d_dmpc *d) {
                 for (c = 0; c < 6; c++) s += S[a][c] * s6d_dmpc_sT[c][e];
                 d->K_w[a][6 * j + e] = s;
             }
+        if (!d->cfg.reference_feedforward || L == 0) continue;
+        for (i = 0; i < S6D_DMPC_NP; i++) w[i] = -dmpc_move(d, i, j);
+        dmpc_add_slot(d->K_w, &s6d_dmpc_PhiTQPhi_full[0][0], NY, w, S6D_DMPC_NP, s6d_dmpc_Gi_sT, j);
     }
+}
+
+/* K_w ← K_w + D_Nc (I ⊗ G⁻¹sT): the feedforward moves themselves (D's first Nc row blocks). */
+static void dmpc_ff_moves(s6d_dmpc *d) {
+    int i, j, r, e;
+    for (i = 0; i < S6D_DMPC_NC; i++)
+        for (j = 0; j <= d->L; j++) {
+            const double m = dmpc_move(d, i, j);
+            if (m == 0.0) continue;
+            for (r = 0; r < 6; r++)
+                for (e = 0; e < 6; e++) d->K_w[6 * i + r][6 * j + e] += m * s6d_dmpc_Gi_sT[r][e];
+        }
 }
 
 /* The transposes of the step's matrices (dmpc_predict's column products). */
@@ -163,14 +243,15 @@ static int dmpc_gains(s6d_dmpc *d, s6d_error *err) {
     int i, j;
     for (i = 0; i < NDU; i++)
         for (j = 0; j < NDU; j++) {
-            G[i][j] = s6d_dmpc_PhiTPhi[i][j] + (i == j ? d->cfg.r_w : 0.0);
+            G[i][j] = s6d_dmpc_PhiTQPhi[i][j] + (i == j ? d->cfg.r_w : 0.0);
             d->neg_P[i][j] = -(2.0 * G[i][j]);
         }
     if (!dmpc_cholesky(G))
-        return dmpc_fail(err, "s6d_dmpc_init: PhiTPhi + r_w I is not positive definite (r_w = %.17g)", d->cfg.r_w);
+        return dmpc_fail(err, "s6d_dmpc_init: PhiTQPhi + r_w I is not positive definite (r_w = %.17g)", d->cfg.r_w);
     dmpc_right_sides(d);
     dmpc_chol_solve(G, &d->K_x[0][0], NX, NX);
     dmpc_chol_solve(G, &d->K_w[0][0], 6 * (d->L + 1), S6D_DMPC_WINDOW_MAX);
+    if (d->cfg.reference_feedforward && d->L > 0) dmpc_ff_moves(d);
     for (i = 0; i < 6; i++) {
         d->mid[i] = (d->cfg.u_min[i] + d->cfg.u_max[i]) / 2;
         d->half[i] = (d->cfg.u_max[i] - d->cfg.u_min[i]) / 2;
@@ -179,11 +260,25 @@ static int dmpc_gains(s6d_dmpc *d, s6d_error *err) {
     return S6D_OK;
 }
 
+/* The Q filter's taps q_h ∝ cos²(π h / (2(m + 1))), summed left to right (controller.learning). */
+static void dmpc_learning_taps(s6d_dmpc *d) {
+    const int m = d->cfg.learning_q_halfwidth;
+    double total = 0.0;
+    int h;
+    for (h = -m; h <= m; h++) {
+        const double t = cos(DMPC_PI * h / (2.0 * (m + 1)));
+        d->taps[h + m] = t * t;
+    }
+    for (h = 0; h <= 2 * m; h++) total += d->taps[h];
+    for (h = 0; h <= 2 * m; h++) d->taps[h] = d->taps[h] / total;
+}
+
 int s6d_dmpc_init(s6d_dmpc *d, const s6d_dmpc_config *cfg, s6d_error *err) {
     if (dmpc_check_config(cfg, err) != S6D_OK) return S6D_ERROR;
     memset(d, 0, sizeof *d);
     d->cfg = *cfg;
     d->L = cfg->preview_samples;
+    dmpc_learning_taps(d);
     if (s6d_dmpc_osqp_clone(d, err) != S6D_OK) return S6D_ERROR;
     if (dmpc_gains(d, err) != S6D_OK) return S6D_ERROR;
     if (s6d_dmpc_osqp_set_cost(d, s6d_dmpc_A_x, S6D_DMPC_OSQP_A_NNZ, err) != S6D_OK) return S6D_ERROR;
@@ -201,6 +296,9 @@ void s6d_dmpc_reset(s6d_dmpc *d) {
     memset(d->y, 0, sizeof d->y);
     d->status[0] = d->status[1] = d->status[2] = 0;
     d->rho = S6D_DMPC_OSQP_RHO;
+    d->learn_phase = d->learn_seen = 0;
+    memset(d->learn_c, 0, sizeof d->learn_c);
+    memset(d->learn_v, 0, sizeof d->learn_v);
 }
 
 /* ------------------------------------------------------------------ preview (INTERFACES §2) */
@@ -346,10 +444,56 @@ static int dmpc_check_inputs(const double r[6], const double q[6], s6d_error *er
     return S6D_OK;
 }
 
+static int dmpc_step_pushed(s6d_dmpc *d, const double reference_pose[6], const double measured_pose[6], double V[6],
+                            s6d_error *err);
+
+/* ------------------------------------------------------------------ learning (docs/tracking.md §3) */
+/* r + c((k + L) mod N): the led reference with the correction learned for its phase. */
+static void dmpc_learning_corrected(const s6d_dmpc *d, const double r[6], double out[6]) {
+    const int64_t n = (d->learn_phase + d->L) % d->cfg.learning_period;
+    int i;
+    for (i = 0; i < 6; i++) out[i] = r[i] + d->learn_c[6 * n + i];
+}
+
+/* This sample's error e = (oldest − c(n)) − q updates v(n) and c(n − m); the phase advances. */
+static void dmpc_learning_update(s6d_dmpc *d, const double q[6]) {
+    const int64_t N = d->cfg.learning_period, m = d->cfg.learning_q_halfwidth, n = d->learn_phase;
+    const int64_t j = ((n - m) % N + N) % N;
+    double e[6], acc[6] = {0.0};
+    int64_t h;
+    int i;
+    for (i = 0; i < 6; i++) {
+        e[i] = d->preview[i] - d->learn_c[6 * n + i];
+        e[i] -= q[i];
+    }
+    if (d->learn_seen < N) {
+        d->learn_seen++;
+        memset(e, 0, sizeof e);
+    }
+    for (i = 0; i < 6; i++) d->learn_v[6 * n + i] = d->learn_c[6 * n + i] + d->cfg.learning_gain * e[i];
+    for (h = -m; h <= m; h++) {
+        const double *v = &d->learn_v[6 * ((j + h + N) % N)];
+        for (i = 0; i < 6; i++) acc[i] += d->taps[h + m] * v[i];
+    }
+    memcpy(&d->learn_c[6 * j], acc, sizeof acc);
+    d->learn_phase = (n + 1) % N;
+}
+
 int s6d_dmpc_step(s6d_dmpc *d, const double reference_pose[6], const double measured_pose[6], double V[6],
                   s6d_error *err) {
-    int feasible;
+    double r[6];
     if (dmpc_check_inputs(reference_pose, measured_pose, err) != S6D_OK) return S6D_ERROR;
+    if (d->cfg.learning_period == 0) return dmpc_step_pushed(d, reference_pose, measured_pose, V, err);
+    dmpc_learning_corrected(d, reference_pose, r);
+    if (dmpc_step_pushed(d, r, measured_pose, V, err) != S6D_OK) return S6D_ERROR;
+    dmpc_learning_update(d, measured_pose);
+    return S6D_OK;
+}
+
+/* The step from the push on (inputs checked). */
+static int dmpc_step_pushed(s6d_dmpc *d, const double reference_pose[6], const double measured_pose[6], double V[6],
+                            s6d_error *err) {
+    int feasible;
     dmpc_push(d, reference_pose);
     dmpc_predict(d, measured_pose);
     feasible = dmpc_feasible(d);
@@ -373,6 +517,9 @@ void s6d_dmpc_status(const s6d_dmpc *d, int *solver_status, int *qp_iterations, 
 }
 
 /* ------------------------------------------------------------------ state (INTERFACES §5) */
+/* The learning memory's rows: max(N, 1), as the Python's (controller.learning). */
+static int dmpc_learning_rows(const s6d_dmpc *d) { return d->cfg.learning_period > 0 ? d->cfg.learning_period : 1; }
+
 size_t s6d_dmpc_fields(s6d_dmpc *d, s6d_field *out, size_t cap) {
     const s6d_field f[S6D_DMPC_N_FIELDS] = {
         {"xi", S6D_F64, NXI, d->xi},
@@ -385,10 +532,27 @@ size_t s6d_dmpc_fields(s6d_dmpc *d, s6d_field *out, size_t cap) {
         {"qp_iterations", S6D_I64, 1, &d->status[1]},
         {"bound_active", S6D_I64, 1, &d->status[2]},
         {"rho", S6D_F64, 1, &d->rho},
+        {"learning_phase", S6D_I64, 1, &d->learn_phase},
+        {"learning_seen", S6D_I64, 1, &d->learn_seen},
+        {"learning_c", S6D_F64, (size_t)(6 * dmpc_learning_rows(d)), d->learn_c},
+        {"learning_v", S6D_F64, (size_t)(6 * dmpc_learning_rows(d)), d->learn_v},
     };
     size_t k;
     for (k = 0; k < S6D_DMPC_N_FIELDS && k < cap; k++) out[k] = f[k];
     return S6D_DMPC_N_FIELDS;
+}
+
+static int dmpc_check_learning_state(const s6d_dmpc *d, s6d_error *err) {
+    const int rows = dmpc_learning_rows(d);
+    if (d->learn_phase < 0 || d->learn_phase >= rows)
+        return dmpc_fail(err, "DMPC state: learning_phase must lie in 0 … %d, got %lld", rows - 1,
+                         (long long)d->learn_phase);
+    if (d->learn_seen < 0 || d->learn_seen > d->cfg.learning_period)
+        return dmpc_fail(err, "DMPC state: learning_seen must lie in 0 … %d, got %lld", d->cfg.learning_period,
+                         (long long)d->learn_seen);
+    if (!dmpc_all_finite(d->learn_c, 6 * rows)) return dmpc_fail(err, "DMPC state: learning_c must be finite");
+    if (!dmpc_all_finite(d->learn_v, 6 * rows)) return dmpc_fail(err, "DMPC state: learning_v must be finite");
+    return S6D_OK;
 }
 
 int s6d_dmpc_check_state(const s6d_dmpc *d, s6d_error *err) {
@@ -400,6 +564,7 @@ int s6d_dmpc_check_state(const s6d_dmpc *d, s6d_error *err) {
         return dmpc_fail(err, "DMPC state: xi, u_prev, preview, du and y must be finite");
     if (!(isfinite(d->rho) && d->rho > 0))
         return dmpc_fail(err, "DMPC state: rho must be a finite number > 0, got %.17g", d->rho);
+    if (dmpc_check_learning_state(d, err) != S6D_OK) return S6D_ERROR;
     if (d->status[0] < 0 || d->status[0] > 3 || d->status[1] < 0 || (d->status[2] != 0 && d->status[2] != 1))
         return dmpc_fail(err, "DMPC state: status (%lld, %lld, %lld) is not a DMPC status",
                          (long long)d->status[0], (long long)d->status[1], (long long)d->status[2]);

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from ...controller.defaults import DMPCDefaults
+from ...controller.defaults import DMPCDefaults, TrackingDefaults
 from ...controller.dmpc import DMPC as _DMPC
+from ...controller.learning import LEARN_M_MAX
 from ...controller.pid import PID as _PID
 from ...controller.settings import DMPCSettings, PIDSettings
 from ...plant_model.conventions import POSE_MEAS, POSE_REF, VOLTAGES
@@ -93,11 +94,19 @@ class DMPC(_ControllerSlave):
         self.vr_preview = self.vr(names[-1])
         self.vr_status, self.vr_iters, self.vr_bound = self.vrs("solver_status", "qp_iterations", "bound_active")
         self.vr_budget = self.vr("qp_max_iter")
+        self.vr_learn_n, self.vr_learn_gain, self.vr_learn_m = self.vrs(
+            "learning_period", "learning_gain", "learning_q_halfwidth"
+        )
 
     def _build(self) -> _DMPC:
         v = self._values
         if v[self.vr_umin] >= v[self.vr_umax]:
             raise FmuInputError(f"u_min = {v[self.vr_umin]!r} must be below u_max = {v[self.vr_umax]!r}")
+        n_max = TrackingDefaults.of(self.nominal).learning_period_max
+        if v[self.vr_learn_n] > n_max:
+            raise FmuInputError(
+                f"learning_period = {v[self.vr_learn_n]} is above learning_period_max = {n_max} of the parameter file"
+            )
         du = (v[self.vr_du_in],) * 3 + (v[self.vr_du_out],) * 3
         design = self._design()
         settings = DMPCSettings.from_parameters(
@@ -112,6 +121,9 @@ class DMPC(_ControllerSlave):
             preview_samples=v[self.vr_preview],
             loop_delay_samples=v[self.vr_delay],
             max_iter=v[self.vr_budget],
+            learning_period=v[self.vr_learn_n],
+            learning_gain=v[self.vr_learn_gain],
+            learning_q_halfwidth=v[self.vr_learn_m],
         )
         return _DMPC(design, settings)
 

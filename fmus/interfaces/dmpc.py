@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ...controller.learning import LEARN_M_MAX
 from ...plant_model.conventions import PREVIEW_MAX
 from .controller_signals import CONTROLLER_C, DESIGN, PLANT_C, SIGNALS
 from .spec import Context, Interface, Variable
@@ -11,6 +12,12 @@ def _defaults(ctx: Context):
     from ...controller.defaults import DMPCDefaults
 
     return DMPCDefaults.of(ctx.params)
+
+
+def _tracking(ctx: Context):
+    from ...controller.defaults import TrackingDefaults
+
+    return TrackingDefaults.of(ctx.params)
 
 
 INTERFACE = Interface(
@@ -76,6 +83,32 @@ INTERFACE = Interface(
             lambda c: _defaults(c).qp_max_iter,
             "OSQP iteration budget per step: the step's worst case (docs/worst-case.md §2)",
             minimum=1,
+        ),
+        Variable(
+            "learning_period",
+            "Integer",
+            "parameter",
+            0,
+            "learning across periods: the reference's period in samples (0 = off; at most learning_period_max)",
+            minimum=0,
+        ),
+        Variable(
+            "learning_gain",
+            "Real",
+            "parameter",
+            lambda c: _tracking(c).learning_gain,
+            "learning gain, 0 < γ < 2",
+            minimum=0.0,
+            maximum=2.0,
+        ),
+        Variable(
+            "learning_q_halfwidth",
+            "Integer",
+            "parameter",
+            lambda c: _tracking(c).learning_q_halfwidth,
+            "half-width of the learning's zero-phase Q filter, samples",
+            minimum=0,
+            maximum=LEARN_M_MAX,
         ),
     ),
     variable_step=False,
