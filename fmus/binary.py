@@ -25,7 +25,13 @@ from . import archive
 C_DIR = Path(__file__).resolve().parent / "c"
 COMMON_DIR = C_DIR.parent.parent / "plant_model" / "c"  # s6d_common.h, the C conventions
 # The FMI 2.0 glue and the FMU-state container, with the Python model hooks behind them.
-SOURCES = (C_DIR / "s6d_fmi2.c", C_DIR / "s6d_glue.c", C_DIR / "s6d_state.c", C_DIR / "s6d_pymodel.c")
+SOURCES = (
+    C_DIR / "s6d_fmi2.c",
+    C_DIR / "s6d_glue.c",
+    C_DIR / "s6d_state.c",
+    C_DIR / "s6d_mem.c",
+    C_DIR / "s6d_pymodel.c",
+)
 CFLAGS = ["-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
 GUID_FILE = "fmu_guid.txt"
 _GUID = re.compile(r"^[A-Za-z0-9{}._:-]{1,100}$")
@@ -33,7 +39,8 @@ _GUID = re.compile(r"^[A-Za-z0-9{}._:-]{1,100}$")
 
 def source_bytes() -> list[bytes]:
     """The C sources and headers our binary is compiled from (they enter the FMU's GUID)."""
-    return [p.read_bytes() for p in [*sorted(C_DIR.glob("*.[ch]")), COMMON_DIR / "s6d_common.h"]]
+    common = [COMMON_DIR / "s6d_common.h", COMMON_DIR / "s6d_fp.h"]
+    return [p.read_bytes() for p in [*sorted(C_DIR.glob("*.[ch]")), *common]]
 
 
 def build_binary(out_path: Path, *, guid: str, extra_flags: Sequence[str] = ()) -> Path:

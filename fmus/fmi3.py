@@ -323,6 +323,7 @@ def _stage_sources(spec: native.NativeSpec, sources: Path, inputs: native.Inputs
     (sources / glue[0]).write_text(map_header(spec, variables), encoding="utf-8")
     unity = native.unity_source(spec, native.unity_prelude(sources), glue)
     (sources / f"{spec.name}.c").write_text(unity, encoding="utf-8")
+    native.seal_sources(spec, sources, glue)
     (sources / f"{spec.name}_vars.h").write_text(native.vars_header(spec, slave), encoding="utf-8")
     separate = native.separate_sources(spec, sources, glue)
     (sources / "buildDescription.xml").write_bytes(build_description(spec, separate))

@@ -78,10 +78,11 @@ GUID_HEADER = "s6d_fmu_guid.h"
 SET_COMMAND = "python -m stage6dof.fmus.build --kind native --out DIR --set"
 # The glue, in the unity file's order after the model file: its hooks, the value table,
 # the state container, what the FMI 2.0 and 3.0 glues share, the FMI functions last.
-MODEL_GLUE = ("s6d_native.c", "s6d_vartable.c", "s6d_state.c", "s6d_glue.c")
+MODEL_GLUE = ("s6d_native.c", "s6d_vartable.c", "s6d_state.c", "s6d_glue.c", "s6d_mem.c")
 FMI2_GLUE = ("s6d_fmi2.c",)
 GLUE_SOURCES = MODEL_GLUE + FMI2_GLUE
 GLUE_HEADERS = (
+    "s6d_mem.h",
     "s6d_native.h",
     "s6d_vartable.h",
     "s6d_state.h",
@@ -91,7 +92,12 @@ GLUE_HEADERS = (
     "fmi2FunctionTypes.h",
     "fmi2TypesPlatform.h",
 )
-COMMON = (PLANT_C / "s6d_common.h", CONTROLLER_C / "s6d_format.h", CONTROLLER_C / "s6d_format.c")
+COMMON = (
+    PLANT_C / "s6d_common.h",
+    PLANT_C / "s6d_fp.h",
+    CONTROLLER_C / "s6d_format.h",
+    CONTROLLER_C / "s6d_format.c",
+)
 # Reproducible DLLs: no time stamp, no symbol table (it names gcc's temporary objects), an
 # image base that does not hash the (temporary) output path.
 MINGW_LINK = ("-static-libgcc", "-s", "-Wl,--no-insert-timestamp,--disable-auto-image-base")
@@ -440,7 +446,35 @@ def _stage_sources(spec: NativeSpec, inputs: Inputs, sources: Path) -> list[str]
         shutil.copyfile(path, sources / path.name)
     spec.generate(sources, inputs)
     (sources / f"{spec.name}.c").write_text(unity_source(spec, unity_prelude(sources)), encoding="utf-8")
+    seal_sources(spec, sources)
     return separate_sources(spec, sources)
+
+
+# The lines around a source the unity file includes (docs/realtime.md §4).
+_PART_BEGIN = (
+    "/* stage6dof: a part of {model}.c, which compiles every source of this FMU as one translation\n"
+    " * unit (S6D_UNITY); compiled on its own it is empty: every .c of sources/ compiled as a set\n"
+    " * builds the FMU. */\n"
+    "#ifdef S6D_UNITY\n"
+)
+_PART_END = "\n#else\ntypedef int s6d_part_of_unity; /* ISO C: no empty translation unit */\n#endif /* S6D_UNITY */\n"
+_SAME_BITS = '#include "s6d_fp.h" /* stage6dof: no fused multiply-add, no x87 (docs/realtime.md §5) */\n'
+
+
+def seal_sources(spec: NativeSpec, sources: Path, glue: Sequence[str] = FMI2_GLUE) -> None:
+    """``sources/`` as a plain set (docs/realtime.md §4, §5): each source the unity file includes
+    is empty on its own; each source compiled beside it starts with the same-bits header.
+    Sealing twice changes nothing."""
+    for name in _unity_names(spec, glue):
+        path = sources / name
+        text = path.read_text(encoding="utf-8") if path.suffix == ".c" else ""
+        if text and not text.startswith("/* stage6dof: a part of"):
+            path.write_text(_PART_BEGIN.format(model=spec.name) + text + _PART_END, encoding="utf-8")
+    for name in separate_sources(spec, sources, glue):
+        path = sources / name
+        text = path.read_text(encoding="utf-8")
+        if not text.startswith(_SAME_BITS):
+            path.write_text(_SAME_BITS + text, encoding="utf-8")
 
 
 def unity_prelude(sources: Path) -> list[str]:

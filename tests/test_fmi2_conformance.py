@@ -37,9 +37,10 @@ STATES = ("instantiated", "initialization mode", "step mode", "terminated", "err
 ALL = set(STATES)
 ALIVE = ALL - {"error"}
 GETS = {"initialization mode", "step mode", "terminated"}
+ERROR_GETS = GETS | {"error"}  # the getters, for debugging (FMI 2.0 §4.2.4)
 SETS = {"instantiated", "initialization mode", "step mode"}
 
-# call → the states the standard (with INTERFACES.md §1's error state) allows it in
+# call → the states the standard (with docs/interfaces.md §1's error state) allows it in
 ALLOWED: dict[str, set[str]] = {
     "SetDebugLogging": ALL,
     "SetupExperiment": {"instantiated"},
@@ -47,18 +48,18 @@ ALLOWED: dict[str, set[str]] = {
     "ExitInitializationMode": {"initialization mode"},
     "Terminate": {"step mode"},
     "Reset": ALL,
-    "GetReal": GETS,
-    "GetInteger": GETS,
-    "GetBoolean": GETS,
-    "GetString": GETS,
+    "GetReal": ERROR_GETS,
+    "GetInteger": ERROR_GETS,
+    "GetBoolean": ERROR_GETS,
+    "GetString": ERROR_GETS,
     "SetReal": SETS,
     "SetInteger": SETS,
     "SetBoolean": SETS,
     "SetString": SETS,
-    "GetFMUstate": ALIVE,
+    "GetFMUstate": ALL,
     "SetFMUstate": ALL,
     "FreeFMUstate": ALL,
-    "SerializedFMUstateSize": ALIVE,
+    "SerializedFMUstateSize": ALL,
     "DeSerializeFMUstate": ALL,
     "DoStep": {"step mode"},
     "CancelStep": set(),
@@ -84,7 +85,7 @@ def _counter_fmu(tmp: Path) -> Path:
     so.parent.mkdir(parents=True)
     flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden"]
     includes = [f'-DS6D_FMU_GUID="{COUNTER_GUID}"', f"-I{C_DIR}", f"-I{ROOT / 'plant_model' / 'c'}"]
-    files = [str(C_DIR / n) for n in ("s6d_fmi2.c", "s6d_glue.c", "s6d_state.c")] + [str(FIXTURE)]
+    files = [str(C_DIR / n) for n in ("s6d_fmi2.c", "s6d_glue.c", "s6d_state.c", "s6d_mem.c")] + [str(FIXTURE)]
     cmd = ["gcc", *flags, *includes, *files, "-o", str(so), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
@@ -273,6 +274,9 @@ def test_a_refused_call_leaves_the_error_state_only_by_a_state_or_reset(subjects
         assert inst.f("EnterInitializationMode") == ERROR  # forbidden in step mode → error state
         assert inst.do_step(subject.vars.step_s) == ERROR
         assert "fmi2DoStep: not allowed in state 'error'" in inst.messages()
+        assert inst.f("Terminate") == ERROR  # still the error state: no normal end from it
+        out = (c_double * 1)()
+        assert inst.f("GetReal", (c_uint * 1)(subject.vars.real_out), 1, out) == OK  # the getters, for debugging
         assert inst.set_state_bytes(subject.good_state()) == OK  # a good state recovers it …
         inst.time = subject.vars.step_s  # … at the time it carries
         assert inst.do_step(subject.vars.step_s) == OK, inst.messages()
@@ -314,7 +318,7 @@ def test_null_and_foreign_pointers_do_not_crash(subjects):
 
 def test_the_binary_is_built_from_the_glue_and_the_python_hooks():
     names = [p.name for p in fmu_binary.SOURCES]
-    assert names == ["s6d_fmi2.c", "s6d_glue.c", "s6d_state.c", "s6d_pymodel.c"]
+    assert names == ["s6d_fmi2.c", "s6d_glue.c", "s6d_state.c", "s6d_mem.c", "s6d_pymodel.c"]
 
 
 # --------------------------------------------------------------------------------------

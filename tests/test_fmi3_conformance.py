@@ -75,15 +75,15 @@ ALLOWED: dict[str, set[str]] = {
     "EnterEventMode": NEVER,
     "Terminate": {"step mode"},
     "Reset": ALL,
-    **{f"Get{t}": ALIVE for t in ("Float64", "Int32", "Boolean", "String", *OTHER_TYPES)},
+    **{f"Get{t}": ALL for t in ("Float64", "Int32", "Boolean", "String", *OTHER_TYPES)},  # in error: debugging
     **{f"Set{t}": SETS for t in ("Float64", "Int32", "Boolean", "String", *OTHER_TYPES)},
     "GetNumberOfVariableDependencies": ALIVE,
     "GetVariableDependencies": ALIVE,
-    "GetFMUState": ALIVE,
+    "GetFMUState": ALL,
     "SetFMUState": ALL,
     "FreeFMUState": ALL,
-    "SerializedFMUStateSize": ALIVE,
-    "SerializeFMUState": ALIVE,
+    "SerializedFMUStateSize": ALL,
+    "SerializeFMUState": ALL,
     "DeserializeFMUState": ALL,
     "GetDirectionalDerivative": DERIVATIVES,
     "GetAdjointDerivative": DERIVATIVES,
@@ -318,7 +318,7 @@ def test_a_refused_call_leaves_the_error_state_only_by_a_state_or_reset(subjects
         assert "hasEventMode is false" in inst.messages()
         assert inst.do_step(subject.vars.step_s)[0] == ERROR
         assert "fmi3DoStep: not allowed in state 'error'" in inst.messages()
-        assert inst.f("Terminate") == ERROR and inst.f("GetFloat64", vrs(0), 1, (c_double * 1)(), 1) == ERROR
+        assert inst.f("Terminate") == ERROR and inst.f("GetFloat64", vrs(0), 1, (c_double * 1)(), 1) == OK  # debugging
         assert inst.set_state_bytes(subject.good_state()) == OK  # a good state recovers it …
         inst.time = subject.vars.step_s  # … at the time it carries
         assert inst.do_step(subject.vars.step_s)[0] == OK, inst.messages()

@@ -269,6 +269,7 @@ def test_random_mutations_of_a_state_under_valgrind(all_cases, tmp_path):
             '-DS6D_FMU_GUID="{fuzz}"',
             str(script),
             str(c_dir / "s6d_state.c"),
+            str(c_dir / "s6d_mem.c"),
             "-o",
             str(exe),
         ],

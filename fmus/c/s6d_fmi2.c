@@ -2,9 +2,10 @@
  *
  * Shaped like Reference-FMUs' src/fmi2Functions.c: every entry point begins with one
  * guard (BEGIN) that checks the instance and that the call is allowed in its current
- * state (FMI 2.0 §4.2.4, with INTERFACES.md §1's error state: after fmi2Error only
- * fmi2SetFMUstate, fmi2Reset and fmi2FreeInstance — plus fmi2DeSerializeFMUstate to make
- * the state that recovers it, fmi2FreeFMUstate and fmi2SetDebugLogging — are accepted).
+ * state (FMI 2.0 §4.2.4, docs/interfaces.md §1: after fmi2Error the getters
+ * fmi2GetReal/Integer/Boolean/String, the FMU-state calls fmi2Get/Set/FreeFMUstate and
+ * (de)serialisation — for debugging and recovery — fmi2SetDebugLogging, fmi2Reset and
+ * fmi2FreeInstance are accepted; stepping, setting inputs and fmi2Terminate are not).
  * A call the state forbids returns fmi2Error with a log line naming the call and the
  * state, and the instance enters the error state. This file is the layer of entry points
  * over s6d_glue.c (the instance, state machine, logging, argument checks and FMU state,
@@ -46,12 +47,13 @@ typedef char f2_status_codes_agree[((int)fmi2OK == S6D_MODEL_OK && (int)fmi2Warn
 #define MASK_ExitInitializationMode INIT_MODE
 #define MASK_Terminate (STEP_MODE | STEP_FAILED)
 #define MASK_Reset (ALIVE | S6D_GLUE_ERROR_STATE)
-#define MASK_Get (INIT_MODE | STEP_MODE | STEP_FAILED | TERMINATED)
+#define MASK_Get (INIT_MODE | STEP_MODE | STEP_FAILED | TERMINATED | S6D_GLUE_ERROR_STATE)
 #define MASK_Set (INSTANTIATED | INIT_MODE | STEP_MODE)
-#define MASK_GetFMUstate ALIVE
+#define MASK_Derivative (INIT_MODE | STEP_MODE | STEP_FAILED | TERMINATED)
+#define MASK_GetFMUstate (ALIVE | S6D_GLUE_ERROR_STATE)
 #define MASK_SetFMUstate (ALIVE | S6D_GLUE_ERROR_STATE)
 #define MASK_FreeFMUstate (ALIVE | S6D_GLUE_ERROR_STATE)
-#define MASK_SerializeFMUstate ALIVE
+#define MASK_SerializeFMUstate (ALIVE | S6D_GLUE_ERROR_STATE)
 #define MASK_DeSerializeFMUstate (ALIVE | S6D_GLUE_ERROR_STATE)
 #define MASK_DoStep STEP_MODE
 #define MASK_Status (STEP_MODE | STEP_FAILED | TERMINATED)
@@ -73,7 +75,7 @@ static void f2_emit(const void *ctx, const char *instance, int status, const cha
 }
 
 static const s6d_glue_fmi F2 = {0x53364447u /* "S6DG" */, "FMI 2.0",
-                                "fmi2SetFMUstate, fmi2Reset or fmi2FreeInstance", '%', 1, f2_emit};
+                                "the getters, the FMU-state calls, fmi2SetDebugLogging, fmi2Reset or fmi2FreeInstance", '%', 1, f2_emit};
 
 #define BEGIN(call, mask) S6D_GLUE_BEGIN(g, &F2, c, call, mask, NULL, fmi2Error)
 #define NEED(cond, call, what) S6D_GLUE_NEED(g, cond, call, what)
@@ -88,9 +90,7 @@ static const char *f2_check_instantiate(fmi2Type type, fmi2String guid, fmi2Stri
     if (guid == NULL || strcmp(guid, S6D_FMU_GUID) != 0) {
         return "the GUID is not this binary's";
     }
-    if (resources == NULL) {
-        return "fmuResourceLocation is NULL";
-    }
+    (void)resources; /* NULL or not a file: URI: the model has no resources folder (s6d_model.h) */
     return NULL;
 }
 
@@ -110,14 +110,19 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         s6d_glue_raw_log(&F2, functions, name, fmi2Error, "logStatusError", msg);
         return NULL;
     }
-    F2Instance *f = calloc(1, sizeof *f);
-    if (f == NULL) {
+    s6d_mem_host mem = {functions->allocateMemory, functions->freeMemory};
+    s6d_mem_use(&mem);
+    char *resources;
+    F2Instance *f = s6d_mem_calloc(1, sizeof *f);
+    if (f == NULL || s6d_glue_resource_location(fmuResourceLocation, 1, &resources) != 0) {
+        s6d_mem_free(f);
+        s6d_glue_raw_log(&F2, functions, name, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
         return NULL;
     }
     f->cb = *functions;
-    if (s6d_glue_open(&f->core, &F2, &f->cb, "fmi2Instantiate", name, s6d_glue_uri_to_path(fmuResourceLocation),
-                      "fmi2Instantiate: out of memory or not a file URI", S6D_FMU_GUID, visible, loggingOn) != 0) {
-        free(f);
+    if (s6d_glue_open(&f->core, &F2, &f->cb, &mem, "fmi2Instantiate", name, resources, S6D_FMU_GUID, visible,
+                      loggingOn) != 0) {
+        s6d_mem_free(f);
         return NULL;
     }
     return f;
@@ -127,8 +132,9 @@ void fmi2FreeInstance(fmi2Component c)
 {
     s6d_glue_core *g = s6d_glue_core_of(c, &F2);
     if (g != NULL) {
+        s6d_mem_use(&g->mem);
         s6d_glue_close(g);
-        free(g); /* the F2Instance: its core is its first member */
+        s6d_mem_free(g); /* the F2Instance: its core is its first member */
     }
 }
 
@@ -327,7 +333,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 {
     (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
-    BEGIN("fmi2GetDirectionalDerivative", MASK_Get)
+    BEGIN("fmi2GetDirectionalDerivative", MASK_Derivative)
     return s6d_glue_refuse(g, "fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative is false)");
 }
 

@@ -3,10 +3,11 @@
  *
  * Shaped like s6d_fmi2.c (and Reference-FMUs' src/fmi3Functions.c): every entry point begins
  * with one guard (G3_BEGIN) that checks the instance and that the call is allowed in its
- * current state — FMI 3.0 §2.3 (common states) and §4.2 (co-simulation), with INTERFACES.md
- * §1's error state: after fmi3Error only fmi3SetFMUState, fmi3Reset and fmi3FreeInstance —
- * plus fmi3DeserializeFMUState to make the state that recovers it, fmi3FreeFMUState and
- * fmi3SetDebugLogging — are accepted. A call the state forbids returns fmi3Error with a log
+ * current state — FMI 3.0 §2.3 (common states) and §4.2 (co-simulation), with
+ * docs/interfaces.md §1's error state: after fmi3Error the getters, the FMU-state calls
+ * fmi3Get/Set/FreeFMUState and (de)serialisation — for debugging and recovery —
+ * fmi3SetDebugLogging, fmi3Reset and fmi3FreeInstance are accepted; stepping, setting
+ * values and fmi3Terminate are not. A call the state forbids returns fmi3Error with a log
  * line naming the call and the state, and the instance enters the error state. This file
  * is the layer of entry points over s6d_glue.c (the instance, state machine, logging,
  * argument checks and FMU state, shared with the FMI 2.0 glue) and the variable map below.
@@ -58,15 +59,16 @@ typedef char g3_status_codes_agree[((int)fmi3OK == S6D_MODEL_OK && (int)fmi3Warn
 #define G3_MASK_ExitInitializationMode S6D_GLUE_INIT_MODE
 #define G3_MASK_Terminate S6D_GLUE_STEP_MODE
 #define G3_MASK_Reset (G3_ALIVE | S6D_GLUE_ERROR_STATE)
-#define G3_MASK_Get G3_ALIVE /* in Instantiated: the start values (FMI 3.0 §2.3, Instantiated) */
+/* in Instantiated: the start values (FMI 3.0 §2.3, Instantiated); after an error: for debugging */
+#define G3_MASK_Get (G3_ALIVE | S6D_GLUE_ERROR_STATE)
 #define G3_MASK_Set (S6D_GLUE_INSTANTIATED | S6D_GLUE_INIT_MODE | S6D_GLUE_STEP_MODE)
 #define G3_MASK_Dependencies G3_ALIVE
 #define G3_MASK_Derivatives (S6D_GLUE_INIT_MODE | S6D_GLUE_STEP_MODE | S6D_GLUE_TERMINATED)
 #define G3_MASK_OutputDerivatives (S6D_GLUE_STEP_MODE | S6D_GLUE_TERMINATED)
-#define G3_MASK_GetFMUState G3_ALIVE
+#define G3_MASK_GetFMUState (G3_ALIVE | S6D_GLUE_ERROR_STATE)
 #define G3_MASK_SetFMUState (G3_ALIVE | S6D_GLUE_ERROR_STATE)
 #define G3_MASK_FreeFMUState (G3_ALIVE | S6D_GLUE_ERROR_STATE)
-#define G3_MASK_SerializeFMUState G3_ALIVE
+#define G3_MASK_SerializeFMUState (G3_ALIVE | S6D_GLUE_ERROR_STATE)
 #define G3_MASK_DeserializeFMUState (G3_ALIVE | S6D_GLUE_ERROR_STATE)
 #define G3_MASK_DoStep S6D_GLUE_STEP_MODE
 #define G3_MASK_Never 0
@@ -94,7 +96,7 @@ static void g3_emit(const void *ctx, const char *instance, int status, const cha
 }
 
 static const s6d_glue_fmi G3 = {0x53364733u /* "S6G3" */, "FMI 3.0",
-                                "fmi3SetFMUState, fmi3Reset or fmi3FreeInstance", '#', 0, g3_emit};
+                                "the getters, the FMU-state calls, fmi3SetDebugLogging, fmi3Reset or fmi3FreeInstance", '#', 0, g3_emit};
 
 #define G3_BEGIN_WHY(call, mask, why) S6D_GLUE_BEGIN(g, &G3, instance, call, mask, why, fmi3Error)
 #define G3_BEGIN(call, mask) G3_BEGIN_WHY(call, mask, NULL)
@@ -117,11 +119,9 @@ static void g3_raw_log(fmi3LogMessageCallback log_message, fmi3InstanceEnvironme
 static const char *g3_check_instantiate(fmi3String token, fmi3String resourcePath, fmi3Boolean eventModeUsed,
                                         size_t nRequiredIntermediateVariables)
 {
+    (void)resourcePath; /* NULL or empty: the model has no resources folder (s6d_model.h) */
     if (token == NULL || strcmp(token, S6D_FMU_GUID) != 0) {
         return "the instantiationToken is not this binary's";
-    }
-    if (resourcePath == NULL) {
-        return "resourcePath is NULL (the FMU reads its resources folder)";
     }
     if (eventModeUsed) {
         return "eventModeUsed is true, but this FMU has no Event Mode (hasEventMode is false)";
@@ -137,15 +137,19 @@ static const char *g3_check_instantiate(fmi3String token, fmi3String resourcePat
 static G3Instance *g3_new_instance(const char *name, const char *resourcePath, int visible, int loggingOn,
                                    fmi3InstanceEnvironment env, fmi3LogMessageCallback log_message)
 {
-    G3Instance *g = calloc(1, sizeof *g);
-    if (g == NULL) {
+    s6d_mem_host mem = {NULL, NULL}; /* FMI 3.0 has no memory callbacks */
+    s6d_mem_use(&mem);
+    char *resources;
+    G3Instance *g = s6d_mem_calloc(1, sizeof *g);
+    if (g == NULL || s6d_glue_resource_location(resourcePath, 0, &resources) != 0) {
+        s6d_mem_free(g);
+        g3_raw_log(log_message, env, "fmi3InstantiateCoSimulation: out of memory");
         return NULL;
     }
     g->logger = (g3_logger){log_message, env};
-    if (s6d_glue_open(&g->core, &G3, &g->logger, "fmi3InstantiateCoSimulation", name,
-                      s6d_glue_resource_dir(resourcePath), "fmi3InstantiateCoSimulation: out of memory", S6D_FMU_GUID,
+    if (s6d_glue_open(&g->core, &G3, &g->logger, &mem, "fmi3InstantiateCoSimulation", name, resources, S6D_FMU_GUID,
                       visible, loggingOn) != 0) {
-        free(g);
+        s6d_mem_free(g);
         return NULL;
     }
     return g;
@@ -202,8 +206,9 @@ void fmi3FreeInstance(fmi3Instance instance)
 {
     s6d_glue_core *g = s6d_glue_core_of(instance, &G3);
     if (g != NULL) {
+        s6d_mem_use(&g->mem);
         s6d_glue_close(g);
-        free(g); /* the G3Instance: its core is its first member */
+        s6d_mem_free(g); /* the G3Instance: its core is its first member */
     }
 }
 

@@ -1,6 +1,8 @@
 /* What the FMI 2.0 and FMI 3.0 glues share (s6d_glue.h). */
 #include "s6d_glue.h"
 
+#include "s6d_mem.h"
+
 #include <ctype.h>
 #include <math.h>
 #include <stdarg.h>
@@ -23,15 +25,15 @@ S6D_API int s6d_glue_store(void **slot, unsigned char *bytes, size_t size)
 {
     s6d_glue_state *s = s6d_glue_state_of(*slot);
     if (s == NULL) {
-        s = malloc(sizeof *s);
+        s = s6d_mem_alloc(sizeof *s);
         if (s == NULL) {
-            free(bytes);
+            s6d_mem_free(bytes);
             return -1;
         }
         s->magic = GLUE_STATE_MAGIC;
         *slot = s;
     } else {
-        free(s->bytes);
+        s6d_mem_free(s->bytes);
     }
     s->bytes = bytes;
     s->size = size;
@@ -44,16 +46,16 @@ S6D_API int s6d_glue_free_state(void **slot)
     if (s == NULL) {
         return -1;
     }
-    free(s->bytes);
+    s6d_mem_free(s->bytes);
     s->magic = GLUE_DEAD_MAGIC;
-    free(s);
+    s6d_mem_free(s);
     *slot = NULL;
     return 0;
 }
 
 S6D_API unsigned char *s6d_glue_copy(const void *bytes, size_t size)
 {
-    unsigned char *copy = malloc(size ? size : 1);
+    unsigned char *copy = s6d_mem_alloc(size ? size : 1);
     if (copy != NULL && size > 0) {
         memcpy(copy, bytes, size);
     }
@@ -84,21 +86,28 @@ S6D_API s6d_model_status s6d_glue_save(void *model, const char *guid, double tim
 
 S6D_API int s6d_glue_resources_are_ours(const char *resources, const char *guid, char *found, size_t nfound)
 {
-    char path[4096], line[256] = {0};
-    snprintf(path, sizeof path, "%s/%s", resources, S6D_GUID_FILE);
     snprintf(found, nfound, "no readable %s", S6D_GUID_FILE);
+#ifdef S6D_NO_FILE_SYSTEM
+    (void)resources, (void)guid;
+    return 1;
+#else
+    char path[4096], line[256] = {0};
+    if (resources == NULL || snprintf(path, sizeof path, "%s/%s", resources, S6D_GUID_FILE) >= (int)sizeof path) {
+        return 1; /* no folder (or none this check can name): nothing of another FMU's */
+    }
     FILE *f = fopen(path, "r");
     if (f == NULL) {
-        return 0;
+        return 1; /* the GUID is compiled in: the file is only a guard against another FMU's */
     }
     char *r = fgets(line, sizeof line, f);
     fclose(f);
     if (r == NULL) {
-        return 0;
+        return 1;
     }
     line[strcspn(line, "\r\n")] = '\0';
     snprintf(found, nfound, "%s", line);
     return strcmp(line, guid) == 0;
+#endif
 }
 
 /* --- the instance ---------------------------------------------------------------------- */
@@ -109,20 +118,37 @@ S6D_API s6d_glue_core *s6d_glue_core_of(void *p, const s6d_glue_fmi *fmi)
     return (g != NULL && g->magic == fmi->magic) ? g : NULL;
 }
 
-S6D_API int s6d_glue_open(s6d_glue_core *g, const s6d_glue_fmi *fmi, const void *ctx, const char *call,
-                          const char *name, char *resources, const char *no_memory, const char *guid, int visible,
+#ifdef S6D_STATIC_MEMORY
+static int glue_live_instances; /* a static-memory build has one instance at a time */
+#endif
+
+/* Refuse a second instance of a static-memory build (0: this one may live). */
+static int glue_claim_static(void)
+{
+#ifdef S6D_STATIC_MEMORY
+    if (glue_live_instances > 0) {
+        return -1;
+    }
+    glue_live_instances = 1;
+#endif
+    return 0;
+}
+
+S6D_API int s6d_glue_open(s6d_glue_core *g, const s6d_glue_fmi *fmi, const void *ctx, const s6d_mem_host *mem,
+                          const char *call, const char *name, char *resources, const char *guid, int visible,
                           int logging_on)
 {
     g->magic = fmi->magic;
     g->fmi = fmi;
     g->ctx = ctx;
     g->guid = guid;
+    g->mem = *mem;
     g->instance_name = (char *)s6d_glue_copy(name, strlen(name) + 1);
     g->resources = resources;
-    g->records = malloc(sizeof *g->records);
+    g->records = s6d_mem_alloc(sizeof *g->records);
     g->logging_on = logging_on ? 1 : 0;
-    if (g->instance_name == NULL || g->resources == NULL || g->records == NULL) {
-        s6d_glue_raw_log(fmi, ctx, name, S6D_MODEL_ERROR, "logStatusError", no_memory);
+    if (g->instance_name == NULL || g->records == NULL) {
+        s6d_glue_raw_log(fmi, ctx, name, S6D_MODEL_ERROR, "logStatusError", "out of memory");
         s6d_glue_close(g);
         return -1;
     }
@@ -133,22 +159,28 @@ S6D_API int s6d_glue_open(s6d_glue_core *g, const s6d_glue_fmi *fmi, const void 
         s6d_glue_close(g);
         return -1;
     }
+    if (glue_claim_static() != 0) {
+        s6d_glue_log(g, S6D_MODEL_ERROR, "logStatusError", "%s: this static-memory build (S6D_STATIC_MEMORY) has "
+                     "one instance at a time, and one lives", call);
+        s6d_glue_close(g);
+        return -1;
+    }
     g->host = (s6d_host){g, g->instance_name, g->resources, visible ? 1 : 0, s6d_glue_model_log};
     g->model = s6d_model_instantiate(&g->host);
+    g->mode = S6D_GLUE_INSTANTIATED; /* the static claim is released by close */
     if (g->model == NULL) {
         s6d_glue_close(g);
         return -1;
     }
-    g->mode = S6D_GLUE_INSTANTIATED;
     return 0;
 }
 
 static void glue_free_categories(s6d_glue_core *g)
 {
     for (size_t i = 0; i < g->ncategories; ++i) {
-        free(g->categories[i]);
+        s6d_mem_free(g->categories[i]);
     }
-    free(g->categories);
+    s6d_mem_free(g->categories);
     g->categories = NULL;
     g->ncategories = 0;
 }
@@ -160,11 +192,17 @@ S6D_API void s6d_glue_close(s6d_glue_core *g)
         g->model = NULL;
     }
     glue_free_categories(g);
-    free(g->instance_name);
-    free(g->resources);
-    free(g->records);
+    s6d_mem_free(g->instance_name);
+    s6d_mem_free(g->resources);
+    s6d_mem_free(g->records);
     g->instance_name = g->resources = NULL;
     g->records = NULL;
+#ifdef S6D_STATIC_MEMORY
+    if (g->mode != 0) {
+        glue_live_instances = 0;
+    }
+#endif
+    g->mode = 0;
     g->magic = GLUE_DEAD_MAGIC;
 }
 
@@ -193,7 +231,7 @@ S6D_API char *s6d_glue_uri_to_path(const char *uri)
         return NULL;
     }
     size_t n = strlen(p);
-    char *out = malloc(n + 1);
+    char *out = s6d_mem_alloc(n + 1);
     if (out == NULL) {
         return NULL;
     }
@@ -226,12 +264,22 @@ S6D_API char *s6d_glue_resource_dir(const char *path)
     while (n > 1 && (path[n - 1] == '/' || path[n - 1] == '\\')) {
         --n;
     }
-    char *out = malloc(n + 1);
+    char *out = s6d_mem_alloc(n + 1);
     if (out != NULL) {
         memcpy(out, path, n);
         out[n] = '\0';
     }
     return out;
+}
+
+S6D_API int s6d_glue_resource_location(const char *location, int uri, char **path)
+{
+    *path = NULL;
+    if (location == NULL || location[0] == '\0' || (uri && glue_uri_path(location) == NULL)) {
+        return 0;
+    }
+    *path = uri ? s6d_glue_uri_to_path(location) : s6d_glue_resource_dir(location);
+    return *path == NULL ? -1 : 0;
 }
 
 /* --- logging --------------------------------------------------------------------------- */
@@ -295,9 +343,9 @@ S6D_API int s6d_glue_set_logging(s6d_glue_core *g, const char *call, int logging
     glue_free_categories(g);
     g->logging_on = logging_on ? 1 : 0;
     if (n > 0) {
-        g->categories = calloc(n, sizeof *g->categories);
+        g->categories = s6d_mem_calloc(n, sizeof *g->categories);
         for (size_t i = 0; g->categories != NULL && i < n; ++i) {
-            if (categories[i] != NULL && (g->categories[g->ncategories] = malloc(strlen(categories[i]) + 1))) {
+            if (categories[i] != NULL && (g->categories[g->ncategories] = s6d_mem_alloc(strlen(categories[i]) + 1))) {
                 strcpy(g->categories[g->ncategories++], categories[i]);
             }
         }
@@ -321,8 +369,20 @@ static const char *glue_mode_name(int mode)
     return "unknown";
 }
 
+/* The error state (or the fatal one), remembering the state it left. */
+static void glue_enter_error(s6d_glue_core *g, int mode)
+{
+    if (g->mode != S6D_GLUE_ERROR_STATE && g->mode != S6D_GLUE_FATAL_STATE) {
+        g->mode_before_error = g->mode;
+    }
+    if (g->mode != S6D_GLUE_FATAL_STATE) {
+        g->mode = mode;
+    }
+}
+
 S6D_API int s6d_glue_allowed(s6d_glue_core *g, int mask, const char *call, const char *why)
 {
+    s6d_mem_use(&g->mem);
     if (g->mode & mask) {
         return 1;
     }
@@ -330,9 +390,7 @@ S6D_API int s6d_glue_allowed(s6d_glue_core *g, int mask, const char *call, const
                  call, glue_mode_name(g->mode), g->fmi->standard, why ? ": " : "", why ? why : "",
                  g->mode == S6D_GLUE_ERROR_STATE ? "; after an error only " : "",
                  g->mode == S6D_GLUE_ERROR_STATE ? g->fmi->after_error : "");
-    if (g->mode != S6D_GLUE_FATAL_STATE) {
-        g->mode = S6D_GLUE_ERROR_STATE;
-    }
+    glue_enter_error(g, S6D_GLUE_ERROR_STATE);
     return 0;
 }
 
@@ -342,7 +400,7 @@ S6D_API int s6d_glue_refuse(s6d_glue_core *g, const char *fmt, ...)
     va_start(ap, fmt);
     glue_vlog(g, S6D_MODEL_ERROR, "logStatusError", fmt, ap);
     va_end(ap);
-    g->mode = S6D_GLUE_ERROR_STATE;
+    glue_enter_error(g, S6D_GLUE_ERROR_STATE);
     return S6D_MODEL_ERROR;
 }
 
@@ -352,10 +410,10 @@ S6D_API int s6d_glue_finish(s6d_glue_core *g, s6d_model_status st)
     case S6D_MODEL_OK:
     case S6D_MODEL_WARNING:
     case S6D_MODEL_DISCARD: return st;
-    case S6D_MODEL_FATAL: g->mode = S6D_GLUE_FATAL_STATE; return st;
+    case S6D_MODEL_FATAL: glue_enter_error(g, S6D_GLUE_FATAL_STATE); return st;
     case S6D_MODEL_ERROR: break;
     }
-    g->mode = S6D_GLUE_ERROR_STATE;
+    glue_enter_error(g, S6D_GLUE_ERROR_STATE);
     return S6D_MODEL_ERROR;
 }
 
@@ -443,7 +501,8 @@ S6D_API int s6d_glue_get_state(s6d_glue_core *g, const char *call, const char *a
     unsigned char *bytes;
     size_t size;
     int bounds;
-    s6d_model_status ms = s6d_glue_save(g->model, g->guid, g->time, glue_mode_code(g->mode), &bytes, &size, &bounds);
+    int mode = g->mode == S6D_GLUE_ERROR_STATE ? g->mode_before_error : g->mode; /* for debugging: where it was */
+    s6d_model_status ms = s6d_glue_save(g->model, g->guid, g->time, glue_mode_code(mode), &bytes, &size, &bounds);
     if (bytes == NULL) {
         return bounds ? s6d_glue_refuse(g, "%s: the state exceeds its bounds", call) : s6d_glue_finish(g, ms);
     }
@@ -468,6 +527,7 @@ S6D_API int s6d_glue_set_state(s6d_glue_core *g, const char *call, const char *a
         return s6d_glue_refuse(g, "%s: state refused, nothing changed: mode %u (step failed) is no state of an %s "
                                "instance", call, h.mode, g->fmi->standard);
     }
+    g->records->mode = h.mode;
     int status = s6d_glue_finish(g, s6d_model_load_state(g->model, g->records));
     if (status <= S6D_MODEL_WARNING) {
         g->time = h.time;

@@ -18,10 +18,12 @@
 #include <stdint.h>
 
 #include "s6d_common.h"
+#include "s6d_mem.h"
 #include "s6d_model.h"
 #include "s6d_state.h"
 
-/* The file in resources/ that names the FMU's GUID (FMI 3.0: its instantiation token). */
+/* The file in resources/ that names the FMU's GUID (FMI 3.0: its instantiation token):
+ * read, when the host gives a readable resources folder, only to refuse another FMU's. */
 #define S6D_GUID_FILE "fmu_guid.txt"
 
 /* The instance's states, bits of a call's mask (FMI 2.0 §4.2.4; FMI 3.0 §2.3, §4.2, which
@@ -61,11 +63,13 @@ typedef struct {
     char **categories;
     size_t ncategories;
     int mode;
+    int mode_before_error; /* the state an error left (a state taken in the error state carries it) */
     double time;
     int wants_terminate; /* FMI 2.0's fmi2Terminated status: after a discarded step */
     int stop_defined;    /* FMI 3.0: no step beyond stop_time (s6d_glue_step) */
     double stop_time;
     s6d_host host;
+    s6d_mem_host mem; /* where this instance allocates (s6d_mem.h): set by every guarded call */
     void *model;
     s6d_state_records *records; /* scratch for reading a state: no allocation at set time */
 } s6d_glue_core;
@@ -78,11 +82,12 @@ typedef struct {
 
 /* --- the instance ---------------------------------------------------------------------- */
 
-/* Fill the zeroed core `g` of the layer `fmi` and instantiate the model: 0 and state
- * Instantiated; -1 after logging why (`no_memory`, or the resources are another FMU's),
- * the core closed. `resources` (a path, or NULL when none could be made) is taken. */
-S6D_API int s6d_glue_open(s6d_glue_core *g, const s6d_glue_fmi *fmi, const void *ctx, const char *call,
-                          const char *name, char *resources, const char *no_memory, const char *guid, int visible,
+/* Fill the zeroed core `g` of the layer `fmi` (allocated from `mem`, where the instance
+ * allocates from then on) and instantiate the model: 0 and state Instantiated; -1 after
+ * logging why (out of memory, the resources are another FMU's, a static-memory build's
+ * one instance lives), the core closed. `resources` (a path, or NULL: none) is taken. */
+S6D_API int s6d_glue_open(s6d_glue_core *g, const s6d_glue_fmi *fmi, const void *ctx, const s6d_mem_host *mem,
+                          const char *call, const char *name, char *resources, const char *guid, int visible,
                           int logging_on);
 /* Free the model and what the core holds; the core is then no instance (its storage is the caller's). */
 S6D_API void s6d_glue_close(s6d_glue_core *g);
@@ -93,6 +98,10 @@ S6D_API s6d_glue_core *s6d_glue_core_of(void *p, const s6d_glue_fmi *fmi);
 S6D_API char *s6d_glue_uri_to_path(const char *uri);
 /* The folder of FMI 3.0's resourcePath (a path with a trailing separator), as a new string. */
 S6D_API char *s6d_glue_resource_dir(const char *path);
+/* The resources folder of the host's location (FMI 2.0: a URI, `uri` 1; FMI 3.0: a path)
+ * as a new string in *path, or NULL when there is none to read — NULL, empty, not a file:
+ * URI: no native FMU needs one (docs/realtime.md §2). 0, or -1 when out of memory. */
+S6D_API int s6d_glue_resource_location(const char *location, int uri, char **path);
 
 /* --- logging --------------------------------------------------------------------------- */
 
@@ -175,8 +184,9 @@ S6D_API unsigned char *s6d_glue_copy(const void *bytes, size_t size);
 S6D_API s6d_model_status s6d_glue_save(void *model, const char *guid, double time, unsigned mode_code,
                                        unsigned char **bytes, size_t *size, int *bounds);
 
-/* 1 when resources/fmu_guid.txt names `guid` (another FMU's resources: 0, and what it
- * says — or that it is missing — in `found`). */
+/* 0 when `resources` holds an fmu_guid.txt naming another GUID than `guid` (what it says
+ * in `found`); 1 otherwise — no folder, no readable file (the GUID is compiled in), or
+ * built with S6D_NO_FILE_SYSTEM (no file is opened). */
 S6D_API int s6d_glue_resources_are_ours(const char *resources, const char *guid, char *found, size_t nfound);
 
 #endif /* S6D_GLUE_H */

@@ -30,7 +30,9 @@ typedef enum {
 typedef struct {
     void *glue;                /* opaque: the first argument of log */
     const char *instance_name;
-    const char *resource_dir;  /* file-system path of the FMU's resources folder */
+    const char *resource_dir;  /* file-system path of the FMU's resources folder, NULL when the host
+                                  gave none (NULL, empty or not a file: URI): a model that needs
+                                  one refuses then; no native model reads it (docs/realtime.md §2) */
     int visible;
     void (*log)(void *glue, s6d_model_status status, const char *category, const char *message);
 } s6d_host;

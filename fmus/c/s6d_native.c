@@ -42,14 +42,14 @@ static void native_drop_alg(const s6d_native_class *cls, void *alg)
         if (cls->release != NULL) {
             cls->release(alg);
         }
-        free(alg);
+        s6d_mem_free(alg);
     }
 }
 
 /* A new algorithm built from `t` (NULL with a message in err). */
 static void *native_new_alg(const s6d_native_class *cls, const s6d_table *t, double start_time, s6d_error *err)
 {
-    void *alg = calloc(1, cls->size());
+    void *alg = s6d_mem_calloc(1, cls->size());
     if (alg == NULL) {
         snprintf(err->msg, sizeof err->msg, "out of memory for the model (%zu bytes)", cls->size());
         return NULL;
@@ -63,10 +63,10 @@ static void *native_new_alg(const s6d_native_class *cls, const s6d_table *t, dou
 
 S6D_API void *s6d_model_instantiate(const s6d_host *host)
 {
-    Native *m = calloc(1, sizeof *m);
+    Native *m = s6d_mem_calloc(1, sizeof *m);
     if (m == NULL || s6d_table_init(&m->table, S6D_NATIVE_MODEL.vars, S6D_NATIVE_MODEL.nvars) != 0) {
         host->log(host->glue, S6D_MODEL_ERROR, "logStatusError", "fmi2Instantiate: out of memory");
-        free(m);
+        s6d_mem_free(m);
         return NULL;
     }
     m->host = *host;
@@ -79,7 +79,7 @@ S6D_API void s6d_model_free(void *model)
     Native *m = model;
     native_drop_alg(m->cls, m->alg);
     s6d_table_free(&m->table);
-    free(m);
+    s6d_mem_free(m);
 }
 
 S6D_API s6d_model_status s6d_model_setup(void *model, double start_time, int stop_defined, double stop_time)
@@ -323,6 +323,23 @@ static void native_load_fields(const s6d_native_class *cls, void *alg, const s6d
     }
 }
 
+/* The state's mode code (s6d_state.h: 1 instantiated, 2 initialisation mode, 3 step mode,
+ * 4 step failed, 5 terminated) against its records: a model exists from the end of
+ * initialisation on, and only then (docs/realtime.md §6). */
+static int native_mode_fits(unsigned mode, const s6d_record *initialized, const s6d_record *has_model, s6d_error *err)
+{
+    int stepping = mode >= 3;
+    const s6d_record *bad = has_model->data[0] != stepping ? has_model : initialized->data[0] != stepping ? initialized
+                                                                                                           : NULL;
+    if (bad != NULL) {
+        snprintf(err->msg, sizeof err->msg, "record %.*s = %u does not fit the state's mode %u (%s)", (int)bad->name_len,
+                 bad->name, (unsigned)bad->data[0], mode,
+                 stepping ? "from the end of initialisation on, a model exists" : "before initialisation ends, no model");
+        return -1;
+    }
+    return 0;
+}
+
 /* The algorithm of a state: a new one, built from its parameters, the fields loaded and
  * checked; the instance itself is not touched (NULL with a message on any refusal). */
 static void *native_alg_of_state(Native *m, const s6d_table *t, double start_time, const s6d_state_records *r,
@@ -358,7 +375,8 @@ S6D_API s6d_model_status s6d_model_load_state(void *model, const s6d_state_recor
     int ok = s6d_table_load(&t, records, &err) == 0 && native_scalar(records, "fmu.steps", S6D_REC_I64, &steps, &err) == 0 &&
              native_scalar(records, "fmu.initialized", S6D_REC_U8, &initialized, &err) == 0 &&
              native_scalar(records, "fmu.has_model", S6D_REC_U8, &has_model, &err) == 0 &&
-             native_scalar(records, "fmu.start_time", S6D_REC_F64, &start, &err) == 0;
+             native_scalar(records, "fmu.start_time", S6D_REC_F64, &start, &err) == 0 &&
+             native_mode_fits(records->mode, initialized, has_model, &err) == 0;
     if (ok && has_model->data[0]) {
         ok = (alg = native_alg_of_state(m, &t, s6d_record_f64(start, 0), records, &err)) != NULL;
     } else if (ok && native_model_records(records) != 0) {

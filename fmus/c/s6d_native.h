@@ -13,6 +13,7 @@
 #include <stddef.h>
 
 #include "s6d_common.h"
+#include "s6d_mem.h" /* first in a source FMU's unity file: every allocation after it is the host's */
 #include "s6d_model.h"
 #include "s6d_vartable.h"
 

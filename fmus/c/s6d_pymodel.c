@@ -216,6 +216,9 @@ static int ensure_python(char *err, size_t nerr)
 static char *slave_module_name(const char *resources)
 {
     char path[4096], line[512] = {0};
+    if (resources == NULL) { /* the host gave no resources folder: the Python slave lives there */
+        return NULL;
+    }
     snprintf(path, sizeof path, "%s/slavemodule.txt", resources);
     FILE *f = fopen(path, "r");
     if (f == NULL) {
@@ -356,7 +359,7 @@ static int load_slave(PyModel *m, const char **where)
     char *modname = slave_module_name(m->host.resource_dir);
     if (modname == NULL) {
         *where = "fmi2Instantiate: cannot read resources/slavemodule.txt";
-        PyErr_SetString(PyExc_FileNotFoundError, m->host.resource_dir);
+        PyErr_SetString(PyExc_FileNotFoundError, m->host.resource_dir ? m->host.resource_dir : "(no resources folder)");
         return -1;
     }
     PyObject *sys_path = PySys_GetObject("path"); /* borrowed */

@@ -1,6 +1,8 @@
 /* The FMU-state container: writer and checked reader (layout in s6d_state.h). */
 #include "s6d_state.h"
 
+#include "s6d_mem.h"
+
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -77,7 +79,7 @@ static unsigned char *state_reserve(s6d_state_writer *w, size_t n)
         while (cap < w->len + n) {
             cap *= 2;
         }
-        unsigned char *b = realloc(w->buf, cap);
+        unsigned char *b = s6d_mem_realloc(w->buf, cap);
         if (b == NULL) {
             w->failed = 1;
             return NULL;
@@ -185,7 +187,7 @@ S6D_API int s6d_state_end(s6d_state_writer *w)
 
 S6D_API void s6d_state_writer_free(s6d_state_writer *w)
 {
-    free(w->buf);
+    s6d_mem_free(w->buf);
     memset(w, 0, sizeof *w);
 }
 

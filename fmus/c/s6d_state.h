@@ -50,6 +50,7 @@ typedef struct {
 
 /* The records of a checked state, pointing into its bytes. */
 typedef struct {
+    unsigned mode; /* the state's mode (its header's): a model checks its records against it */
     size_t count;
     s6d_record rec[S6D_STATE_MAX_RECORDS];
 } s6d_state_records;

@@ -148,6 +148,16 @@ static const s6d_var *table_var_at(const s6d_table *t, unsigned vr, s6d_var_type
     return &t->vars[vr];
 }
 
+/* 1 when a set stores `value` at vr as a `type` without a word (the rules of table_var_at and
+ * s6d_table_check, which say what is wrong otherwise): the per-value path of a valid set, inlined. */
+static inline int table_value_ok(const s6d_table *t, unsigned vr, s6d_var_type type, double value)
+{
+    const s6d_var *v = &t->vars[vr < t->n ? vr : 0];
+    return vr < t->n && v->type == type && v->causality != S6D_CAUS_OUTPUT &&
+           !(v->causality == S6D_CAUS_PARAMETER && t->fixed) && (type != S6D_VAR_REAL || isfinite(value)) &&
+           !(v->has_min && value < v->min) && !(v->has_max && value > v->max);
+}
+
 S6D_API int s6d_table_check(const s6d_table *t, unsigned vr, double value, s6d_error *err)
 {
     const s6d_var *v = &t->vars[vr];
@@ -183,7 +193,7 @@ S6D_API s6d_model_status s6d_table_get(const s6d_table *t, const s6d_host *h, s6
 {
     s6d_error err;
     for (size_t i = 0; i < n; ++i) {
-        if (table_var_at(t, vr[i], type, &err) == NULL) {
+        if ((vr[i] >= t->n || t->vars[vr[i]].type != type) && table_var_at(t, vr[i], type, &err) == NULL) {
             return table_say(h, &err);
         }
         value[i] = t->num[vr[i]];
@@ -197,7 +207,8 @@ S6D_API s6d_model_status s6d_table_set(s6d_table *t, const s6d_host *h, s6d_var_
     s6d_error err;
     for (size_t i = 0; i < n; ++i) { /* every value checked before any is stored */
         double x = type == S6D_VAR_BOOLEAN ? (value[i] != 0) : value[i];
-        if (table_var_at(t, vr[i], type, &err) == NULL || s6d_table_check(t, vr[i], x, &err) != 0) {
+        if (!table_value_ok(t, vr[i], type, x) &&
+            (table_var_at(t, vr[i], type, &err) == NULL || s6d_table_check(t, vr[i], x, &err) != 0)) {
             return table_say(h, &err);
         }
     }

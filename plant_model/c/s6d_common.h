@@ -14,6 +14,8 @@
 #ifndef S6D_COMMON_H
 #define S6D_COMMON_H
 
+#include "s6d_fp.h" /* no fused multiply-add, no x87: the same bits everywhere */
+
 #include <stddef.h>
 
 /* A source FMU compiles every source into one translation unit (S6D_UNITY): then the
