@@ -151,12 +151,14 @@ def test_c_host_native_loop_maps_no_libpython(work):
 
 
 def test_native_binaries_need_no_python(native_fmu_dir, work):
-    """What the dynamic linker would load: the .so files' NEEDED entries (libm, libc only)."""
+    """What the dynamic linker would load: the .so files' NEEDED entries — libm, libc and the
+    dynamic linker itself (``__tls_get_addr``: the allocator's thread-local selection,
+    docs/realtime.md §3), nothing else."""
     for u in work["fmus"].values():
         so = u.folder / "binaries" / "linux64" / f"{u.model_id}.so"
         out = subprocess.run(["objdump", "-p", str(so)], capture_output=True, text=True, check=True).stdout
         needed = re.findall(r"^\s*NEEDED\s+(\S+)", out, re.M)
-        assert needed and all(re.match(r"lib(m|c)\.so", n) for n in needed), (so.name, needed)
+        assert needed and all(re.match(r"(lib(m|c)|ld-linux[-\w.]*)\.so", n) for n in needed), (so.name, needed)
 
 
 @pytest.mark.slow

@@ -1,7 +1,7 @@
 /*
  * fmi_host.c - a small generic FMI 2.0 co-simulation host (C; dlopen, or LoadLibrary on Windows).
  *
- * Usage:  fmi_host [-q] [-t] [-l] [-s] [-m] [-o FILE] PLAN [PLAN ...]
+ * Usage:  fmi_host [-q] [-t] [-l] [-s] [-m] [-n] [-a] [-g N] [-o FILE] PLAN [PLAN ...]
  *   -q  do not print the outputs (benchmarking)
  *   -l  instantiate with loggingOn = fmi2True (debug logging)
  *   -t  print the stepping loop's wall time to stderr as
@@ -13,6 +13,14 @@
  *       used only for inputs without a link
  *   -m  (Linux) print every file mapped into the process to stderr after initialisation,
  *       one "MAP <path>" line each (/proc/self/maps): which libraries the FMUs pulled in
+ *   -n  instantiate with a NULL fmuResourceLocation (an FMU that needs no file: docs/realtime.md §2)
+ *   -a  the host's memory: allocateMemory/freeMemory count every block, and after the run
+ *       "MEMORY allocs=<n> frees=<n> live_bytes=<n> peak_bytes=<n> stray=<n>" goes to
+ *       stderr; built with -DHOST_COUNT_MALLOC -rdynamic (Linux), stray counts the calls of
+ *       malloc, calloc and realloc made from an FMU's own code (binaries/…) — the ones that
+ *       bypass the callbacks — else it is -1 (not counted)
+ *   -g N  every N steps, each FMU's state round trip: fmi2GetFMUstate, fmi2SerializeFMUstate,
+ *       fmi2DeSerializeFMUstate, fmi2SetFMUstate of the copy, both freed (the rows do not change)
  *   -o FILE  record: one row of float64 (native byte order) per step into FILE, time
  *       t_k+1 first, then every plan's outputs in plan order (real, integer, boolean);
  *       with -s also a first row at t_0; the file is written through a 1 MiB buffer,
@@ -292,6 +300,12 @@ typedef struct {
     fmi2SetBooleanTYPE *set_boolean;
     fmi2SetStringTYPE *set_string;
     fmi2DoStepTYPE *do_step;
+    fmi2GetFMUstateTYPE *get_state; /* -g */
+    fmi2SetFMUstateTYPE *set_state;
+    fmi2FreeFMUstateTYPE *free_state;
+    fmi2SerializedFMUstateSizeTYPE *state_size;
+    fmi2SerializeFMUstateTYPE *serialize;
+    fmi2DeSerializeFMUstateTYPE *deserialize;
 } Plan;
 
 static const char *status_name(fmi2Status s)
@@ -532,6 +546,12 @@ static int load(Plan *p)
     p->set_boolean = (fmi2SetBooleanTYPE *)sym(p, "fmi2SetBoolean", &missing);
     p->set_string = (fmi2SetStringTYPE *)sym(p, "fmi2SetString", &missing);
     p->do_step = (fmi2DoStepTYPE *)sym(p, "fmi2DoStep", &missing);
+    p->get_state = (fmi2GetFMUstateTYPE *)sym(p, "fmi2GetFMUstate", &missing);
+    p->set_state = (fmi2SetFMUstateTYPE *)sym(p, "fmi2SetFMUstate", &missing);
+    p->free_state = (fmi2FreeFMUstateTYPE *)sym(p, "fmi2FreeFMUstate", &missing);
+    p->state_size = (fmi2SerializedFMUstateSizeTYPE *)sym(p, "fmi2SerializedFMUstateSize", &missing);
+    p->serialize = (fmi2SerializeFMUstateTYPE *)sym(p, "fmi2SerializeFMUstate", &missing);
+    p->deserialize = (fmi2DeSerializeFMUstateTYPE *)sym(p, "fmi2DeSerializeFMUstate", &missing);
     return missing ? -1 : 0;
 }
 
@@ -544,14 +564,99 @@ static int check(Plan *p, const char *what, fmi2Status st)
     return 0;
 }
 
-static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+/* -a: the host's memory, every block counted (a size header in front of it). */
+typedef struct {
+    long allocs, frees, stray;
+    size_t live, peak;
+} HostMemory;
 
-static int init(Plan *p, fmi2Boolean logging_on)
+#if defined(HOST_COUNT_MALLOC) && defined(__linux__)
+static HostMemory host_memory = {0, 0, 0, 0, 0};
+/* The C library's allocator under its own names; malloc, calloc and realloc below stand in
+ * front of it for the whole process (-rdynamic) and count the calls an FMU's code makes. */
+extern void *__libc_malloc(size_t size);
+extern void *__libc_calloc(size_t nobj, size_t size);
+extern void *__libc_realloc(void *p, size_t size);
+#define HOST_CALLOC __libc_calloc
+static int host_in_fmu(void *caller)
+{
+    static int busy; /* dladdr must not count itself */
+    Dl_info info;
+    if (busy) {
+        return 0;
+    }
+    busy = 1;
+    int in = dladdr(caller, &info) && info.dli_fname != NULL && strstr(info.dli_fname, "/binaries/") != NULL;
+    busy = 0;
+    return in;
+}
+#define HOST_NOTE_CALLER()                                                                                         \
+    do {                                                                                                           \
+        if (host_in_fmu(__builtin_return_address(0))) {                                                            \
+            host_memory.stray += 1;                                                                                \
+        }                                                                                                          \
+    } while (0)
+void *malloc(size_t size)
+{
+    HOST_NOTE_CALLER();
+    return __libc_malloc(size);
+}
+void *calloc(size_t nobj, size_t size)
+{
+    HOST_NOTE_CALLER();
+    return __libc_calloc(nobj, size);
+}
+void *realloc(void *p, size_t size)
+{
+    HOST_NOTE_CALLER();
+    return __libc_realloc(p, size);
+}
+#else
+static HostMemory host_memory = {0, 0, -1, 0, 0};
+#define HOST_CALLOC calloc
+#endif
+
+#define HOST_BLOCK_HEAD 16 /* the block's size, keeping the caller's bytes aligned */
+
+static void *count_alloc(size_t nobj, size_t size)
+{
+    if (size != 0 && nobj > ((size_t)-1 - HOST_BLOCK_HEAD) / size) {
+        return NULL;
+    }
+    size_t n = nobj * size;
+    unsigned char *p = HOST_CALLOC(1, n + HOST_BLOCK_HEAD);
+    if (p == NULL) {
+        return NULL;
+    }
+    memcpy(p, &n, sizeof n);
+    host_memory.allocs += 1;
+    host_memory.live += n;
+    host_memory.peak = host_memory.live > host_memory.peak ? host_memory.live : host_memory.peak;
+    return p + HOST_BLOCK_HEAD;
+}
+
+static void count_free(void *obj)
+{
+    if (obj == NULL) {
+        return;
+    }
+    unsigned char *p = (unsigned char *)obj - HOST_BLOCK_HEAD;
+    size_t n;
+    memcpy(&n, p, sizeof n);
+    host_memory.frees += 1;
+    host_memory.live -= n;
+    free(p);
+}
+
+static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+static const fmi2CallbackFunctions counting_callbacks = {logger, count_alloc, count_free, NULL, NULL};
+
+static int init(Plan *p, fmi2Boolean logging_on, int null_resources, int count_memory)
 {
     char uri[PATH_MAX + 32];
     snprintf(uri, sizeof uri, "%s%s/resources", host_uri_prefix(), p->dir);
-    p->comp = p->instantiate(p->instance, fmi2CoSimulation, p->guid, uri, &callbacks, fmi2False,
-                             logging_on);
+    p->comp = p->instantiate(p->instance, fmi2CoSimulation, p->guid, null_resources ? NULL : uri,
+                             count_memory ? &counting_callbacks : &callbacks, fmi2False, logging_on);
     if (p->comp == NULL) {
         fprintf(stderr, "fmi_host: %s: fmi2Instantiate failed\n", p->instance);
         return -1;
@@ -633,6 +738,27 @@ static int step(Plan *plans, int k, long n, int quiet)
         print_outputs(p, k, n);
     }
     return 0;
+}
+
+/* -g: the state round trip; the instance continues from the copy (the same rows). */
+static int state_round_trip(Plan *p)
+{
+    fmi2FMUstate state = NULL, copy = NULL;
+    size_t size = 0;
+    int rc = check(p, "fmi2GetFMUstate", p->get_state(p->comp, &state)) ||
+             check(p, "fmi2SerializedFMUstateSize", p->state_size(p->comp, state, &size));
+    fmi2Byte *bytes = rc == 0 ? malloc(size ? size : 1) : NULL;
+    rc = rc || bytes == NULL || check(p, "fmi2SerializeFMUstate", p->serialize(p->comp, state, bytes, size)) ||
+         check(p, "fmi2DeSerializeFMUstate", p->deserialize(p->comp, bytes, size, &copy)) ||
+         check(p, "fmi2SetFMUstate", p->set_state(p->comp, copy));
+    free(bytes);
+    if (state != NULL && check(p, "fmi2FreeFMUstate", p->free_state(p->comp, &state))) {
+        rc = 1;
+    }
+    if (copy != NULL && check(p, "fmi2FreeFMUstate", p->free_state(p->comp, &copy))) {
+        rc = 1;
+    }
+    return rc ? -1 : 0;
 }
 
 /* -o: the record file, one row of doubles per step (time, then every plan's outputs). */
@@ -725,7 +851,8 @@ static void print_maps(void)
 #endif
 
 typedef struct {
-    int quiet, timing, start_values, maps;
+    int quiet, timing, start_values, maps, null_resources, count_memory;
+    long state_every; /* -g */
     fmi2Boolean logging_on;
     const char *record;
     int first; /* argv index of the first plan */
@@ -747,6 +874,15 @@ static int parse_options(int argc, char **argv, Options *o)
             o->start_values = 1;
         } else if (strcmp(a, "-m") == 0) {
             o->maps = 1;
+        } else if (strcmp(a, "-n") == 0) {
+            o->null_resources = 1;
+        } else if (strcmp(a, "-a") == 0) {
+            o->count_memory = 1;
+        } else if (strcmp(a, "-g") == 0 && o->first + 1 < argc) {
+            o->state_every = strtol(argv[++o->first], NULL, 10);
+            if (o->state_every < 1) {
+                return -1;
+            }
         } else if (strcmp(a, "-o") == 0 && o->first + 1 < argc) {
             o->record = argv[++o->first];
         } else {
@@ -784,7 +920,8 @@ static int run_loop(Plan *plans, int nplans, long nsteps, const Options *o, Reco
     double t0 = host_seconds();
     for (long n = 0; n < nsteps && rc == 0; ++n) {
         for (int k = 0; k < nplans && rc == 0; ++k) {
-            if (step(plans, k, n, o->quiet) != 0) {
+            if (step(plans, k, n, o->quiet) != 0 ||
+                (o->state_every > 0 && (n + 1) % o->state_every == 0 && state_round_trip(&plans[k]) != 0)) {
                 rc = 1;
             }
         }
@@ -830,7 +967,7 @@ int main(int argc, char **argv)
 {
     Options o;
     if (parse_options(argc, argv, &o) != 0) {
-        fprintf(stderr, "usage: %s [-q] [-t] [-l] [-s] [-m] [-o FILE] PLAN [PLAN ...]   (at most %d plans)\n",
+        fprintf(stderr, "usage: %s [-q] [-t] [-l] [-s] [-m] [-n] [-a] [-g N] [-o FILE] PLAN [PLAN ...]   (at most %d plans)\n",
                 argv[0], MAX_PLANS);
         return 2;
     }
@@ -843,7 +980,7 @@ int main(int argc, char **argv)
     long nsteps = prepare(plans, nplans, argv + o.first);
     int rc = nsteps < 0 ? 2 : 0;
     for (int k = 0; k < nplans && rc == 0; ++k) {
-        if (load(&plans[k]) != 0 || init(&plans[k], o.logging_on) != 0) {
+        if (load(&plans[k]) != 0 || init(&plans[k], o.logging_on, o.null_resources, o.count_memory) != 0) {
             rc = 1;
         }
     }
@@ -877,5 +1014,9 @@ int main(int argc, char **argv)
     }
     rc = teardown(plans, nplans, rc);
     free(plans);
+    if (o.count_memory) {
+        fprintf(stderr, "MEMORY allocs=%ld frees=%ld live_bytes=%zu peak_bytes=%zu stray=%ld\n", host_memory.allocs,
+                host_memory.frees, host_memory.live, host_memory.peak, host_memory.stray);
+    }
     return rc;
 }
