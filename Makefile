@@ -8,7 +8,7 @@ FMU_DIR := build/fmus
 FMU_STAMP := $(FMU_DIR)/.built
 FMU_SOURCES := $(shell find plant_model controller fmus -type f \( -name '*.py' -o -name '*.toml' -o -name '*.c' -o -name '*.h' \) 2>/dev/null)
 
-.PHONY: run test test-slow fmus bench lint lock clean venv native-tools wine-tools
+.PHONY: run test test-slow fmus bench lint lock clean venv native-tools wine-tools cross-tools
 
 venv: $(STAMP)
 
@@ -39,6 +39,14 @@ wine-tools:
 	@command -v wine >/dev/null 2>&1 || $(APT_INSTALL) wine64 wine || \
 		echo "note: wine could not be installed: the win64 host tests will skip"
 
+# Debian's aarch64 cross compiler, its C library and qemu-user: the slow tier builds every
+# native FMU from its sources/ for aarch64 and runs it under qemu (docs/realtime.md §5).
+cross-tools:
+	@command -v aarch64-linux-gnu-gcc >/dev/null 2>&1 && test -d /usr/aarch64-linux-gnu/lib && \
+		command -v qemu-aarch64 >/dev/null 2>&1 || \
+		$(APT_INSTALL) gcc-aarch64-linux-gnu libc6-dev-arm64-cross binutils-aarch64-linux-gnu qemu-user || \
+		echo "note: the aarch64 cross tools could not be installed: the aarch64 tests will skip"
+
 $(FMU_STAMP): $(STAMP) $(FMU_SOURCES) | native-tools
 	$(PY) -m stage6dof.fmus.build --out $(FMU_DIR)
 	touch $(FMU_STAMP)
@@ -58,7 +66,7 @@ run: $(FMU_STAMP)
 test: $(FMU_STAMP) lint
 	$(PY) -m pytest -q
 
-test-slow: $(FMU_STAMP) | wine-tools
+test-slow: $(FMU_STAMP) | wine-tools cross-tools
 	$(PY) -m pytest -q -m slow
 
 bench: $(FMU_STAMP)

@@ -202,6 +202,8 @@ def loops(duration_s: float = 1.0, preview: int = 10, repeats: int = 3) -> dict[
         "us_per_step": med,
         "cpu_runs_us": cpu,
         "cpu_us_per_step": med_cpu,  # the C host: its process; the master: its stepping thread
+        "least_disturbed_us": {k: min(v) for k, v in wall.items()},  # the fastest round, beside the median
+        "cpu_least_disturbed_us": {k: min(v) for k, v in cpu.items() if v},
         "realtime_factor": {k: 100.0 / v for k, v in med.items()},  # h = 100 µs
         "breakdown_native_master": {  # CPU µs per step: less sensitive to a loaded machine than wall time
             "fmus_own_us": med_cpu["c_host_no_record"],
