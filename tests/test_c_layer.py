@@ -287,10 +287,12 @@ def test_python_exception_is_fmi2error_with_message(built):
     assert "ValueError: fail_at_step reached at step 3" in message
     assert "File " not in message  # a ValueError is an input error: its message, no traceback fragment
     assert not [r for r in log.records if r[0] == 0]  # OK-level log suppressed
-    # the instance is in the error state (FMI 2.0 §2.1.3): only a state, a reset or free go on
+    # the instance is in the error state (FMI 2.0 §4.2.4): the getters answer, for debugging,
+    # but only a state, a reset or free go on (docs/realtime.md §6)
+    fmu.getInteger([STEP_COUNT])
     with pytest.raises(FMICallException):
-        fmu.getInteger([STEP_COUNT])
-    assert "fmi2GetInteger: not allowed in state 'error'" in log.text()
+        fmu.doStep(4 * H, H)
+    assert "fmi2DoStep: not allowed in state 'error'" in log.text()
     fmu.reset()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
