@@ -2,7 +2,8 @@
 
 - No file system at instantiation (§2): each native FMU of both kinds runs in fmpy with
   its resources/ folder removed from the archive, and the C host's loop runs with a NULL
-  fmuResourceLocation — the same rows as with them.
+  fmuResourceLocation — the same rows as with them; a NULL, empty, other-scheme or missing
+  location instantiates, a folder whose fmu_guid.txt names another FMU is still refused.
 - The host's memory (§3): with counting allocateMemory/freeMemory callbacks, every block
   an FMU takes (instances, models, strings, FMU states and their bytes) comes from them
   and goes back, and no FMU code calls malloc, calloc or realloc itself; a static-memory
@@ -30,6 +31,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
 
+from tests import fmi3_driver as f3
 from tests import native_host as nh
 from tests import realtime_glue as rg
 from tests.fmi2_driver import ERROR, OK, Binary, Instance, unpack
@@ -92,6 +94,58 @@ def test_fmpy_runs_each_native_fmu_without_its_resources(native_fmu_dirs, tmp_pa
     assert len(runs[0]) == len(runs[1]) > 100
     for column in runs[0].dtype.names:
         np.testing.assert_array_equal(runs[1][column], runs[0][column], err_msg=f"{kind}/{name}.{column}")
+
+
+LOCATIONS = {"NULL": None, "empty": "", "another scheme": "http://example.org/resources", "missing": "MISSING"}
+
+
+def _location(folder: Path, kind: str, which: str) -> bytes | None:
+    """A resource location of ``which`` sort: FMI 2.0 a URI, FMI 3.0 a path (no scheme to vary)."""
+    loc = LOCATIONS[which]
+    if loc == "MISSING":
+        missing = folder / "no_such_folder"
+        return (missing.as_uri() if kind == "native" else f"{missing}/").encode()
+    return None if loc is None else loc.encode()
+
+
+@pytest.mark.parametrize(
+    ("kind", "which"),
+    # FMI 3.0's resourcePath is a path, not a URI: no other scheme to give
+    [(k, w) for k in ("native", "fmi3") for w in LOCATIONS if not (k == "fmi3" and w == "another scheme")],
+)
+def test_any_resource_location_the_standard_allows_instantiates_and_steps(native_fmu_dirs, tmp_path, kind, which):
+    folder = unpack(native_fmu_dirs[kind] / "StagePlant.fmu", tmp_path / "StagePlant")
+    token = plant_guid(folder)
+    if kind == "native":
+        inst = Instance(Binary(folder / "binaries" / "linux64" / "StagePlant.so"), token, folder)
+        inst.free()
+        inst.c = inst.binary.lib.fmi2Instantiate(
+            b"inst", 1, token.encode(), _location(folder, kind, which), ctypes.byref(inst._cb), 0, 0
+        )
+    else:
+        inst = f3.Instance(f3.Binary(folder / "binaries" / "x86_64-linux" / "StagePlant.so"), token, folder)
+        inst.free()
+        inst.resource_path = lambda resources=None: _location(folder, kind, which)  # type: ignore[method-assign]
+        inst.c = inst.instantiate(token)
+    try:
+        assert inst.c, f"{kind}, {which} resource location: {inst.messages()}"
+        inst.to_step_mode()
+        status = inst.do_step(1e-4)
+        assert (status if kind == "native" else status[0]) == OK, inst.messages()
+    finally:
+        inst.free()
+
+
+def test_a_resources_folder_of_another_fmu_is_still_refused(native_fmu_dir, tmp_path):
+    """The one file check left (docs/realtime.md §2): a readable fmu_guid.txt naming another GUID."""
+    folder = unpack(native_fmu_dir / "StagePlant.fmu", tmp_path / "StagePlant")
+    (folder / "resources").mkdir(exist_ok=True)
+    (folder / "resources" / "fmu_guid.txt").write_text("{another-fmus-guid}\n")
+    inst = Instance(Binary(folder / "binaries" / "linux64" / "StagePlant.so"), plant_guid(folder), folder)
+    try:
+        assert not inst.c and "another-fmus-guid" in inst.messages(), inst.messages()
+    finally:
+        inst.free()
 
 
 @pytest.mark.parametrize("controller", ["DMPC", "PID"])
