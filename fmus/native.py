@@ -90,8 +90,13 @@ GUID_HEADER = "s6d_fmu_guid.h"
 SET_COMMAND = "python -m stage6dof.fmus.build --kind native --out DIR --set"
 # A native class's hooks and its value table (fmus/c/s6d_native.h), first after the model file.
 NATIVE_CLASS_GLUE = ("s6d_native.c", "s6d_vartable.c")
-GLUE_HEADERS = ("s6d_native.h", "s6d_vartable.h", "s6d_state.h", "s6d_glue.h", "s6d_model.h")
-COMMON = (PLANT_C / "s6d_common.h", CONTROLLER_C / "s6d_format.h", CONTROLLER_C / "s6d_format.c")
+GLUE_HEADERS = ("s6d_mem.h", "s6d_native.h", "s6d_vartable.h", "s6d_state.h", "s6d_glue.h", "s6d_model.h")
+COMMON = (
+    PLANT_C / "s6d_common.h",
+    PLANT_C / "s6d_fp.h",
+    CONTROLLER_C / "s6d_format.h",
+    CONTROLLER_C / "s6d_format.c",
+)
 # Reproducible DLLs: no time stamp, no symbol table (it names gcc's temporary objects), an
 # image base that does not hash the (temporary) output path.
 MINGW_LINK = ("-static-libgcc", "-s", "-Wl,--no-insert-timestamp,--disable-auto-image-base")
@@ -303,8 +308,9 @@ def generated_interface(fmu: Interface, inputs: Inputs, profile: Kind) -> Interf
 def model_glue(fmu: Interface) -> tuple[str, ...]:
     """The glue between the model file and the FMI functions, in the unity file's order: a native
     class's hooks and value table (``c_model = "native"``), then the state container and what the
-    FMI 2.0 and 3.0 glues share; a model implementing ``s6d_model.h`` itself needs the last two only."""
-    return (*(NATIVE_CLASS_GLUE if fmu.c_model == "native" else ()), "s6d_state.c", "s6d_glue.c")
+    FMI 2.0 and 3.0 glues share and the instance's memory (docs/realtime.md §2); a model implementing
+    ``s6d_model.h`` itself needs the last three only."""
+    return (*(NATIVE_CLASS_GLUE if fmu.c_model == "native" else ()), "s6d_state.c", "s6d_glue.c", "s6d_mem.c")
 
 
 def unity_glue(fmu: Interface, profile: Kind) -> tuple[str, ...]:
@@ -336,6 +342,33 @@ def separate_sources(fmu: Interface, profile: Kind, sources: Path) -> list[str]:
     """Sources compiled on their own beside the unity file: every .c it does not include (the DMPC's OSQP)."""
     unity = {f"{fmu.name}.c", *_unity_names(fmu, profile)}
     return sorted(p.name for p in sources.glob("*.c") if p.name not in unity)
+
+
+# The lines around a source the unity file includes (docs/realtime.md §4).
+_PART_BEGIN = (
+    "/* stage6dof: a part of {model}.c, which compiles every source of this FMU as one translation\n"
+    " * unit (S6D_UNITY); compiled on its own it is empty: every .c of sources/ compiled as a set\n"
+    " * builds the FMU. */\n"
+    "#ifdef S6D_UNITY\n"
+)
+_PART_END = "\n#else\ntypedef int s6d_part_of_unity; /* ISO C: no empty translation unit */\n#endif /* S6D_UNITY */\n"
+_SAME_BITS = '#include "s6d_fp.h" /* stage6dof: no fused multiply-add, no x87 (docs/realtime.md §5) */\n'
+
+
+def seal_sources(fmu: Interface, profile: Kind, sources: Path) -> None:
+    """``sources/`` as a plain set (docs/realtime.md §4, §5): each source the unity file includes
+    is empty on its own; each source compiled beside it starts with the same-bits header.
+    Sealing twice changes nothing."""
+    for name in _unity_names(fmu, profile):
+        path = sources / name
+        text = path.read_text(encoding="utf-8") if path.suffix == ".c" else ""
+        if text and not text.startswith("/* stage6dof: a part of"):
+            path.write_text(_PART_BEGIN.format(model=fmu.name) + text + _PART_END, encoding="utf-8")
+    for name in separate_sources(fmu, profile, sources):
+        path = sources / name
+        text = path.read_text(encoding="utf-8")
+        if not text.startswith(_SAME_BITS):
+            path.write_text(_SAME_BITS + text, encoding="utf-8")
 
 
 def unity_prelude(sources: Path) -> list[str]:
@@ -374,6 +407,7 @@ def _stage_sources(fmu: Interface, profile: Kind, inputs: Inputs, sources: Path)
         shutil.copyfile(path, sources / path.name)
     hooks(fmu).generate(sources, inputs)
     (sources / f"{fmu.name}.c").write_text(unity_source(fmu, profile, unity_prelude(sources)), encoding="utf-8")
+    seal_sources(fmu, profile, sources)
 
 
 def mingw() -> str | None:
