@@ -10,7 +10,6 @@ V_min … V_max (§3). Bounded: :data:`CSV_MAX_LINE` characters a line,
 
 from __future__ import annotations
 
-import csv
 import math
 import re
 from collections.abc import Callable, Iterator
@@ -21,6 +20,7 @@ import numpy as np
 
 from ..plant_model.conventions import POSE_AXES
 from ..plant_model.dynamics import StageDynamics
+from ..plant_model.inputfiles import open_regular
 from ..plant_model.parameters import StageParameters, load_parameters
 from .references import Reference, ReferenceError, g_inverse
 
@@ -33,8 +33,11 @@ BOUND_RTOL = 1e-9
 # Bounds of a CSV reference file (README "Limits and input checks"): a line (or a quoted
 # field) at most CSV_MAX_LINE characters — csv's own field limit; a reference row is
 # seven numbers — and at most CSV_MAX_ROWS data rows (the table is held in memory).
-CSV_MAX_LINE = 131072
+CSV_MAX_LINE = 1024  # bytes, the line end excluded
+CSV_MAX_FIELD = 64  # bytes of one field
 CSV_MAX_ROWS = 1_000_000
+CSV_MAX_LINES = 2 * CSV_MAX_ROWS  # lines of the file, blank ones too
+CSV_MAX_TIME_S = 1.0e6  # the largest |time| of a row
 
 
 def _where(origin: str, row: int | None, column: str | None, lines: list[int] | None = None) -> str:
@@ -91,7 +94,7 @@ def validate(
 
 
 def _check_header(header: list[str], origin: str) -> list[str]:
-    names = [h.strip() for h in header]
+    names = [h.strip(" \t") for h in header]
     for c, name in enumerate(names):
         if name not in CSV_COLUMNS:
             raise ReferenceError(
@@ -115,12 +118,15 @@ def _parse_table(
             col = names[min(len(row), len(names) - 1)]
             raise ReferenceError(f"{where(r, col)}: row has {len(row)} fields, header has {len(names)}")
         for j, c in enumerate(order):
-            try:
-                v = float(row[c])
-            except ValueError:
-                raise ReferenceError(f"{where(r, CSV_COLUMNS[j])}: not a number: {row[c][:40]!r}") from None
+            text = row[c].strip(" \t")
+            if _NUMBER.fullmatch(text) is None:
+                raise ReferenceError(f"{where(r, CSV_COLUMNS[j])}: not a number: {row[c]!r}")
+            v = float(text)
             if not math.isfinite(v):
                 raise ReferenceError(f"{where(r, CSV_COLUMNS[j])}: not finite: {row[c]!r}")
+            if j == 0 and not abs(v) <= CSV_MAX_TIME_S:
+                limit = f"|time| <= {CSV_MAX_TIME_S:g} s"
+                raise ReferenceError(f"{where(r, 'time')}: time {v!r} s lies beyond the longest reference, {limit}")
             table[r - 1, j] = v
     return table[:, 0].copy(), table[:, 1:].copy()
 
@@ -149,69 +155,140 @@ def _check_bounds(poses: np.ndarray, params: StageParameters, where: Callable[[i
         )
 
 
-_LINE_END = re.compile(rb"[\r\n]")
+_CONTROL = re.compile(rb"[\x00-\x08\x0a-\x1f\x7f]")
+_NUMBER = re.compile(
+    r"[+-]?(?:(?i:inf|infinity|nan)|(?:{d}(?:\.(?:{d})?)?|\.{d})(?:[eE][+-]?{d})?)".format(d=r"[0-9](?:_?[0-9])*"),
+    re.ASCII,
+)
+_BOM = b"\xef\xbb\xbf"
 
 
-def _raw_lines(fh: BinaryIO, limit: int) -> Iterator[bytes]:
-    """The file's lines with their ends (\\n, \\r\\n or a lone \\r); a line over ``limit`` bytes ends it."""
-    pending = b""
-    while True:
-        chunk = fh.read(1 << 16)
-        data, start = pending + chunk, 0
-        while (m := _LINE_END.search(data, start)) is not None:
-            j = m.start()
-            if data[j] == 13 and j + 1 == len(data) and chunk:
-                break  # a \r at the end of what was read: a \n may follow
-            end = j + 2 if data[j : j + 2] == b"\r\n" else j + 1
-            yield data[start:end]
-            start = end
-        pending = data[start:]
-        if len(pending) > limit or not chunk:
-            if pending:
-                yield pending
-            return
+class _Reader:
+    """The C reader's grammar (controller/c/s6d_csvref.c; docs/limits.md §4), line by line.
 
+    Lines end at \\n, \\r\\n or a lone \\r; each at most CSV_MAX_LINE bytes; at most
+    CSV_MAX_LINES lines, blank ones too; UTF-8 without control characters but tab; fields
+    split at commas (a field starting with a quote runs to its closing quote, ``""`` a quote
+    inside, on the same line), each at most CSV_MAX_FIELD bytes; a row whose fields hold only
+    spaces and tabs is blank (skipped).
+    """
 
-def _decoded_lines(fh: BinaryIO, origin: str) -> Iterator[str]:
-    """The file's lines as UTF-8 text (a BOM dropped), each at most CSV_MAX_LINE bytes long."""
-    for n, raw in enumerate(_raw_lines(fh, CSV_MAX_LINE), start=1):
-        if len(raw) > CSV_MAX_LINE:
-            raise ReferenceError(
-                f"{origin}, line {n}: longer than {CSV_MAX_LINE} characters (a reference row is 7 numbers)"
-            )
+    def __init__(self, origin: str) -> None:
+        self.origin = origin
+        self.names: list[str] | None = None
+        self.rows = 0
+
+    def fail(self, column: int | str, what: str) -> ReferenceError:
+        row = self.rows + 1 if self.names is not None else 0
+        if isinstance(column, int):
+            column = repr(self.names[column]) if self.names is not None and column < len(self.names) else column + 1
+        where = f"data row {row} (line {row + 1})" if row > 0 else "header row (line 1)"
+        return ReferenceError(f"{self.origin}, {where}, column {column}: {what}")
+
+    def split(self, raw: bytes) -> list[str] | None:
+        """The fields of one line (None: a blank row)."""
+        bad = _CONTROL.search(raw)
+        if bad is not None:
+            col = raw.count(b",", 0, bad.start())
+            raise self.fail(col, f"control character (byte 0x{raw[bad.start()]:02x}): a CSV reference is UTF-8 text")
         try:
-            yield raw.decode("utf-8-sig" if n == 1 else "utf-8")
+            text = raw.decode("utf-8")
         except UnicodeDecodeError as exc:
-            byte = raw[exc.start : exc.start + 1].hex()
-            raise ReferenceError(
-                f"{origin}, line {n}: not UTF-8 text (byte 0x{byte} at character {exc.start + 1}); "
-                "save the file as UTF-8"
-            ) from None
+            col = raw.count(b",", 0, exc.start)
+            raise self.fail(col, f"not UTF-8 (byte 0x{raw[exc.start]:02x}): a CSV reference is UTF-8 text") from None
+        fields = text.split(",") if '"' not in text else self._quoted(text)
+        for c, f in enumerate(fields):
+            if len(f.encode("utf-8")) > CSV_MAX_FIELD:
+                raise self.fail(c, f"field longer than {CSV_MAX_FIELD} bytes")
+        if not raw or all(not f.strip(" \t") for f in fields):
+            return None
+        return fields
+
+    def _quoted(self, text: str) -> list[str]:
+        fields, cur, i, n = [], [], 0, len(text)
+        quoted, at_start = False, True
+        while i <= n:
+            ch = text[i] if i < n else ","
+            if i == n or (ch == "," and not quoted):
+                if quoted:
+                    raise self.fail(len(fields), "a quoted field runs past the end of its line")
+                fields.append("".join(cur))
+                cur, at_start = [], True
+            elif ch == '"' and (at_start or quoted):
+                if at_start:
+                    quoted = True
+                elif i + 1 < n and text[i + 1] == '"':
+                    cur.append('"')
+                    i += 1
+                else:
+                    quoted = False
+                at_start = False
+            else:
+                at_start = False
+                cur.append(ch)
+            i += 1
+        return fields
+
+
+def _lines(fh: BinaryIO) -> Iterator[tuple[bytes, bool]]:
+    """(line without its end, too long) for each line; a line over CSV_MAX_LINE bytes ends it."""
+    data = fh.read(CSV_MAX_LINE + 2)
+    if data.startswith(_BOM):
+        data = data[3:]
+    start = 0
+    while True:
+        m = _LINE_END.search(data, start)
+        if m is None and len(data) - start > CSV_MAX_LINE:
+            yield data[start : start + CSV_MAX_LINE + 1], True
+            return
+        if m is None or (m.group() == b"\r" and m.end() == len(data)):
+            chunk = fh.read(1 << 16)
+            if chunk:
+                data, start = data[start:] + chunk, 0
+                continue
+            if m is None:
+                if start < len(data):
+                    yield data[start : start + CSV_MAX_LINE + 1], len(data) - start > CSV_MAX_LINE
+                return
+        j = m.start()
+        if j - start > CSV_MAX_LINE:
+            yield data[start : start + CSV_MAX_LINE], True
+            return
+        yield data[start:j], False
+        start = m.end()
+
+
+_LINE_END = re.compile(rb"\r\n|\r|\n")
 
 
 def _read_rows(file: Path, origin: str) -> tuple[list[list[str]], list[int]]:
-    """The non-blank CSV rows (header first) and the file line each ends on; bounded (CSV_MAX_*)."""
+    """The non-blank CSV rows (header first) and the file line each is on; bounded (docs/limits.md §1, §2)."""
     rows: list[list[str]] = []
     lines: list[int] = []
+    rd = _Reader(origin)
     try:
-        with file.open("rb") as fh:
-            reader = csv.reader(_decoded_lines(fh, origin))
-            try:
-                for row in reader:
-                    if row and any(cell.strip() for cell in row):
-                        rows.append(row)
-                        lines.append(reader.line_num)
-                        if len(rows) > CSV_MAX_ROWS + 1:
-                            raise ReferenceError(
-                                f"{origin}, line {reader.line_num}: more than {CSV_MAX_ROWS} data rows "
-                                "(the limit of a CSV reference; sample it more coarsely, it is interpolated)"
-                            )
-            except csv.Error as exc:
-                raise ReferenceError(f"{origin}, line {reader.line_num}: not a readable CSV row ({exc})") from None
-    except IsADirectoryError:
-        raise ReferenceError(f"{origin}: cannot read reference file: it is a folder") from None
+        with open_regular(file, "CSV reference", "reference", ReferenceError, "cannot read reference file: ") as fh:
+            for n, (raw, too_long) in enumerate(_lines(fh), start=1):
+                if n > CSV_MAX_LINES:
+                    raise rd.fail("'time'", f"more than {CSV_MAX_LINES} lines (blank ones too)")
+                if too_long:
+                    raise rd.fail(raw.count(b","), f"line longer than {CSV_MAX_LINE} bytes")
+                fields = rd.split(raw)
+                if fields is None:
+                    continue
+                if rd.names is None:
+                    rd.names = [f.strip(" \t") for f in fields]
+                else:
+                    rd.rows += 1
+                    if rd.rows > CSV_MAX_ROWS:
+                        raise ReferenceError(
+                            f"{origin}, data row {rd.rows} (line {rd.rows + 1}), column 'time': more than "
+                            f"{CSV_MAX_ROWS} data rows"
+                        )
+                rows.append(fields)
+                lines.append(n)
     except OSError as exc:
-        raise ReferenceError(f"{origin}: cannot read reference file: {exc.strerror or exc}") from exc
+        raise ReferenceError(f"{origin}: cannot read reference file: {exc.strerror or exc}") from None
     return rows, lines
 
 

@@ -10,11 +10,11 @@ an output folder that is a file (or an output file that is a folder).
 from __future__ import annotations
 
 import difflib
-import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from ..plant_model.inputfiles import loads_toml, read_regular
 from .errors import HarnessError
 
 __all__ = ["read_toml", "decode_utf8", "suggestion", "check_keys", "output_folder", "output_file"]
@@ -41,19 +41,20 @@ def decode_utf8(data: bytes, name: str, error: type[Exception]) -> str:
 
 
 def read_toml(path: str | Path, what: str, error: type[Exception]) -> dict[str, Any]:
-    """Parse the TOML file ``path`` (``what`` names it in messages, e.g. "system description")."""
+    """Parse the TOML file ``path`` (``what`` names it in messages, e.g. "system description").
+
+    A regular file of at most ``MAX_BYTES["toml"]`` bytes, nesting at most
+    ``MAX_TOML_DEPTH`` levels (:mod:`plant_model.inputfiles`, docs/limits.md §1).
+    """
     file = Path(path)
     try:
-        data = file.read_bytes()
+        data = read_regular(file, what, "toml", error)
     except OSError as exc:
         raise error(f"{what} {str(file)!r} {_reason(exc)}") from None
     text = decode_utf8(data, str(file), error)
     if not text.strip():
         raise error(f"{file}: empty file (not a {what})")
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise error(f"{file}: not valid TOML: {exc}") from None
+    return loads_toml(text, str(file), error)
 
 
 def suggestion(name: str, choices: Iterable[str]) -> str:

@@ -25,12 +25,15 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, ClassVar, Self
+
+from .inputfiles import loads_toml, read_regular
 
 __all__ = [
     "ParameterError",
@@ -93,6 +96,10 @@ def _open_unit(name: str, v: Any) -> None:
 # The shortest internal sub-step of the plant's nonlinear parts (INTERFACES.md §1): a
 # shorter one asks for millions of sub-steps per 10 kHz step.
 MIN_SUBSTEP_S = 1e-7
+# The largest magnitude of a float entry (docs/limits.md §3): far above any stage's (the
+# stiffest entry is ~1e8 N/m), far below what overflows the model's matrices (k_t = 1e308
+# made the eigenvalue solver fail); the C plant's parser holds the same bound.
+MAX_MAGNITUDE = 1e12
 
 
 def _substep(name: str, v: Any) -> None:
@@ -482,11 +489,24 @@ DEFAULT_PARAMETER_FILE: Path = Path(__file__).resolve().parent / "data" / "stage
 
 
 def _number(name: str, x: Any) -> float:
+    """A finite number within ±:data:`MAX_MAGNITUDE` (docs/limits.md §3), as a float."""
     if isinstance(x, bool) or not isinstance(x, int | float):
-        raise ParameterError(f"parameter {name!r} must be a number, got {x!r}")
-    if not math.isfinite(x):
-        raise ParameterError(f"parameter {name!r} must be finite, got {x!r}")
-    return float(x)
+        raise ParameterError(f"parameter {name!r} must be a number, got {_short(x)}")
+    try:
+        v = float(x)
+    except OverflowError:
+        v = math.inf
+    if not math.isfinite(v):
+        raise ParameterError(f"parameter {name!r} must be finite, got {_short(x)}")
+    if abs(v) > MAX_MAGNITUDE:
+        raise ParameterError(f"parameter {name!r} must lie within ±{MAX_MAGNITUDE:g}, got {v!r}")
+    return v
+
+
+def _short(x: Any, limit: int = 60) -> str:
+    """``repr(x)``, cut to ``limit`` characters (a 5000-digit integer is not quoted whole)."""
+    text = repr(x) if not isinstance(x, int) or x.bit_length() < 128 else f"an integer of {x.bit_length()} bits"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _coerce(name: str, value: Any) -> Any:
@@ -495,8 +515,8 @@ def _coerce(name: str, value: Any) -> Any:
     if spec.kind == "float":
         v: Any = _number(name, value)
     elif spec.kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParameterError(f"parameter {name!r} must be an integer, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, int) or not -(2**63) <= value < 2**63:
+            raise ParameterError(f"parameter {name!r} must be an integer (of at most 64 bits), got {_short(value)}")
         v = int(value)
     elif spec.kind == "bool":
         if not isinstance(value, bool):
@@ -564,6 +584,36 @@ def parse_parameters(document: Mapping[str, Any], origin: str = "<parameters>") 
     return _assemble(entries)
 
 
+# The grammar of parameter_overrides text, the C plant's (plant_model/c/s6d_plant_params.c;
+# docs/limits.md §4): one `name = value` per line, a bare name, a TOML decimal number (no
+# underscores, no hex/octal/binary, no leading zero), true/false, or a one-line list of
+# numbers; `#` comments; spaces and tabs only; CRLF or LF line ends. Valid TOML beyond it
+# (quoted or dotted names, inline tables, multi-line arrays, 3_500_000.0, 0x1F) is refused.
+_OVR_NUM = r"[+-]?(?:inf|nan|(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?)"
+_OVR_LIST = rf"\[[ \t]*(?:{_OVR_NUM}[ \t]*(?:,[ \t]*{_OVR_NUM}[ \t]*)*(?:,[ \t]*)?)?\]"
+_OVR_ENTRY = rf"[A-Za-z0-9_-]+[ \t]*=[ \t]*(?:true|false|{_OVR_NUM}|{_OVR_LIST})[ \t]*"
+_OVR_LINE = re.compile(rf"[ \t]*(?:{_OVR_ENTRY})?(?:#[^\x00-\x08\x0a-\x1f\x7f]*)?", re.ASCII)
+_OVR_NUMBER_MAX = 79  # characters of one number (the C parser's buffer)
+_OVR_MAX_CHARS = 65536  # of the whole text (docs/limits.md §2)
+
+
+def check_overrides_text(text: str) -> None:
+    """Refuse ``parameter_overrides`` text outside the C plant's grammar (see above), naming the line."""
+    size = len(text.encode("utf-8", "surrogatepass"))
+    if size > _OVR_MAX_CHARS:
+        raise ParameterError(f"parameter_overrides: {size} characters, more than the limit of {_OVR_MAX_CHARS}")
+    for n, line in enumerate(text.split("\n"), start=1):
+        body = line[:-1] if line.endswith("\r") else line
+        if _OVR_LINE.fullmatch(body) is None:
+            raise ParameterError(
+                f"parameter_overrides line {n}: not valid TOML, or outside the subset the plant accepts (one bare "
+                f"`name = value` a line: a plain number, true/false or a one-line list of numbers): {body[:160]!r}"
+            )
+        value = body.split("#", 1)[0]
+        if any(len(m) > _OVR_NUMBER_MAX for m in re.findall(r"[0-9a-z.eE+-]+", value.split("=", 1)[-1])):
+            raise ParameterError(f"parameter_overrides line {n}: a number longer than {_OVR_NUMBER_MAX} characters")
+
+
 def parse_overrides(text: str | Mapping[str, Any] | None) -> dict[str, Any]:
     """Inline TOML (``"k_t = 3.5e6\\nzeta = 0.02"``) or a mapping → validated name → value.
 
@@ -572,6 +622,7 @@ def parse_overrides(text: str | Mapping[str, Any] | None) -> dict[str, Any]:
     if text is None or text == "":
         return {}
     if isinstance(text, str):
+        check_overrides_text(text)
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
@@ -594,13 +645,14 @@ def load_parameters(
     """Load and validate the parameter file (default: the shipped one), then apply overrides."""
     file = Path(path) if path is not None else DEFAULT_PARAMETER_FILE
     try:
-        text = file.read_text(encoding="utf-8")
+        data = read_regular(file, "parameter file", "toml", ParameterError)
     except OSError as exc:
-        raise ParameterError(f"cannot read parameter file {str(file)!r}: {exc.strerror}") from exc
+        raise ParameterError(f"cannot read parameter file {str(file)!r}: {exc.strerror}") from None
     try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{file}: not valid TOML: {exc}") from exc
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{file}: not UTF-8 text (byte {exc.start}); save the file as UTF-8") from None
+    doc = loads_toml(text, str(file), ParameterError)
     params = parse_parameters(doc, origin=str(file))
     extra = parse_overrides(overrides)
     return params.with_values(**extra) if extra else params

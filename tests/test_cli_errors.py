@@ -13,12 +13,14 @@ the unbounded cases also run the real command in a subprocess.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -132,14 +134,14 @@ def _latin1_system(e: Env) -> list[str]:
 def _unreadable_system(e: Env, monkeypatch: pytest.MonkeyPatch) -> list[str]:
     """Permission denied (faked: the tests may run as root, which reads any file)."""
     path = e.system()
-    real = Path.read_bytes
+    real = os.open
 
-    def read_bytes(self: Path) -> bytes:
-        if self == path:
-            raise PermissionError(13, "Permission denied", str(self))
-        return real(self)
+    def fake_open(file: Any, *args: Any, **kwargs: Any) -> int:  # the bounded readers open with os.open
+        if os.fspath(file) == str(path):
+            raise PermissionError(13, "Permission denied", str(file))
+        return real(file, *args, **kwargs)
 
-    monkeypatch.setattr(Path, "read_bytes", read_bytes)
+    monkeypatch.setattr(os, "open", fake_open)
     return e.simulate(path)
 
 
@@ -171,7 +173,7 @@ def _bad_ssd_stop(e: Env) -> list[str]:
 
 
 def _sweep_csv_1e300(e: Env) -> list[str]:
-    e.csv(f"{HEADER}\n0,0,0,0,0,0,0\n1e300,0,0,0,0,0,0\n")
+    e.csv(f"{HEADER}\n0,0,0,0,0,0,0\n5e5,0,0,0,0,0,0\n")  # inside |t| <= 1e6 s, beyond the step limit
     return e.dry_sweep(e.sweep(SWEEP.replace('scenario = "e5"', 'scenario = "reference"\nreference_csv = "ref.csv"')))
 
 
@@ -322,14 +324,23 @@ CASES: list[Case] = [
     (
         "CSV line over the field limit",
         lambda e: e.run_ref(e.csv(f"{HEADER}\n0,{'1' * 140000},0,0,0,0,0\n")),
-        ("ref.csv", "line 2", "131072"),
+        ("ref.csv", "line 2", "line longer than 1024 bytes"),
     ),
-    ("CSV quoted field over the limit", _quoted_field_over_limit, ("ref.csv", "field larger than field limit")),
+    (
+        "CSV quoted field over the limit",
+        _quoted_field_over_limit,
+        ("ref.csv", "a quoted field runs past the end of its line"),
+    ),
     ("CSV too many rows", _too_many_rows, ("ref.csv", "line 7", "more than 5 data rows")),
+    (
+        "CSV ending at 5e5 s",
+        lambda e: e.run_ref(e.csv(f"{HEADER}\n0,0,0,0,0,0,0\n5e5,0,0,0,0,0,0\n")),
+        ("ref.csv", "data row 2 (line 3), column 'time'", "500000.0", "--max-steps"),
+    ),
     (
         "CSV ending at 1e300 s",
         lambda e: e.run_ref(e.csv(f"{HEADER}\n0,0,0,0,0,0,0\n1e300,0,0,0,0,0,0\n")),
-        ("ref.csv", "data row 2 (line 3), column 'time'", "1e+300", "--max-steps"),
+        ("ref.csv", "data row 2 (line 3), column 'time'", "1e+300", "|time| <= 1e+06 s"),
     ),
     (
         "CSV blank lines: the file line is named",
@@ -413,7 +424,7 @@ CASES: list[Case] = [
     (
         "sweep CSV ending at 1e300 s",
         _sweep_csv_1e300,
-        ("sweep.toml", "reference_csv", "ref.csv", "1e+300", "--max-steps"),
+        ("sweep.toml", "reference_csv", "ref.csv", "500000.0", "--max-steps"),
     ),
     (
         "sweep reference_csv without the reference scenario",
@@ -475,7 +486,7 @@ def test_stop_1e300_is_refused_before_any_work(env):
     on its own with the message (the timeout only keeps a regression from hanging the suite).
     """
     system = env.edited_system("stop = 0.01", "stop = 1e300")
-    csv = env.csv(f"{HEADER}\n0,0,0,0,0,0,0\n1e300,0,0,0,0,0,0\n")
+    csv = env.csv(f"{HEADER}\n0,0,0,0,0,0,0\n5e5,0,0,0,0,0,0\n")
     for argv in (env.simulate(system), env.run_ref(csv)):
         proc = subprocess.run(
             [sys.executable, "-m", "stage6dof.harness", *argv],

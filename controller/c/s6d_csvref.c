@@ -9,6 +9,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "s6d_format.h"
 #include "s6d_trajectory_config.h"
@@ -42,6 +43,7 @@ typedef struct {
     const char *path;
     s6d_error *err;
     long row;               /* data rows read so far; the header is row 0 */
+    long lines;             /* lines read so far, blank ones too */
     int at_eof;
     csvref_line line;
     size_t n_cols;          /* header fields */
@@ -267,6 +269,11 @@ static int csvref_next_row(csvref_reader *rd)
     int too_long;
     char col[S6D_CSVREF_MAX_FIELD + 8], msg[80];
     while (csvref_read_line(rd, &n, &too_long)) {
+        if (++rd->lines > S6D_CSVREF_MAX_LINES) {
+            snprintf(msg, sizeof msg, "more than %ld lines (blank ones too)", (long)S6D_CSVREF_MAX_LINES);
+            csvref_fail_at(rd, csvref_this_row(rd), "'time'", msg);
+            return -1;
+        }
         if (too_long) {
             for (i = 0, commas = 0; i < n; ++i) {
                 commas += rd->line.raw[i] == ',';
@@ -614,6 +621,68 @@ static int csvref_read(csvref_reader *rd)
     return csvref_check_volts(rd);
 }
 
+/* What a file of mode `mode` is when it is not a regular file (NULL: it is one), as
+ * plant_model/inputfiles.py words it. */
+static const char *csvref_not_regular(unsigned long mode)
+{
+    if (S_ISREG(mode)) {
+        return NULL;
+    }
+    if (S_ISDIR(mode)) {
+        return "a folder";
+    }
+#ifdef S_ISFIFO
+    if (S_ISFIFO(mode)) {
+        return "a FIFO (named pipe)";
+    }
+#endif
+#ifdef S_ISCHR
+    if (S_ISCHR(mode)) {
+        return "a character device";
+    }
+#endif
+#ifdef S_ISBLK
+    if (S_ISBLK(mode)) {
+        return "a block device";
+    }
+#endif
+#ifdef S_ISSOCK
+    if (S_ISSOCK(mode)) {
+        return "a socket";
+    }
+#endif
+    return "not a regular file";
+}
+
+/* Opens rd->path if stat says it is a regular file within S6D_CSVREF_MAX_BYTES (so a FIFO
+ * or a device is never opened: nothing blocks, nothing endless is read), and skips a UTF-8
+ * BOM at its start. */
+static int csvref_open(csvref_reader *rd)
+{
+    struct stat st;
+    const char *kind;
+    int c;
+    if (stat(rd->path, &st) != 0) {
+        return csvref_fail(rd, "%s: cannot read reference file: %s", rd->path, csvref_reason(errno));
+    }
+    if ((kind = csvref_not_regular((unsigned long)st.st_mode)) != NULL) {
+        return csvref_fail(rd, "%s: cannot read reference file: it is %s, not a regular file (a CSV reference must be "
+                           "a file)", rd->path, kind);
+    }
+    if ((long long)st.st_size > (long long)S6D_CSVREF_MAX_BYTES) {
+        return csvref_fail(rd, "%s: cannot read reference file: it is %lld bytes, more than the limit of %lld bytes "
+                           "for a CSV reference", rd->path, (long long)st.st_size, (long long)S6D_CSVREF_MAX_BYTES);
+    }
+    rd->file = fopen(rd->path, "rb");
+    if (rd->file == NULL) {
+        return csvref_fail(rd, "%s: cannot read reference file: %s", rd->path, csvref_reason(errno));
+    }
+    if ((c = getc(rd->file)) != 0xEF || (c = getc(rd->file)) != 0xBB || (c = getc(rd->file)) != 0xBF) {
+        rewind(rd->file); /* no BOM */
+    }
+    return S6D_OK;
+}
+
 S6D_API int s6d_csvref_load(s6d_csvref *ref, const char *path, s6d_error *err)
 {
     csvref_reader rd;
@@ -624,9 +693,8 @@ S6D_API int s6d_csvref_load(s6d_csvref *ref, const char *path, s6d_error *err)
     rd.path = path;
     rd.err = err;
     rd.ref = ref;
-    rd.file = fopen(path, "rb");
-    if (rd.file == NULL) {
-        return csvref_fail(&rd, "%s: cannot read reference file: %s", path, csvref_reason(errno));
+    if (csvref_open(&rd) != S6D_OK) {
+        return S6D_ERROR;
     }
     status = csvref_read(&rd);
     fclose(rd.file);

@@ -9,21 +9,23 @@
  * or not finite; a time not strictly after the previous row's; a pose outside ±stroke/2 of
  * its axis; a pose whose static leg voltages V_b + G⁻¹ q leave V_min … V_max.
  *
- * Refused beyond the Python (also naming data row and column): bytes that are not UTF-8;
- * control characters other than tab; a line longer than S6D_CSVREF_MAX_LINE bytes; a
- * field longer than S6D_CSVREF_MAX_FIELD bytes; more than S6D_CSVREF_MAX_ROWS data rows;
- * a time with |t| > S6D_CSVREF_MAX_TIME_S (so a reference lasts at most that long); a
- * quoted field running past the end of its line.
- *
- * Known differences from Python's csv module and float(): only spaces and tabs are
- * stripped around names and numbers (Python also strips Unicode spaces); a quoted field
- * cannot span lines; non-ASCII digits are not numbers.
+ * The grammar is one with the Python reader's (reference_csv.py, docs/limits.md §4; the shared
+ * reader corpus in tests/ holds them to it), also refused there, naming data row and
+ * column: a path that is not a regular file (a FIFO, a device, a folder: by stat before
+ * opening) or larger than S6D_CSVREF_MAX_BYTES; bytes that are not UTF-8 (a BOM at the
+ * start of the file is skipped); control characters other than tab; a line longer than
+ * S6D_CSVREF_MAX_LINE bytes; more than S6D_CSVREF_MAX_LINES lines (blank ones too); a field
+ * longer than S6D_CSVREF_MAX_FIELD bytes; more than S6D_CSVREF_MAX_ROWS data rows; a time
+ * with |t| > S6D_CSVREF_MAX_TIME_S; a quoted field running past the end of its line. Only
+ * spaces and tabs are stripped around names and numbers; numbers are Python's float()
+ * grammar in ASCII digits.
  *
  * Evaluation (numpy.interp per axis): linear between rows; the first row's pose before its
  * time, the last row's after its time.
  *
  * Memory: s6d_csvref_load allocates the samples (7 doubles per row, at most
- * S6D_CSVREF_MAX_ROWS rows: 56 MB) with malloc/realloc; s6d_csvref_free releases them.
+ * S6D_CSVREF_MAX_ROWS rows: 56 MB, and at most one row per two bytes of the file) with
+ * malloc/realloc; s6d_csvref_free releases them.
  * Evaluation allocates nothing.
  */
 #ifndef S6D_CSVREF_H
@@ -43,6 +45,12 @@
 #endif
 #ifndef S6D_CSVREF_MAX_TIME_S
 #define S6D_CSVREF_MAX_TIME_S 1.0e6 /* s: the largest |time| of a row */
+#endif
+#ifndef S6D_CSVREF_MAX_LINES
+#define S6D_CSVREF_MAX_LINES (2L * S6D_CSVREF_MAX_ROWS) /* lines of the file, blank ones too */
+#endif
+#ifndef S6D_CSVREF_MAX_BYTES
+#define S6D_CSVREF_MAX_BYTES (256L << 20) /* bytes of the file (plant_model/inputfiles.py) */
 #endif
 
 typedef struct {

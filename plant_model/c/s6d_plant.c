@@ -3,6 +3,7 @@
  * sensors); INTERFACES.md §1 (any positive step, sub-steps), §4 (seeds). */
 #include "s6d_plant.h"
 
+#include <locale.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -42,6 +43,13 @@ static const char *plant_num(char *buf, size_t cap, double v)
         snprintf(buf, cap, "%.*g", prec, v);
         if (strtod(buf, NULL) == v) {
             break;
+        }
+    }
+    {
+        /* printed as Python prints it whatever setlocale() the host made: a point, not ',' */
+        char *point = strchr(buf, localeconv()->decimal_point[0]);
+        if (point != NULL && localeconv()->decimal_point[1] == '\0') {
+            *point = '.';
         }
     }
     return buf;

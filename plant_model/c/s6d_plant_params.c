@@ -11,6 +11,10 @@
 #include "s6d_plant.h"
 
 #define PARAMS_VALUES_MAX 16 /* longest list an override line may hold */
+/* Bounds of parameter_overrides (docs/limits.md §2, §3; plant_model/parameters.py holds the
+ * same: MAX_MAGNITUDE, _OVR_MAX_CHARS; the shared reader corpus checks that they agree). */
+#define PARAMS_MAX_MAGNITUDE 1e12 /* |value| of a float entry */
+#define PARAMS_MAX_TEXT 65536     /* bytes of the whole text */
 
 static const s6d_param_entry PARAMS_TABLE[S6D_PLANT_PARAM_COUNT] = S6D_PLANT_PARAM_TABLE;
 
@@ -96,6 +100,13 @@ static const char *params_num(char *buf, size_t cap, double v)
             break;
         }
     }
+    {
+        /* printed as Python prints it whatever setlocale() the host made: a point, not ',' */
+        char *point = strchr(buf, localeconv()->decimal_point[0]);
+        if (point != NULL && localeconv()->decimal_point[1] == '\0') {
+            *point = '.';
+        }
+    }
     return buf;
 }
 
@@ -130,6 +141,8 @@ static int params_check_values(const s6d_param_entry *e, const double *v, size_t
             rule = "must be true or false";
         } else if (!isfinite(x)) {
             rule = "must be finite";
+        } else if ((e->kind == S6D_PK_FLOAT || e->kind == S6D_PK_FLOATS) && fabs(x) > PARAMS_MAX_MAGNITUDE) {
+            rule = "must lie within \xc2\xb1" "1e+12";
         } else if (e->rule == S6D_PR_POSITIVE && !(x > 0.0)) {
             rule = "must be > 0";
         } else if (e->rule == S6D_PR_NONNEG && !(x >= 0.0)) {
@@ -519,6 +532,19 @@ static void params_trim(const char *start, const char *stop, const char **s, con
     }
 }
 
+/* The first control character of [s, stop) (a tab, and a \r right before the line's \n, are
+ * not), or NULL: TOML allows none, in a comment neither. */
+static const char *params_control(const char *s, const char *stop)
+{
+    for (; s < stop; s++) {
+        const unsigned char c = (unsigned char)*s;
+        if ((c < 0x20 && c != '\t' && !(c == '\r' && s + 1 == stop && *stop == '\n')) || c == 0x7f) {
+            return s;
+        }
+    }
+    return NULL;
+}
+
 S6D_API int s6d_plant_apply_overrides(s6d_plant_params *params, const char *text, s6d_error *err)
 {
     s6d_plant_params copy = *params;
@@ -529,10 +555,20 @@ S6D_API int s6d_plant_apply_overrides(s6d_plant_params *params, const char *text
     if (text == NULL) {
         return S6D_OK;
     }
+    if (strlen(text) > PARAMS_MAX_TEXT) {
+        params_fail(err, "parameter_overrides: %lu characters, more than the limit of %d", (unsigned long)strlen(text),
+                    PARAMS_MAX_TEXT);
+        return S6D_ERROR;
+    }
     while (*line != '\0') {
-        const char *stop = strchr(line, '\n'), *s, *end, *why = NULL;
+        const char *stop = strchr(line, '\n'), *s, *end, *why = NULL, *bad;
         if (stop == NULL) {
             stop = line + strlen(line);
+        }
+        if ((bad = params_control(line, stop)) != NULL) {
+            params_fail(err, "parameter_overrides line %d: control character (byte 0x%02x)", lineno,
+                        (unsigned)(unsigned char)*bad);
+            return S6D_ERROR;
         }
         params_trim(line, stop, &s, &end);
         inner.msg[0] = '\0';
