@@ -704,6 +704,54 @@ S6D_API int s6d_csvref_load(s6d_csvref *ref, const char *path, s6d_error *err)
     return status;
 }
 
+/* The per-value checks of csvref_data_row on adopted samples (row r, 1-based). */
+static int csvref_check_values(csvref_reader *rd)
+{
+    char num[S6D_FORMAT_MAX], col[16], msg[200];
+    size_t i;
+    int j;
+    for (i = 0; i < rd->ref->n; ++i) {
+        for (j = 0; j < 7; ++j) {
+            const double v = j == 0 ? rd->ref->times[i] : rd->ref->poses[6 * i + j - 1];
+            csvref_repr(CSVREF_COLUMNS[j], col, sizeof col);
+            if (!isfinite(v) || (j == 0 && !(fabs(v) <= S6D_CSVREF_MAX_TIME_S))) {
+                s6d_format_repr(v, num);
+                snprintf(msg, sizeof msg, "%s is not finite or |time| > %g s", num, S6D_CSVREF_MAX_TIME_S);
+                return csvref_fail_at(rd, (long)i + 1, col, msg);
+            }
+        }
+    }
+    return S6D_OK;
+}
+
+S6D_API int s6d_csvref_adopt(s6d_csvref *ref, double *times, double *poses, size_t n, const char *origin,
+                             s6d_error *err)
+{
+    csvref_reader rd;
+    int status;
+    memset(&rd, 0, sizeof rd);
+    rd.path = origin;
+    rd.err = err;
+    rd.ref = ref;
+    rd.n_cols = 7;
+    ref->times = times;
+    ref->poses = poses;
+    ref->n = n;
+    if (n == 0 || n > (size_t)S6D_CSVREF_MAX_ROWS || times == NULL || poses == NULL) {
+        status = csvref_fail(&rd, "%s: %lu rows, a table holds 1 … %ld", origin, (unsigned long)n,
+                             (long)S6D_CSVREF_MAX_ROWS);
+    } else {
+        status = csvref_check_values(&rd) == S6D_OK && csvref_check_times(&rd) == S6D_OK &&
+                         csvref_check_strokes(&rd) == S6D_OK
+                     ? csvref_check_volts(&rd)
+                     : S6D_ERROR;
+    }
+    if (status != S6D_OK) {
+        s6d_csvref_free(ref);
+    }
+    return status;
+}
+
 S6D_API void s6d_csvref_free(s6d_csvref *ref)
 {
     free(ref->times);

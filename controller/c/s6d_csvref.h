@@ -63,6 +63,13 @@ typedef struct {
  * nothing is allocated (ref->n = 0, NULL arrays) and `err` names file, row and column. */
 S6D_API int s6d_csvref_load(s6d_csvref *ref, const char *path, s6d_error *err);
 
+/* Takes n rows of samples that did not come from a file (a restored FMU state: times n,
+ * poses 6 n, malloc-ed; owned by ref from here on, freed on refusal) after the checks of a
+ * file's rows: 1 <= n <= S6D_CSVREF_MAX_ROWS, finite, |time| <= S6D_CSVREF_MAX_TIME_S,
+ * strictly increasing, strokes and leg voltages. `origin` names them in messages. */
+S6D_API int s6d_csvref_adopt(s6d_csvref *ref, double *times, double *poses, size_t n, const char *origin,
+                             s6d_error *err);
+
 /* Releases the samples; ref is then empty (safe to call twice). */
 S6D_API void s6d_csvref_free(s6d_csvref *ref);
 

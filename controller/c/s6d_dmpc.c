@@ -395,6 +395,12 @@ int s6d_dmpc_check_state(const s6d_dmpc *d, s6d_error *err) {
     if (!dmpc_all_finite(d->xi, NXI) || !dmpc_all_finite(d->u_prev, 6) || !dmpc_all_finite(d->du, NDU) ||
         !dmpc_all_finite(d->y, 2 * NDU) || !dmpc_all_finite(d->preview, 6 * (d->L + 1)))
         return dmpc_fail(err, "DMPC state: xi, u_prev, preview, du and y must be finite");
+    for (int i = 0; i < 6; i++) { /* state_records.MODEL_RULES["DMPC"]: u_prev inside u_min … u_max */
+        const double lo = d->cfg.u_min[i], hi = d->cfg.u_max[i], tol = 1e-9 * (hi - lo < 1.0 ? 1.0 : hi - lo);
+        if (d->u_prev[i] < lo - tol || d->u_prev[i] > hi + tol)
+            return dmpc_fail(err, "DMPC state: u_prev[%d] = %.17g lies outside %.17g \xe2\x80\xa6 %.17g", i,
+                             d->u_prev[i], lo, hi);
+    }
     if (!(isfinite(d->rho) && d->rho > 0))
         return dmpc_fail(err, "DMPC state: rho must be a finite number > 0, got %.17g", d->rho);
     if (d->status[0] < 0 || d->status[0] > 3 || d->status[1] < 0 || (d->status[2] != 0 && d->status[2] != 1))

@@ -201,9 +201,10 @@ S6D_API void s6d_trajectory_default_params(s6d_trajectory_params *p)
     p->ramp_in_s = 0.0;
 }
 
+static void traj_configure(s6d_trajectory *tr, const s6d_trajectory_params *p);
+
 S6D_API int s6d_trajectory_init(s6d_trajectory *tr, const s6d_trajectory_params *p, s6d_error *err)
 {
-    int i;
     tr->csv.n = 0;
     tr->csv.times = tr->csv.poses = NULL;
     if (traj_check_params(p, err) != S6D_OK) {
@@ -212,6 +213,30 @@ S6D_API int s6d_trajectory_init(s6d_trajectory *tr, const s6d_trajectory_params 
     if (p->scenario == 0 && s6d_csvref_load(&tr->csv, p->reference_csv, err) != S6D_OK) {
         return S6D_ERROR;
     }
+    traj_configure(tr, p);
+    return S6D_OK;
+}
+
+S6D_API int s6d_trajectory_init_table(s6d_trajectory *tr, const s6d_trajectory_params *p, s6d_csvref *table,
+                                      s6d_error *err)
+{
+    tr->csv = *table;
+    table->n = 0;
+    table->times = table->poses = NULL;
+    if (traj_check_params(p, err) != S6D_OK) {
+        s6d_csvref_free(&tr->csv);
+        return S6D_ERROR;
+    }
+    if (p->scenario != 0) {
+        s6d_csvref_free(&tr->csv);
+    }
+    traj_configure(tr, p);
+    return S6D_OK;
+}
+
+static void traj_configure(s6d_trajectory *tr, const s6d_trajectory_params *p)
+{
+    int i;
     tr->scenario = p->scenario;
     tr->amplitude_scale = p->amplitude_scale;
     tr->frequency_scale = p->frequency_scale;
@@ -224,7 +249,6 @@ S6D_API int s6d_trajectory_init(s6d_trajectory *tr, const s6d_trajectory_params 
     tr->sample_time = p->sample_time;
     tr->ramp_in_s = p->ramp_in_s;
     s6d_trajectory_start(tr, 0.0);
-    return S6D_OK;
 }
 
 S6D_API void s6d_trajectory_free(s6d_trajectory *tr)
@@ -309,5 +333,16 @@ S6D_API size_t s6d_trajectory_fields(s6d_trajectory *tr, s6d_field *out)
     out[1].type = S6D_F64;
     out[1].count = 1;
     out[1].data = &tr->h;
-    return S6D_TRAJ_NFIELDS;
+    if (tr->scenario != 0) {
+        return 2;
+    }
+    out[2].name = "table_times";
+    out[2].type = S6D_F64;
+    out[2].count = tr->csv.n;
+    out[2].data = tr->csv.times;
+    out[3].name = "table_poses";
+    out[3].type = S6D_F64;
+    out[3].count = 6 * tr->csv.n;
+    out[3].data = tr->csv.poses;
+    return 4;
 }

@@ -19,7 +19,7 @@
 #define S6D_TRAJ_STEP_TOLERANCE 1e-9    /* |h − Ts| / Ts allowed with lead > 0 (INTERFACES.md §1) */
 #define S6D_TRAJ_MAX_SCENARIO 10
 
-enum { S6D_TRAJ_NFIELDS = 2 }; /* fields of s6d_trajectory_fields */
+enum { S6D_TRAJ_NFIELDS = 4 }; /* most fields of s6d_trajectory_fields (2 without a CSV table) */
 
 /* What the Trajectory FMU's parameters set. */
 typedef struct {
@@ -56,6 +56,11 @@ S6D_API void s6d_trajectory_default_params(s6d_trajectory_params *p);
  * left allocated. */
 S6D_API int s6d_trajectory_init(s6d_trajectory *tr, const s6d_trajectory_params *p, s6d_error *err);
 
+/* s6d_trajectory_init with scenario 0's samples taken from `table` (owned from here on, a
+ * restored state's: s6d_csvref_adopt checked them) instead of reading reference_csv. */
+S6D_API int s6d_trajectory_init_table(s6d_trajectory *tr, const s6d_trajectory_params *p, s6d_csvref *table,
+                                      s6d_error *err);
+
 /* Releases the CSV samples (safe on a failed or freed trajectory). */
 S6D_API void s6d_trajectory_free(s6d_trajectory *tr);
 
@@ -77,8 +82,9 @@ S6D_API void s6d_trajectory_at_step(const s6d_trajectory *tr, long long k, doubl
  * S6D_TRAJ_GRID_TOLERANCE·h) the step-k output, off it r(t + L·h). */
 S6D_API void s6d_trajectory_output(const s6d_trajectory *tr, double t, double r[6]);
 
-/* The state as S6D_TRAJ_NFIELDS fields into out: "t0" (1 F64), "h" (1 F64). The
- * reference itself is a function of the parameters (no state). */
+/* The state as fields into out (returns their number): "t0" (1 F64), "h" (1 F64), and for
+ * scenario 0 the CSV table, "table_times" (n F64) and "table_poses" (6 n F64): a restored
+ * state carries its table (the file may have changed or gone since). */
 S6D_API size_t s6d_trajectory_fields(s6d_trajectory *tr, s6d_field *out);
 
 #endif /* S6D_TRAJECTORY_H */

@@ -248,6 +248,7 @@ class AdapterSlave(Fmi2Slave):
         """The model's own check of a state's values (ValueError), before anything changes."""
         if hasattr(model, "check_snapshot"):
             model.check_snapshot(snap)
+        state_records.check_model_state(model, snap)  # then the rules every kind shares
 
     def _restore_into(self, model: Any, snap: dict[str, Any]) -> None:
         model.restore(snap)

@@ -11,12 +11,28 @@ instance expects, or the state is refused before anything of the instance change
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-__all__ = ["F64", "I64", "U64", "U8", "TEXT", "Record", "StateError", "to_records", "index", "like"]
+__all__ = [
+    "F64",
+    "I64",
+    "U64",
+    "U8",
+    "TEXT",
+    "Record",
+    "StateError",
+    "Rule",
+    "MODEL_RULES",
+    "to_records",
+    "index",
+    "like",
+    "check_model_state",
+]
 
 F64, I64, U64, U8, TEXT = 1, 2, 3, 4, 5
 TYPE_NAMES = {F64: "f64", I64: "i64", U64: "u64", U8: "u8", TEXT: "text"}
@@ -104,3 +120,90 @@ def like(
     if extra:
         raise StateError(f"state record {extra[0]} is not one of this FMU's")
     return out
+
+
+# --- what a model can continue from (docs/interfaces.md §5, docs/limits.md §6) --------------
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A restored record's values: every one finite and inside ``low`` … ``high`` (None: no bound;
+    a string: the bound of that name the model has, per leg where it is an array)."""
+
+    record: str
+    low: str | float | None = None
+    high: str | float | None = None
+
+
+# Rules per library model (its class name). The C twins apply the same rules with the same
+# words: s6d_plant_check_state (plant_model/c/s6d_plant.c), s6d_dmpc_check_state
+# (controller/c/s6d_dmpc.c), pidfmu_check_state (fmus/c/models/s6d_pid_fmu.c); the hostile
+# state corpus (tests/test_hostile_states.py) holds every kind to them.
+MODEL_RULES: Mapping[str, tuple[Rule, ...]] = {
+    "StagePlant": (
+        Rule("x"),
+        Rule("lp", "V_min", "V_max"),
+        Rule("v", "V_min", "V_max"),
+        Rule("h"),
+        Rule("u"),
+        Rule("time", 0.0),
+        Rule("meas"),
+        Rule("noise_block"),
+    ),
+    "DMPC": (
+        Rule("xi"),
+        Rule("u_prev", "u_min", "u_max"),
+        Rule("preview_window"),
+        Rule("du"),
+        Rule("y"),
+    ),
+    "PID": (Rule("u", "u_min", "u_max"), Rule("e")),
+}
+
+# The named bounds of each model, read from the instance the state is restored into.
+_BOUNDS: Mapping[str, Callable[[Any], dict[str, Any]]] = {
+    "StagePlant": lambda m: {"V_min": m.amp.v_min, "V_max": m.amp.v_max},
+    "DMPC": lambda m: {"u_min": m._u_min, "u_max": m._u_max},
+    "PID": lambda m: {"u_min": m._u_min, "u_max": m._u_max},
+}
+RANGE_RTOL = 1e-9  # of a range's span: the rounding of a clip's neighbours
+
+
+def _bound(value: str | float | None, bounds: Mapping[str, Any], n: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    b = bounds[value] if isinstance(value, str) else value
+    return np.broadcast_to(np.asarray(b, dtype=float), (n,))
+
+
+def _check_rule(model: str, rule: Rule, values: Any, bounds: Mapping[str, Any]) -> None:
+    flat = np.asarray(values, dtype=float).reshape(-1)
+    bad = np.flatnonzero(~np.isfinite(flat))
+    if bad.size:
+        i = int(bad[0])
+        raise StateError(f"{model} state: {rule.record}[{i}] = {float(flat[i])!r} is not finite")
+    lo, hi = _bound(rule.low, bounds, flat.size), _bound(rule.high, bounds, flat.size)
+    span = (hi - lo) if lo is not None and hi is not None else np.ones(flat.size)
+    tol = RANGE_RTOL * np.maximum(np.abs(span), 1.0)
+    low_bad = flat < lo - tol if lo is not None else np.zeros(flat.size, bool)
+    high_bad = flat > hi + tol if hi is not None else np.zeros(flat.size, bool)
+    out = np.flatnonzero(low_bad | high_bad)
+    if out.size:
+        i = int(out[0])
+        lo_text = f"{float(lo[i])!r}" if lo is not None else "-inf"
+        hi_text = f"{float(hi[i])!r}" if hi is not None else "inf"
+        raise StateError(f"{model} state: {rule.record}[{i}] = {float(flat[i])!r} lies outside {lo_text} … {hi_text}")
+
+
+def check_model_state(model: Any, snap: Mapping[str, Any]) -> None:
+    """Refuse a restored snapshot of ``model`` that breaks one of its :data:`MODEL_RULES` (StateError
+    naming the record, the index and the value); a model without rules passes."""
+    name = type(model).__name__
+    rules = MODEL_RULES.get(name, ())
+    bounds = _BOUNDS[name](model) if rules else {}
+    for rule in rules:
+        if rule.record in snap:
+            _check_rule(name, rule, snap[rule.record], bounds)
+    for key, value in snap.items():  # any other float record: finite (a rule-less model too)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise StateError(f"{name} state: {key} = {value!r} is not finite")

@@ -406,6 +406,10 @@ S6D_API int s6d_glue_step(s6d_glue_core *g, const char *call, double t, double h
         return s6d_glue_refuse(g, "%s: currentCommunicationPoint = %.17g is not the instance's current time %.17g",
                                call, t, g->time);
     }
+    if (!(t + h > t)) { /* docs/limits.md §5: a step that does not advance time is no step */
+        return s6d_glue_refuse(g, "%s: communicationStepSize = %.17g does not advance currentCommunicationPoint = %.17g "
+                               "(t + h == t in double precision)", call, h, t);
+    }
     if (g->stop_defined && t + h > g->stop_time + GLUE_TIME_TOLERANCE * fmax(fabs(g->stop_time), h)) {
         return s6d_glue_refuse(g, "%s: the step to %.17g passes stopTime = %.17g", call, t + h, g->stop_time);
     }
@@ -453,6 +457,37 @@ S6D_API int s6d_glue_get_state(s6d_glue_core *g, const char *call, const char *a
     return S6D_MODEL_OK;
 }
 
+/* A state's mode and time against what the instance would continue from (docs/limits.md §6):
+ * a state in step mode (or step failed) carries a model (fmu.has_model = 1), its time is >= 0
+ * and its step count (fmu.steps) >= 0. The CRC proves the bytes arrived, not that the mode
+ * fits the records: a state taken while Instantiated, patched to step mode, would step a
+ * model that does not exist. */
+static int glue_mode_conflict(const s6d_state_records *r, const s6d_state_header *h, char *why, size_t nwhy)
+{
+    const int mode = GLUE_MODES[h->mode];
+    const s6d_record *has_model = s6d_state_find(r, "fmu.has_model"), *steps = s6d_state_find(r, "fmu.steps");
+    if (!(h->time >= 0.0)) {
+        snprintf(why, nwhy, "time = %.17g s is negative", h->time);
+        return -1;
+    }
+    if (steps != NULL && steps->type == S6D_REC_I64 && steps->nbytes == 8 && s6d_record_i64(steps, 0) < 0) {
+        snprintf(why, nwhy, "fmu.steps = %lld is negative", (long long)s6d_record_i64(steps, 0));
+        return -1;
+    }
+    if (mode == S6D_GLUE_STEP_MODE || mode == S6D_GLUE_STEP_FAILED) {
+        if (has_model == NULL || has_model->type != S6D_REC_U8 || has_model->nbytes != 1) {
+            snprintf(why, nwhy, "mode %u (%s) needs the record fmu.has_model (one u8)", h->mode, glue_mode_name(mode));
+            return -1;
+        }
+        if (has_model->data[0] == 0) {
+            snprintf(why, nwhy, "mode %u (%s) with fmu.has_model = 0: a state in step mode carries a model",
+                     h->mode, glue_mode_name(mode));
+            return -1;
+        }
+    }
+    return 0;
+}
+
 S6D_API int s6d_glue_set_state(s6d_glue_core *g, const char *call, const char *arg, void *p)
 {
     s6d_glue_state *s = s6d_glue_state_of(p);
@@ -467,6 +502,9 @@ S6D_API int s6d_glue_set_state(s6d_glue_core *g, const char *call, const char *a
     if (GLUE_MODES[h.mode] == S6D_GLUE_STEP_FAILED && !g->fmi->has_step_failed) {
         return s6d_glue_refuse(g, "%s: state refused, nothing changed: mode %u (step failed) is no state of an %s "
                                "instance", call, h.mode, g->fmi->standard);
+    }
+    if (glue_mode_conflict(g->records, &h, why, sizeof why) != 0) {
+        return s6d_glue_refuse(g, "%s: FMU state refused, nothing changed: %s", call, why);
     }
     int status = s6d_glue_finish(g, s6d_model_load_state(g->model, g->records));
     if (status <= S6D_MODEL_WARNING) {

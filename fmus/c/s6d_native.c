@@ -328,8 +328,15 @@ static void native_load_fields(const s6d_native_class *cls, void *alg, const s6d
 static void *native_alg_of_state(Native *m, const s6d_table *t, double start_time, const s6d_state_records *r,
                           s6d_error *err)
 {
-    void *alg = native_new_alg(m->cls, t, start_time, err);
+    void *alg = m->cls->build_state == NULL ? native_new_alg(m->cls, t, start_time, err) : calloc(1, m->cls->size());
     if (alg == NULL) {
+        if (m->cls->build_state != NULL) {
+            snprintf(err->msg, sizeof err->msg, "out of memory for the model (%zu bytes)", m->cls->size());
+        }
+        return NULL;
+    }
+    if (m->cls->build_state != NULL && m->cls->build_state(alg, t, start_time, r, err) != S6D_OK) {
+        native_drop_alg(m->cls, alg);
         return NULL;
     }
     if (native_fields_match(m->cls, alg, r, err) != 0) {

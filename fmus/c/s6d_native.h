@@ -28,6 +28,9 @@ typedef struct {
     int (*step)(void *alg, s6d_table *t, double time, double h, long long steps, s6d_error *err);
     size_t (*fields)(void *alg, s6d_field *out, size_t cap);
     int (*check_state)(void *alg, s6d_error *err); /* after fields were loaded (may be NULL) */
+    /* Build the algorithm of a restored state from its parameters and its records (what the
+     * state carries instead of re-reading a file: the Trajectory's CSV table); NULL: build. */
+    int (*build_state)(void *alg, const s6d_table *t, double start_time, const s6d_state_records *r, s6d_error *err);
 } s6d_native_class;
 
 /* Defined by the FMU's model file as `S6D_MODEL_CLASS s6d_native_class S6D_NATIVE_MODEL =

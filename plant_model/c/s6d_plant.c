@@ -855,11 +855,47 @@ S6D_API const double *s6d_plant_outputs(const s6d_plant *p)
 
 /* ------------------------------------------------------------------ state fields */
 
+/* One rule of fmus/adapters/state_records.py MODEL_RULES["StagePlant"]: the n values of
+ * field `name` finite and inside lo … hi (NaN: no bound; RANGE_RTOL of the span allowed). */
+static int plant_check_rule(const char *name, const double *v, size_t n, double lo, double hi, s6d_error *err)
+{
+    const double tol = 1e-9 * (isnan(lo) || isnan(hi) || fabs(hi - lo) < 1.0 ? 1.0 : fabs(hi - lo));
+    char a[32], b[32], c[32];
+    size_t i;
+    for (i = 0; i < n; i++) {
+        if (!isfinite(v[i])) {
+            plant_fail(err, "StagePlant state: %s[%lu] = %s is not finite", name, (unsigned long)i,
+                       plant_num(a, sizeof a, v[i]));
+            return S6D_ERROR;
+        }
+        if ((!isnan(lo) && v[i] < lo - tol) || (!isnan(hi) && v[i] > hi + tol)) {
+            plant_fail(err, "StagePlant state: %s[%lu] = %s lies outside %s \xe2\x80\xa6 %s", name, (unsigned long)i,
+                       plant_num(a, sizeof a, v[i]), isnan(lo) ? "-inf" : plant_num(b, sizeof b, lo),
+                       isnan(hi) ? "inf" : plant_num(c, sizeof c, hi));
+            return S6D_ERROR;
+        }
+    }
+    return S6D_OK;
+}
+
+/* A restored state the plant can continue from: the rules every kind shares (docs/limits.md §6). */
 S6D_API int s6d_plant_check_state(const s6d_plant *p, s6d_error *err)
 {
+    const double none = NAN;
     if (p->noise_index < 0 || p->noise_index > S6D_PLANT_NOISE_BLOCK) {
         plant_fail(err, "plant state: noise_index must lie in 0 … %d, got %lld", S6D_PLANT_NOISE_BLOCK,
                    (long long)p->noise_index);
+        return S6D_ERROR;
+    }
+    if (plant_check_rule("x", p->x, (size_t)p->ns, none, none, err) != S6D_OK ||
+        plant_check_rule("lp", p->lp, PLANT_N, p->v_min, p->v_max, err) != S6D_OK ||
+        plant_check_rule("v", p->v, PLANT_N, p->v_min, p->v_max, err) != S6D_OK ||
+        plant_check_rule("h", p->h, PLANT_N, none, none, err) != S6D_OK ||
+        plant_check_rule("u", p->u, PLANT_N, none, none, err) != S6D_OK ||
+        plant_check_rule("time", &p->time, 1, 0.0, none, err) != S6D_OK ||
+        plant_check_rule("outputs", p->out, S6D_PLANT_OUTPUTS, none, none, err) != S6D_OK ||
+        plant_check_rule("noise_block", p->noise_block, (size_t)S6D_PLANT_NOISE_BLOCK * PLANT_N, none, none, err) !=
+            S6D_OK) {
         return S6D_ERROR;
     }
     return S6D_OK;

@@ -524,7 +524,7 @@ static int params_line(s6d_plant_params *p, const char *s, const char *end, int 
 /* Bounds of a line without its comment and surrounding blanks. */
 static void params_trim(const char *start, const char *stop, const char **s, const char **end)
 {
-    const char *hash = memchr(start, '#', (size_t)(stop - start));
+    const char *hash = stop > start ? memchr(start, '#', (size_t)(stop - start)) : NULL;
     *end = hash != NULL ? hash : stop;
     *s = params_skip_ws(start, *end);
     while (*end > *s && ((*end)[-1] == ' ' || (*end)[-1] == '\t' || (*end)[-1] == '\r')) {

@@ -219,7 +219,7 @@ static int dmpcfmu_check_state(void *alg, s6d_error *err)
 
 S6D_MODEL_CLASS s6d_native_class S6D_NATIVE_MODEL = {
     S6D_VARS, S6D_NVARS, dmpcfmu_size, dmpcfmu_build, NULL, dmpcfmu_publish, dmpcfmu_step, dmpcfmu_fields,
-    dmpcfmu_check_state,
+    dmpcfmu_check_state, NULL,
 };
 
 /* The inputs and outputs are contiguous blocks in pose / leg order. */

@@ -14,6 +14,7 @@
 #include <string.h>
 
 #include "PID_vars.h"
+#include "s6d_format.h"
 #include "s6d_native.h"
 #include "s6d_pid.h"
 
@@ -82,12 +83,23 @@ static int pidfmu_check_state(void *alg, s6d_error *err)
             return S6D_ERROR;
         }
     }
+    for (int i = 0; i < 6; ++i) { /* state_records.MODEL_RULES["PID"]: u inside u_min … u_max */
+        const double lo = pid->u_min[i], hi = pid->u_max[i], tol = 1e-9 * (hi - lo < 1.0 ? 1.0 : hi - lo);
+        if (pid->u[i] < lo - tol || pid->u[i] > hi + tol) {
+            char v[S6D_FORMAT_MAX], a[S6D_FORMAT_MAX], b[S6D_FORMAT_MAX];
+            s6d_format_repr(pid->u[i], v);
+            s6d_format_repr(lo, a);
+            s6d_format_repr(hi, b);
+            snprintf(err->msg, sizeof err->msg, "PID state: u[%d] = %s lies outside %s \xe2\x80\xa6 %s", i, v, a, b);
+            return S6D_ERROR;
+        }
+    }
     return S6D_OK;
 }
 
 S6D_MODEL_CLASS s6d_native_class S6D_NATIVE_MODEL = {
     S6D_VARS, S6D_NVARS, pidfmu_size, pidfmu_build, NULL, pidfmu_publish, pidfmu_step, pidfmu_fields,
-    pidfmu_check_state,
+    pidfmu_check_state, NULL,
 };
 
 typedef char pidfmu_refs_are_contiguous[(S6D_VR_z_ref - S6D_VR_x_ref + 1 == 6) ? 1 : -1];

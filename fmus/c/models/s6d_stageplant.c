@@ -66,7 +66,7 @@ static int stageplant_check_state(void *alg, s6d_error *err)
 
 S6D_MODEL_CLASS s6d_native_class S6D_NATIVE_MODEL = {
     S6D_VARS, S6D_NVARS, stageplant_size, stageplant_build, NULL, stageplant_publish, stageplant_step, stageplant_fields,
-    stageplant_check_state,
+    stageplant_check_state, NULL,
 };
 
 /* The outputs are one contiguous block in the plant's order (measured, true, legs). */
