@@ -20,6 +20,8 @@ __all__ = [
     "max_steps_value",
     "max_steps_option",
     "MAX_STEPS_HELP",
+    "MAX_RECORD_EVERY",
+    "record_every_problem",
 ]
 
 DEFAULT_MAX_STEPS = 10**8
@@ -48,6 +50,20 @@ def max_steps_value(value: object) -> str | None:
         return f"max_steps = {value!r} must be a positive integer"
     if value < 1:
         return f"max_steps = {value!r} must be >= 1"
+    return None
+
+
+# The largest --record-every: the C stepping loop's long long (harness/cosim_c.py), so both
+# loops see the same number (no narrowing: the same rows, or the same refusal).
+MAX_RECORD_EVERY = 2**63 - 1
+
+
+def record_every_problem(value: object, what: str = "--record-every") -> str | None:
+    """Why ``value`` is not a usable row interval (an integer in 1 … MAX_RECORD_EVERY), or None."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        return f"{what} {value!r} must be an integer"
+    if not 1 <= value <= MAX_RECORD_EVERY:
+        return f"{what} {value} must lie in 1 … {MAX_RECORD_EVERY} (2**63 - 1)"
     return None
 
 

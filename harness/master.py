@@ -38,7 +38,7 @@ from ..plant_model.conventions import JACOBI
 from .errors import FmuCallError, HarnessError, SystemError_
 from .fmu3_instance import Fmu3Instance
 from .fmu_instance import FmuInstance
-from .limits import max_steps_value, step_limit_problem
+from .limits import max_steps_value, record_every_problem, step_limit_problem
 from .recorder import Recorder, Source
 from .stepping import DiscreteFetch, FastWired, Wired, python_loop
 from .stepping import wired as make_wired
@@ -140,8 +140,8 @@ class Master:
                 system = replace(system, max_steps=max_steps)
         self.checked = system if isinstance(system, CheckedSystem) else check_system(system)
         self.n_steps = _steps_of(self.checked.description)
-        if record_every < 1:
-            raise HarnessError(f"record_every must be >= 1, got {record_every!r}")
+        if (why := record_every_problem(record_every, "record_every =")) is not None:
+            raise HarnessError(why)
         self.record_every = int(record_every)
         self.out_csv = Path(out_csv) if out_csv is not None else None  # the time-series file, any format
         self.record_format = record_format  # csv | arrow | parquet (default: from the file name)

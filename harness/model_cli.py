@@ -30,10 +30,11 @@ def _names(text: str | None) -> list[str]:
 
 
 def _legs(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(x) for x in _names(text))
-    except ValueError:
-        raise HarnessError(f"--legs {text!r}: give leg numbers 1 … 6 separated by commas (e.g. 1,4)") from None
+    """``--legs 1,4``: leg numbers separated by commas; an empty item (``1,,2``) is refused."""
+    items = [x.strip() for x in text.split(",")]
+    if not all(x.isascii() and x.isdigit() and len(x) == 1 for x in items):
+        raise HarnessError(f"--legs {text!r}: give leg numbers 1 … 6 separated by commas (e.g. 1,4)")
+    return tuple(int(x) for x in items)
 
 
 def _user_errors():

@@ -24,7 +24,7 @@ from ..plant_model.conventions import FMU_KINDS, GAUSS_SEIDEL
 from ..plant_model.conventions import fmu_dir as default_fmu_dir
 from ..plant_model.parameters import StageParameters, load_parameters
 from .errors import HarnessError
-from .limits import DEFAULT_MAX_STEPS, step_limit_problem
+from .limits import DEFAULT_MAX_STEPS, record_every_problem, step_limit_problem
 from .policy import HarnessPolicy
 from .ssp import system_to_ssd
 from .system import Component, SystemDescription
@@ -86,8 +86,8 @@ class RunSpec:
             raise HarnessError(f"--preview {preview}: only the DMPC takes a preview (PID: 0)")
         if controller == "none":
             preview = 0
-        if self.record_every < 1:
-            raise HarnessError(f"--record-every {self.record_every} must be >= 1")
+        if (why := record_every_problem(self.record_every)) is not None:
+            raise HarnessError(why)
         if not 0 <= self.seed < 2**31:
             raise HarnessError(f"--seed {self.seed} must lie in 0 … 2**31 - 1 (the plant's Integer seed)")
         if not (math.isfinite(self.ramp_in_s) and self.ramp_in_s >= 0):

@@ -41,7 +41,7 @@ import numpy as np
 
 from .conventions import POSE_AXES, VOLTAGES
 from .parameters import StageParameters
-from .recordfile import DataFileError, read_numeric_csv, uniform_step
+from .recordfile import MAX_ROWS, DataFileError, check_volts, read_numeric_csv, uniform_step
 
 __all__ = [
     "KINDS",
@@ -61,6 +61,13 @@ SENSOR_MARGIN = 0.9  # of the sensors' range about home
 DEFAULT_AMPLITUDE_V = {"steps": 40.0, "chirp": 5.0, "prbs": 2.0, "multisine": 10.0}
 DEFAULT_DURATION_S = {"steps": 15.0, "chirp": 12.0, "prbs": 2.0, "multisine": 1.0}
 HEADER = ("time", *VOLTAGES)
+# Bounds of a designed excitation (docs/limits.md §2): the samples fit in a record that
+# read_numeric_csv reads back (recordfile.MAX_ROWS), the sample time is one a target can run.
+MAX_SAMPLES = MAX_ROWS
+MIN_SAMPLE_TIME_S = 1e-6
+MAX_SAMPLE_TIME_S = 1.0
+MULTISINE_BLOCK = 64  # frequency lines summed at a time (memory: block × period samples)
+MULTISINE_MAX_TERMS = 2e8  # lines × samples of a period (about a second of numpy)
 
 
 class ExcitationError(DataFileError):
@@ -160,6 +167,11 @@ def _multisine(n, legs, amplitude, h, period_s, band, f_corner, dmax, seed) -> n
     per = max(2, round(period_s / h))
     f0 = 1.0 / (per * h)
     lines = np.arange(max(1, math.ceil(band[0] / f0)), math.floor(band[1] / f0) + 1)
+    if per * lines.size > MULTISINE_MAX_TERMS:
+        raise ExcitationError(
+            f"multisine: {lines.size} frequency lines over {per} samples a period is more than "
+            f"{MULTISINE_MAX_TERMS:.3g} terms to sum: narrow the band or raise --sample-time"
+        )
     t = np.arange(per) * h
     rng = np.random.default_rng(seed)
     one = np.zeros((per, 6))
@@ -170,7 +182,10 @@ def _multisine(n, legs, amplitude, h, period_s, band, f_corner, dmax, seed) -> n
         k = np.arange(1, mine.size + 1)
         phase = -math.pi * k * (k - 1) / mine.size + rng.uniform(0, 2 * math.pi)  # Schroeder
         amp = np.minimum(1.0, f_corner / (mine * f0))
-        sig = (amp[:, None] * np.cos(2 * math.pi * f0 * mine[:, None] * t[None, :] + phase[:, None])).sum(axis=0)
+        sig = np.zeros(per)
+        for b in range(0, mine.size, MULTISINE_BLOCK):  # a block of lines at a time: memory block × per
+            m, a, ph = mine[b : b + MULTISINE_BLOCK], amp[b : b + MULTISINE_BLOCK], phase[b : b + MULTISINE_BLOCK]
+            sig += (a[:, None] * np.cos(2 * math.pi * f0 * m[:, None] * t[None, :] + ph[:, None])).sum(axis=0)
         full = np.concatenate([sig, sig[:1]])
         scale = min(amplitude / np.abs(sig).max(), 0.9 * dmax[leg - 1] / np.abs(np.diff(full)).max())
         one[:, leg - 1] = scale * sig
@@ -263,6 +278,35 @@ def _check_sensor_range(params: StageParameters, volts: np.ndarray, h: float) ->
             )
 
 
+def _sample_time(params: StageParameters, sample_time: float | None) -> float:
+    """The sample time, inside MIN_SAMPLE_TIME_S … MAX_SAMPLE_TIME_S (docs/limits.md §2)."""
+    h = float(params.value_dict()["sample_time"] if sample_time is None else sample_time)
+    if not (math.isfinite(h) and MIN_SAMPLE_TIME_S <= h <= MAX_SAMPLE_TIME_S):
+        raise ExcitationError(f"--sample-time {h!r} s must lie in {MIN_SAMPLE_TIME_S:g} … {MAX_SAMPLE_TIME_S:g} s")
+    return h
+
+
+def _check_seed(seed: int) -> None:
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+        raise ExcitationError(f"--seed {seed!r} must be an integer in 0 … 2**63 - 1")
+
+
+def _samples(dur: float, h: float, n_legs: int, frame_s: float) -> int:
+    """The samples of a duration, checked against MAX_SAMPLES before anything is allocated."""
+    if not (math.isfinite(dur) and dur > 0):
+        raise ExcitationError(f"--duration {dur!r} s must be a finite number of seconds > 0")
+    n = dur / h
+    total = n + frame_s / h
+    if total > MAX_SAMPLES:
+        raise ExcitationError(
+            f"--duration {dur!r} s at {h:g} s per sample is {total:.4g} samples with the lead-in and tail, more "
+            f"than the limit of {MAX_SAMPLES} (a record stage6dof model fit reads back)"
+        )
+    if round(n) < 10 * n_legs:
+        raise ExcitationError(f"--duration {dur!r} s is too short for {n_legs} leg(s) at {h:g} s per sample")
+    return round(n)
+
+
 def design_excitation(
     params: StageParameters,
     kind: str,
@@ -282,17 +326,14 @@ def design_excitation(
     if kind not in KINDS:
         raise ExcitationError(f"--kind {kind!r} is not one of {', '.join(KINDS)}")
     legs = _check_legs(legs)
-    h = float(params.value_dict()["sample_time"] if sample_time is None else sample_time)
-    if not (math.isfinite(h) and h > 0):
-        raise ExcitationError(f"--sample-time {sample_time!r} must be a positive number of seconds")
+    h = _sample_time(params, sample_time)
+    _check_seed(seed)
     dmax, room = _limits(params, h)
     amp = float(DEFAULT_AMPLITUDE_V[kind] if amplitude is None else amplitude)
     if not 0 < amp <= room:
         raise ExcitationError(f"--amplitude {amp!r} V must lie in (0, {room:g}] V (the bias to the range's end)")
     dur = float(DEFAULT_DURATION_S[kind] if duration is None else duration)
-    n = round(dur / h)
-    if not (math.isfinite(dur) and n >= 10 * len(legs)):
-        raise ExcitationError(f"--duration {duration!r} s is too short for {len(legs)} leg(s) at {h:g} s per sample")
+    n = _samples(dur, h, len(legs), lead_s + tail_s)
     f_band = band if band is not None else (max(1.0 / dur, 5.0), 0.45 / h)
     if not 0 < f_band[0] < f_band[1] <= 0.5 / h:
         raise ExcitationError(f"band {f_band[0]:g} … {f_band[1]:g} Hz must lie inside 0 … {0.5 / h:g} Hz (Nyquist)")
@@ -328,6 +369,22 @@ def _frame(params, kind, legs, dev, h, dmax, lead_s, tail_s) -> Excitation:
 # reading an excitation back (``stage6dof hil play``)
 
 
+def _check_slew(path: Path, volts: np.ndarray, h: float, params: StageParameters) -> None:
+    """Each leg moves by at most its amplifier's slew limit per sample (docs/limits.md §3): a file's
+    0 → 100 V jump in one sample would be sent to a real stage's amplifier unchecked."""
+    v = params.value_dict()
+    dmax = np.array([v["slew_rate_in"]] * 3 + [v["slew_rate_out"]] * 3) * h * (1 + 1e-9)
+    jumps = np.abs(np.diff(volts, axis=0))
+    bad = np.argwhere(jumps > dmax)
+    if bad.size:
+        r, c = (int(x) for x in bad[0])
+        raise ExcitationError(
+            f"{path}: row {r + 3}, {VOLTAGES[c]}: a step of {float(jumps[r, c]):.6g} V in one sample of {h:g} s, "
+            f"faster than the amplifier's slew limit ({dmax[c] / h / (1 + 1e-9):g} V/s: at most "
+            f"{dmax[c] / (1 + 1e-9):.6g} V a sample)"
+        )
+
+
 def load_excitation_csv(path: str | Path, params: StageParameters) -> Excitation:
     """``time, V_1 … V_6`` (SI, header row, uniform time) inside the amplifier's range; refused naming the row."""
     p = Path(path)
@@ -335,13 +392,11 @@ def load_excitation_csv(path: str | Path, params: StageParameters) -> Excitation
     columns, data = read_numeric_csv(p, required=HEADER, optional=())
     h = uniform_step(p, data[:, columns.index("time")])
     volts = data[:, [columns.index(v) for v in VOLTAGES]]
-    bad = np.argwhere((volts < v["V_min"]) | (volts > v["V_max"]))
-    if bad.size:
-        r, c = bad[0]
-        raise ExcitationError(
-            f"{p}: row {r + 2}, {VOLTAGES[c]} = {float(volts[r, c])!r} V lies outside the amplifier's range "
-            f"{v['V_min']:g} … {v['V_max']:g} V"
-        )
+    try:
+        check_volts(p, VOLTAGES, volts, v["V_min"], v["V_max"])
+    except DataFileError as exc:
+        raise ExcitationError(str(exc)) from None
+    _check_slew(p, volts, h, params)
     driven = tuple(i + 1 for i in range(6) if np.ptp(volts[:, i]) > 0)
     dev = float(np.abs(volts - v["V_bias"]).max())
     return Excitation("file", h, volts, driven, dev)

@@ -12,14 +12,22 @@ import csv
 import difflib
 import io
 import math
-from collections.abc import Sequence
+import os
+import re
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
-__all__ = ["DataFileError", "MAX_ROWS", "read_numeric_csv", "uniform_step"]
+from .inputfiles import open_regular
+
+__all__ = ["DataFileError", "MAX_ROWS", "read_numeric_csv", "uniform_step", "check_volts"]
 
 MAX_ROWS = 2_000_000  # 200 s at 10 kHz; the table is held in memory
+MAX_LINES = 2 * MAX_ROWS + 1  # lines of a file, blank ones too
+MAX_LINE = 4096  # bytes of a line
+CHUNK_ROWS = 65536  # rows parsed at a time
 STEP_TOLERANCE = 1e-6  # relative spread of the time step a uniform record may have (printed times)
 
 
@@ -27,20 +35,31 @@ class DataFileError(ValueError):
     """A data file that cannot be used; the message names the file, the row and the column."""
 
 
-def _text(path: Path) -> str:
+def _open(path: Path) -> BinaryIO:
+    """The file, if it is a regular file within the record size limit (plant_model/inputfiles.py)."""
     try:
-        data = path.read_bytes()
-    except IsADirectoryError:
-        raise DataFileError(f"{path}: is a folder, not a file") from None
+        return open_regular(path, "data file", "record", DataFileError)
     except FileNotFoundError:
         raise DataFileError(f"{path}: does not exist") from None
     except OSError as exc:
         raise DataFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = data[: exc.start].count(b"\n") + 1
-        raise DataFileError(f"{path}: line {line}: not UTF-8 text (byte 0x{data[exc.start]:02x})") from None
+
+
+def _lines(path: Path) -> Iterator[tuple[int, str]]:
+    """(line number, text) of every line, bounded: MAX_LINE bytes each, MAX_LINES lines (blank ones too)."""
+    with _open(path) as fh:
+        n = 0
+        while raw := fh.readline(MAX_LINE + 3):
+            n += 1
+            if n > MAX_LINES:
+                raise DataFileError(f"{path}: more than {MAX_LINES} lines (blank ones too)")
+            if len(raw) > MAX_LINE + 2:
+                raise DataFileError(f"{path}: row {n}: longer than {MAX_LINE} bytes")
+            try:
+                text = raw.decode("utf-8-sig" if n == 1 else "utf-8")
+            except UnicodeDecodeError as exc:
+                raise DataFileError(f"{path}: line {n}: not UTF-8 text (byte 0x{raw[exc.start]:02x})") from None
+            yield n, text
 
 
 def _header(path: Path, names: list[str], required: Sequence[str], optional: Sequence[str]) -> list[str]:
@@ -73,29 +92,70 @@ def _bad_cell(path: Path, rows: list[list[str]], names: list[str]) -> DataFileEr
     return DataFileError(f"{path}: unreadable numbers")  # pragma: no cover - the fast path found a problem
 
 
-def read_numeric_csv(
-    path: str | Path, required: Sequence[str], optional: Sequence[str] = ()
-) -> tuple[list[str], np.ndarray]:
-    """(column names as in the file, rows × columns float array); refused naming the problem."""
-    p = Path(path)
-    text = _text(p)
-    lines = text.splitlines()
-    if not lines or not lines[0].strip():
-        raise DataFileError(f"{p}: empty file (expected a header row: {', '.join(required)})")
-    names = _header(p, [c.strip() for c in next(csv.reader([lines[0]]))], required, optional)
-    body = [line for line in lines[1:] if line.strip()]
-    if not body:
-        raise DataFileError(f"{p}: no data rows under the header")
-    if len(body) > MAX_ROWS:
-        raise DataFileError(f"{p}: {len(body)} data rows, more than the limit of {MAX_ROWS}")
+def _parse(path: Path, body: list[str], names: list[str], first_row: int) -> np.ndarray:
+    """A chunk of data rows as floats (rows × columns); the first bad cell named."""
     try:
         data = np.loadtxt(io.StringIO("\n".join(body)), delimiter=",", ndmin=2)
         ok = data.shape[1] == len(names) and np.isfinite(data).all()
     except ValueError:
         ok = False
     if not ok:
-        raise _bad_cell(p, list(csv.reader(body)), names)
-    return names, data
+        err = _bad_cell(path, list(csv.reader(body)), names)
+        raise DataFileError(_renumber(str(err), first_row))
+    return data
+
+
+def _renumber(message: str, first_row: int) -> str:
+    """_bad_cell counts rows from 2 (a chunk's first); the file's row numbers instead."""
+    m = re.search(r": row (\d+)", message)
+    if m is None:
+        return message
+    row = int(m.group(1)) - 2 + first_row
+    return message[: m.start(1)] + str(row) + message[m.end(1) :]
+
+
+def read_numeric_csv(
+    path: str | Path, required: Sequence[str], optional: Sequence[str] = ()
+) -> tuple[list[str], np.ndarray]:
+    """(column names as in the file, rows × columns float array); refused naming the problem.
+
+    Bounded (docs/limits.md §1, §2): a regular file of at most ``MAX_BYTES["record"]``
+    bytes, lines of at most :data:`MAX_LINE` bytes, at most :data:`MAX_LINES` lines and
+    :data:`MAX_ROWS` data rows; the table's memory is planned from the header and the
+    file's size (a row of n columns takes at least 2n bytes) before the rows are read.
+    """
+    p = Path(path)
+    lines = _lines(p)
+    first = next(lines, None)
+    if first is None or not first[1].strip():
+        raise DataFileError(f"{p}: empty file (expected a header row: {', '.join(required)})")
+    names = _header(p, [c.strip() for c in next(csv.reader([first[1]]))], required, optional)
+    rows = min(MAX_ROWS, os.stat(p).st_size // (2 * len(names)) + 1)
+    table = np.empty((rows, len(names)))
+    n, chunk, chunk_row = 0, [], 2
+    for number, line in lines:
+        if not line.strip():
+            continue
+        if n + len(chunk) >= MAX_ROWS:
+            raise DataFileError(f"{p}: more than {MAX_ROWS} data rows (the limit)")
+        if not chunk:
+            chunk_row = number
+        chunk.append(line.rstrip("\r\n"))
+        if len(chunk) == CHUNK_ROWS:
+            n = _store(table, n, _parse(p, chunk, names, chunk_row))
+            chunk = []
+    if chunk:
+        n = _store(table, n, _parse(p, chunk, names, chunk_row))
+    if n == 0:
+        raise DataFileError(f"{p}: no data rows under the header")
+    return names, table[:n].copy() if n < rows // 2 else table[:n]
+
+
+def _store(table: np.ndarray, n: int, data: np.ndarray) -> int:
+    if n + data.shape[0] > table.shape[0]:  # pragma: no cover - the plan is an upper bound
+        raise DataFileError("the data rows exceed the table planned from the file's size")
+    table[n : n + data.shape[0]] = data
+    return n + data.shape[0]
 
 
 def uniform_step(path: str | Path, times: np.ndarray) -> float:
@@ -113,3 +173,15 @@ def uniform_step(path: str | Path, times: np.ndarray) -> float:
             f"uniformly sampled (the record's step is {h!r} s)"
         )
     return h
+
+
+def check_volts(path: str | Path, names: Sequence[str], volts: np.ndarray, v_min: float, v_max: float) -> None:
+    """Every voltage inside the amplifier's range V_min … V_max (docs/limits.md §3); refused naming
+    the row (the header being row 1) and the column."""
+    bad = np.argwhere(~((volts >= v_min) & (volts <= v_max)))
+    if bad.size:
+        r, c = (int(x) for x in bad[0])
+        raise DataFileError(
+            f"{path}: row {r + 2}, {names[c]} = {float(volts[r, c])!r} V lies outside the amplifier's range "
+            f"{v_min:g} … {v_max:g} V"
+        )

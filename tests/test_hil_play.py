@@ -102,7 +102,7 @@ def test_play_ramps_from_the_bias_and_back(tmp_path):
 
 def test_a_silent_target_ends_in_the_safe_state(tmp_path):
     volts = np.full((3000, 6), 50.0)
-    volts[10:, 1] = 60.0
+    volts[10:, 1] = np.minimum(60.0, 50.0 + 3.0 * np.arange(1, 2991))  # up within the slew limit (3.7 V a sample)
     target = Target(silent_after=300)  # silent while leg 2 is at 60 V: play ramps it back
     stats, cfg = _play(tmp_path, Excitation("file", 1e-4, volts, (2,), 10.0), target, watchdog_periods=50)
     assert stats["status"] == "safe state"

@@ -24,6 +24,7 @@ which no new datagram came repeat the last pose; their count is in the statistic
 from __future__ import annotations
 
 import gc
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +37,7 @@ from ...plant_model.excitation import SLEW_MARGIN, load_excitation_csv
 from ...plant_model.parameters import load_parameters
 from ...plant_model.recordfile import DataFileError
 from ..errors import HarnessError
+from .bridge import STEP_RANGE_S
 from .datagram import HOLDING, RAMPING, RUNNING, STOPPED, Codec
 from .link import Link
 from .pacing import Schedule, percentiles
@@ -82,6 +84,11 @@ def _sequence(cfg: PlayConfig) -> tuple[np.ndarray, float, np.ndarray, float]:
     except DataFileError as err:
         raise HarnessError(str(err)) from err
     h = exc.sample_time
+    lo, hi = STEP_RANGE_S
+    if not lo <= h <= hi:
+        raise HarnessError(
+            f"{cfg.excitation}: a sample time of {h!r} s is outside {lo:g} … {hi:g} s: not a period hil play can pace"
+        )
     dmax = SLEW_MARGIN * np.array([v["slew_rate_in"]] * 3 + [v["slew_rate_out"]] * 3) * h
     bias = np.full(6, v["V_bias"])
     rows = np.vstack([bias, _ramp(bias, exc.volts[0], dmax), exc.volts, _ramp(exc.volts[-1], bias, dmax)])
@@ -214,12 +221,42 @@ def _write(cfg: PlayConfig, player: _Player, status: str) -> dict[str, Any]:
     return stats
 
 
+MAX_CONNECT_TIMEOUT_S = 86400.0  # a day (docs/limits.md §5)
+MAX_START_AFTER = 10**7  # datagrams (~17 min at 10 kHz)
+_ANY_HOSTS = ("", "0.0.0.0", "::")
+_LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def _same_endpoint(a: tuple[str, int], b: tuple[str, int]) -> bool:
+    """Whether a datagram sent to ``b`` comes back to a socket bound to ``a`` (the same port, and
+    the same host, a loopback pair or a bind to every interface)."""
+    if a[1] != b[1]:
+        return False
+    hosts = {a[0], b[0]}
+    return len(hosts) == 1 or bool(hosts & set(_ANY_HOSTS)) or hosts <= set(_LOOPBACK)
+
+
+def _check_arguments(cfg: PlayConfig) -> None:
+    """Every number finite and in range, the peer not this socket itself (docs/limits.md §5)."""
+    t = cfg.connect_timeout_s
+    if not (math.isfinite(t) and 0 < t <= MAX_CONNECT_TIMEOUT_S):
+        raise HarnessError(f"--connect-timeout {t!r} must be a finite value in (0, {MAX_CONNECT_TIMEOUT_S:g}] s")
+    if not 0 <= cfg.start_after <= MAX_START_AFTER:
+        raise HarnessError(f"--start-after {cfg.start_after} must lie in 0 … {MAX_START_AFTER} datagrams")
+    if _same_endpoint(cfg.bind, cfg.peer):
+        raise HarnessError(
+            f"--bind {cfg.bind[0]}:{cfg.bind[1]} and --peer {cfg.peer[0]}:{cfg.peer[1]} are the same socket: "
+            "hil play would record its own volts as the pose"
+        )
+
+
 def play(cfg: PlayConfig) -> dict[str, Any]:
     """Run ``stage6dof hil play`` (module docstring); returns the statistics (also to ``cfg.stats``)."""
     if cfg.align not in ("lead", "peer"):
         raise HarnessError(f"--align {cfg.align!r} is not one of lead, peer")
     if cfg.watchdog_periods < 1:
         raise HarnessError(f"--watchdog-periods {cfg.watchdog_periods} must be >= 1")
+    _check_arguments(cfg)
     rows, h, dmax, bias = _sequence(cfg)
     player = _Player(cfg, rows, h, dmax, bias)
     status = "error"

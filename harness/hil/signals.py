@@ -9,13 +9,14 @@ datagram order. Defaults: the controller side receives ``x_meas … z_meas`` and
 from __future__ import annotations
 
 import difflib
-import tomllib
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 from fmpy.model_description import ModelDescription
 
 from ...plant_model.conventions import POSE_MEAS, POSE_REF, VOLTAGES
+from ...plant_model.inputfiles import loads_toml, read_regular
 from ..errors import HarnessError
 
 __all__ = [
@@ -29,6 +30,9 @@ __all__ = [
 
 CONTROLLER, PLANT = "controller", "plant"
 KEYS = ("receive", "send")  # the keys of a signal-list file
+# The most signals a list may name (docs/limits.md §2): a UDP datagram of 8-byte values holds
+# fewer than 8192; our FMUs have a few dozen Real variables.
+MAX_SIGNALS = 1024
 
 
 @dataclass(frozen=True)
@@ -82,13 +86,12 @@ def load_signals(path: str | Path | None, side: str, model: ModelDescription, fm
         file = Path(path)
         origin = str(file)
         try:
-            data = tomllib.loads(file.read_text(encoding="utf-8"))
+            text = read_regular(file, "signal list", "toml", HarnessError).decode("utf-8")
         except OSError as exc:
             raise HarnessError(f"{origin}: cannot read signal list: {exc.strerror or exc}") from exc
         except UnicodeDecodeError as exc:
             raise HarnessError(f"{origin}: not UTF-8 text (byte {exc.start}): not a TOML signal list") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise HarnessError(f"{origin}: not valid TOML: {exc}") from exc
+        data = loads_toml(text, origin, HarnessError)
         for key in data:
             if key not in KEYS:
                 raise HarnessError(
@@ -145,7 +148,9 @@ def _names(value: object, origin: str, key: str) -> tuple[str, ...]:
             )
     if not value:
         raise HarnessError(f"{origin}: {key!r} is empty; a datagram carries at least one value")
-    dup = sorted({x for x in value if value.count(x) > 1})
+    if len(value) > MAX_SIGNALS:
+        raise HarnessError(f"{origin}: {key!r} names {len(value)} signals, more than the limit of {MAX_SIGNALS}")
+    dup = sorted(name for name, n in Counter(value).items() if n > 1)
     if dup:
         raise HarnessError(f"{origin}: {key!r} names {dup} more than once")
     return tuple(value)

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..conventions import POSE_MEAS, VOLTAGES
 from ..parameters import StageParameters
-from ..recordfile import DataFileError, read_numeric_csv, uniform_step
+from ..recordfile import DataFileError, check_volts, read_numeric_csv, uniform_step
 from ..sensors import Sensors
 
 __all__ = ["Record", "load_record", "make_record", "RECORD_COLUMNS", "MIN_REST_ROWS"]
@@ -104,5 +104,6 @@ def load_record(path: str | Path, params: StageParameters) -> Record:
     columns, data = read_numeric_csv(p, required=RECORD_COLUMNS)
     h = uniform_step(p, data[:, columns.index("time")])
     volts = data[:, [columns.index(v) for v in VOLTAGES]]
+    check_volts(p, VOLTAGES, volts, params.actuator.V_min, params.actuator.V_max)
     pose = data[:, [columns.index(v) for v in POSE_MEAS]]
     return make_record(str(p), h, volts, pose, params)
