@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import struct
 
 import numpy as np
@@ -204,3 +205,75 @@ def test_a_step_that_does_not_advance_time_is_refused(cases, name):
         assert "t + h == t" in inst.messages(), inst.messages()
     finally:
         inst.free()
+
+
+# --- one CSV grammar: the same reference corpus through the Trajectory FMU of each kind ------
+
+HEAD = "time,x,y,alpha,theta_x,theta_y,z\n"
+ROWS = "".join(f"{0.001 * k!r},{2e-6 * k / 50!r},0,0,0,0,0\n" for k in range(60))
+CORPUS: dict[str, bytes | None] = {  # label → file bytes (None: a special file made by the test)
+    "plain": (HEAD + ROWS).encode(),
+    "UTF-8 BOM": b"\xef\xbb\xbf" + (HEAD + ROWS).encode(),
+    "CRLF": (HEAD + ROWS).replace("\n", "\r\n").encode(),
+    "spaces and tabs around numbers": (HEAD + ROWS.replace(",", " ,\t")).encode(),
+    "vertical tab around a number": (HEAD + ROWS.replace("0.001,", "0.001\v,", 1)).encode(),
+    "U+00A0 around a number": (HEAD + ROWS.replace("0.001,", "0.001\u00a0,", 1)).encode(),
+    "non-ASCII digit": (HEAD + ROWS.replace("0.001,", "0.00\u0661,", 1)).encode(),
+    "field over 64 bytes": (HEAD + ROWS.replace("0.001,", "0.001" + "0" * 70 + ",", 1)).encode(),
+    "|t| over 1e6 s": (HEAD + ROWS + "2000000.0,0,0,0,0,0,0\n").encode(),
+    "quoted field across lines": (HEAD + ROWS + '"0.5\n",0,0,0,0,0,0\n').encode(),
+    "line of 131 072 bytes": (HEAD + ROWS + "1," + "0" * 131072 + ",0,0,0,0,0\n").encode(),
+    "blank lines between rows": (HEAD + ROWS.replace("\n", "\n\n")).encode(),
+    "latin-1 byte": (HEAD + ROWS).encode() + b"# \xe9\n",
+    "FIFO": None,
+    "folder": None,
+}
+
+
+def _reference(tmp, label: str):
+    path = tmp / f"ref-{abs(hash(label))}.csv"
+    data = CORPUS[label]
+    if label == "FIFO":
+        os.mkfifo(path)
+    elif label == "folder":
+        path.mkdir()
+    else:
+        path.write_bytes(data)
+    return path
+
+
+def _run_reference(case: Case, path) -> tuple[str, np.ndarray | None]:
+    """("accepted", outputs of the first K steps) or ("refused", the message)."""
+    inst = case.instance()
+    try:
+        assert inst.f("SetInteger", (ctypes.c_uint * 1)(case.vr("scenario")), 1, (ctypes.c_int * 1)(0)) == OK
+        text = (ctypes.c_char_p * 1)(str(path).encode())
+        st = inst.f("SetString", (ctypes.c_uint * 1)(case.vr("reference_csv")), 1, text)
+        for call in (inst.setup, lambda: inst.f("EnterInitializationMode"), lambda: inst.f("ExitInitializationMode")):
+            if st != OK:
+                break
+            st = call()
+        if st != OK:
+            assert "\n" not in inst.messages().strip(), inst.messages()
+            return "refused", None
+        return "accepted", step_rows(inst, case.folder, case.inputs[:K], 0)
+    finally:
+        inst.free()
+
+
+@pytest.mark.parametrize("label", list(CORPUS))
+def test_one_reference_corpus_same_verdict_and_values_from_every_kind(all_cases, label, tmp_path):
+    """Each reference file: the Python and the native Trajectory FMU both refuse it, or both
+    accept it with the same outputs (docs/limits.md §1); special files refused, never a hang."""
+    path = _reference(tmp_path, label)
+    verdicts = {kind: _run_reference(all_cases[kind]["Trajectory"], path) for kind in ("python", "native")}
+    (pv, po), (nv, no) = verdicts["python"], verdicts["native"]
+    assert pv == nv, (label, pv, nv)
+    if pv == "accepted":
+        assert np.array_equal(po, no), label
+    expected = (
+        "accepted"
+        if label in ("plain", "UTF-8 BOM", "CRLF", "spaces and tabs around numbers", "blank lines between rows")
+        else "refused"
+    )
+    assert pv == expected, (label, pv)
