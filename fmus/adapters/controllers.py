@@ -12,7 +12,6 @@ from typing import Any
 
 from ...controller.defaults import DMPCDefaults, TrackingDefaults
 from ...controller.dmpc import DMPC as _DMPC
-from ...controller.learning import LEARN_M_MAX
 from ...controller.pid import PID as _PID
 from ...controller.settings import DMPCSettings, PIDSettings
 from ...plant_model.conventions import POSE_MEAS, POSE_REF, VOLTAGES
