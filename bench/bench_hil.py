@@ -3,7 +3,7 @@
 ``run() -> dict``: per side the achieved loop rate, deadline misses, step time and
 loop jitter (p50/p99/max, µs) and the datagram counts of a ``duration_s`` closed loop
 (each bridge its own process); ``python bench/bench_hil.py`` prints a table. A
-benchmark, never a timed assertion (TOOLCHAIN.md "Real time at 10 kHz": on this VM
+benchmark, never a timed assertion (docs/toolchain.md §8: on this VM
 even a perfect loop misses 0.6-1.8 % of 100 µs deadlines).
 """
 

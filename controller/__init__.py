@@ -1,4 +1,4 @@
-"""Controllers of the stage: the DMPC of spec MODEL.md §5 and the leg-space PI baseline.
+"""Controllers of the stage: the DMPC of docs/model.md §5 and the leg-space PI baseline.
 
 Public names only; each lives in its own module (settings, design_model, observer,
 preview, qp, dmpc, pid, margins, inverse_kinematics), imported on first use: importing

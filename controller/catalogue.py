@@ -1,4 +1,4 @@
-"""The experiments E1 … E10 of spec MODEL.md §6, built from the parameter file.
+"""The experiments E1 … E10 of docs/model.md §6, built from the parameter file.
 
 Every formula starts at t = 0 where the paper's starts; the paper's sensor-zero centres
 are subtracted (e.g. E5 ``x = R cos 2πft, y = R sin 2πft``, so the first period holds
@@ -45,13 +45,13 @@ from .references import AxisSegment, Reference, ReferenceError, StairStep, StepE
 __all__ = ["Experiments", "E1_AXES", "scenario_reference", "scenario_number", "raster_reference"]
 
 _IX = {a: i for i, a in enumerate(POSE_AXES)}
-# E1 steps X, then Y, then Z (spec §6 table: "steps X, Y, Z").
+# E1 steps X, then Y, then Z (docs/model.md §6 table: "steps X, Y, Z").
 E1_AXES: tuple[int, ...] = (_IX["x"], _IX["y"], _IX["z"])
 
 
 @dataclass(frozen=True)
 class Experiments(SectionRecord):
-    """The ``[experiments]`` entries that define E1 … E10 (SI; MODEL.md §6)."""
+    """The ``[experiments]`` entries that define E1 … E10 (SI; docs/model.md §6)."""
 
     e1_step: float
     e1_step_time_s: float
@@ -137,7 +137,7 @@ def scenario_number(k: int | str) -> int:
                 raise ReferenceError(f"unknown scenario {k!r} (E1 … E10 or one of {sorted(_ALIASES)})")
             n = int(digits)
     if not 1 <= n <= 10:
-        raise ReferenceError(f"unknown scenario {k!r}: experiments are E1 … E10 (spec §6)")
+        raise ReferenceError(f"unknown scenario {k!r}: experiments are E1 … E10 (docs/model.md §6)")
     return n
 
 
@@ -338,7 +338,7 @@ _BUILDERS: dict[int, Callable[[Experiments, StageParameters], Reference]] = {
 
 
 def scenario_reference(k: int | str, params: StageParameters | None = None) -> Reference:
-    """Experiment Ek of spec §6 (k = 1 … 10 or an alias), centred on home (§0)."""
+    """Experiment Ek of docs/model.md §6 (k = 1 … 10 or an alias), centred on home (§0)."""
     p = params if params is not None else load_parameters()
     return _BUILDERS[scenario_number(k)](Experiments.of(p), p)
 

@@ -1,6 +1,6 @@
 """The direct (no-FMI) reference loop: plant and controller stepped in plain Python.
 
-Timing is INTERFACES.md §1 exactly (MODEL.md §5's loop): at sample k, t_k = k·h from
+Timing is docs/interfaces.md §1 exactly (docs/model.md §5's loop): at sample k, t_k = k·h from
 the integer k, the controller receives (r(t_k + L·h), measured pose at t_k) and returns
 u(k). Gauss-Seidel: the plant applies u(k) over [t_k, t_k+1). Jacobi: the plant applies
 u(k−1), with u(−1) = ``controller.initial_output`` (6 × V_bias), i.e. one sample of delay
@@ -167,7 +167,7 @@ def open_loop(
     record_every: int = 1,
     reference: Reference | None = None,
 ) -> LoopResult:
-    """Drive the legs with given voltages (E2, spec §6): no controller.
+    """Drive the legs with given voltages (E2, docs/model.md §6): no controller.
 
     ``volts_schedule``: an (N, 6) array (row k applied over [t_k, t_k+1)), a vectorised
     function of the times t_k, or a :class:`Reference` with an open-loop schedule (E2),

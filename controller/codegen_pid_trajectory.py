@@ -1,8 +1,8 @@
 """Generated C headers of the PID and the Trajectory (controller/c/s6d_pid.c, s6d_trajectory.c).
 
 The C twins take every constant of the parameter file from these headers, written at build
-time through the Python library, so both sides read the same numbers (spec MODEL.md §5
-PID, §6 experiments; INTERFACES.md §1-§2):
+time through the Python library, so both sides read the same numbers (docs/model.md §5
+PID, §6 experiments; docs/interfaces.md §1-§2):
 
 - :func:`pid_header` → ``s6d_pid_config.h``: per design (the parameter file, and each
   ``parameter_overrides`` text asked for) the leg matrix T, V_bias, the output clip and the
@@ -94,7 +94,7 @@ def _preamble(guard: str, what: str, params_file: Path | None) -> list[str]:
 
 
 # ---------------------------------------------------------------------------------
-# PID (MODEL.md §5, "PID baseline")
+# PID (docs/model.md §5, "PID baseline")
 
 
 def _design_block(design: StageParameters, overrides: str) -> str:
@@ -166,7 +166,7 @@ def pid_header(
 
 
 # ---------------------------------------------------------------------------------
-# Trajectory (MODEL.md §6; controller/catalogue.py, controller/reference_csv.py)
+# Trajectory (docs/model.md §6; controller/catalogue.py, controller/reference_csv.py)
 
 
 def _define(name: str, value: float | int, note: str = "") -> str:

@@ -1,4 +1,4 @@
-"""The controllers' entries of the parameter file, as records (spec MODEL.md §5).
+"""The controllers' entries of the parameter file, as records (docs/model.md §5).
 
 The file's ``[dmpc]`` and ``[pid]`` sections are the controllers' defaults: the DMPC's
 horizons, weights, move bounds and Kalman filter noise levels, the loop's sample time,
@@ -22,8 +22,8 @@ __all__ = ["DMPCDefaults", "PIDDefaults", "TrackingDefaults"]
 @dataclass(frozen=True)
 class DMPCDefaults(SectionRecord):
     """``[dmpc]``: Ts (s), horizons Np, Nc, move weight r_w, |Δu| per sample (V, legs 1-3
-    and 4-6), the leg-space ``output_scale`` (1/m, INTERFACES.md §3), the Kalman
-    filter's noise levels (MODEL.md §5) and OSQP's iteration budget per step
+    and 4-6), the leg-space ``output_scale`` (1/m, docs/interfaces.md §3), the Kalman
+    filter's noise levels (docs/model.md §5) and OSQP's iteration budget per step
     ``qp_max_iter`` (docs/worst-case.md §2)."""
 
     sample_time: float
@@ -47,7 +47,7 @@ class DMPCDefaults(SectionRecord):
 @dataclass(frozen=True)
 class PIDDefaults(SectionRecord):
     """``[pid]``: the margins tuning's minimum phase (deg) and gain (dB) margins, and the
-    paper tuning's integral bandwidth (Hz), MODEL.md §5 "PID baseline"."""
+    paper tuning's integral bandwidth (Hz), docs/model.md §5 "PID baseline"."""
 
     pid_phase_margin_deg: float
     pid_gain_margin_db: float

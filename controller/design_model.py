@@ -1,15 +1,15 @@
-"""The DMPC's design model: the nominal linear plant at Ts, in leg space (spec MODEL.md §5).
+"""The DMPC's design model: the nominal linear plant at Ts, in leg space (docs/model.md §5).
 
 ``x_m(k+1) = A_m x_m(k) + B_m u(k)``, ``y(k) = C_m x_m(k)`` with
 
-- the 12 plant states ``s·[q; q']`` (``s = output_scale``: µm, µm/s), MODEL.md §2,
+- the 12 plant states ``s·[q; q']`` (``s = output_scale``: µm, µm/s), docs/model.md §2,
 - optionally six amplifier low-pass states (first order at ``amp_cutoff_hz``, V, §4),
   discretised together with the plant (ZOH of the augmented continuous system),
 - optionally ``loop_delay_samples`` blocks of six input-delay states (V): the command
   reaches the amplifier/plant that many samples late,
 
 input ``u``: the six leg voltages about bias (V), output ``y = s T q`` (µm). The loop
-timing is INTERFACES.md §1: y(k) is measured at sample k, u(k) acts over [k, k+1), so the
+timing is docs/interfaces.md §1: y(k) is measured at sample k, u(k) acts over [k, k+1), so the
 model has no feed-through (``C_m B_m`` is the one-step ZOH response).
 ``E_m`` is the input matrix at the plant's (or amplifier's) input, where the observer's
 integrating input disturbance enters.
@@ -53,7 +53,7 @@ def design_model(
     amp_cutoff_hz: float | None = None,
     delay_samples: int = 0,
 ) -> DesignModel:
-    """Build the design model of spec §5 for step ``Ts`` (see the module docstring).
+    """Build the design model of docs/model.md §5 for step ``Ts`` (see the module docstring).
 
     Without amplifier and delay the plant block is ``StageDynamics.discrete(Ts)`` (the
     same exact ZOH the plant uses), states scaled by ``output_scale``.

@@ -1,4 +1,4 @@
-"""Discrete MPC of the stage (paper eqs 13-20, corrected; spec MODEL.md §5).
+"""Discrete MPC of the stage (paper eqs 13-20, corrected; docs/model.md §5).
 
 Fig. 6 loop: task reference → T (scaled) → leg reference → DMPC → volts; measured pose
 → T (scaled) → leg output → observer → DMPC.
@@ -128,7 +128,7 @@ class _Layout:
 
 
 class DMPC:
-    """The DMPC of spec §5 with observer, preview and OSQP constraints.
+    """The DMPC of docs/model.md §5 with observer, preview and OSQP constraints.
 
     Parameters
     ----------
@@ -363,7 +363,7 @@ class DMPC:
         }
 
     def check_snapshot(self, state: dict[str, Any]) -> None:
-        """Refuse a snapshot this DMPC cannot continue from (INTERFACES.md §5), as the native one does."""
+        """Refuse a snapshot this DMPC cannot continue from (docs/interfaces.md §5), as the native one does."""
         xi = np.asarray(state["xi"], float)
         if xi.shape != self._z_xi.shape:
             raise ValueError(f"snapshot state size {xi.shape} does not match this DMPC's {self._z_xi.shape}")

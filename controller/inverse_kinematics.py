@@ -1,4 +1,4 @@
-"""Task-space reference → leg space, the first block of Fig. 6 (spec MODEL.md §1, §5).
+"""Task-space reference → leg space, the first block of Fig. 6 (docs/model.md §1, §5).
 
 ``delta_ref = T r`` with T the small-angle leg matrix of eq (7); the controllers work on
 leg-space references and leg-space outputs (``T q_meas``), optionally scaled.

@@ -1,4 +1,4 @@
-"""Stability margins of the leg-space PI loops and the margins tuning (spec MODEL.md §5, PID).
+"""Stability margins of the leg-space PI loops and the margins tuning (docs/model.md §5, PID).
 
 Loop timing (INTERFACES §1): the pose is measured at sample k and u(k) applied over
 [k, k+1), so the plant is the exact-ZOH discrete model ``G(z) = C (zI − A)⁻¹ B`` (legs per
@@ -9,7 +9,7 @@ k_p (e(k) − e(k−1))`` is ``K(z) = k_i Ts z/(z − 1) + k_p (1 − z⁻¹)``.
 The loop is broken at one leg i with the other five closed:
 ``l_i = Lo_ii − Lo_io (I + Lo_oo)⁻¹ Lo_oi``, ``Lo = diag(K) G``. Its response on a dense
 grid becomes a python-control FRD, and ``control.stability_margins`` on that FRD gives
-the margins (the spec found the state-space route unreliable for this 30-state loop).
+the margins (we found the state-space route unreliable for this 30-state loop).
 
 "f Hz" means ``k_i = 2π f / g_ii``, g_ii the leg's own DC gain including its k_amp trim.
 """
@@ -46,7 +46,7 @@ class LegMargins:
 
 
 def leg_dc_gains(params: StageParameters) -> np.ndarray:
-    """g_ii: each leg's own DC elongation per volt (m/V), k_amp included (spec §3, §5)."""
+    """g_ii: each leg's own DC elongation per volt (m/V), k_amp included (docs/model.md §3, §5)."""
     dyn = StageDynamics(params)
     return np.diag(dyn.T @ dyn.static_gain).copy()
 

@@ -1,4 +1,4 @@
-"""Steady-state Kalman filter with integrating input disturbances (spec MODEL.md §5, "State").
+"""Steady-state Kalman filter with integrating input disturbances (docs/model.md §5, "State").
 
 Observer model on ξ = [x_m; d] (design model states plus six input disturbances, V):
 

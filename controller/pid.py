@@ -1,4 +1,4 @@
-"""Leg-space PI(D) baseline (spec MODEL.md §5, "PID baseline").
+"""Leg-space PI(D) baseline (docs/model.md §5, "PID baseline").
 
 Six loops on the leg error ``e(k) = T (r(k) − q_meas(k))`` (m):
 
@@ -114,7 +114,7 @@ class PID:
 
     @staticmethod
     def check_snapshot(state: dict[str, np.ndarray]) -> None:
-        """Refuse a snapshot the PID cannot continue from (INTERFACES.md §5): u and e finite."""
+        """Refuse a snapshot the PID cannot continue from (docs/interfaces.md §5): u and e finite."""
         u, e = np.asarray(state["u"], float), np.asarray(state["e"], float)
         for i in range(6):
             if not (np.isfinite(u[i]) and np.isfinite(e[i])):

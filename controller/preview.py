@@ -1,4 +1,4 @@
-"""Reference preview buffer (spec MODEL.md §5 "Preview"; INTERFACES.md §2).
+"""Reference preview buffer (docs/model.md §5 "Preview"; docs/interfaces.md §2).
 
 With lead L the reference source outputs r(t_k + L Ts) at sample k. The controller keeps
 the last L+1 references it received, so its window is r(t_k) … r(t_k + L) (oldest to

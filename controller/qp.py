@@ -1,4 +1,4 @@
-"""The constrained move of the DMPC as an OSQP problem in x = ΔU (spec MODEL.md §5, eq 18).
+"""The constrained move of the DMPC as an OSQP problem in x = ΔU (docs/model.md §5, eq 18).
 
 .. math::
 

@@ -1,4 +1,4 @@
-"""A pose reference from a CSV file, validated row by row (spec MODEL.md §0, §3; INTERFACES.md §3).
+"""A pose reference from a CSV file, validated row by row (docs/model.md §0, §3; docs/interfaces.md §3).
 
 Header ``time, x, y, alpha, theta_x, theta_y, z`` (SI, about home). Every refusal names
 the file, the data row (and its line) and the column: an unknown, missing or repeated
@@ -63,7 +63,7 @@ def validate(
 
     Refused, naming the data row (1-based) and column: a missing, unknown or repeated
     column; a non-number, NaN or inf; a time not strictly after the previous row's; a
-    time after ``max_duration_s`` (the run's step limit × its step, INTERFACES.md §1); a
+    time after ``max_duration_s`` (the run's step limit × its step, docs/interfaces.md §1); a
     pose outside ±stroke/2 of its own axis (§3); a pose whose static leg voltages
     (V_b + G⁻¹ q) leave V_min … V_max; and a file without data rows. ``lines[r]`` is the
     file line of data row r (row 0: the header) when the caller knows it.

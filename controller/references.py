@@ -1,9 +1,9 @@
 """Pose references: what a reference is, and what every reference shares.
 
-Spec MODEL.md §0 (pose order, every reference centred on home), §3 (static inverse,
-strokes); INTERFACES.md §2 (lead). The direct loop, the Trajectory FMU and the harness
+Spec docs/model.md §0 (pose order, every reference centred on home), §3 (static inverse,
+strokes); docs/interfaces.md §2 (lead). The direct loop, the Trajectory FMU and the harness
 use these; the references themselves come from :mod:`controller.catalogue` (E1 … E10
-of MODEL.md §6) and :mod:`controller.reference_csv` (a CSV file).
+of docs/model.md §6) and :mod:`controller.reference_csv` (a CSV file).
 
 - :class:`Reference`: r(t) (SI, pose order, about home), vectorised, with what scoring
   needs to know of its structure (steps, staircase, segments, E2's voltages);
@@ -87,7 +87,7 @@ class Reference:
 
     ``kind`` is how :mod:`harness.metrics` scores it: ``tracking`` (window after the
     first period), ``segments`` (E6: each axis in its own segment), ``steps`` (E1),
-    ``strokes`` (E2), ``staircase`` (E3); the scoring constants of spec §6 are the
+    ``strokes`` (E2), ``staircase`` (E3); the scoring constants of docs/model.md §6 are the
     harness's (:mod:`harness.policy`).
     """
 
@@ -148,7 +148,7 @@ class LeadingReference:
 
 
 # ---------------------------------------------------------------------------------
-# static inverse (spec §3)
+# static inverse (docs/model.md §3)
 
 
 def g_inverse(params: StageParameters) -> np.ndarray:
@@ -163,7 +163,7 @@ def static_leg_voltages(params: StageParameters, poses: np.ndarray) -> np.ndarra
 
 
 def stroke_voltages(params: StageParameters, sign: float = 1.0) -> dict[str, np.ndarray]:
-    """Per-DOF extreme leg voltages of spec §3: V_b ± ΔV, ΔV the G⁻¹ column scaled to 50 V.
+    """Per-DOF extreme leg voltages of docs/model.md §3: V_b ± ΔV, ΔV the G⁻¹ column scaled to 50 V.
 
     ``sign`` = +1 (default) gives the + extreme (pose +stroke/2 on that DOF), −1 the − one.
     """
@@ -239,12 +239,12 @@ def smoothstep5(u: np.ndarray) -> np.ndarray:
 
 
 def ramp_in(reference: Reference, ramp_s: float, start_pose: tuple[float, ...] = (0.0,) * 6) -> Reference:
-    """``reference`` blended in from ``start_pose`` (default home, MODEL.md §0) over ``ramp_s``.
+    """``reference`` blended in from ``start_pose`` (default home, docs/model.md §0) over ``ramp_s``.
 
     r_S(t) = p₀ + s(t / S) · (r(t) − p₀), s = :func:`smoothstep5`: p₀ at t ≤ 0, r(t)
     itself from t = S on, and in between a blend with continuous position, velocity
     and acceleration at both ends (r being smooth). The Trajectory FMU (parameter
-    ``ramp_in_s``) and the direct loop use this function; a lead (INTERFACES.md §2)
+    ``ramp_in_s``) and the direct loop use this function; a lead (docs/interfaces.md §2)
     reads the blended reference ahead. Scoring compares with the raw ``reference``
     from S on. ``ramp_s`` = 0 returns ``reference`` itself.
     """

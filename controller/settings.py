@@ -1,6 +1,6 @@
 """Controller settings: frozen, validated records built from the parameter file.
 
-Spec MODEL.md §5 (DMPC defaults, PID tunings), INTERFACES.md §1 (sample time, loop
+Spec docs/model.md §5 (DMPC defaults, PID tunings), docs/interfaces.md §1 (sample time, loop
 timing), §2 (preview), §3 (``output_scale``). Every default comes from the parameter
 file: the controllers' sections through :mod:`controller.defaults`, the plant's voltage
 range and amplifier through its records; ``from_parameters(params, **overrides)``
@@ -78,7 +78,7 @@ def _apply(obj: Any, overrides: dict[str, Any]) -> Any:
 
 @dataclass(frozen=True)
 class DMPCSettings:
-    """Settings of the DMPC (spec MODEL.md §5; INTERFACES.md §1-§3, §5).
+    """Settings of the DMPC (docs/model.md §5; docs/interfaces.md §1-§3, §5).
 
     Attributes
     ----------
@@ -260,7 +260,7 @@ TUNINGS = ("margins", "paper")
 
 @dataclass(frozen=True)
 class PIDSettings:
-    """Settings of the leg-space PI(D) baseline (spec MODEL.md §5, "PID baseline").
+    """Settings of the leg-space PI(D) baseline (docs/model.md §5, "PID baseline").
 
     Attributes
     ----------

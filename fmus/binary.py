@@ -1,7 +1,7 @@
 """Build our own FMI 2.0 binary for pythonfmu FMUs and put it into an FMU.
 
 pythonfmu 0.7.0's linux64 binary corrupts the heap at process exit in C hosts (see
-shared/spec/TOOLCHAIN.md, section "pythonfmu"). Ours is the FMI 2.0 glue
+docs/toolchain.md §1). Ours is the FMI 2.0 glue
 (``fmus/c/s6d_fmi2.c``: entry points, state machine, GUID, FMU-state container) over the
 Python model hooks (``fmus/c/s6d_pymodel.c``), which drive the same Python slave class and
 never finalize Python. This module compiles it and puts it into a built ``.fmu``.
@@ -67,7 +67,7 @@ def build_binary(out_path: Path, *, guid: str, extra_flags: Sequence[str] = ()) 
     """Compile our FMI 2.0 binary for the Python FMUs (:data:`SOURCES`) into ``out_path``.
 
     ``guid`` is compiled in: ``fmi2Instantiate`` refuses another GUID, and resources
-    whose ``fmu_guid.txt`` names another (INTERFACES.md §5). ``extra_flags`` are appended
+    whose ``fmu_guid.txt`` names another (docs/interfaces.md §5). ``extra_flags`` are appended
     to gcc's command line (tests use ``-DPYFMI2_EXPECT_MINOR=99`` to provoke the
     interpreter-version check).
 

@@ -9,11 +9,11 @@ untouched.
 For each Python FMU: stage the project's packages (``plant_model``, ``controller`` and the
 adapters) verbatim under the versioned package name ``stage6dof_v0_1_0`` — they import
 each other relatively, so no source text is rewritten; FMUs loaded into one interpreter
-share one ``sys.modules`` (TOOLCHAIN.md) — write the slave module that names the
+share one ``sys.modules`` (docs/toolchain.md) — write the slave module that names the
 adapter, let pythonfmu write the model description and the resources, then make the
 archive reproducible (:mod:`.archive`: GUID from the content, fixed zip metadata) and put
 our own FMI 2.0 binary, which carries that GUID, in place of pythonfmu's linux64 one
-(``fmus/c``; TOOLCHAIN.md says why). pythonfmu's win64 binary is left out: it has none of
+(``fmus/c``; docs/toolchain.md says why). pythonfmu's win64 binary is left out: it has none of
 our binary's guarantees (state machine, GUID check, clean teardown).
 """
 

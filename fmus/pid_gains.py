@@ -1,6 +1,6 @@
 """The PID's margins-rule gains of the nominal loop, computed at build time (both FMU kinds ship them).
 
-The margins search (python-control on the loop's frequency response, spec MODEL.md §5)
+The margins search (python-control on the loop's frequency response, docs/model.md §5)
 takes seconds; the build runs it once per parameter file and writes the result into the
 FMU's resources, keyed on the file's SHA-256 (fmus/adapters/controllers.py reads it).
 """

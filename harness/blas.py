@@ -1,4 +1,4 @@
-"""One BLAS/OpenMP thread in every process that runs or scores co-simulations (INTERFACES.md §4).
+"""One BLAS/OpenMP thread in every process that runs or scores co-simulations (docs/interfaces.md §4).
 
 A multi-threaded BLAS splits a matrix product among its threads, and the split changes
 the order of the additions: the same run gives numbers that differ in the last bits

@@ -100,7 +100,10 @@ def _gains(result: FitResult) -> list[str]:
         lines.append(f"| {i + 1} | {p * 1e6:.5f} µm/V | {f * 1e6:.5f} µm/V | {100 * (f / p - 1):+.2f} % |")
     width_p, width_f = loop_width_pct(result.prior), loop_width_pct(result.params)
     if width_p is not None and width_f is not None:
-        lines += ["", f"Hysteresis loop width (0 … 100 V, spec §4): prior {width_p:.2f} %, fitted {width_f:.2f} %."]
+        lines += [
+            "",
+            f"Hysteresis loop width (0 … 100 V, docs/model.md §4): prior {width_p:.2f} %, fitted {width_f:.2f} %.",
+        ]
     return lines + [""]
 
 

@@ -1,4 +1,4 @@
-"""FMI 3.0 variables as the scalars the master wires, records and scores (INTERFACES.md §5).
+"""FMI 3.0 variables as the scalars the master wires, records and scores (docs/interfaces.md §5).
 
 An FMI 3.0 FMU of ours has array variables — ``V[6]``, ``pose[6]``, ``pose_meas[6]``,
 ``pose_ref[6]``, ``delta[6]`` — where the FMI 2.0 kind has six scalars. The master sees

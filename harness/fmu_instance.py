@@ -1,7 +1,7 @@
 """One FMU instance on fmpy's low-level FMI 2.0 API, with a preallocated ctypes hot path.
 
 fmpy's list-based methods cost ~1.7 µs per call more than raw ctypes with arrays built
-once (TOOLCHAIN.md); the master's loop calls :meth:`set_real`, :meth:`do_step`,
+once (docs/toolchain.md); the master's loop calls :meth:`set_real`, :meth:`do_step`,
 :meth:`get_real` and :meth:`get_int`, which use the arrays below and check every status.
 Log messages from the FMU are kept (the last ``log_limit``) to explain a failure.
 """

@@ -1,4 +1,4 @@
-"""metrics.json, stats and summaries: JSON without NaN (INTERFACES.md §6), written atomically."""
+"""metrics.json, stats and summaries: JSON without NaN (docs/interfaces.md §6), written atomically."""
 
 from __future__ import annotations
 

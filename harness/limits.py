@@ -1,4 +1,4 @@
-"""The harness's bounds on work: how many macro steps one run may take (INTERFACES.md §1).
+"""The harness's bounds on work: how many macro steps one run may take (docs/interfaces.md §1).
 
 A run of ``stop / step`` steps above :data:`DEFAULT_MAX_STEPS` (10^8: ~2.8 h of
 simulated time at 10 kHz, hours of wall time) is refused before any FMU is loaded,

@@ -1,4 +1,4 @@
-"""Scores of one run (pure numpy): spec MODEL.md §6, INTERFACES.md §6.
+"""Scores of one run (pure numpy): docs/model.md §6, docs/interfaces.md §6.
 
 Input is plain arrays — ``t`` (N,), ``reference`` r(t_k) (N, 6), ``pose_measured`` and
 ``pose_true`` (N, 6) — from the direct loop or the FMU harness alike, plus the scenario's

@@ -1,4 +1,4 @@
-"""What the paper reports (spec MODEL.md §6 table), for the report's side-by-side columns.
+"""What the paper reports (docs/model.md §6 table), for the report's side-by-side columns.
 
 These are the paper's published results, not model constants: the simulation never
 reads them. Errors in % of the reference's peak-to-peak range; settling in s; strokes SI.

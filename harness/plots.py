@@ -1,4 +1,4 @@
-"""Plots of one run (µm/µrad at this presentation edge only, spec §0).
+"""Plots of one run (µm/µrad at this presentation edge only, docs/model.md §0).
 
 reference vs response per moving axis, error over time, the XY/XZ/YZ path, E1's step
 responses with the settling band (±2 %, :class:`harness.policy.HarnessPolicy`), E3's staircase.

@@ -1,12 +1,12 @@
 """What the harness decides, not the models: its entries of the parameter file and the start check.
 
-- :class:`HarnessPolicy`: the preview the harness runs the DMPC with (MODEL.md §5,
-  INTERFACES.md §2: ``harness_preview_samples`` in ``[dmpc]``) and the scoring
-  constants of MODEL.md §6 (``[experiments]``): E1's settling band and the guard before
+- :class:`HarnessPolicy`: the preview the harness runs the DMPC with (docs/model.md §5,
+  docs/interfaces.md §2: ``harness_preview_samples`` in ``[dmpc]``) and the scoring
+  constants of docs/model.md §6 (``[experiments]``): E1's settling band and the guard before
   the next move, E3's averaging window and its σ factor. :mod:`harness.metrics` scores
   with them.
 - :func:`start_offsets`: a reference whose first pose is away from the stage (more than
-  :data:`START_OFFSET_SIGMAS` σ of the sensor noise, MODEL.md §4) makes the harness warn.
+  :data:`START_OFFSET_SIGMAS` σ of the sensor noise, docs/model.md §4) makes the harness warn.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from ..plant_model.parameters import SectionRecord, StageParameters, load_parame
 
 __all__ = ["HarnessPolicy", "START_OFFSET_SIGMAS", "start_offsets", "shipped_policy"]
 
-# A reference's first pose this many sensor-noise σ (MODEL.md §4) away from the stage's
+# A reference's first pose this many sensor-noise σ (docs/model.md §4) away from the stage's
 # initial pose (home) on an axis "starts away from the stage" (the harness warns).
 START_OFFSET_SIGMAS = 3.0
 
@@ -49,7 +49,7 @@ def start_offsets(
 ) -> tuple[dict[str, float], tuple[str, ...]]:
     """r(0) − the stage's initial pose per axis, and the axes where it exceeds 3σ of the sensor noise.
 
-    σ per axis is the parameter file's ``noise_sigma`` (MODEL.md §4); the threshold is
+    σ per axis is the parameter file's ``noise_sigma`` (docs/model.md §4); the threshold is
     :data:`START_OFFSET_SIGMAS` σ.
     """
     offset = reference(0.0) - np.asarray(start_pose, dtype=float)

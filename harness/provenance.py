@@ -1,4 +1,4 @@
-"""Provenance of a run (INTERFACES.md §6): seeds, parameter-file hash, FMU GUIDs, versions, commit.
+"""Provenance of a run (docs/interfaces.md §6): seeds, parameter-file hash, FMU GUIDs, versions, commit.
 
 Besides the parameter file the run scores against, the SHA-256 of the parameter file each
 FMU carries (``resources/stage6dof.toml``, read from the archive): FMUs built from another

@@ -1,6 +1,6 @@
 """Recorded rows in preallocated numpy blocks, handed block by block to writers and scorers.
 
-Off the hot path (INTERFACES.md §6: every step by default, a minute at 10 kHz is
+Off the hot path (docs/interfaces.md §6: every step by default, a minute at 10 kHz is
 600 000 rows):
 
 - A row is captured by copying the master's ctypes output buffers whole into the

@@ -1,6 +1,6 @@
-"""``stage6dof reproduce``: every experiment with every controller, and the report (MODEL.md §6).
+"""``stage6dof reproduce``: every experiment with every controller, and the report (docs/model.md §6).
 
-E1-E10 of spec §6 with the four controllers (PID ``paper``, PI ``margins``, DMPC in the
+E1-E10 of docs/model.md §6 with the four controllers (PID ``paper``, PI ``margins``, DMPC in the
 paper's form, DMPC with preview; E2 is open loop), co-simulated through the FMUs by our
 master in worker processes, then ``report.md`` and its HTML twin ``report.html``: the
 paper-vs-simulation tables, the assumptions, where and why the simulation differs
@@ -190,11 +190,11 @@ def _e3_table(results: dict) -> tuple[list[str], list[list[str]]]:
 DIFFERENCES = [
     "The paper's strokes cannot all hold with symmetric kinematics (X < Y stroke; the tilt strokes against the "
     "Z stroke unless Tz ≈ 86 mm): r, Tz and the per-channel k_amp trims are a compromise that keeps every stroke "
-    "within 10 % (spec §3); E2 compares the simulated strokes with both.",
+    "within 10 % (docs/model.md §3); E2 compares the simulated strokes with both.",
     "Table I's modes 5, 8 and 9 (ring yaw, lateral modes of the ring) lie outside a 6-DOF rigid-body model.",
     "The plant adds what the paper's linear model leaves out: Bouc-Wen hysteresis (12.3 % loop), creep, amplifier "
-    "low-pass and slew limit, sensor noise, 16-bit quantisation and a ±1 % misalignment (spec §4). The DMPC's design "
-    "model is the linear plant; its observer sees only the measured pose.",
+    "low-pass and slew limit, sensor noise, 16-bit quantisation and a ±1 % misalignment (docs/model.md §4). "
+    "The DMPC's design model is the linear plant; its observer sees only the measured pose.",
     "Measured-pose errors have a floor from the sensor noise (about 0.4 % of a 5 µm range over 1 s); true-pose "
     "errors include the misalignment, which the controller cannot see (up to ~0.5 % in two-axis tests).",
     "The paper's PID numbers are matched by the 'paper' tuning (25 Hz integral loops); the fair baseline is the PI "
@@ -203,8 +203,8 @@ DIFFERENCES = [
     "measured pose jitters by several nrad within a hold; the smallest steps (20 nrad θx, 25 nrad θy) then fail the "
     "3σ criterion that the slow paper-tuned PID passes. The previewing DMPC starts each next step about 1 ms "
     "early, inside the 10 ms window that is scored, and loses one step per axis that way.",
-    "Reference amplitudes and frequencies marked 'assumed' in spec §6 (E1 step height, E4/E5/E6 amplitudes and "
-    "1 Hz, E9's 5 s lap) are our choices where the paper gives none.",
+    "Reference amplitudes and frequencies marked 'assumed' in docs/model.md §6 (E1 step height, E4/E5/E6 "
+    "amplitudes and 1 Hz, E9's 5 s lap) are our choices where the paper gives none.",
 ]
 
 
@@ -304,7 +304,7 @@ def write_report(out: Path, results: dict, experiments: list[str]) -> Path:
         (
             "p",
             "Errors are max |r − y| after the first period, in % of the reference's peak-to-peak range, "
-            "for the measured pose (what the controller sees) and the true pose (spec §6). The paper's "
+            "for the measured pose (what the controller sees) and the true pose (docs/model.md §6). The paper's "
             "column is what it reports (DMPC, or PID where it gives one).",
         )
     )

@@ -2,13 +2,13 @@
 
 ``DIR/timeseries.csv`` (or ``.arrows`` / ``.parquet`` with ``record_format``, written
 block by block by the master's recorder), ``DIR/metrics.json`` (the keys, SI
-units and provenance of INTERFACES.md §6) and the plots. The scores come from the blocks
+units and provenance of docs/interfaces.md §6) and the plots. The scores come from the blocks
 the recorder hands the scorer during the run (:class:`harness.scoring.BlockScorer`), the
 plots from a thinned copy kept beside it: neither reads the file back. A failing run
 still writes both files: the rows up to the failure and ``status: "error"`` with the
 reason.
 
-A CSV reference whose first pose lies more than 3σ of the sensor noise (MODEL.md §4)
+A CSV reference whose first pose lies more than 3σ of the sensor noise (docs/model.md §4)
 from the stage's initial pose (home) on some axis gets one line on stderr naming the
 axes and offsets (unless a window start or a ramp-in was given); ``metrics.json`` holds
 the offsets (``reference_start_offset``, ``reference_start_offset_axes``).

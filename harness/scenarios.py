@@ -1,9 +1,9 @@
 """The closed loop of our FMUs as a system description, per experiment and controller.
 
 Trajectory → controller (DMPC or PID) → StagePlant, connected by name, stepped in the
-order controller, plant, trajectory (INTERFACES.md §1). The DMPC's ``preview_samples``
+order controller, plant, trajectory (docs/interfaces.md §1). The DMPC's ``preview_samples``
 and the Trajectory's ``lead_samples`` are set to the same L (§2). E2 is open loop: the
-plant alone, its inputs driven by the stroke voltages of spec §3.
+plant alone, its inputs driven by the stroke voltages of docs/model.md §3.
 """
 
 from __future__ import annotations
@@ -82,7 +82,7 @@ class RunSpec:
         if self.scenario == "reference" and self.reference_csv is None:
             raise HarnessError("scenario 'reference' needs --reference FILE.csv")
         number = 0 if self.scenario == "reference" else scenario_number(self.scenario)
-        controller = "none" if number == 2 else self.controller  # E2 is open loop (spec §6)
+        controller = "none" if number == 2 else self.controller  # E2 is open loop (docs/model.md §6)
         preview = self.preview
         if preview is None:
             preview = HarnessPolicy.of(params).harness_preview_samples if controller == "dmpc" else 0
@@ -155,7 +155,7 @@ def reference_for(spec: RunSpec, params: StageParameters) -> Reference:
 
 def score_window(window_start_s: float | None, reference: Reference, ramp_in_s: float = 0.0) -> float | None:
     """Where the error window starts: ``window_start_s`` (None: the scoring default, the
-    first period), and never before the end of a ramp-in (INTERFACES.md §6)."""
+    first period), and never before the end of a ramp-in (docs/interfaces.md §6)."""
     if not ramp_in_s:
         return window_start_s
     w = window_start_s if window_start_s is not None else float(reference.period_s or 0.0)
@@ -245,7 +245,7 @@ def input_functions(
     return {f"plant.V_{i + 1}": leg(i) for i in range(6)}
 
 
-# The report's four controllers (spec §6): PID paper, PI margins, DMPC paper form, DMPC with preview.
+# The report's four controllers (docs/model.md §6): PID paper, PI margins, DMPC paper form, DMPC with preview.
 REPORT_CONTROLLERS: tuple[RunSpec, ...] = (
     RunSpec("e1", "pid", pid_tuning="paper", label="pid-paper"),
     RunSpec("e1", "pid", pid_tuning="margins", label="pi-margins"),

@@ -2,7 +2,7 @@
 
 The master's rows hold the FMUs' outputs at t_k; the reference r(t_k) comes from the
 reference library at the same times (never the led output the controller read,
-INTERFACES.md §2). :class:`BlockScorer` is a recorder sink (:mod:`harness.recorder`):
+docs/interfaces.md §2). :class:`BlockScorer` is a recorder sink (:mod:`harness.recorder`):
 it scores the blocks the recorder hands it, never reading the file back. Tracking runs
 are accumulated block by block, so a minute at 10 kHz is scored with flat memory (the
 formulas of :func:`harness.metrics.axis_errors`, sums of squares added per block); the
@@ -120,7 +120,7 @@ _ENTRIES = (
 
 
 class BlockScorer:
-    """A recorder sink that scores the run from the blocks it is handed (INTERFACES.md §6).
+    """A recorder sink that scores the run from the blocks it is handed (docs/interfaces.md §6).
 
     ``window_start`` None: the reference's first period (0 without one), as
     :func:`harness.metrics.score`, and its ``policy`` (None: the shipped file's).

@@ -1,10 +1,10 @@
-"""SSP 1.0 export of the closed loop (README "SSP"; INTERFACES.md §1, §5): an ``.ssp`` that fmpy and libcosim load.
+"""SSP 1.0 export of the closed loop (README "SSP"; docs/interfaces.md §1, §5): an ``.ssp`` that fmpy and libcosim load.
 
 The archive holds ``SystemStructure.ssd`` and the three FMUs under ``resources/``. Only
 connected connectors are declared (fmpy's SSP simulator sets every declared input from
 its connector each step). Parameter bindings carry the run's parameters (libcosim
 honours them; fmpy's simulator ignores them: pass :func:`parameter_set` to it). The
-step is in the OSP annotation and in ``DefaultExperiment`` (libcosim, TOOLCHAIN.md).
+step is in the OSP annotation and in ``DefaultExperiment`` (libcosim, docs/toolchain.md).
 """
 
 from __future__ import annotations

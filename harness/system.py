@@ -1,4 +1,4 @@
-"""System descriptions: FMUs, parameters, connections, step, stop, coupling (INTERFACES.md §1).
+"""System descriptions: FMUs, parameters, connections, step, stop, coupling (docs/interfaces.md §1).
 
 A description is built in Python or read from TOML::
 
@@ -6,7 +6,7 @@ A description is built in Python or read from TOML::
     step = 1e-4            # communication step, s
     stop = 1.0             # stop time, s
     coupling = "gauss-seidel"          # or "jacobi"
-    order = ["controller", "plant", "trajectory"]   # Gauss-Seidel order (INTERFACES.md §1)
+    order = ["controller", "plant", "trajectory"]   # Gauss-Seidel order (docs/interfaces.md §1)
     max_steps = 100000000  # stop / step above it is refused (harness.limits)
 
     [components.plant]
@@ -416,7 +416,7 @@ def _parameter_value(desc: SystemDescription, variables: dict, comp: str, name: 
 
 
 def _check_steps(desc: SystemDescription, models: dict, variables: dict) -> list[str]:
-    """An FMU with a ``sample_time`` parameter refuses another step (INTERFACES.md §1)."""
+    """An FMU with a ``sample_time`` parameter refuses another step (docs/interfaces.md §1)."""
     problems = []
     for comp in variables:
         if "sample_time" in variables[comp] and variables[comp]["sample_time"].causality == "parameter":
@@ -437,7 +437,7 @@ def _check_preview(desc: SystemDescription, variables: dict, wiring: list) -> li
             preview = _parameter_value(desc, variables, tc, "preview_samples")
             if lead != preview:
                 problems.append(
-                    f"{tc}.preview_samples = {preview} differs from {sc}.lead_samples = {lead} (INTERFACES.md §2)"
+                    f"{tc}.preview_samples = {preview} differs from {sc}.lead_samples = {lead} (docs/interfaces.md §2)"
                 )
                 break
     seen = set()

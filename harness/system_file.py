@@ -4,7 +4,7 @@ Sections ``[system]``, ``[components.NAME]`` and ``[[connections]]`` only; withi
 only the documented keys (README "System descriptions"), each of its type: an unknown
 key or section is refused with a "did you mean", a wrong type naming the key and the
 value — never a silent default. Values are checked further by
-:func:`harness.system.check_system` against the FMUs (INTERFACES.md §1).
+:func:`harness.system.check_system` against the FMUs (docs/interfaces.md §1).
 """
 
 from __future__ import annotations

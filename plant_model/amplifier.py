@@ -1,4 +1,4 @@
-"""Voltage amplifiers: first-order low-pass, then slew limit, then clip (spec MODEL.md §4, §5).
+"""Voltage amplifiers: first-order low-pass, then slew limit, then clip (docs/model.md §4, §5).
 
 Per leg and per (sub-)step of length dt with the command ``c`` held:
 

@@ -1,4 +1,4 @@
-"""Rate-independent Bouc-Wen hysteresis in the voltage domain, integrated exactly (spec MODEL.md §4).
+"""Rate-independent Bouc-Wen hysteresis in the voltage domain, integrated exactly (docs/model.md §4).
 
 ``dh = α dV − β |dV| h − γ dV |h|`` (at h = 0, sgn h = sgn dV). For fixed signs
 s = sgn dV and sgn h the equation is linear in h: with ``λ = β s + γ sgn h``,
@@ -12,7 +12,7 @@ there and continued with λ = (β + γ) s. No sub-steps, so the response is cont
 the command (a µV change of the command changes h by O(µV)).
 
 The force of the stage uses the voltage-equivalent drive ``κ [(V − V_b) − (h − h_0)]``
-(spec §2 eq 11 about home). κ and h_0 are derived from the coefficients here, never
+(docs/model.md §2 eq 11 about home). κ and h_0 are derived from the coefficients here, never
 stored in the parameter file: :func:`initial_state` (h_0), :func:`loop_gain` (κ),
 :func:`loop_width` (the loop's width, spec: 12.3 %).
 """
@@ -63,7 +63,7 @@ class BoucWenCoefficients:
 
 
 def advance_h(h: float, dv: float, c: BoucWenCoefficients) -> float:
-    """h after a monotone voltage change ``dv`` from state ``h`` (exact, spec §4).
+    """h after a monotone voltage change ``dv`` from state ``h`` (exact, docs/model.md §4).
 
     Closed form per segment: ``h + (h − α/λ)(e^(−λ dv) − 1)`` (``h + α dv`` when λ = 0),
     split once at the zero crossing of h when sgn h ≠ sgn dv; at h = 0, sgn h = sgn dv.
@@ -129,7 +129,7 @@ class BoucWen:
 
 
 def initial_state(c: BoucWenCoefficients, v_min: float, v_bias: float) -> float:
-    """h_0: h after a first ``v_min → v_bias`` ramp from h = 0 (spec §4: 6.485 V)."""
+    """h_0: h after a first ``v_min → v_bias`` ramp from h = 0 (docs/model.md §4: 6.485 V)."""
     return advance_h(0.0, v_bias - v_min, c)
 
 
@@ -148,7 +148,7 @@ def periodic_loop(c: BoucWenCoefficients, v_min: float, v_max: float, tol: float
 
 
 def loop_gain(c: BoucWenCoefficients, v_min: float, v_max: float) -> float:
-    """κ = span / (span − Δh) with Δh = h(v_max) − h(v_min) on the periodic loop (spec §4: 1.168).
+    """κ = span / (span − Δh) with Δh = h(v_max) − h(v_min) on the periodic loop (docs/model.md §4: 1.168).
 
     With it the drive ``κ [(V − V_b) − (h − h_0)]`` spans the same ``v_max − v_min``
     V-equivalent over the periodic loop as the linear plant does, so §3's strokes hold.

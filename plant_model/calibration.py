@@ -1,4 +1,4 @@
-"""Calibration: derive the fitted parameter rows from the paper's targets (spec MODEL.md §3).
+"""Calibration: derive the fitted parameter rows from the paper's targets (docs/model.md §3).
 
 - exactly, from the hinge-only modes (k_s = 0, Table I) and the paper's numbers:
   k_jz (FEA load stiffness 19.42 N/µm ÷ 3), m_z (z mode), k_ja (α mode), I_x = I_y and k_t
@@ -31,7 +31,7 @@ from .parameters import StageParameters, load_parameters, write_parameter_file
 
 __all__ = ["TARGETS", "fit_exact_rows", "calibrate", "residuals", "write_calibrated", "main"]
 
-#: The paper's reported numbers the calibration aims at (spec MODEL.md §3, paper Table I and
+#: The paper's reported numbers the calibration aims at (docs/model.md §3, paper Table I and
 #: §5). Targets, not model constants: the model's values are fitted to them.
 TARGETS: Mapping[str, object] = MappingProxyType(
     {
@@ -96,7 +96,7 @@ def fit_exact_rows(p: StageParameters, targets: Mapping[str, object] = TARGETS) 
 
 
 def residuals(p: StageParameters, targets: Mapping[str, object] = TARGETS) -> np.ndarray:
-    """log(model stroke / paper stroke) for the six DOFs (linear static plant, spec §3)."""
+    """log(model stroke / paper stroke) for the six DOFs (linear static plant, docs/model.md §3)."""
     return np.log(StageDynamics(p).strokes() / np.asarray(targets["strokes"], dtype=float))
 
 

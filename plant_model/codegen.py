@@ -10,7 +10,7 @@ literal: this module writes ``s6d_plant_config.h`` from a parameter set at build
   (``repr`` of each float: the shortest decimal that reads back as the same double);
 - ``S6D_PLANT_PARAM_TABLE``: the name table of *every* entry of the file (name, kind,
   per-entry rule, length, offset in ``s6d_plant_params`` or −1 for an entry the plant
-  does not use), which the override parser reads (INTERFACES.md §5);
+  does not use), which the override parser reads (docs/interfaces.md §5);
 - sizes: ``S6D_PLANT_CREEP_LAGS`` (creep lags per leg), ``S6D_PLANT_NOISE_BLOCK``
   (:data:`plant_model.plant.NOISE_BLOCK`), ``S6D_PLANT_PARAM_COUNT``.
 """
@@ -88,7 +88,7 @@ def plant_header(params: StageParameters) -> str:
         f"#define S6D_PLANT_NOISE_BLOCK {NOISE_BLOCK}",
         f"#define S6D_PLANT_PARAM_COUNT {len(entries)}",
         "",
-        "/* Every plant entry of the parameter file (MODEL.md §1-§4), SI units. */",
+        "/* Every plant entry of the parameter file (docs/model.md §1-§4), SI units. */",
         "typedef struct {",
         *(_member(n, entries[n]) for n in plant),
         "    unsigned char overridden[S6D_PLANT_PARAM_COUNT]; /* entry i of the table set by an override */",

@@ -1,4 +1,4 @@
-"""Conventions every part of stage6dof shares (INTERFACES.md §1, §3, §5).
+"""Conventions every part of stage6dof shares (docs/interfaces.md §1, §3, §5).
 
 The bottom of the layers: this module imports nothing of the project and nothing
 numerical, so the FMUs (which carry ``plant_model``), the controllers, the harness, the
@@ -7,9 +7,9 @@ HIL bridge, the sweeps, the benchmarks and the tests all take their names from h
 - :data:`VERSION` — the project's version; ``pyproject.toml`` reads it from here
   (``[tool.setuptools.dynamic]``), so an FMU's host, which does not have the project
   installed, still knows which version built the FMU.
-- pose axes and the FMU variable names built from them (spec MODEL.md §0);
-- the coupling names of the master (INTERFACES.md §1);
-- the largest reference preview (INTERFACES.md §2);
+- pose axes and the FMU variable names built from them (docs/model.md §0);
+- the coupling names of the master (docs/interfaces.md §1);
+- the largest reference preview (docs/interfaces.md §2);
 - the FMI type names and the Python type a value of each travels as (:func:`fmi_value`);
 - the one list of our FMUs (:data:`FMU_NAMES`; each one's interface is
   ``fmus/interfaces/<fmu>.py``) and of the FMU kinds (:data:`FMU_KINDS`; what each kind is:
@@ -54,10 +54,10 @@ __all__ = [
 PROJECT = "stage6dof"
 VERSION = "0.1.0"
 # The packages as carried inside an FMU: FMUs loaded into one interpreter share one
-# ``sys.modules``, so the name carries the project's version (TOOLCHAIN.md, pythonfmu).
+# ``sys.modules``, so the name carries the project's version (docs/toolchain.md §1).
 FMU_PACKAGE = f"{PROJECT}_v" + VERSION.replace(".", "_")
 
-# Pose order everywhere (spec MODEL.md §0): alpha is the rotation about Z.
+# Pose order everywhere (docs/model.md §0): alpha is the rotation about Z.
 POSE_AXES = ("x", "y", "alpha", "theta_x", "theta_y", "z")
 POSE_UNITS = ("m", "m", "rad", "rad", "rad", "m")
 LEGS = tuple(range(1, 7))
@@ -71,7 +71,7 @@ GAUSS_SEIDEL = "gauss-seidel"
 JACOBI = "jacobi"
 COUPLINGS = (GAUSS_SEIDEL, JACOBI)
 
-# The largest preview L (INTERFACES.md §2): the DMPC FMU's preview_samples and Np, the
+# The largest preview L (docs/interfaces.md §2): the DMPC FMU's preview_samples and Np, the
 # Trajectory FMU's lead_samples, a sweep's preview.
 PREVIEW_MAX = 400
 
@@ -86,7 +86,7 @@ FMI_VALUE_TYPES: dict[str, str] = {
     "Boolean": "Boolean",
     "String": "String",
 }
-# Our FMI 2.0 variable types → the FMI 3.0 types of the same variables (INTERFACES.md §5).
+# Our FMI 2.0 variable types → the FMI 3.0 types of the same variables (docs/interfaces.md §5).
 FMI3_TYPES: dict[str, str] = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 
 

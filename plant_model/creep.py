@@ -1,4 +1,4 @@
-"""PEA creep: ``1 + Σ w_i/(τ_i s + 1)`` on each leg's free-strain deviation (spec MODEL.md §4).
+"""PEA creep: ``1 + Σ w_i/(τ_i s + 1)`` on each leg's free-strain deviation (docs/model.md §4).
 
 The input is the leg's voltage-equivalent drive about home (the hysteretic
 ``κ[(V − V_b) − (h − h_0)]``, or ``V − V_b`` with hysteresis off); the output is that

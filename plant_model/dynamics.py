@@ -1,4 +1,4 @@
-"""Linear dynamics of the stage (paper eqs 9-14, corrected; spec MODEL.md §2).
+"""Linear dynamics of the stage (paper eqs 9-14, corrected; docs/model.md §2).
 
 ``M q'' + C q' + K q = Tᵀ f``, ``f_i = k_s,i k_amp,i d_e u_i`` with ``u_i`` the
 voltage-equivalent drive of leg i about its bias (κ and hysteresis enter through u,
@@ -20,7 +20,7 @@ __all__ = ["StageDynamics", "DiscreteModel", "modes", "zoh"]
 
 @dataclass(frozen=True)
 class DiscreteModel:
-    """Exact zero-order-hold model ``x⁺ = Ad x + Bd u`` for step ``step_s`` (spec §2)."""
+    """Exact zero-order-hold model ``x⁺ = Ad x + Bd u`` for step ``step_s`` (docs/model.md §2)."""
 
     step_s: float
     Ad: np.ndarray
@@ -28,7 +28,7 @@ class DiscreteModel:
 
 
 def zoh(A: np.ndarray, B: np.ndarray, step_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order hold of ``x' = A x + B u`` over ``step_s``: the block matrix exponential (spec §2)."""
+    """Exact zero-order hold of ``x' = A x + B u`` over ``step_s``: the block matrix exponential (docs/model.md §2)."""
     import scipy.linalg  # here, not at import: the references and the run need no scipy
 
     n, m = B.shape
@@ -66,7 +66,7 @@ class StageDynamics:
         return np.diag([i.m_p, i.m_p, i.I_zp, i.I_x, i.I_y, i.m_z])
 
     def stiffness(self, with_peas: bool | None = None) -> np.ndarray:
-        """K = Tᵀ K_L T + k_t T_tᵀ T_t with k_a = k_ja + k_s,in, k_z = k_jz + k_s,out (spec §2)."""
+        """K = Tᵀ K_L T + k_t T_tᵀ T_t with k_a = k_ja + k_s,in, k_z = k_jz + k_s,out (docs/model.md §2)."""
         s = self.params.stiffness
         peas = self.with_peas if with_peas is None else with_peas
         k_a = s.k_ja + (s.k_s_in if peas else 0.0)
@@ -95,7 +95,7 @@ class StageDynamics:
 
     @cached_property
     def C(self) -> np.ndarray:
-        """Modal damping C = M Φ diag(2 ζ ω_i) Φᵀ M (spec §2)."""
+        """Modal damping C = M Φ diag(2 ζ ω_i) Φᵀ M (docs/model.md §2)."""
         f, phi = self._modes
         w = 2 * np.pi * f
         return self.M @ phi @ np.diag(2 * self.params.stiffness.zeta * w) @ phi.T @ self.M
@@ -117,7 +117,7 @@ class StageDynamics:
 
     @cached_property
     def static_gain(self) -> np.ndarray:
-        """Pose per volt at DC: K⁻¹ Tᵀ diag(k_s k_amp d_e) (the matrix G of spec §3)."""
+        """Pose per volt at DC: K⁻¹ Tᵀ diag(k_s k_amp d_e) (the matrix G of docs/model.md §3)."""
         return np.linalg.solve(self.K, self.T.T @ self.input_gain)
 
     def discrete(self, step_s: float) -> DiscreteModel:
@@ -131,7 +131,7 @@ class StageDynamics:
         return model
 
     def strokes(self) -> np.ndarray:
-        """Single-DOF strokes (spec §3): 2·50 V / max_i |(G⁻¹)_ij| per pose coordinate."""
+        """Single-DOF strokes (docs/model.md §3): 2·50 V / max_i |(G⁻¹)_ij| per pose coordinate."""
         a = self.params.actuator
         span = a.V_max - a.V_min
         Ginv = np.linalg.inv(self.static_gain)

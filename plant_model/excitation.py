@@ -1,4 +1,4 @@
-"""Excitation sequences for identifying a stage: leg voltages from the bias and back (spec MODEL.md §4).
+"""Excitation sequences for identifying a stage: leg voltages from the bias and back (docs/model.md §4).
 
 ``design_excitation(params, kind, …)`` returns an :class:`Excitation`: the six leg voltages
 on a uniform grid (row k applied over [t_k, t_k+1), a zero-order hold, as the plant and a

@@ -1,4 +1,4 @@
-"""Kinematics of the serial-parallel stage (paper eqs 1-8, corrected; spec MODEL.md §1-§2).
+"""Kinematics of the serial-parallel stage (paper eqs 1-8, corrected; docs/model.md §1-§2).
 
 Pose order ``q = [x, y, alpha, theta_x, theta_y, z]``, legs ``delta = [d1 … d6]``.
 """
@@ -15,7 +15,7 @@ _S3 = np.sqrt(3.0)
 
 
 def leg_matrix(p: StageParameters) -> np.ndarray:
-    """Inverse kinematics ``delta = T q`` (eq 7; spec §1)."""
+    """Inverse kinematics ``delta = T q`` (eq 7; docs/model.md §1)."""
     r, R, Tz = p.geometry.r, p.geometry.R, p.geometry.Tz
     return np.array(
         [
@@ -30,7 +30,7 @@ def leg_matrix(p: StageParameters) -> np.ndarray:
 
 
 def leg_matrix_inverse(p: StageParameters) -> np.ndarray:
-    """Forward kinematics ``q = T⁻¹ delta`` in closed form (spec §1; det T = 27 R² r / 4)."""
+    """Forward kinematics ``q = T⁻¹ delta`` in closed form (docs/model.md §1; det T = 27 R² r / 4)."""
     r, R, Tz = p.geometry.r, p.geometry.R, p.geometry.Tz
     return np.array(
         [
@@ -45,7 +45,7 @@ def leg_matrix_inverse(p: StageParameters) -> np.ndarray:
 
 
 def radial_matrix(p: StageParameters) -> np.ndarray:
-    """``T_t``: radial in-plane hinge deflections per pose (spec §2; the paper omits it)."""
+    """``T_t``: radial in-plane hinge deflections per pose (docs/model.md §2; the paper omits it)."""
     Tz = p.geometry.Tz
     return np.array(
         [
@@ -60,7 +60,7 @@ def exact_position(P_x: float, P_y: float, P_z: float, theta_x: float, theta_y: 
     """Platform origin from the exact homogeneous transform, eq (3), z from nominal height.
 
     ``P_x, P_y`` are the in-plane stage's translations (eq 5), ``P_z`` the ring's lift;
-    ``P_z`` is unrotated (eq 3 as written, spec §1). Returns ``[x, y, z]`` with the
+    ``P_z`` is unrotated (eq 3 as written, docs/model.md §1). Returns ``[x, y, z]`` with the
     nominal height ``Tz`` subtracted from z.
     """
     cx, sx, cy, sy = np.cos(theta_x), np.sin(theta_x), np.cos(theta_y), np.sin(theta_y)

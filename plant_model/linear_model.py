@@ -1,4 +1,4 @@
-"""The plant's linear model as state-space matrices (spec MODEL.md §2; §4 amplifier; INTERFACES.md §1).
+"""The plant's linear model as state-space matrices (docs/model.md §2; §4 amplifier; docs/interfaces.md §1).
 
 ``linear_model(params, step_s, with_amplifier, with_creep)`` returns a :class:`LinearModel`:
 continuous ``x' = A x + B u, y = C x + D u`` and discrete ``x⁺ = Ad x + Bd u, y = Cd x + Dd u``
@@ -13,7 +13,7 @@ each sub-step composed n times.
 - outputs: the true pose (6, m and rad), then the leg displacements δ = T q (6, m).
 
 Hysteresis, the slew limit, the clip and the sensors are not linear and are left out: the
-model is the plant with those switched off (the DMPC's design model, spec §5). The
+model is the plant with those switched off (the DMPC's design model, docs/model.md §5). The
 amplifier, continuous: ``l' = 2π f_c (u − l)``, the structure driven by l. Discrete, as the
 plant: per sub-step the exact low-pass ``l⁺ = a l + (1 − a) u`` (a = e^(−2π f_c dt)) and
 the structure driven by the average of the sub-step's start and end voltage (the plant's

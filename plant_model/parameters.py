@@ -1,7 +1,7 @@
 """The stage's parameter set: one TOML file, read and validated here, held as section records.
 
-Spec MODEL.md §3 (values and sources), §4 (realism), §5 (controller defaults), §6
-(experiment references); INTERFACES.md §5 (``parameter_overrides``).
+Spec docs/model.md §3 (values and sources), §4 (realism), §5 (controller defaults), §6
+(experiment references); docs/interfaces.md §5 (``parameter_overrides``).
 
 Every entry of the file is an inline table ``{value, unit, source, note}``. Names are
 unique across the file's sections, so an override addresses an entry by its name alone
@@ -93,13 +93,13 @@ def _open_unit(name: str, v: Any) -> None:
         raise ParameterError(f"parameter {name!r} must lie in (0, 1), got {v!r}")
 
 
-# The shortest internal sub-step of the plant's nonlinear parts (INTERFACES.md §1): a
+# The shortest internal sub-step of the plant's nonlinear parts (docs/interfaces.md §1): a
 # shorter one asks for millions of sub-steps per 10 kHz step.
 MIN_SUBSTEP_S = 1e-7
 # The largest magnitude of a float entry (docs/limits.md §3): far above any stage's (the
 # stiffest entry is ~1e8 N/m), far below what overflows the model's matrices (k_t = 1e308
 # made the eigenvalue solver fail); the C plant's parser holds the same bound.
-MAX_MAGNITUDE = 1e12
+MAX_MAGNITUDE = 1e15
 
 
 def _substep(name: str, v: Any) -> None:
@@ -243,7 +243,7 @@ class _PlantSection(SectionRecord):
 
 @dataclass(frozen=True)
 class GeometrySection(_PlantSection):
-    """[geometry], MODEL.md §1: out-of-plane pitch radius R, in-plane drive radius r, the
+    """[geometry], docs/model.md §1: out-of-plane pitch radius R, in-plane drive radius r, the
     platform's height Tz above the ring centre, m."""
 
     SECTION: ClassVar[str] = "geometry"
@@ -254,7 +254,7 @@ class GeometrySection(_PlantSection):
 
 @dataclass(frozen=True)
 class InertiaSection(_PlantSection):
-    """[inertia], MODEL.md §2: masses (kg) and moments of inertia (kg m²)."""
+    """[inertia], docs/model.md §2: masses (kg) and moments of inertia (kg m²)."""
 
     SECTION: ClassVar[str] = "inertia"
     m_p: float
@@ -266,7 +266,7 @@ class InertiaSection(_PlantSection):
 
 @dataclass(frozen=True)
 class StiffnessSection(_PlantSection):
-    """[stiffness], MODEL.md §2: hinge, PEA and contact stiffnesses (N/m), modal damping."""
+    """[stiffness], docs/model.md §2: hinge, PEA and contact stiffnesses (N/m), modal damping."""
 
     SECTION: ClassVar[str] = "stiffness"
     k_jz: float
@@ -296,7 +296,7 @@ class StiffnessSection(_PlantSection):
 
 @dataclass(frozen=True)
 class ActuatorSection(_PlantSection):
-    """[actuator], MODEL.md §2-§3: PEA gain d_e (m/V), per-channel stroke efficiency k_amp,
+    """[actuator], docs/model.md §2-§3: PEA gain d_e (m/V), per-channel stroke efficiency k_amp,
     the amplifier's output range V_min … V_max and the home bias V_bias, V."""
 
     SECTION: ClassVar[str] = "actuator"
@@ -309,7 +309,7 @@ class ActuatorSection(_PlantSection):
 
 @dataclass(frozen=True)
 class HysteresisSection(_PlantSection):
-    """[hysteresis], MODEL.md §4: the Bouc-Wen coefficients (voltage domain)."""
+    """[hysteresis], docs/model.md §4: the Bouc-Wen coefficients (voltage domain)."""
 
     SECTION: ClassVar[str] = "hysteresis"
     bw_alpha: float
@@ -319,7 +319,7 @@ class HysteresisSection(_PlantSection):
 
 @dataclass(frozen=True)
 class CreepSection(_PlantSection):
-    """[creep], MODEL.md §4: time constants (s) and weights of 1 + Σ w_i/(τ_i s + 1)."""
+    """[creep], docs/model.md §4: time constants (s) and weights of 1 + Σ w_i/(τ_i s + 1)."""
 
     SECTION: ClassVar[str] = "creep"
     creep_tau: tuple[float, ...]
@@ -328,7 +328,7 @@ class CreepSection(_PlantSection):
 
 @dataclass(frozen=True)
 class AmplifierSection(_PlantSection):
-    """[amplifier], MODEL.md §4: low-pass cut-off (Hz) and slew limits (V/s)."""
+    """[amplifier], docs/model.md §4: low-pass cut-off (Hz) and slew limits (V/s)."""
 
     SECTION: ClassVar[str] = "amplifier"
     amp_cutoff_hz: float
@@ -343,7 +343,7 @@ class AmplifierSection(_PlantSection):
 
 @dataclass(frozen=True)
 class SensorSection(_PlantSection):
-    """[sensor], MODEL.md §4: white noise, quantiser, fixed misalignment (pose order)."""
+    """[sensor], docs/model.md §4: white noise, quantiser, fixed misalignment (pose order)."""
 
     SECTION: ClassVar[str] = "sensor"
     noise_sigma: tuple[float, ...]
@@ -356,7 +356,7 @@ class SensorSection(_PlantSection):
 
 @dataclass(frozen=True)
 class RealismSection(_PlantSection):
-    """[realism], MODEL.md §4: one switch per effect, and the longest internal sub-step (s)."""
+    """[realism], docs/model.md §4: one switch per effect, and the longest internal sub-step (s)."""
 
     SECTION: ClassVar[str] = "realism"
     hysteresis: bool
@@ -495,7 +495,7 @@ class StageParameters:
 
 
 # Relative to this file (not importlib.resources by package name): the FMUs carry the
-# library under a prefixed package name (spec INTERFACES.md §5).
+# library under a prefixed package name (spec docs/interfaces.md §5).
 DEFAULT_PARAMETER_FILE: Path = Path(__file__).resolve().parent / "data" / "stage6dof.toml"
 
 
@@ -628,7 +628,7 @@ def check_overrides_text(text: str) -> None:
 def parse_overrides(text: str | Mapping[str, Any] | None) -> dict[str, Any]:
     """Inline TOML (``"k_t = 3.5e6\\nzeta = 0.02"``) or a mapping → validated name → value.
 
-    INTERFACES.md §5: the plant's ``parameter_overrides``. Values are bare (no table).
+    docs/interfaces.md §5: the plant's ``parameter_overrides``. Values are bare (no table).
     """
     if text is None or text == "":
         return {}
@@ -670,7 +670,7 @@ def load_parameters(
 
 
 def file_sha256(path: str | Path | None = None) -> str:
-    """SHA-256 of a parameter file (provenance, INTERFACES.md §6)."""
+    """SHA-256 of a parameter file (provenance, docs/interfaces.md §6)."""
     file = Path(path) if path is not None else DEFAULT_PARAMETER_FILE
     return hashlib.sha256(file.read_bytes()).hexdigest()
 

@@ -1,6 +1,6 @@
 """The simulated stage: amplifiers → Bouc-Wen PEAs → creep → linear dynamics → sensors.
 
-Spec MODEL.md §2 (eq 11 about home), §4 (realism); INTERFACES.md §1 (any positive step,
+Spec docs/model.md §2 (eq 11 about home), §4 (realism); docs/interfaces.md §1 (any positive step,
 sub-steps of at most ``max_substep_s``), §4 (seeds).
 
 Per leg the linear structure is driven by the voltage-equivalent deviation from home
@@ -56,7 +56,7 @@ __all__ = ["StagePlant", "substep_count"]
 
 _CACHE_MAX = 64
 NOISE_BLOCK = 256
-# The most internal sub-steps one step may take (INTERFACES.md §1): bounded work per call.
+# The most internal sub-steps one step may take (docs/interfaces.md §1): bounded work per call.
 MAX_SUBSTEPS_PER_STEP = 1_000_000
 
 
@@ -82,7 +82,7 @@ def _pcg64_state(words: Any) -> dict[str, Any]:
 
 
 def substep_count(step_s: float, max_substep_s: float) -> int:
-    """Internal sub-steps of one step: ``ceil(step_s / max_substep_s)``, at least 1 (INTERFACES.md §1)."""
+    """Internal sub-steps of one step: ``ceil(step_s / max_substep_s)``, at least 1 (docs/interfaces.md §1)."""
     n_float = step_s / max_substep_s * (1.0 - 1e-12)
     if n_float > MAX_SUBSTEPS_PER_STEP:
         raise ValueError(
@@ -116,7 +116,7 @@ class _Buffer:
 
 
 class StagePlant:
-    """The stage as a real one behaves (spec §4), seeded (INTERFACES §4).
+    """The stage as a real one behaves (docs/model.md §4), seeded (INTERFACES §4).
 
     ``step(volts, step_s) -> (q_true, q_meas)``; ``pose_true``, ``pose_measured``,
     ``leg_elongations`` at the current time; ``snapshot()`` / ``restore()``;
@@ -255,7 +255,7 @@ class StagePlant:
         }
 
     def check_snapshot(self, snap: dict[str, Any]) -> None:
-        """Refuse a snapshot this plant cannot continue from (INTERFACES.md §5), before anything changes."""
+        """Refuse a snapshot this plant cannot continue from (docs/interfaces.md §5), before anything changes."""
         if snap.get("n_states") != self.n_states:
             raise ValueError(
                 f"snapshot has {snap.get('n_states')!r} linear states, this plant {self.n_states} "
@@ -297,7 +297,7 @@ class StagePlant:
 
     @property
     def leg_elongations(self) -> np.ndarray:
-        """Leg elongations δ = T q (spec §1)."""
+        """Leg elongations δ = T q (docs/model.md §1)."""
         return np.dot(self._pose_legs, self._bufs[self._cur].q)[6:]  # the product outputs() uses
 
     def outputs(self) -> list[float]:

@@ -1,4 +1,4 @@
-"""Pose sensors: misalignment, white noise, quantiser (spec MODEL.md §4; INTERFACES.md §4).
+"""Pose sensors: misalignment, white noise, quantiser (docs/model.md §4; docs/interfaces.md §4).
 
 Pipeline, pose order (x, y, α, θx, θy, z), all about home:
 

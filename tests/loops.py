@@ -92,6 +92,6 @@ def split_rows(result: RunResult) -> dict[str, np.ndarray]:
 
 
 def rel_err(a: np.ndarray, b: np.ndarray) -> float:
-    """max |a − b| relative to max |b| (the 1e-12 criterion of INTERFACES.md §1)."""
+    """max |a − b| relative to max |b| (the 1e-12 criterion of docs/interfaces.md §1)."""
     scale = float(np.max(np.abs(b))) or 1.0
     return float(np.max(np.abs(np.asarray(a) - np.asarray(b)))) / scale

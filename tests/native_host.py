@@ -1,7 +1,7 @@
 """The native closed loop in the C host tests/c_host/fmi_host.c: compile it, write its plans, read its record.
 
 Shared by tests/test_native_hosts.py and bench/bench_native.py. The loop is our master's
-(INTERFACES.md §1): Trajectory → DMPC → StagePlant, Gauss-Seidel in the order controller,
+(docs/interfaces.md §1): Trajectory → DMPC → StagePlant, Gauss-Seidel in the order controller,
 plant, trajectory (plans 0, 1, 2), the connected outputs' start values copied into the
 inputs before the first step (``-s``), every output of every FMU recorded at t_0 and
 after every step (``-o``: float64 rows) — the same rows as

@@ -1,4 +1,4 @@
-"""Bouc-Wen hysteresis: exact integration, κ, h_0, loop width (spec MODEL.md §4)."""
+"""Bouc-Wen hysteresis: exact integration, κ, h_0, loop width (docs/model.md §4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Our FMUs in a non-Python host: DMPC → StagePlant in the C host tests/c_host/fmi_host.c (INTERFACES.md §1, §5).
+"""Our FMUs in a non-Python host: DMPC → StagePlant in the C host tests/c_host/fmi_host.c (docs/interfaces.md §1, §5).
 
 The C host (compiled here with gcc) loads build/fmus/DMPC.fmu and StagePlant.fmu into one
 process and steps them in lockstep, DMPC first: the DMPC reads r(t_k) from its step lines

@@ -1,4 +1,4 @@
-"""Calibration routine and the shipped file against the paper's targets (spec MODEL.md §3)."""
+"""Calibration routine and the shipped file against the paper's targets (docs/model.md §3)."""
 
 from __future__ import annotations
 

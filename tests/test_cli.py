@@ -1,4 +1,4 @@
-"""The ``stage6dof`` command line: runs, bad CSV references, help (INTERFACES.md §6; MODEL.md §6)."""
+"""The ``stage6dof`` command line: runs, bad CSV references, help (docs/interfaces.md §6; docs/model.md §6)."""
 
 from __future__ import annotations
 

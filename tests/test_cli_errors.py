@@ -466,7 +466,7 @@ def test_bad_input_is_one_line_exit_2(name, build, expected, env, capsys, monkey
     def no_fmu(*args, **kwargs):
         raise AssertionError("an FMU was loaded for a refused input")
 
-    monkeypatch.setattr(master_mod, "FmuInstance", no_fmu)
+    monkeypatch.setattr(master_mod, "open_instance", no_fmu)
     takes_monkeypatch = build.__code__.co_argcount == 2
     argv = build(env, monkeypatch) if takes_monkeypatch else build(env)
     code, out, err = run_main(argv, capsys)
@@ -550,7 +550,7 @@ def test_debug_shows_the_traceback(env):
     assert plain.returncode == debug.returncode == 2
     assert "Traceback" not in plain.stderr and len(plain.stderr.splitlines()) == 1
     assert debug.stderr.startswith("Traceback (most recent call last):")
-    assert "system_file.py" in debug.stderr and "SystemError_" in debug.stderr
+    assert "system_file.py" in debug.stderr and "SystemDescriptionError" in debug.stderr
     assert debug.stderr.splitlines()[-1] == plain.stderr.strip()
 
 

@@ -1,4 +1,4 @@
-"""DMPC (spec MODEL.md §5; INTERFACES.md §1-§3, §5) against the linear plant.
+"""DMPC (docs/model.md §5; docs/interfaces.md §1-§3, §5) against the linear plant.
 
 The nonlinear closed-loop tests (E4/E5 with hysteresis, noise) live with the plant.
 """

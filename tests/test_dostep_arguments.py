@@ -1,4 +1,4 @@
-"""Bounded work per doStep: every call checks its arguments, at the first step and after (INTERFACES.md §1).
+"""Bounded work per doStep: every call checks its arguments, at the first step and after (docs/interfaces.md §1).
 
 On every FMU, Python and native FMI 2.0 (FMI 3.0: tests/test_fmi3_conformance.py),
 h = 0, −h, NaN and ±inf return fmi2Error (and a log line naming the argument) without

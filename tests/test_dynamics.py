@@ -1,4 +1,4 @@
-"""Linear dynamics: modes, strokes, gains, damping and the ZOH model (spec MODEL.md §2, §3)."""
+"""Linear dynamics: modes, strokes, gains, damping and the ZOH model (docs/model.md §2, §3)."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def test_modes_with_peas() -> None:
 def test_strokes() -> None:
     s = DYN.strokes()
     np.testing.assert_allclose(s, SPEC_MODEL_STROKES, rtol=0.01)
-    np.testing.assert_allclose(s, PAPER_STROKES, rtol=0.10)  # spec §3: each within 10 % with the table
+    np.testing.assert_allclose(s, PAPER_STROKES, rtol=0.10)  # docs/model.md §3: each within 10 % with the table
 
 
 def test_static_leg_gains_before_trims() -> None:

@@ -2,7 +2,7 @@
 
 - ``closed-loop.toml``: the system file runs the library loop it describes — E5, the
   DMPC with preview 10 on the nominal design, the plant with ``k_t = 3.2e6`` — equal to
-  the direct loop to 1e-12 (INTERFACES.md §1).
+  the direct loop to 1e-12 (docs/interfaces.md §1).
 - ``reference-square.csv``: ``stage6dof run reference`` scores the square on x and y only,
   over its whole length (a CSV reference has no period), and the scores are those of the
   recorded time series.

@@ -1,4 +1,4 @@
-"""The FMI 2.0 state machine, call by call, in every state (FMI 2.0 §4.2.4; INTERFACES.md §1, §5).
+"""The FMI 2.0 state machine, call by call, in every state (FMI 2.0 §4.2.4; docs/interfaces.md §1, §5).
 
 For each of the four FMUs, Python and native (``native/<Model>``: the C twins behind the
 same glue, fmus/native.py), and for a tiny C model behind that glue

@@ -1,4 +1,4 @@
-"""The native FMUs as FMI 3.0 co-simulation FMUs with array variables (INTERFACES.md §5; FMI 3.0 §2.4, §2.6, §4).
+"""The native FMUs as FMI 3.0 co-simulation FMUs with array variables (docs/interfaces.md §5; FMI 3.0 §2.4, §2.6, §4).
 
 Each FMU of fmus.interfaces, built by fmus.native's FMI 3.0 profile (fmus.fmi3) from the sources of its native FMI 2.0
 twin: validates in fmpy, and its buildDescription.xml and modelDescription.xml against the
@@ -180,7 +180,7 @@ def test_variables_are_the_fmi2_ones_with_each_axis_group_as_an_array(unpacked, 
             assert [float(s) for s in str(a.start).split()] == [float(v2[m].start) for m in members], n
         units = {v2[m].unit for m in members}
         assert a.unit == (units.pop() if len(units) == 1 else None), n
-    assert [u.dependencies for u in md3.outputs] == [[]] * len(md3.outputs)  # dependencies="" (INTERFACES.md §5)
+    assert [u.dependencies for u in md3.outputs] == [[]] * len(md3.outputs)  # dependencies="" (docs/interfaces.md §5)
     assert len(md3.outputs) == sum(v.causality == "output" for v in v3.values())
     _assert_map_header(unpacked[f"fmi3/{name}"], md3, v2, expected)
 
@@ -198,7 +198,7 @@ def _assert_map_header(folder: Path, md3, v2: dict, expected: dict[str, list[str
             assert flat[int(first) : int(first) + int(size)] == [v2[m].valueReference for m in expected[name]], name
 
 
-# the arrays of each FMU (INTERFACES.md §5)
+# the arrays of each FMU (docs/interfaces.md §5)
 ARRAYS_OF = {
     "StagePlant": {"V", "pose_meas", "pose", "delta"},
     "DMPC": {"pose_ref", "pose_meas", "V"},

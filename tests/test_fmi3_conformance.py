@@ -1,8 +1,8 @@
-"""The FMI 3.0 glue, call by call (FMI 3.0 §2.3, §4.2; INTERFACES.md §1, §5).
+"""The FMI 3.0 glue, call by call (FMI 3.0 §2.3, §4.2; docs/interfaces.md §1, §5).
 
 For every FMI 3.0 FMU of ours (plant_model.conventions.FMU_NAMES), an instance is brought to each state —
 Instantiated, Initialization Mode, Step Mode, Terminated, error — and every FMI 3.0 function
-is called with valid arguments: what the state machine forbids (with INTERFACES.md §1's
+is called with valid arguments: what the state machine forbids (with docs/interfaces.md §1's
 error state; everything of Event Mode, Configuration Mode, clocks, Model Exchange and
 Scheduled Execution in every state) returns fmi3Error with a log line naming the call and
 the state; what it allows does not meet the state machine; the process survives.

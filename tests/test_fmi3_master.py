@@ -1,4 +1,4 @@
-"""Our master runs FMI 3.0 systems, and systems mixing FMI 2.0 and 3.0 FMUs (INTERFACES.md §5).
+"""Our master runs FMI 3.0 systems, and systems mixing FMI 2.0 and 3.0 FMUs (docs/interfaces.md §5).
 
 An FMI 3.0 array element connects to the FMI 2.0 scalar of the same axis (``pose_meas[0]``
 ↔ ``x_meas``): the closed loop of the FMI 3.0 FMUs through our master equals the native

@@ -1,7 +1,7 @@
 """The native FMUs build from the sources they ship, by fmpy's cmake build, and run as shipped.
 
 FMI 2.0 §2.3 (``<SourceFiles>`` of the model description), FMI 3.0 §2.4
-(``sources/buildDescription.xml``); INTERFACES.md §5. For each native FMU of both kinds:
+(``sources/buildDescription.xml``); docs/interfaces.md §5. For each native FMU of both kinds:
 the FMU minus its ``binaries/`` is built by ``fmpy.build.build_platform_binary`` (cmake, the
 importer's own build, no flag of ours) into exactly one platform binary; the FMU so rebuilt,
 put in place of the shipped one in our master's closed loop (E5 with the DMPC and tightened
@@ -94,5 +94,5 @@ def test_fmpys_build_of_the_shipped_sources_runs_as_the_shipped_binary(kind, nam
     assert cols2 == cols and rows.shape == rows2.shape == (round(DURATION_S / 1e-4) + 1, len(cols))
     assert np.array_equal(rows2, rows), float(np.max(np.abs(rows2 - rows)))
     assert np.ptp(rows[:, cols.index("controller.V_2")]) > 1.0  # the loop moved the stage
-    if name != "PID":  # the DMPC's OSQP path ran in both (solver_status 1 = solved by OSQP, INTERFACES.md §5)
+    if name != "PID":  # the DMPC's OSQP path ran in both (solver_status 1 = solved by OSQP, docs/interfaces.md §5)
         assert np.count_nonzero(rows[:, cols.index("controller.solver_status")] == 1) > 50

@@ -1,4 +1,4 @@
-"""The Python FMUs carry the project's packages verbatim: no source text is rewritten (TOOLCHAIN.md).
+"""The Python FMUs carry the project's packages verbatim: no source text is rewritten (docs/toolchain.md).
 
 fmus/build.py stages ``plant_model``, ``controller`` and ``fmus/adapters`` under the
 versioned package name (``resources/stage6dof_v0_1_0/…``); they import each other

@@ -1,4 +1,4 @@
-"""FMU state: save, restore, serialise into a fresh process, and hostile bytes (INTERFACES.md §5).
+"""FMU state: save, restore, serialise into a fresh process, and hostile bytes (docs/interfaces.md §5).
 
 Every FMU, Python and native FMI 2.0 (noise on for the plant; OSQP steps for the DMPC): a state saved at step k,
 restored after the run went on to N — in the same process and serialised into a fresh

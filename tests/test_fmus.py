@@ -1,4 +1,4 @@
-"""The four FMUs on their own and in a loop (INTERFACES.md §1, §2, §5).
+"""The four FMUs on their own and in a loop (docs/interfaces.md §1, §2, §5).
 
 validate_fmu finds nothing; each FMU gives the right numbers under fmpy.simulate_fmu;
 FMU state (get/set, serialise, into a fresh instance) and fmi2Reset are exact; bad
@@ -60,7 +60,7 @@ def test_enumerated_parameters_are_integers_with_named_items(fmu_dir):
 
 
 def test_stage_plant_alone_static_gain(fmu_dir):
-    """+10 V on leg 1, realism off: α ≈ 8.98 µrad, y ≈ 0.652 µm (spec §4), = K⁻¹Tᵀdiag(…)·10 V."""
+    """+10 V on leg 1, realism off: α ≈ 8.98 µrad, y ≈ 0.652 µm (docs/model.md §4), = K⁻¹Tᵀdiag(…)·10 V."""
     dtype = [("time", float)] + [(f"V_{i}", float) for i in range(1, 7)]
     inp = np.array([(0.0, 60, 50, 50, 50, 50, 50), (1.0, 60, 50, 50, 50, 50, 50)], dtype=dtype)
     res = simulate_fmu(
@@ -233,7 +233,7 @@ def test_nan_input_is_fmi2error_with_log(fmu_dir):
         with pytest.raises(FmuCallError) as info:
             inst.set_values("Real", [vr], [math.nan])
         assert "V_2 = nan is not a finite number" in info.value.log[-1]
-        with pytest.raises(FmuCallError) as info:  # the error state (INTERFACES.md §1) until a reset
+        with pytest.raises(FmuCallError) as info:  # the error state (docs/interfaces.md §1) until a reset
             inst.do_step(0.0, 1e-4)
         assert "fmi2DoStep: not allowed in state 'error'" in info.value.log[-1]
         inst.reset()

@@ -1,4 +1,4 @@
-"""HIL bridges of the native FMUs (INTERFACES.md §7): ``stage6dof hil serve --fmu build/fmus/native/…``.
+"""HIL bridges of the native FMUs (docs/interfaces.md §7): ``stage6dof hil serve --fmu build/fmus/native/…``.
 
 A native plant bridge and a native DMPC bridge, each in its own process, close the loop
 over loopback UDP, as tests/test_hil_loop.py does for the Python FMUs (its helpers: the

@@ -1,7 +1,7 @@
-"""The FMUs in independent importers: libcosimpy (libcosim) and fmpy's SSP simulator (INTERFACES.md §1, §5).
+"""The FMUs in independent importers: libcosimpy (libcosim) and fmpy's SSP simulator (docs/interfaces.md §1, §5).
 
 libcosim couples Jacobi and copies the connected outputs' values into the inputs before
-the first step (TOOLCHAIN.md): the loop equals the direct loop's Jacobi variant and our
+the first step (docs/toolchain.md): the loop equals the direct loop's Jacobi variant and our
 master's Jacobi run to 1e-12, both assembled by hand and from our exported .ssp. fmpy's
 SSP simulator starts every connected input at 0 and stamps each row one step early: it
 equals our master's Jacobi run started the same way (``start_inputs="zero"``).

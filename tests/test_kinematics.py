@@ -1,4 +1,4 @@
-"""Kinematics: T, its closed-form inverse, and the small-angle approximation (spec MODEL.md §1)."""
+"""Kinematics: T, its closed-form inverse, and the small-angle approximation (docs/model.md §1)."""
 
 from __future__ import annotations
 

@@ -73,7 +73,7 @@ def test_names_units_and_the_control_statespace():
     assert model.output_names[6:] == tuple(f"delta_{i}" for i in range(1, 7))
     assert model.state_units[:6] == ("m", "m", "rad", "rad", "rad", "m")
     sys = model.to_control()
-    # the continuous model's DC gain is the library's static pose-per-volt matrix (spec §3)
+    # the continuous model's DC gain is the library's static pose-per-volt matrix (docs/model.md §3)
     assert np.asarray(sys.dcgain())[:6] == pytest.approx(StageDynamics(params).static_gain, rel=1e-9, abs=1e-18)
     assert list(sys.input_labels) == list(model.input_names)
     sysd = model.to_control(discrete=True)

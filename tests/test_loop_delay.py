@@ -1,4 +1,4 @@
-"""Delay margins of the DMPC and its ``loop_delay_samples`` (spec MODEL.md §5).
+"""Delay margins of the DMPC and its ``loop_delay_samples`` (docs/model.md §5).
 
 With extra samples of loop delay (as a HIL link or Jacobi coupling adds), r_w = 0.3
 survives one and breaks with two, r_w = 1 survives two and breaks with three; putting

@@ -1,4 +1,4 @@
-"""The master against the direct loop of the libraries (INTERFACES.md §1).
+"""The master against the direct loop of the libraries (docs/interfaces.md §1).
 
 Gauss-Seidel equals the direct loop to 1e-12; Jacobi equals the direct loop's Jacobi
 variant (one sample of delay on u); for the DMPC (preview 0 and 10) and the PID. Every

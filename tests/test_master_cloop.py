@@ -1,4 +1,4 @@
-"""The master's C loop (harness/c/s6d_cosim.c) against its Python loop, bit for bit (INTERFACES.md §1).
+"""The master's C loop (harness/c/s6d_cosim.c) against its Python loop, bit for bit (docs/interfaces.md §1).
 
 Each case runs one system twice through :class:`Master`, ``loop="python"`` and
 ``loop="c"``, and asserts: the same columns, every recorded column equal with

@@ -1,6 +1,6 @@
 """The native DMPC (controller/c/s6d_dmpc.c + OSQP's generated C) against controller.dmpc.DMPC.
 
-Spec MODEL.md §5; INTERFACES.md §2 (preview), §5 (solver_status, state). The C is built
+Spec docs/model.md §5; docs/interfaces.md §2 (preview), §5 (solver_status, state). The C is built
 from the sources :func:`controller.codegen.write_dmpc_sources` generates into tmp_path
 (generation settings: the parameter file's, r_w = 1, L_max = 10) and driven through
 ctypes. Inputs are replayed from closed-loop runs of the Python DMPC on the nonlinear
@@ -236,7 +236,7 @@ def native(params, tmp_path_factory) -> Native:
 
 # ------------------------------------------------------------------------ recorded runs
 def x_step(size: float = 5e-6, at_s: float = 0.01) -> Reference:
-    """A step of ``size`` in X at ``at_s`` (MODEL.md §5: 5 µm drives legs 2/3 to their limits)."""
+    """A step of ``size`` in X at ``at_s`` (docs/model.md §5: 5 µm drives legs 2/3 to their limits)."""
 
     def f(t: np.ndarray) -> np.ndarray:
         out = np.zeros((t.size, 6))
@@ -676,7 +676,7 @@ def test_workspace_parse_refuses_unknown_globals():
 # ------------------------------------------------------------------------ timing (measured only)
 def test_step_time_measured(native, params):
     """Per-step wall time of s6d_dmpc_step in C (clock_gettime around each call): reported,
-    not asserted (INTERFACES.md §8)."""
+    not asserted (docs/interfaces.md §8)."""
     rec = recording(params, "Xstep5um-preview10")
     _, S, ns = native.new(c_config(native, rec.settings)).replay(rec.refs, rec.meas)
     qp = S[:, 0] > 0

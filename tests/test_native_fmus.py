@@ -1,6 +1,6 @@
 """The native FMUs (fmus/native.py, fmus/c/models) against the Python FMUs, through FMI.
 
-Spec INTERFACES.md §1 (steps), §2 (preview), §4 (seeds), §5 (variables, FMU state,
+Spec docs/interfaces.md §1 (steps), §2 (preview), §4 (seeds), §5 (variables, FMU state,
 errors). Both kinds of each FMU are loaded into this process and driven call by call
 through ctypes (tests/fmi2_driver.py), open loop, with inputs replayed from closed-loop
 runs of the libraries (controller.closed_loop.simulate: the Python DMPC on the nonlinear
@@ -9,7 +9,7 @@ plant, noise on, seed 0, 0.3 s of E1 and of E5 with a 10-sample preview). Output
 the PID, the Trajectory — and the DMPC's to 1e-9 V on fast-path steps; on OSQP steps
 (the bounds tightened so that many steps need it) both take the same path (solver_status
 class) and agree within the solver's eps_abs. The module prints what it measured
-(pytest -s), the ns per doStep among it (not asserted, INTERFACES.md §8).
+(pytest -s), the ns per doStep among it (not asserted, docs/interfaces.md §8).
 """
 
 from __future__ import annotations
@@ -690,7 +690,7 @@ def _time_steps(fmu: Fmu, inst: Instance, inputs, outputs, n: int) -> tuple[np.n
 
 def test_ns_per_do_step_measured(fmus, recordings):
     """ns per fmi2DoStep through ctypes, each FMU on its state-test inputs (the DMPC: E1, the
-    tight bounds; its OSQP steps apart). Reported, not asserted (INTERFACES.md §8)."""
+    tight bounds; its OSQP steps apart). Reported, not asserted (docs/interfaces.md §8)."""
     for name in FMU_NAMES:
         inputs, outputs, values = _case_inputs(name, recordings)
         for kind in ("native", "python"):

@@ -1,6 +1,6 @@
 """The native FMUs in other hosts: our C host (linux64; win64 under wine), valgrind, libcosimpy.
 
-Spec INTERFACES.md §1 (the loop and its timing), §5 (the FMI functions). The native
+Spec docs/interfaces.md §1 (the loop and its timing), §5 (the FMI functions). The native
 closed loop Trajectory → DMPC (preview 10) → StagePlant (every realism effect on, noise
 seeded) runs in the C host tests/c_host/fmi_host.c (tests/native_host.py writes its
 plans: Gauss-Seidel in the order controller, plant, trajectory, the start values

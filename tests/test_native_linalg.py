@@ -1,6 +1,6 @@
 """Native dense linear algebra (plant_model/c/s6d_linalg.c) against numpy and scipy.
 
-The matrix exponential is the one the plant's exact ZOH uses (MODEL.md §2): the same
+The matrix exponential is the one the plant's exact ZOH uses (docs/model.md §2): the same
 Padé degree and scaling as ``scipy.linalg.expm`` (Al-Mohy & Higham 2009), checked on the
 plant's own block matrices and on random ones; symmetric matrices also against their
 exact exponential ``Q exp(D) Qᵀ``.

@@ -1,6 +1,6 @@
 """The native FMUs against the Python FMUs in the closed loop, both through our master.
 
-Spec INTERFACES.md §1 (Gauss-Seidel, the start values copied), §2 (preview: the harness
+Spec docs/interfaces.md §1 (Gauss-Seidel, the start values copied), §2 (preview: the harness
 default L = 10 on the DMPC and the Trajectory's lead), §5 (solver_status), §6 (metrics).
 Trajectory → DMPC → StagePlant, every realism effect on (seed 3), 1 s of E1 (steps) and
 of E5 (circle), each once with the parameter file's Δu bounds (the fast path at every
@@ -116,7 +116,7 @@ def test_same_columns_and_the_loop_moved(runs):
 
 
 def unit_of(column: str) -> str:
-    """V, rad or m: the unit of a recorded Real column (INTERFACES.md §3)."""
+    """V, rad or m: the unit of a recorded Real column (docs/interfaces.md §3)."""
     var = column.split(".", 1)[1]
     if var in VOLTAGES:
         return "V"

@@ -1,5 +1,5 @@
-"""C twins of the PID and of the Trajectory against the Python (spec MODEL.md §5 PID, §6;
-INTERFACES.md §1, §2, §5).
+"""C twins of the PID and of the Trajectory against the Python (docs/model.md §5 PID, §6;
+docs/interfaces.md §1, §2, §5).
 
 The C (controller/c/s6d_pid.c, s6d_trajectory.c, s6d_csvref.c) is compiled with the
 project's flags against headers that controller/codegen_pid_trajectory.py generates into

@@ -1,6 +1,6 @@
 """The native plant (plant_model/c/s6d_plant.c) against plant_model.plant.StagePlant, step by step.
 
-MODEL.md §1, §2, §4; INTERFACES.md §1, §4, §5. Every output after every step agrees with
+docs/model.md §1, §2, §4; docs/interfaces.md §1, §4, §5. Every output after every step agrees with
 the Python plant to 1e-12·max(|value|, the axis' range) (range: quant_half_range for the
 measured and true pose, d_e·(V_max − V_min) for the leg elongations), noise on, same seed;
 the amplifier voltages, Bouc-Wen states, drives, low-pass states and the noise stream

@@ -1,7 +1,7 @@
 """The native numpy streams (plant_model/c/s6d_rng.c) against numpy 2.4.6, bit for bit.
 
 SeedSequence → PCG64 → raw words, doubles, uniforms and ziggurat normals of
-``np.random.default_rng(seed)`` (INTERFACES.md §4; TOOLCHAIN.md, "numpy's random streams,
+``np.random.default_rng(seed)`` (docs/interfaces.md §4; docs/toolchain.md, "numpy's random streams,
 reproduced independently"): every comparison is on the uint64 views (0 mismatches), for
 the seeds below; the ziggurat header is regenerated and checked against numpy's own tables
 (read from numpy's ``libnpyrandom.a``) and their SHA-256.

@@ -1,4 +1,4 @@
-"""Steady-state Kalman filter with input disturbances (spec MODEL.md §5 "State")."""
+"""Steady-state Kalman filter with input disturbances (docs/model.md §5 "State")."""
 
 from __future__ import annotations
 

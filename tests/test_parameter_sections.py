@@ -1,4 +1,4 @@
-"""The parameter file as section records (spec MODEL.md §3-§6; INTERFACES.md §5).
+"""The parameter file as section records (docs/model.md §3-§6; docs/interfaces.md §5).
 
 - Each plant section record holds exactly its file section's entries, in file order,
   with the file's values; the controllers' and the harness's records hold the other

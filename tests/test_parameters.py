@@ -1,4 +1,4 @@
-"""Parameter file: loading, validation, overrides (spec MODEL.md §3; INTERFACES.md §5)."""
+"""Parameter file: loading, validation, overrides (docs/model.md §3; docs/interfaces.md §5)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Closed-loop tracking with every realism effect on (MODEL.md §5, §6).
+"""Closed-loop tracking with every realism effect on (docs/model.md §5, §6).
 
 The DMPC is fed by its observer from the measured pose (never the true state). On E4
 (Y sine) and E5 (XY circle) the DMPC with preview is below the margins-tuned PI on

@@ -1,4 +1,4 @@
-"""Leg-space PI baseline and its margins tuning (spec MODEL.md §5, "PID baseline")."""
+"""Leg-space PI baseline and its margins tuning (docs/model.md §5, "PID baseline")."""
 
 from __future__ import annotations
 

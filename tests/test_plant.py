@@ -1,4 +1,4 @@
-"""StagePlant: determinism, snapshots, loop timing, steps, sensors (spec MODEL.md §4; INTERFACES §1, §4)."""
+"""StagePlant: determinism, snapshots, loop timing, steps, sensors (docs/model.md §4; INTERFACES §1, §4)."""
 
 from __future__ import annotations
 
@@ -212,7 +212,7 @@ def test_clip_zero_to_hundred_volts() -> None:
 
 
 def test_amplifier_slew_and_low_pass() -> None:
-    """A 50 → 100 V step: legs 1-3 slew at 37 V/ms, legs 4-6 at 17 V/ms (spec §4)."""
+    """A 50 → 100 V step: legs 1-3 slew at 37 V/ms, legs 4-6 at 17 V/ms (docs/model.md §4)."""
     pl = StagePlant(P.with_values(noise=False))
     v = np.full(6, 100.0)
     pl.step(v, 1e-4)
@@ -226,7 +226,7 @@ def test_amplifier_slew_and_low_pass() -> None:
 
 
 def test_creep_grows_slowly() -> None:
-    """Creep (spec §4): after a step the strain keeps growing; DC gain 1 + Σw = 1.04."""
+    """Creep (docs/model.md §4): after a step the strain keeps growing; DC gain 1 + Σw = 1.04."""
     p = P.with_values(noise=False, hysteresis=False, amplifier=False)
     pl = StagePlant(p)
     v = np.full(6, 50.0)
@@ -242,7 +242,7 @@ def test_creep_grows_slowly() -> None:
 
 
 def test_the_plant_applies_the_amplifier_and_creep_laws() -> None:
-    """The plant's fused step applies the amplifier law (spec §4: clip, low-pass, slew, clip) with
+    """The plant's fused step applies the amplifier law (docs/model.md §4: clip, low-pass, slew, clip) with
     the coefficients :class:`Amplifier` supplies, and the creep lags exactly for a held drive."""
     from stage6dof.plant_model.amplifier import Amplifier
 

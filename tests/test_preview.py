@@ -1,4 +1,4 @@
-"""PreviewBuffer: the fill rule and state of INTERFACES.md §2."""
+"""PreviewBuffer: the fill rule and state of docs/interfaces.md §2."""
 
 from __future__ import annotations
 

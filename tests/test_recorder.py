@@ -1,4 +1,4 @@
-"""The recorder: blocks, formats, SIGKILL, scoring from the blocks (INTERFACES.md §6).
+"""The recorder: blocks, formats, SIGKILL, scoring from the blocks (docs/interfaces.md §6).
 
 - One co-simulation recorded at once to CSV, to the Arrow stream, to Parquet and in
   memory: the four arrays are the same bit for bit (and the CSV reads back identically

@@ -1,4 +1,4 @@
-"""``stage6dof reproduce`` on a short duration produces the report, its tables and plots (MODEL.md §6).
+"""``stage6dof reproduce`` on a short duration produces the report, its tables and plots (docs/model.md §6).
 
 Every run lasts what its experiment asks (``--duration 0.2``: a tracking run's first
 period plus 0.2 s, the others in full), records every step of every output, and the

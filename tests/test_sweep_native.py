@@ -4,7 +4,7 @@ The kind is validated with the file (one line naming the entry), the controllers
 parameters are checked against the chosen kind's model descriptions (a native DMPC fixes
 Np at generation), the run ids of Python sweeps stay as they were while a native sweep's
 differ, and a small sweep through the local pool gives the native rows, which score
-within 0.01 points of the Python rows (INTERFACES.md §6).
+within 0.01 points of the Python rows (docs/interfaces.md §6).
 """
 
 from __future__ import annotations

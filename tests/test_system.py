@@ -1,4 +1,4 @@
-"""System descriptions: every malformed one is refused, naming the item (INTERFACES.md §1)."""
+"""System descriptions: every malformed one is refused, naming the item (docs/interfaces.md §1)."""
 
 from __future__ import annotations
 

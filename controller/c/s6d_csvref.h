@@ -1,5 +1,5 @@
 /* CSV pose references in C99: the twin of controller/reference_csv.py::load_reference_csv
- * (spec MODEL.md §0, §3; INTERFACES.md §3: SI in CSV files).
+ * (docs/model.md §0, §3; docs/interfaces.md §3: SI in CSV files).
  *
  * A header row naming the columns time, x, y, alpha, theta_x, theta_y, z (any order,
  * spaces around names ignored), then one row per sample; blank rows are skipped. Checked

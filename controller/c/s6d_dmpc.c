@@ -1,6 +1,6 @@
-/* The DMPC of the stage: the C twin of controller.dmpc.DMPC (spec MODEL.md §5).
+/* The DMPC of the stage: the C twin of controller.dmpc.DMPC (docs/model.md §5).
  *
- * At sample k (INTERFACES.md §1, §2):
+ * At sample k (docs/interfaces.md §1, §2):
  *   window  w = r(t_k) … r(t_k+L) (task space; the last L+1 references received, the
  *           missing older ones filled with the oldest held);
  *   observer ξ̂(k|k) = M_ξ ξ̂(k−1|k−1) + M_u (u(k−1) − V_b) + L_q q_meas(k)  (steady-state

@@ -1,5 +1,5 @@
-/* The DMPC of the 6-DOF stage in C: the twin of controller.dmpc.DMPC (spec MODEL.md §5,
- * paper eqs 13-20 corrected; INTERFACES.md §2 preview, §3 scaling, §5 outputs and state).
+/* The DMPC of the 6-DOF stage in C: the twin of controller.dmpc.DMPC (docs/model.md §5,
+ * paper eqs 13-20 corrected; docs/interfaces.md §2 preview, §3 scaling, §5 outputs and state).
  *
  * The design (observer, prediction matrices, leg transform) comes from a header the
  * Python library generates at build time (controller.codegen): s6d_dmpc_config.h fixes
@@ -29,7 +29,7 @@
 #include "s6d_common.h"
 #include "s6d_dmpc_config.h"
 
-/* solver_status codes (INTERFACES.md §5) */
+/* solver_status codes (docs/interfaces.md §5) */
 enum {
     S6D_DMPC_FAST = 0,       /* unconstrained optimum feasible over the horizon: used as is */
     S6D_DMPC_SOLVED = 1,     /* OSQP solved */
@@ -49,7 +49,7 @@ typedef struct {
     double u_min[6];      /* absolute voltage bounds, V: u_min < u_max, */
     double u_max[6];      /* with V_bias inside (the home command) */
     double du_max[6];     /* |Δu| bound per sample, V, > 0 */
-    int preview_samples;  /* L, 0 <= L <= S6D_DMPC_L_MAX (INTERFACES.md §2) */
+    int preview_samples;  /* L, 0 <= L <= S6D_DMPC_L_MAX (docs/interfaces.md §2) */
     int force_qp;         /* 1: solve the QP at every step (benchmarks, cross-checks) */
     int max_iter;         /* OSQP iteration budget per step, >= 1 (docs/worst-case.md §2) */
     int reference_feedforward; /* 1: the reference's moves over the preview feed forward (docs/tracking.md §1) */

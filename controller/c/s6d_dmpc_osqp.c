@@ -1,5 +1,5 @@
 /* The DMPC's move QP on OSQP 1.1.3's generated C (embedded mode 2), one deep copy of the
- * generated solver per DMPC instance (spec MODEL.md §5 eq 18; TOOLCHAIN.md "OSQP's
+ * generated solver per DMPC instance (docs/model.md §5 eq 18; docs/toolchain.md "OSQP's
  * generated C, several instances in one process").
  *
  * Why a copy: <prefix>workspace.c defines the solver as ~100 mutable globals, and a solve

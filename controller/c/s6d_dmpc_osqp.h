@@ -1,5 +1,5 @@
 /* The DMPC's move QP on OSQP's generated C, one private copy per instance
- * (spec MODEL.md §5 eq 18; TOOLCHAIN.md "OSQP's generated C, several instances").
+ * (docs/model.md §5 eq 18; docs/toolchain.md §10).
  *
  * Used by s6d_dmpc.c; the diagnostics at the end are for tests.
  */

@@ -1,4 +1,4 @@
-/* Leg-space PI(D) baseline (spec MODEL.md §5, "PID baseline"); see s6d_pid.h. */
+/* Leg-space PI(D) baseline (docs/model.md §5, "PID baseline"); see s6d_pid.h. */
 #include "s6d_pid.h"
 
 #include <math.h>

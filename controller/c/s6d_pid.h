@@ -1,4 +1,4 @@
-/* Leg-space PI(D) baseline in C99: the twin of controller/pid.py (spec MODEL.md §5,
+/* Leg-space PI(D) baseline in C99: the twin of controller/pid.py (docs/model.md §5,
  * "PID baseline"), configured like the PID FMU (fmus/adapters/controllers.py).
  *
  * Six loops on the leg error e(k) = T (r(k) − q_meas(k)) (m), velocity form
@@ -21,10 +21,10 @@
 
 #include "s6d_common.h"
 
-/* The FMU's `tuning` items (INTERFACES.md §5). */
+/* The FMU's `tuning` items (docs/interfaces.md §5). */
 enum { S6D_PID_TUNING_MARGINS = 1, S6D_PID_TUNING_PAPER = 2 };
 enum { S6D_PID_NFIELDS = 2 };       /* fields of s6d_pid_fields */
-#define S6D_PID_STEP_TOLERANCE 1e-9 /* |h − Ts| / Ts a step may differ by (INTERFACES.md §1) */
+#define S6D_PID_STEP_TOLERANCE 1e-9 /* |h − Ts| / Ts a step may differ by (docs/interfaces.md §1) */
 
 /* One design model: the parameter file ("" overrides) or it with a parameter_overrides text. */
 typedef struct {

@@ -1,5 +1,5 @@
-/* The experiments E1-E10 (spec MODEL.md §6) and the Trajectory FMU's output rule
- * (INTERFACES.md §2); see s6d_trajectory.h. Each scenario function is the scalar form of
+/* The experiments E1-E10 (docs/model.md §6) and the Trajectory FMU's output rule
+ * (docs/interfaces.md §2); see s6d_trajectory.h. Each scenario function is the scalar form of
  * its vectorised twin in controller/catalogue.py, operation for operation. */
 #include "s6d_trajectory.h"
 

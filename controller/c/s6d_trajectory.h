@@ -1,10 +1,10 @@
 /* Reference source in C99: the twin of controller/catalogue.py and references.py as the Trajectory FMU
- * uses it (fmus/adapters/trajectory.py; spec MODEL.md §0, §6; INTERFACES.md §2, §3).
+ * uses it (fmus/adapters/trajectory.py; docs/model.md §0, §6; docs/interfaces.md §2, §3).
  *
  * r(t) = centre + amplitude_scale · base(frequency_scale · t), base = experiment Ek of
- * MODEL.md §6 (scenario k = 1 … 10, every constant from the generated
+ * docs/model.md §6 (scenario k = 1 … 10, every constant from the generated
  * s6d_trajectory_config.h) or a CSV file (scenario 0). With lead L the output at step k is
- * r(t_0 + (k + L)·h) (INTERFACES.md §2).
+ * r(t_0 + (k + L)·h) (docs/interfaces.md §2).
  *
  * The CSV file is read and checked by s6d_trajectory_init only, never in a step
  * (s6d_csvref.h: checks, limits, interpolation, the memory it takes).
@@ -16,7 +16,7 @@
 #include "s6d_csvref.h"
 
 #define S6D_TRAJ_GRID_TOLERANCE 1e-6    /* of a step: on the grid t_0 + k·h (fmus/adapters/trajectory.py) */
-#define S6D_TRAJ_STEP_TOLERANCE 1e-9    /* |h − Ts| / Ts allowed with lead > 0 (INTERFACES.md §1) */
+#define S6D_TRAJ_STEP_TOLERANCE 1e-9    /* |h − Ts| / Ts allowed with lead > 0 (docs/interfaces.md §1) */
 #define S6D_TRAJ_MAX_SCENARIO 10
 
 enum { S6D_TRAJ_NFIELDS = 4 }; /* most fields of s6d_trajectory_fields (2 without a CSV table) */

@@ -270,7 +270,7 @@ class AdapterSlave(Fmi2Slave):
         self._steps = 0
         self._initialized = False
 
-    # --- FMU state: typed records, never code (INTERFACES.md §5) ----------------------
+    # --- FMU state: typed records, never code (docs/interfaces.md §5) ----------------------
     def _snapshot_of(self, model: Any) -> dict[str, Any]:
         """A model's state as a flat mapping of names to numbers, strings and arrays."""
         return model.snapshot()

@@ -1,9 +1,9 @@
-"""Controller FMU shells: DMPC and the PID baseline (spec MODEL.md §5; INTERFACES.md §1, §2, §5).
+"""Controller FMU shells: DMPC and the PID baseline (docs/model.md §5; docs/interfaces.md §1, §2, §5).
 
 Both read the task-space reference ``x_ref … z_ref`` and the measured pose
 ``x_meas … z_meas`` and write the six voltages ``V_1 … V_6``, so PID is a drop-in for
 DMPC. Both are designed for ``sample_time`` and refuse another communication step at
-every ``doStep`` (INTERFACES.md §1).
+every ``doStep`` (docs/interfaces.md §1).
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ class _ControllerSlave(AdapterSlave):
 
 
 class DMPC(_ControllerSlave):
-    """FMI 2.0 shell over :class:`controller.dmpc.DMPC` (spec §5, eqs 15-20)."""
+    """FMI 2.0 shell over :class:`controller.dmpc.DMPC` (docs/model.md §5, eqs 15-20)."""
 
     description = "Discrete-time MPC of the 6-DOF stage (OSQP for constrained steps), Kalman observer"
 
@@ -135,7 +135,7 @@ class DMPC(_ControllerSlave):
 
 
 class PID(_ControllerSlave):
-    """FMI 2.0 shell over :class:`controller.pid.PID` (spec §5, PID baseline)."""
+    """FMI 2.0 shell over :class:`controller.pid.PID` (docs/model.md §5, PID baseline)."""
 
     description = "Six leg-space integral loops, margins (default) or paper tuning"
 

@@ -3,8 +3,8 @@
 Inputs ``V_1 … V_6`` (commanded PEA voltages); outputs the measured pose
 ``x_meas … z_meas``, the true pose ``x … z`` and the leg elongations ``delta_1 …
 delta_6``; parameters ``seed``, one switch per realism effect and
-``parameter_overrides`` (inline TOML, INTERFACES.md §5). Any positive communication
-step (INTERFACES.md §1).
+``parameter_overrides`` (inline TOML, docs/interfaces.md §5). Any positive communication
+step (docs/interfaces.md §1).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""An FMU state as typed records: data, never code (INTERFACES.md §5).
+"""An FMU state as typed records: data, never code (docs/interfaces.md §5).
 
 The C glue (``fmus/c/s6d_state.h``) writes the container — magic, layout version, the
 FMU's GUID, its current time and FMI state, the records, a CRC — and checks it when a

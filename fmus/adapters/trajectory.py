@@ -1,7 +1,7 @@
-"""Trajectory FMU: the experiments' references E1-E10 and CSV references (spec MODEL.md §6).
+"""Trajectory FMU: the experiments' references E1-E10 and CSV references (docs/model.md §6).
 
 Outputs ``x_ref … z_ref``. With ``lead_samples`` = L it outputs r(t_k + L·Ts) at step k,
-for a previewing controller (INTERFACES.md §2). ``scenario`` k is experiment Ek, 0 the
+for a previewing controller (docs/interfaces.md §2). ``scenario`` k is experiment Ek, 0 the
 CSV file named by ``reference_csv``. ``ramp_in_s`` = S > 0 blends the reference in from
 home over its first S seconds (:func:`controller.references.ramp_in`, a quintic
 smoothstep), before the lead: the controller previews the blended reference.

@@ -1,7 +1,7 @@
-/* The FMI 3.0 variables of a native FMU over its FMI 2.0 value table (INTERFACES.md §5).
+/* The FMI 3.0 variables of a native FMU over its FMI 2.0 value table (docs/interfaces.md §5).
  *
  * An FMI 3.0 array variable (V, pose, pose_meas, pose_ref, delta: dimension 6, in the axis
- * order of INTERFACES.md §5) stands for the six FMI 2.0 scalars of the same axes (V[i] is
+ * order of docs/interfaces.md §5) stands for the six FMI 2.0 scalars of the same axes (V[i] is
  * V_{i+1}, pose_meas[0] is x_meas, …); a scalar keeps its FMI 2.0 name behind an FMI 3.0
  * value reference of its own; value reference S6D_FMI3_TIME_VR is the independent variable
  * `time`, which the glue holds. The build writes, per FMU, <Model>_fmi3_map.h

@@ -533,8 +533,9 @@ static int glue_mode_conflict(const s6d_state_records *r, const s6d_state_header
         snprintf(why, nwhy, "fmu.steps = %lld is negative", (long long)s6d_record_i64(steps, 0));
         return -1;
     }
-    if (mode == S6D_GLUE_STEP_MODE || mode == S6D_GLUE_STEP_FAILED) {
-        if (has_model == NULL || has_model->type != S6D_REC_U8 || has_model->nbytes != 1) {
+    /* a model whose state has no fmu.has_model record (the Python model's) checks its own */
+    if (has_model != NULL && (mode == S6D_GLUE_STEP_MODE || mode == S6D_GLUE_STEP_FAILED)) {
+        if (has_model->type != S6D_REC_U8 || has_model->nbytes != 1) {
             snprintf(why, nwhy, "mode %u (%s) needs the record fmu.has_model (one u8)", h->mode, glue_mode_name(mode));
             return -1;
         }

@@ -27,7 +27,7 @@
 #define S6D_GUID_FILE "fmu_guid.txt"
 
 /* The instance's states, bits of a call's mask (FMI 2.0 §4.2.4; FMI 3.0 §2.3, §4.2, which
- * has no step failed), with INTERFACES.md §1's error state. */
+ * has no step failed), with docs/interfaces.md §1's error state. */
 enum {
     S6D_GLUE_INSTANTIATED = 1 << 0,
     S6D_GLUE_INIT_MODE = 1 << 1,

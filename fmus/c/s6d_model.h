@@ -1,4 +1,4 @@
-/* The model hooks behind the FMI glue (INTERFACES.md §1, §5).
+/* The model hooks behind the FMI glue (docs/interfaces.md §1, §5).
  *
  * The FMI glue (s6d_fmi2.c, s6d_fmi3.c, over what they share in s6d_glue.c) owns
  * everything the standard prescribes: the entry points, the state machine (which call is

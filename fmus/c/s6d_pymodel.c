@@ -16,11 +16,11 @@
  *
  * Python is initialised (Py_InitializeEx(0)) only when the host has no interpreter, and is
  * NEVER finalised (pythonfmu's own binary writes into freed memory at process exit:
- * TOOLCHAIN.md); every hook holds the GIL; every exception becomes S6D_MODEL_ERROR with
+ * docs/toolchain.md); every hook holds the GIL; every exception becomes S6D_MODEL_ERROR with
  * a log line "<call>: <Type>: <message>", followed by " (File …, line N, in f)" where the
  * exception is not a ValueError (an input error's message names the value); the slave's log queue
  * is forwarded after every call. The interpreter must be the Python version the binary
- * was compiled for (INTERFACES.md §5).
+ * was compiled for (docs/interfaces.md §5).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>

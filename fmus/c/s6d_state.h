@@ -1,4 +1,4 @@
-/* A serialised FMU state: data, never code (INTERFACES.md §5; layout in the README).
+/* A serialised FMU state: data, never code (docs/interfaces.md §5; layout in the README).
  *
  * Little-endian throughout:
  *

@@ -61,7 +61,7 @@ INTERFACE = Interface(
             "Integer",
             "parameter",
             0,
-            "reference preview L: the source must run L samples ahead (INTERFACES.md §2)",
+            "reference preview L: the source must run L samples ahead (docs/interfaces.md §2)",
             minimum=0,
             maximum=PREVIEW_MAX,
         ),

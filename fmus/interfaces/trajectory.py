@@ -48,7 +48,7 @@ INTERFACE = Interface(
             "Integer",
             "parameter",
             0,
-            "run the reference L samples ahead for a previewing controller (INTERFACES.md §2)",
+            "run the reference L samples ahead for a previewing controller (docs/interfaces.md §2)",
             minimum=0,
             maximum=PREVIEW_MAX,
         ),

@@ -1,7 +1,7 @@
 """Hardware in the loop: one FMU paced in real time against a remote peer over UDP.
 
 The bridge (:mod:`harness.hil.bridge`) runs the DMPC (or PID) or the StagePlant FMU at
-its communication step, exchanging the datagram of INTERFACES.md §7
+its communication step, exchanging the datagram of docs/interfaces.md §7
 (:mod:`harness.hil.datagram`) with a peer: another bridge, or a real-time target whose
 UDP blocks send and receive one vector of little-endian doubles. Modules:
 

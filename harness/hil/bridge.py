@@ -1,4 +1,4 @@
-"""The HIL bridge: one FMU paced in real time against a remote peer over UDP (INTERFACES.md §7).
+"""The HIL bridge: one FMU paced in real time against a remote peer over UDP (docs/interfaces.md §7).
 
 One bridge runs either the controller FMU (DMPC or PID: inputs ``x_ref … z_ref``,
 ``x_meas … z_meas``, outputs ``V_1 … V_6``) or the StagePlant FMU (inputs ``V_1 …
@@ -38,7 +38,7 @@ loads and initialises the FMU, and turns every failure into one line (a
 :class:`HarnessError`, exit 2) and a statistics file whose ``status`` says ``error`` with
 the reason. The safe-state limits come from the FMU (:mod:`harness.hil.limits`).
 
-``gc.disable()`` during the loop; no SCHED_FIFO (TOOLCHAIN.md "Real time at 10 kHz").
+``gc.disable()`` during the loop; no SCHED_FIFO (docs/toolchain.md §8).
 """
 
 from __future__ import annotations

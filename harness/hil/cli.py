@@ -1,4 +1,4 @@
-"""``stage6dof hil serve``: run one FMU as a real-time HIL bridge (INTERFACES.md §7);
+"""``stage6dof hil serve``: run one FMU as a real-time HIL bridge (docs/interfaces.md §7);
 ``stage6dof hil play``: drive a real-time target with an excitation, recording a data set.
 
 Picked up by :mod:`harness.cli` through :func:`add_parser`. Exit status: 0 when the run
@@ -230,7 +230,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "hil",
         help="hardware in the loop: one FMU in real time over UDP",
         description="Run the DMPC/PID or the StagePlant FMU in real time against a remote "
-        "peer over UDP (INTERFACES.md §7).",
+        "peer over UDP (docs/interfaces.md §7).",
     )
     sub = hil.add_subparsers(dest="hil_command", required=True)
     p = sub.add_parser(

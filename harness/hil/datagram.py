@@ -1,4 +1,4 @@
-"""The HIL datagram of INTERFACES.md §7: one vector of little-endian float64.
+"""The HIL datagram of docs/interfaces.md §7: one vector of little-endian float64.
 
 | index | field |
 |---|---|
@@ -136,7 +136,7 @@ class Codec:
                 return
             raise ProtocolMismatchError(
                 f"peer {peer} speaks HIL protocol version {_num(head[1])}, this bridge speaks version {VERSION} "
-                "(INTERFACES.md §7); stopping"
+                "(docs/interfaces.md §7); stopping"
             )
         n = head[6]
         if n != self.n_recv and _counter(n, 0.0) and nbytes == 8 * (HEADER + int(n)):

@@ -1,4 +1,4 @@
-"""Seeded fault injection on the sending side of the HIL link (``--inject``; INTERFACES.md §7).
+"""Seeded fault injection on the sending side of the HIL link (``--inject``; docs/interfaces.md §7).
 
 ``drop=0.1,reorder=0.02,duplicate=0.02,spike=2x0.01``: per datagram, one draw decides
 (exclusively) drop, duplicate or reorder; independently, with the spike rate, the link

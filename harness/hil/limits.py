@@ -1,4 +1,4 @@
-"""The controller side's safe-state limits, from the FMU itself (INTERFACES.md §7; MODEL.md §5).
+"""The controller side's safe-state limits, from the FMU itself (docs/interfaces.md §7; docs/model.md §5).
 
 The watchdog's ramp (:class:`~harness.hil.watchdog.Ramp`) moves every voltage of the send
 list to its bias by at most a per-leg Δu bound per sample. Both come from the FMU that
@@ -6,7 +6,7 @@ runs, never from the harness's own copy of the parameter file (which may differ 
 one the FMU was built with):
 
 - **bias** of ``V_i``: the ``start`` value of the output ``V_i`` in the model description
-  (the controller FMUs start from the bias, MODEL.md §5);
+  (the controller FMUs start from the bias, docs/model.md §5);
 - **Δu bound** of legs 1-3 / 4-6: the parameters ``du_max_in`` / ``du_max_out`` as the
   instance holds them after initialisation (the model description's start values, or
   what ``--set`` gave); an FMU without them (PID) has no Δu bound of its own, and the

@@ -1,4 +1,4 @@
-"""The UDP side of the HIL bridge: socket, receive bookkeeping (INTERFACES.md §7).
+"""The UDP side of the HIL bridge: socket, receive bookkeeping (docs/interfaces.md §7).
 
 :class:`Link` owns one non-blocking UDP socket bound to ``--bind`` and sends to
 ``--peer``. :meth:`Link.poll` drains every datagram waiting and classifies each:

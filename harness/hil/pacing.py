@@ -1,4 +1,4 @@
-"""Real-time pacing of the HIL bridge (TOOLCHAIN.md "Real time at 10 kHz"; INTERFACES.md §7).
+"""Real-time pacing of the HIL bridge (docs/toolchain.md §8; docs/interfaces.md §7).
 
 - :class:`Schedule`: an absolute schedule, period k starts at ``epoch + k·period`` on
   ``time.perf_counter_ns()`` (no drift, no accumulated sleep error). The bridge spins

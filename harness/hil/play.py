@@ -1,6 +1,6 @@
 """``stage6dof hil play``: drive a real-time target with an excitation and record what it returns.
 
-The target is the plant side of INTERFACES.md §7 (it receives ``V_1 … V_6`` and sends
+The target is the plant side of docs/interfaces.md §7 (it receives ``V_1 … V_6`` and sends
 ``x_meas … z_meas``): a real stage's real-time controller box, or ``stage6dof hil serve
 --fmu StagePlant.fmu``. ``play`` takes the controller's place and leads (or, with
 ``align="peer"``, aligns its periods to the target's, :class:`~harness.hil.pacing.PhaseAligner`):

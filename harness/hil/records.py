@@ -1,4 +1,4 @@
-"""What a HIL session records per period: timing, the values held, the trace (INTERFACES.md §7).
+"""What a HIL session records per period: timing, the values held, the trace (docs/interfaces.md §7).
 
 :class:`Records` preallocates the controller side's per-step arrays (pose received,
 running flag, the peer datagram held) for the tracking error, and grows the timing

@@ -1,4 +1,4 @@
-"""The peer's sequence numbers (INTERFACES.md §7 index 2): a bounded window and re-synchronisation.
+"""The peer's sequence numbers (docs/interfaces.md §7 index 2): a bounded window and re-synchronisation.
 
 :class:`SequenceTracker` classifies each valid datagram's sequence number ``s`` against
 the newest accepted one ``n``:

@@ -1,4 +1,4 @@
-"""One HIL run of a set-up FMU against its peer: connect, periods, safe state, statistics (INTERFACES.md §7).
+"""One HIL run of a set-up FMU against its peer: connect, periods, safe state, statistics (docs/interfaces.md §7).
 
 :class:`Session` is what :class:`~harness.hil.bridge.Bridge` builds once the FMU is
 initialised and the socket bound:

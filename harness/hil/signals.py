@@ -1,4 +1,4 @@
-"""Signal lists of the HIL bridge and which side an FMU is (INTERFACES.md §7).
+"""Signal lists of the HIL bridge and which side an FMU is (docs/interfaces.md §7).
 
 A signal list is a TOML file with ``receive = [...]`` and ``send = [...]``: the FMU's
 Real inputs set from the peer's values and the FMU's Real outputs sent to the peer, in

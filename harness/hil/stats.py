@@ -6,11 +6,11 @@
   should have started.
 - Tracking (controller side, SI): each pose sample the plant sent, against r at that
   sample's own simulated time (:func:`pose_times`; the reference is local, the pose comes
-  over the link, INTERFACES.md §7), per axis max and RMS, over the periods the bridge was
+  over the link, docs/interfaces.md §7), per axis max and RMS, over the periods the bridge was
   running, after the reference's first period if the run is longer than that, else over
   the whole run; and, as ``stage6dof run`` prints it, the max error in % of the
   reference's range over the running samples (``max_error_pct``, moving axes only).
-- The JSON file holds no NaN (``null`` instead, INTERFACES.md §6).
+- The JSON file holds no NaN (``null`` instead, docs/interfaces.md §6).
 """
 
 from __future__ import annotations

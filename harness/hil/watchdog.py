@@ -1,4 +1,4 @@
-"""The HIL bridge's watchdog and safe state (INTERFACES.md §7, status field index 5).
+"""The HIL bridge's watchdog and safe state (docs/interfaces.md §7, status field index 5).
 
 A *valid* datagram here is one that became the newest (malformed, duplicate and
 out-of-order datagrams do not feed the watchdog). With no valid datagram for

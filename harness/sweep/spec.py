@@ -7,7 +7,7 @@ A sweep file (TOML)::
     scenarios = ["e5"]           # or scenario = "e5"; E1, E4 … E10, or "reference" + reference_csv
     duration_s = 2.0             # default: the scenario's own length
     max_steps = 100000000        # a run of more steps is refused (harness.limits)
-    window_start_s = 1.0         # default: the scenario's first period (INTERFACES.md §6)
+    window_start_s = 1.0         # default: the scenario's first period (docs/interfaces.md §6)
     ramp_in_s = 0.2              # CSV/tracking references: blend in from home, scored from then on
     coupling = "gauss-seidel"    # or "jacobi"
     seed = 0                     # noise seed when neither [grid] nor [monte_carlo] varies it

@@ -1,7 +1,7 @@
 /* stage6dof C algorithms: conventions shared by every C source of the project.
  *
  * - C99 and the C standard library (libm) only; compiled with -std=c99 -Wall -Wextra
- *   -Werror -ffp-contract=off (a fused multiply-add changes results: TOOLCHAIN.md).
+ *   -Werror -ffp-contract=off (a fused multiply-add changes results: docs/toolchain.md).
  * - No global mutable state: every algorithm keeps its data in a struct the caller owns.
  * - No allocation in a step function: memory is the caller's, sized at instantiation.
  * - Every function that is not static is declared with S6D_API and named s6d_<module>_…,
@@ -39,7 +39,7 @@ typedef struct {
 
 /* One named piece of an algorithm's mutable state (what an FMU state must carry):
  * `count` elements of `type` at `data`. A model lists its fields in a fixed order; the
- * FMI glue serialises and restores them (INTERFACES.md §5). Constants derived from the
+ * FMI glue serialises and restores them (docs/interfaces.md §5). Constants derived from the
  * parameters at initialisation are not state: they are rebuilt from the parameters. */
 typedef enum { S6D_F64 = 1, S6D_I64 = 2, S6D_U64 = 3, S6D_U8 = 4 } s6d_type;
 

@@ -1,4 +1,4 @@
-/* Small dense linear algebra for the plant (s6d_linalg.h; MODEL.md §2). */
+/* Small dense linear algebra for the plant (s6d_linalg.h; docs/model.md §2). */
 #include "s6d_linalg.h"
 
 #include <math.h>

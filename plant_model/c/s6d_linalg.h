@@ -1,4 +1,4 @@
-/* Small dense linear algebra for the plant (MODEL.md §2): products, LU, a symmetric
+/* Small dense linear algebra for the plant (docs/model.md §2): products, LU, a symmetric
  * eigen-solver and the matrix exponential.
  *
  * Matrices are row-major arrays of double with explicit dimensions; element (i, j) of an

@@ -1,6 +1,6 @@
 /* The simulated stage (s6d_plant.h), the twin of plant_model.plant.StagePlant:
- * MODEL.md §1 (kinematics), §2 (dynamics, exact ZOH), §4 (hysteresis, creep, amplifier,
- * sensors); INTERFACES.md §1 (any positive step, sub-steps), §4 (seeds). */
+ * docs/model.md §1 (kinematics), §2 (dynamics, exact ZOH), §4 (hysteresis, creep, amplifier,
+ * sensors); docs/interfaces.md §1 (any positive step, sub-steps), §4 (seeds). */
 #include "s6d_plant.h"
 
 #include <locale.h>
@@ -82,7 +82,7 @@ S6D_API size_t s6d_plant_params_size(void)
     return sizeof(s6d_plant_params);
 }
 
-/* ------------------------------------------------------------------ Bouc-Wen (MODEL.md §4) */
+/* ------------------------------------------------------------------ Bouc-Wen (docs/model.md §4) */
 
 /* λ = β sgn dV + γ sgn h and α/λ (0 where λ = 0) for ++, +−, −+, −− (bouc_wen.BoucWenCoefficients). */
 static void plant_bw_setup(s6d_plant *p)
@@ -164,7 +164,7 @@ static void plant_bw_gain(s6d_plant *p)
     p->h0 = plant_advance_h(p, 0.0, p->v_bias - p->v_min);
 }
 
-/* ------------------------------------------------------------------ dynamics (MODEL.md §1, §2) */
+/* ------------------------------------------------------------------ dynamics (docs/model.md §1, §2) */
 
 /* δ = T q (kinematics.leg_matrix). */
 static void plant_leg_matrix(const s6d_plant_params *q, double *T)
@@ -306,7 +306,7 @@ static void plant_creep_block(s6d_plant *p)
     }
 }
 
-/* ------------------------------------------------------------------ sensors (MODEL.md §4) */
+/* ------------------------------------------------------------------ sensors (docs/model.md §4) */
 
 /* I + E (sensors.misalignment_matrix: default_rng(misalignment_seed).uniform(−m, m, (6, 6))
  * masked to the off-diagonal entries of the translation and rotation blocks), σ, LSBs. */
@@ -697,7 +697,7 @@ static double plant_clip(const s6d_plant *p, double v)
     return v < p->v_min ? p->v_min : (v > p->v_max ? p->v_max : v);
 }
 
-/* u = κ [(V − V_b) − (h − h_0)] after moving leg i's PEA from v0 to v1 (MODEL.md §2 eq 11). */
+/* u = κ [(V − V_b) − (h − h_0)] after moving leg i's PEA from v0 to v1 (docs/model.md §2 eq 11). */
 static double plant_drive(s6d_plant *p, int i, double v0, double v1)
 {
     if (p->hysteresis) {
@@ -723,7 +723,7 @@ static void plant_substeps_direct(s6d_plant *p, const s6d_plant_plan *pl, long n
     }
 }
 
-/* Amplifier on: per sub-step low-pass, slew limit, clip (MODEL.md §4), Bouc-Wen along the
+/* Amplifier on: per sub-step low-pass, slew limit, clip (docs/model.md §4), Bouc-Wen along the
  * monotone path, the drive held = the average of u at the sub-step's start and end. */
 static void plant_substeps_amplifier(s6d_plant *p, const s6d_plant_plan *pl, long n, const double *cmd)
 {
@@ -865,7 +865,7 @@ S6D_API int s6d_plant_step(s6d_plant *p, const double volts[S6D_PLANT_AXES], dou
     plant_pose_outputs(p);
     p->time += h;
     if (plant_check_finite(p, err) != S6D_OK) {
-        /* name the overridden parameters too (what made the model blow up, INTERFACES.md §1) */
+        /* name the overridden parameters too (what made the model blow up, docs/interfaces.md §1) */
         if (err != NULL) {
             char what[sizeof err->msg], extra[320];
             memcpy(what, err->msg, sizeof what);

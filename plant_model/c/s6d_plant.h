@@ -1,5 +1,5 @@
 /* The simulated stage in C: amplifiers → Bouc-Wen PEAs → creep → linear dynamics → sensors,
- * the twin of plant_model.plant.StagePlant (MODEL.md §1, §2, §4; INTERFACES.md §1, §4, §5).
+ * the twin of plant_model.plant.StagePlant (docs/model.md §1, §2, §4; docs/interfaces.md §1, §4, §5).
  *
  * Per leg the structure is driven by u_i = κ [(V_i − V_b) − (h_i − h_0)] (hysteresis on;
  * V_i − V_b off) through the creep operator 1 + Σ w_j/(τ_j s + 1) (creep on). A step of
@@ -28,7 +28,7 @@
 #include "s6d_plant_config.h"
 #include "s6d_rng.h"
 
-/* 6 pose coordinates (x, y, α, θx, θy, z) and 6 legs (MODEL.md §0). */
+/* 6 pose coordinates (x, y, α, θx, θy, z) and 6 legs (docs/model.md §0). */
 #define S6D_PLANT_AXES 6
 /* Linear states: [q; q'] (12) and the creep lags, leg-major (creep_state_space). */
 #define S6D_PLANT_NS_MAX (2 * S6D_PLANT_AXES + S6D_PLANT_AXES * S6D_PLANT_CREEP_LAGS)
@@ -37,7 +37,7 @@
 #define S6D_PLANT_OUTPUTS (3 * S6D_PLANT_AXES)
 /* Cached step plans (one per step length in use). */
 #define S6D_PLANT_PLANS 4
-/* Documented limits (INTERFACES.md §1): sub-steps per step, and max_substep_s's minimum. */
+/* Documented limits (docs/interfaces.md §1): sub-steps per step, and max_substep_s's minimum. */
 #define S6D_PLANT_MAX_SUBSTEPS 1000000
 #define S6D_PLANT_MIN_SUBSTEP_S 1e-7
 
@@ -64,7 +64,7 @@ S6D_API void s6d_plant_params_default(s6d_plant_params *params);
  * max_substep_s >= S6D_PLANT_MIN_SUBSTEP_S. */
 S6D_API int s6d_plant_params_check(const s6d_plant_params *params, s6d_error *err);
 
-/* Apply the FMU's parameter_overrides text (INTERFACES.md §5): one `name = value` per
+/* Apply the FMU's parameter_overrides text (docs/interfaces.md §5): one `name = value` per
  * line, value a number, a list `[n1, n2, …]` or true/false; `#` comments and blank lines.
  * Names are the parameter file's (any entry; the plant ignores the others). On any error
  * (line and text named) params is left unchanged. NULL or "" is no override. */
@@ -149,7 +149,7 @@ S6D_API const double *s6d_plant_outputs(const s6d_plant *p);
 S6D_API size_t s6d_plant_fields(s6d_plant *p, s6d_field *out, size_t cap);
 
 /* A state loaded through the fields that the plant cannot continue from (noise_index
- * outside 0 … NOISE_BLOCK) is refused with a message (INTERFACES.md §5). */
+ * outside 0 … NOISE_BLOCK) is refused with a message (docs/interfaces.md §5). */
 S6D_API int s6d_plant_check_state(const s6d_plant *p, s6d_error *err);
 
 #endif /* S6D_PLANT_H */

@@ -1,5 +1,5 @@
 /* The plant's parameters: defaults, validation and the parameter_overrides parser
- * (s6d_plant.h; plant_model/parameters.py; INTERFACES.md §5). */
+ * (s6d_plant.h; plant_model/parameters.py; docs/interfaces.md §5). */
 #include <ctype.h>
 #include <locale.h>
 #include <math.h>
@@ -13,7 +13,7 @@
 #define PARAMS_VALUES_MAX 16 /* longest list an override line may hold */
 /* Bounds of parameter_overrides (docs/limits.md §2, §3; plant_model/parameters.py holds the
  * same: MAX_MAGNITUDE, _OVR_MAX_CHARS; the shared reader corpus checks that they agree). */
-#define PARAMS_MAX_MAGNITUDE 1e12 /* |value| of a float entry */
+#define PARAMS_MAX_MAGNITUDE 1e15 /* |value| of a float entry */
 #define PARAMS_MAX_TEXT 65536     /* bytes of the whole text */
 
 static const s6d_param_entry PARAMS_TABLE[S6D_PLANT_PARAM_COUNT] = S6D_PLANT_PARAM_TABLE;
@@ -142,7 +142,7 @@ static int params_check_values(const s6d_param_entry *e, const double *v, size_t
         } else if (!isfinite(x)) {
             rule = "must be finite";
         } else if ((e->kind == S6D_PK_FLOAT || e->kind == S6D_PK_FLOATS) && fabs(x) > PARAMS_MAX_MAGNITUDE) {
-            rule = "must lie within \xc2\xb1" "1e+12";
+            rule = "must lie within \xc2\xb1" "1e+15";
         } else if (e->rule == S6D_PR_POSITIVE && !(x > 0.0)) {
             rule = "must be > 0";
         } else if (e->rule == S6D_PR_NONNEG && !(x >= 0.0)) {

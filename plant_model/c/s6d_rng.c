@@ -1,5 +1,4 @@
-/* numpy's default_rng(seed) streams in C99 (see s6d_rng.h; TOOLCHAIN.md, "numpy's random
- * streams, reproduced independently"). 128-bit arithmetic on two uint64 halves. */
+/* numpy's default_rng(seed) streams in C99 (see s6d_rng.h; docs/toolchain.md §11). 128-bit arithmetic on two uint64 halves. */
 #include "s6d_rng.h"
 
 #include <float.h>

@@ -1,9 +1,9 @@
 /* numpy's default_rng(seed) streams in C99: SeedSequence → PCG64 → doubles, uniforms and
- * standard normals, equal bit for bit to numpy 2.4.6 (INTERFACES.md §4: same seeds, same
- * run in every host; TOOLCHAIN.md, "numpy's random streams, reproduced independently").
+ * standard normals, equal bit for bit to numpy 2.4.6 (docs/interfaces.md §4: same seeds, same
+ * run in every host; docs/toolchain.md §11).
  *
  * The plant's sensor noise draws rng.standard_normal(out=block) from default_rng(seed),
- * its misalignment default_rng(misalignment_seed).uniform(-m, m, (6, 6)) (MODEL.md §4,
+ * its misalignment default_rng(misalignment_seed).uniform(-m, m, (6, 6)) (docs/model.md §4,
  * plant_model/sensors.py): s6d_rng_fill_normal and s6d_rng_uniform reproduce both.
  *
  * Bit-for-bit needs IEEE double arithmetic without excess precision (FLT_EVAL_METHOD 0:

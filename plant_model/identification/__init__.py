@@ -1,4 +1,4 @@
-"""Identification: fit the parameter file to a stage's recorded volts and poses (spec MODEL.md §2-§4).
+"""Identification: fit the parameter file to a stage's recorded volts and poses (docs/model.md §2-§4).
 
 Modules by job: :mod:`.records` (the data sets), :mod:`.forward` (the plant's response as
 per-leg bases), :mod:`.selection` (what can be fitted, identifiability, refusals),

@@ -1,6 +1,6 @@
 """Fitting a parameter file to a stage's recorded volts and poses (``stage6dof model fit``).
 
-The steps (spec MODEL.md §2-§4; the entries and their identifiability: :mod:`.selection`):
+The steps (docs/model.md §2-§4; the entries and their identifiability: :mod:`.selection`):
 
 1. the records are checked (:mod:`.records`) and the request against them: a leg that is
    never driven, no voltage reversal for the Bouc-Wen entries — refused naming it;

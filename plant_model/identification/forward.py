@@ -1,7 +1,7 @@
 """The fit's forward model: the plant's measured pose for recorded voltages, as per-leg bases.
 
 The same model as :class:`~plant_model.plant.StagePlant` with noise and quantisation off
-(spec MODEL.md §2, §4), arranged so that the fitted entries enter cheaply:
+(docs/model.md §2, §4), arranged so that the fitted entries enter cheaply:
 
 1. **amplifier** (:class:`~plant_model.amplifier.Amplifier`; low-pass, slew limit, clip,
    given): the PEA voltage at every internal sub-step's end (``n = ceil(step /
@@ -83,7 +83,7 @@ def _slew_limited(lp: np.ndarray, slew: np.ndarray, v_bias: float, amp: Amplifie
 
 
 def _h_path(v_end: np.ndarray, v_start: float, h_start: float, c: BoucWenCoefficients) -> np.ndarray:
-    """Bouc-Wen h at each sub-step's end along one leg's voltage path (exact, spec §4)."""
+    """Bouc-Wen h at each sub-step's end along one leg's voltage path (exact, docs/model.md §4)."""
     dv = np.diff(np.concatenate([[v_start], v_end]))
     moves = np.flatnonzero(dv)
     values = np.empty(moves.size + 1)

@@ -1,4 +1,4 @@
-"""The linear part, fitted in the frequency domain: stiffness entries and ζ (spec MODEL.md §2).
+"""The linear part, fitted in the frequency domain: stiffness entries and ζ (docs/model.md §2).
 
 Criterion: over every record and every DFT bin of the band ``BAND_LOW_HZ … 0.95 f_Nyquist``
 of that record, the DFT of the measured pose against the DFT of the model's pose, each axis

@@ -1,7 +1,7 @@
 """Recorded data sets: ``time, V_1 … V_6, x_meas … z_meas`` (SI), one record per file.
 
 Row k holds the voltages applied over [t_k, t_k+1) and the pose measured at t_k (the
-plant's and the harness's convention, INTERFACES.md §1; a link's delay shows up as the
+plant's and the harness's convention, docs/interfaces.md §1; a link's delay shows up as the
 fit's input delay). Checks, each refused naming the file, the row and the column
 (:class:`~plant_model.recordfile.DataFileError`): the header, finite numbers, uniform
 time, a first row at rest at the bias (the model starts at home, settled), no pose at

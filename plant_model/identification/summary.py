@@ -105,7 +105,7 @@ def static_leg_gains(params: StageParameters) -> np.ndarray:
 
 
 def loop_width_pct(params: StageParameters) -> float | None:
-    """The Bouc-Wen 0 … 100 V loop's width (spec §4), percent; None with hysteresis off."""
+    """The Bouc-Wen 0 … 100 V loop's width (docs/model.md §4), percent; None with hysteresis off."""
     v = params.value_dict()
     if not v["hysteresis"]:
         return None

@@ -1,4 +1,4 @@
-"""Hysteresis, creep and the gains, fitted in the time domain (spec MODEL.md §4); the input delay.
+"""Hysteresis, creep and the gains, fitted in the time domain (docs/model.md §4); the input delay.
 
 Criterion: every sample of every record, each axis weighted by the record's sensor noise σ:
 

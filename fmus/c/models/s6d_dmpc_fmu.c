@@ -2,7 +2,7 @@
  * behind it) behind the native hooks (s6d_native.h), with the Python adapter's variables
  * (DMPC_vars.h; fmus/adapters/controllers.py::DMPC).
  *
- * Spec MODEL.md §5; INTERFACES.md §1 (the step must equal sample_time at every step),
+ * Spec docs/model.md §5; docs/interfaces.md §1 (the step must equal sample_time at every step),
  * §2 (preview), §5 (solver_status, qp_iterations, bound_active).
  *
  * r_w, u_min, u_max, du_max_in, du_max_out, preview_samples (up to the generated
@@ -25,7 +25,7 @@
 #include "s6d_format.h"
 #include "s6d_native.h"
 
-#define DMPCFMU_STEP_TOLERANCE 1e-9 /* |h − sample_time| / sample_time (INTERFACES.md §1) */
+#define DMPCFMU_STEP_TOLERANCE 1e-9 /* |h − sample_time| / sample_time (docs/interfaces.md §1) */
 
 static int dmpcfmu_fail(s6d_error *err, const char *fmt, ...)
 {

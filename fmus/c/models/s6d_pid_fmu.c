@@ -2,7 +2,7 @@
  * (s6d_native.h), with the Python adapter's variables (PID_vars.h;
  * fmus/adapters/controllers.py::PID).
  *
- * Spec MODEL.md §5 (PID baseline); INTERFACES.md §1 (the step must equal sample_time at
+ * Spec docs/model.md §5 (PID baseline); docs/interfaces.md §1 (the step must equal sample_time at
  * every step). The gains are chosen as the adapter chooses them (s6d_pid.h): k_i_1 …
  * k_i_6 when set, else the tuning rule's; the margins rule's gains come from the build
  * (s6d_pid_config.h), and a combination it did not generate is refused at initialisation

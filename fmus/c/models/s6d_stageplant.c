@@ -3,8 +3,8 @@
  *
  * Parameters as fmus/adapters/stage_plant.py takes them: the parameter file's values,
  * then `parameter_overrides` (numeric `name = value` / `name = [values]` lines), then the
- * six realism switches; `seed` seeds the sensor noise (INTERFACES.md §4). Any positive
- * step (INTERFACES.md §1); the outputs are checked finite after every step.
+ * six realism switches; `seed` seeds the sensor noise (docs/interfaces.md §4). Any positive
+ * step (docs/interfaces.md §1); the outputs are checked finite after every step.
  */
 #include <string.h>
 

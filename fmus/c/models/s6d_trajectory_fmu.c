@@ -2,7 +2,7 @@
  * behind the native hooks (s6d_native.h), with the Python adapter's variables
  * (Trajectory_vars.h; fmus/adapters/trajectory.py).
  *
- * Spec MODEL.md §6; INTERFACES.md §1, §2. The reference starts at fmi2SetupExperiment's
+ * Spec docs/model.md §6; docs/interfaces.md §1, §2. The reference starts at fmi2SetupExperiment's
  * start time t0; the output after the step to t is r(t + L·h) on the grid of the first
  * step h (s6d_trajectory_output, the adapter's rule). With lead_samples > 0 every step
  * must equal sample_time. reference_csv is read once, at initialisation, from the path as
@@ -126,7 +126,7 @@ static void trajfmu_publish(void *alg, s6d_table *t, long long steps)
     memcpy(&t->num[S6D_VR_x_ref], ((const trajfmu_model *)alg)->r, 6 * sizeof(double));
 }
 
-/* The first step's rule at every step (INTERFACES.md §1); the grid keeps the first h. */
+/* The first step's rule at every step (docs/interfaces.md §1); the grid keeps the first h. */
 static int trajfmu_step(void *alg, s6d_table *t, double time, double h, long long steps, s6d_error *err)
 {
     trajfmu_model *m = alg;
