@@ -124,5 +124,5 @@ def test_license_is_shipped_and_declared():
     text = (ROOT / "LICENSE").read_text(encoding="utf-8")
     pyproject = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
     assert "Permission is hereby granted" in text or "Apache License" in text
-    declared = re.search(r'^license\s*=\s*(.+)$', pyproject, flags=re.M)
+    declared = re.search(r"^license\s*=\s*(.+)$", pyproject, flags=re.M)
     assert declared is not None and ("MIT" in declared.group(1)) == ("Permission is hereby granted" in text)
