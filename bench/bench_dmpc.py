@@ -1,4 +1,4 @@
-"""Benchmark: DMPC.step µs per call on the linear plant (docs/model.md §5; INTERFACES §8).
+"""Benchmark: DMPC.step µs per call on the linear plant (docs/model.md §5; docs/interfaces.md §8).
 
 ``run() -> dict``: median / p99 / max µs of fast-path steps (solver_status 0) and of OSQP
 steps (1-3) separately, for

@@ -1,4 +1,4 @@
-"""Benchmark: two HIL bridges (DMPC ↔ StagePlant) closing E5 over loopback UDP at 10 kHz (INTERFACES §7).
+"""Benchmark: two HIL bridges (DMPC ↔ StagePlant) closing E5 over loopback UDP at 10 kHz (docs/interfaces.md §7).
 
 ``run() -> dict``: per side the achieved loop rate, deadline misses, step time and
 loop jitter (p50/p99/max, µs) and the datagram counts of a ``duration_s`` closed loop

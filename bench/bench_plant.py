@@ -1,4 +1,4 @@
-"""Benchmark: StagePlant.step µs per call, every realism effect on, step 1e-4 s (spec INTERFACES §8).
+"""Benchmark: StagePlant.step µs per call, every realism effect on, step 1e-4 s (docs/interfaces.md §8).
 
 ``run() -> dict`` (median / p99 / max µs); ``python bench/bench_plant.py`` prints them.
 A benchmark, never a timed assertion.

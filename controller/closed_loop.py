@@ -7,7 +7,7 @@ u(k−1), with u(−1) = ``controller.initial_output`` (6 × V_bias), i.e. one s
 on u only. The co-simulation master is compared with this loop to 1e-12.
 
 Recorded row k (every ``record_every``-th sample): t_k, r(t_k) (never the led one,
-INTERFACES §2), the true and measured pose at t_k, the voltages applied over
+docs/interfaces.md §2), the true and measured pose at t_k, the voltages applied over
 [t_k, t_k+1), the leg elongations at t_k, and the controller's status after step k when
 it has ``.status`` (DMPC: solver_status, qp_iterations, bound_active).
 
@@ -110,7 +110,7 @@ def simulate(
     seed: int | None = None,
     record_every: int = 1,
 ) -> LoopResult:
-    """Run the closed loop for N = round(duration_s / step_s) samples (INTERFACES §1)."""
+    """Run the closed loop for N = round(duration_s / step_s) samples (docs/interfaces.md §1)."""
     if coupling not in COUPLINGS:
         raise ValueError(f"coupling must be one of {COUPLINGS}, got {coupling!r}")
     if lead_samples < 0 or int(lead_samples) != lead_samples:

@@ -68,7 +68,7 @@ STATUS_FAST, STATUS_SOLVED, STATUS_INACCURATE, STATUS_FAILED = 0, 1, 2, 3
 
 
 class DMPCStatus(NamedTuple):
-    """INTERFACES §5 outputs: solver_status (0 fast path, 1 solved, 2 inaccurate/max-iter,
+    """docs/interfaces.md §5 outputs: solver_status (0 fast path, 1 solved, 2 inaccurate/max-iter,
     3 failed: u(k−1) held), qp_iterations, bound_active (the unconstrained optimum
     violated a bound somewhere in the horizon)."""
 
@@ -141,7 +141,7 @@ class DMPC:
     -----
     ``step(reference_pose, measured_pose)`` at sample k takes the (led) reference
     r(t_k + L Ts) and the measured pose q_meas(t_k), both task space, SI, and returns the
-    six voltages to apply over [t_k, t_k+1) (INTERFACES §1-§2).
+    six voltages to apply over [t_k, t_k+1) (docs/interfaces.md §1-§2).
     """
 
     def __init__(self, params: StageParameters, settings: DMPCSettings | None = None) -> None:

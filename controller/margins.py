@@ -1,6 +1,6 @@
 """Stability margins of the leg-space PI loops and the margins tuning (docs/model.md §5, PID).
 
-Loop timing (INTERFACES §1): the pose is measured at sample k and u(k) applied over
+Loop timing (docs/interfaces.md §1): the pose is measured at sample k and u(k) applied over
 [k, k+1), so the plant is the exact-ZOH discrete model ``G(z) = C (zI − A)⁻¹ B`` (legs per
 volt, no feed-through, optionally with the amplifier low-pass), times ``z^−d`` for
 ``d = loop_delay_samples`` extra samples. The PI law ``u(k) = u(k−1) + k_i Ts e(k) +

@@ -7,7 +7,7 @@ Observer model on ξ = [x_m; d] (design model states plus six input disturbances
     x_m(k+1) = A_m x_m(k) + B_m u(k) + E_m d(k),\\quad d(k+1) = d(k) + w_d(k),
     \\quad y(k) = C_m x_m(k) + v(k)
 
-Current-estimator (filtered) form, so the DMPC at sample k uses y(k) (INTERFACES §1):
+Current-estimator (filtered) form, so the DMPC at sample k uses y(k) (docs/interfaces.md §1):
 
 - at sample k the filter receives the measured leg output ``y(k) = s T q_meas(k)`` and
   the command ``u(k-1)`` applied over [k-1, k);

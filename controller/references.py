@@ -7,7 +7,7 @@ of docs/model.md §6) and :mod:`controller.reference_csv` (a CSV file).
 
 - :class:`Reference`: r(t) (SI, pose order, about home), vectorised, with what scoring
   needs to know of its structure (steps, staircase, segments, E2's voltages);
-- :class:`LeadingReference` and :func:`sample_time_of_step`: the lead L (INTERFACES §2);
+- :class:`LeadingReference` and :func:`sample_time_of_step`: the lead L (docs/interfaces.md §2);
 - :func:`static_leg_voltages`, :func:`stroke_voltages`: the linear static inverse (§3);
 - :func:`transformed`: the Trajectory FMU's amplitude/frequency/centre parameters;
 - :func:`ramp_in` with :func:`smoothstep5`: a reference that starts away from the stage
@@ -123,7 +123,7 @@ class Reference:
 
 
 class LeadingReference:
-    """The Trajectory with lead L: at step k it outputs r(t_k + L·Ts) (INTERFACES §2).
+    """The Trajectory with lead L: at step k it outputs r(t_k + L·Ts) (docs/interfaces.md §2).
 
     Times are (k + L)·Ts from the integer step (no accumulated drift).
     """
@@ -183,7 +183,7 @@ def stroke_voltages(params: StageParameters, sign: float = 1.0) -> dict[str, np.
 
 
 def sample_time_of_step(k: int, step_s: float, lead_samples: int = 0) -> float:
-    """The time the reference is read at, at step k with lead L: (k + L)·h (INTERFACES §2).
+    """The time the reference is read at, at step k with lead L: (k + L)·h (docs/interfaces.md §2).
 
     The direct loop (vectorised, ``(k + L) * h`` over all k) and the Trajectory FMU use
     this same expression, so both evaluate r at bit-identical times.

@@ -93,11 +93,11 @@ class DMPCSettings:
     du_max : tuple of 6 float
         ``|Δu|`` bound per sample, V.
     preview_samples : int
-        L: the reference given at sample k is r(t_k + L Ts) (INTERFACES §2).
+        L: the reference given at sample k is r(t_k + L Ts) (docs/interfaces.md §2).
     loop_delay_samples : int
         Extra input delay put into the design model (and the observer), samples.
     output_scale : float
-        Leg-space outputs are ``output_scale * T q`` inside (1e6: µm, INTERFACES §3).
+        Leg-space outputs are ``output_scale * T q`` inside (1e6: µm, docs/interfaces.md §3).
     amplifier_in_model : bool
         Include the amplifier's first-order low-pass in the design model.
     amp_cutoff_hz : float

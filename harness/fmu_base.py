@@ -160,4 +160,6 @@ class _ScalarModel:
         self.modelVariables = list(instance_class(model).scalars(model).values())
 
     def __getattr__(self, name: str) -> Any:
+        if name == "described":  # not set yet (a copy being made): no recursion
+            raise AttributeError(name)
         return getattr(self.described, name)

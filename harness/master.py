@@ -1,4 +1,4 @@
-"""The master algorithm: fixed-step co-simulation of FMI 2.0 and FMI 3.0 FMUs (INTERFACES §1).
+"""The master algorithm: fixed-step co-simulation of FMI 2.0 and FMI 3.0 FMUs (docs/interfaces.md §1).
 
 - Gauss-Seidel (default): the FMUs step one after another in the system's ``order``
   (ours: controller, plant, trajectory), each reading the newest outputs; Jacobi: all

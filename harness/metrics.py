@@ -184,7 +184,7 @@ def score(
     window_start: float | None = None,
     policy: HarnessPolicy | None = None,
 ) -> dict[str, Any]:
-    """All scores of one run (INTERFACES §6). ``result_arrays``: mapping or object with
+    """All scores of one run (docs/interfaces.md §6). ``result_arrays``: mapping or object with
     ``t``, ``reference``, ``pose_measured``, ``pose_true``.
 
     Returns ``{"scenario", "window_start_s", "axes": {AXIS: {...7 entries}}, "reason"}``

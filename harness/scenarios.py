@@ -146,7 +146,7 @@ def learning_period_samples(period_s: float | None, step_s: float, controller: s
 
 
 def reference_for(spec: RunSpec, params: StageParameters) -> Reference:
-    """The library reference of the run (the metrics compare against it, INTERFACES §6)."""
+    """The library reference of the run (the metrics compare against it, docs/interfaces.md §6)."""
     if spec.scenario == "reference":
         spec = spec.resolved(params)  # the CSV's last time is bounded by max_steps × step (harness.limits)
         return load_reference_csv(spec.reference_csv, params, max_duration_s=spec.max_steps * spec.step_s)

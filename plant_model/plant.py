@@ -116,7 +116,7 @@ class _Buffer:
 
 
 class StagePlant:
-    """The stage as a real one behaves (docs/model.md §4), seeded (INTERFACES §4).
+    """The stage as a real one behaves (docs/model.md §4), seeded (docs/interfaces.md §4).
 
     ``step(volts, step_s) -> (q_true, q_meas)``; ``pose_true``, ``pose_measured``,
     ``leg_elongations`` at the current time; ``snapshot()`` / ``restore()``;

@@ -1,4 +1,4 @@
-"""The direct loop's timing (INTERFACES §1) and lead (§2), with fake plant and controller."""
+"""The direct loop's timing (docs/interfaces.md §1) and lead (§2), with fake plant and controller."""
 
 from __future__ import annotations
 

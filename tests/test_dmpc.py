@@ -36,7 +36,7 @@ def circle(k: int, radius: float = 2.5e-6, hz: float = 1.0) -> np.ndarray:
 
 
 def run_linear(ctrl, plant_zoh, refs, vb=50.0, record=None):
-    """Gauss-Seidel loop on the linear plant (INTERFACES §1): q(k) → u(k) over [k, k+1)."""
+    """Gauss-Seidel loop on the linear plant (docs/interfaces.md §1): q(k) → u(k) over [k, k+1)."""
     x = np.zeros(12)
     qs, us = [], []
     for k, r in enumerate(refs):
@@ -218,7 +218,7 @@ def test_reset_and_initial_output(params):
 
 
 def test_preview_with_lead_tracks_better(params, plant_zoh):
-    """Lead-L references (INTERFACES §2): preview lowers the circle error on the linear plant."""
+    """Lead-L references (docs/interfaces.md §2): preview lowers the circle error on the linear plant."""
     errs = {}
     for L in (0, 10):
         c = DMPC(params, linear_settings(params, preview_samples=L))

@@ -24,7 +24,7 @@ LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
 HEADING = re.compile(r"^(#{1,6}) (.+?)\s*$", re.M)
 SECTION = re.compile(r"^#{2,3} (\d+)\. ", re.M)
 # the team's notes live beside the repository, never in it: nothing may point there
-OUTSIDE = re.compile(r"\.\./shared|\b(?:MODEL|INTERFACES|TOOLCHAIN|STYLE)\.md")
+OUTSIDE = re.compile(r"\.\./shared|\b(?:MODEL|INTERFACES|TOOLCHAIN|STYLE)(?:\.md| §)")
 
 
 def tracked() -> list[Path]:

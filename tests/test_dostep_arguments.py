@@ -178,21 +178,17 @@ def test_max_substep_below_its_minimum_is_refused_at_initialisation(fmus):
         inst.free()
 
 
-# Overrides the parameter file's checks accept (every mass > 0) whose discretised plant is finite but
-# not stable at max_substep_s: the model's ill-conditioning at m = 1e300 kg (or kg m²) puts the computed
-# spectral radius above 1. (A tiny zeta, e.g. 1e-17, is refused by the Python plant only, whose
-# eigenvalue check rounds the radius to 1; the native plant's norm test accepts it.)
-UNSTABLE = {"m_p = 1e300": ("m_p", "1e300", "1e+300"), "I_x = 1e300": ("I_x", "1e300", "1e+300")}
-UNSTABLE_SAYS = {
-    "python": "StagePlant: the discretised plant is unstable (spectral radius ",
-    "native": "StagePlant: plant: the discrete structure matrix Ad at dt = 0.0001 s has spectral radius >= 1",
-}
+# Overrides whose model would be ill-conditioned: m = 1e300 kg (or kg m²) once gave a finite
+# discretised plant whose computed spectral radius was above 1. Both kinds now refuse such a
+# magnitude before any matrix is built (docs/limits.md §3: every float entry within ±1e15),
+# naming the parameter, the bound and the value.
+UNSTABLE = {"m_p = 1e300": "m_p", "I_x = 1e300": "I_x"}
 
 
 @pytest.mark.parametrize("overrides", list(UNSTABLE))
-def test_overrides_that_make_the_discretised_plant_unstable_are_refused_at_initialisation(fmus, overrides):
+def test_overrides_of_an_ill_conditioned_plant_are_refused_at_initialisation(fmus, overrides):
     binary, guid, folder = fmus["StagePlant"]
-    kind, (name, python_value, native_value) = _kind(fmus), UNSTABLE[overrides]
+    name = UNSTABLE[overrides]
     inst = Instance(binary, guid, folder)
     try:
         md = read_model_description(str(folder / "modelDescription.xml"))
@@ -202,9 +198,7 @@ def test_overrides_that_make_the_discretised_plant_unstable_are_refused_at_initi
         assert inst.setup() == OK and inst.f("EnterInitializationMode") == OK
         assert inst.f("ExitInitializationMode") == ERROR
         said = inst.messages()
-        assert UNSTABLE_SAYS[kind] in said and "not finite" not in said, said
-        named = f"parameter_overrides '{name} = {python_value}'" if kind == "python" else f"{name} = {native_value}"
-        assert named in said, (named, said)
+        assert f"parameter '{name}' must lie within \u00b11e+15, got 1e+300" in said, said
         assert inst.do_step(H) == ERROR  # no plant: the error state
     finally:
         inst.free()

@@ -253,7 +253,7 @@ def test_nan_input_is_fmi2error_with_log(fmu_dir):
         ("DMPC", "Np", 0, "Np = 0 is below its minimum 1"),
         ("StagePlant", "parameter_overrides", "zeta = 1.5", "'zeta' must lie in (0, 1), got 1.5"),
         ("DMPC", "parameter_overrides", "m_p = -1.0", "'m_p' must be > 0, got -1.0"),
-        ("PID", "parameter_overrides", "k_t = 'stiff'", "'k_t' must be a number, got 'stiff'"),
+        ("PID", "parameter_overrides", "k_t = 'stiff'", "outside the subset"),
         ("Trajectory", "scenario", 11, "scenario = 11 is above its maximum 10"),
     ],
 )

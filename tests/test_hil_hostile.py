@@ -1,4 +1,4 @@
-"""The HIL bridge against hostile datagrams and its own failures (INTERFACES §7).
+"""The HIL bridge against hostile datagrams and its own failures (docs/interfaces.md §7).
 
 Unit level: every header field validated (none raises, each bad one named), the
 sequence window and its re-synchronisation, datagrams from other addresses. Bridge level

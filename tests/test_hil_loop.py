@@ -1,4 +1,4 @@
-"""HIL bridges over loopback UDP (INTERFACES §7): closed loop, injected faults, peer killed, bad datagrams.
+"""HIL bridges over loopback UDP (docs/interfaces.md §7): closed loop, injected faults, peer killed, bad datagrams.
 
 Every bridge runs in its own subprocess (one Python process = one GIL: two bridges in
 one would starve each other); crafted-datagram peers run in the test process. Each run

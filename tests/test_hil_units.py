@@ -1,4 +1,4 @@
-"""HIL bridge pieces without pacing: datagram (INTERFACES §7), link counters, injector, watchdog, signals."""
+"""HIL bridge pieces without pacing: datagram (docs/interfaces.md §7), link counters, injector, watchdog, signals."""
 
 from __future__ import annotations
 

@@ -139,7 +139,7 @@ def test_pooled_instances_rerun_bit_for_bit(fmu_dir):
 
 
 def test_controller_first_output_reflects_the_pose_at_t0(fmu_dir):
-    """INTERFACES §1: u(0), applied over [t_0, t_1), is computed from r(t_0) and the pose measured at t_0."""
+    """docs/interfaces.md §1: u(0), applied over [t_0, t_1), is computed from r(t_0) and the pose measured at t_0."""
     from fmpy import read_model_description
 
     from stage6dof.controller.catalogue import scenario_reference

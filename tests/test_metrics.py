@@ -1,4 +1,4 @@
-"""Metrics (docs/model.md §6, INTERFACES §6) on synthetic runs whose scores are known in closed form."""
+"""Metrics (docs/model.md §6, docs/interfaces.md §6) on synthetic runs whose scores are known in closed form."""
 
 from __future__ import annotations
 

@@ -33,6 +33,7 @@ from stage6dof.controller.dmpc import DMPC
 from stage6dof.controller.settings import DMPCSettings
 from stage6dof.fmus import native, native_osqp
 from stage6dof.fmus.build import main as build_main
+from stage6dof.fmus.interfaces.spec import PINNED_HINT
 from stage6dof.fmus.kinds import FMI2_KINDS
 from stage6dof.plant_model.conventions import DELTAS, FMU_NAMES, POSE_MEAS, POSE_REF, POSE_TRUE, VOLTAGES
 from stage6dof.plant_model.parameters import DEFAULT_PARAMETER_FILE, load_parameters
@@ -367,29 +368,40 @@ def _exit_init_message(fmu: Fmu, values: dict[str, object]) -> str:
         inst.free()
 
 
-FIXED = [
-    ({"Np": 30}, "Np = 30 is fixed at 40", "Np=30"),
-    ({"Nc": 3}, "Nc = 3 is fixed at 4", "Nc=3"),
-    ({"loop_delay_samples": 1}, "loop_delay_samples = 1 is fixed at 0", "loop_delay_samples=1"),
-    ({"sample_time": 2e-4}, "sample_time = 0.0002 s is fixed at 0.0001 s", "sample_time=0.0002"),
-    (
-        {"parameter_overrides": "zeta = 0.02"},
-        "parameter_overrides = 'zeta = 0.02' is fixed at ''",
-        "parameter_overrides='zeta = 0.02'",
-    ),
-    ({"Np": 30, "Nc": 3}, "Np = 30 is fixed at 40, Nc = 3 is fixed at 4", "Np=30 Nc=3"),
+# Generation pins these (min = max in the model description): a set of another value is
+# refused at once, and the variable's description names the command for another FMU.
+PINNED = [
+    ({"Np": 30}, "Np = 30 is fixed at 40"),
+    ({"Nc": 3}, "Nc = 3 is fixed at 4"),
+    ({"loop_delay_samples": 1}, "loop_delay_samples = 1 is fixed at 0"),
+    ({"sample_time": 2e-4}, "sample_time = 0.0002 is fixed at 0.0001"),
 ]
 
 
-@pytest.mark.parametrize(("values", "what", "setting"), FIXED)
-def test_dmpc_fixed_parameters_refused_with_the_command(fmus, values, what, setting):
-    msg = _exit_init_message(fmus["native", "DMPC"], values)
-    assert msg == f"DMPC: {what} in this native FMU; generate one with: {native.SET_COMMAND} {setting}"
+@pytest.mark.parametrize(("values", "what"), PINNED)
+def test_dmpc_pinned_parameters_refused_at_set_with_the_command_in_the_description(fmus, values, what):
+    fmu = fmus["native", "DMPC"]
+    inst = fmu.instance()
+    try:
+        assert set_values(inst, fmu, values) == ERROR
+        assert inst.log[-1][2] == f"{what} in this FMU{PINNED_HINT}"
+    finally:
+        inst.free()
+    (name,) = values
+    by = {v.name: v for v in fmu.md.modelVariables}
+    assert by[name].min == by[name].max == by[name].start
+    assert by[name].description.endswith(f"fixed in this native FMU: {native.SET_COMMAND} {name}=…")
+
+
+def test_dmpc_fixed_overrides_refused_with_the_command(fmus):
+    msg = _exit_init_message(fmus["native", "DMPC"], {"parameter_overrides": "zeta = 0.02"})
+    want = "DMPC: parameter_overrides = 'zeta = 0.02' is fixed at '' in this native FMU; generate one with:"
+    assert msg == f"{want} {native.SET_COMMAND} parameter_overrides='zeta = 0.02'"
 
 
 @pytest.mark.parametrize(
     "values",
-    [{"r_w": 0.0}, {"du_max_out": 0.0}, {"u_min": 60.0}, {"u_min": 70.0, "u_max": 60.0}, {"preview_samples": 41}],
+    [{"r_w": 0.0}, {"du_max_out": 0.0}, {"u_min": 60.0}, {"u_min": 70.0, "u_max": 60.0}],
 )
 def test_dmpc_refusals_say_what_the_python_says(fmus, values):
     py = _exit_init_message(fmus["python", "DMPC"], values)
@@ -623,9 +635,12 @@ def test_set_generates_the_dmpc_the_message_asks_for(fmus, recordings, tmp_path)
     by = {v.name: v for v in other.md.modelVariables}
     assert (by["Np"].start, by["Np"].min, by["Np"].max) == ("30", "30", "30")
     assert int(by["preview_samples"].max) == 5
-    msg = _exit_init_message(other, {"preview_samples": 6})
-    want = "DMPC: preview_samples = 6 exceeds the largest preview 5 in this native FMU; generate one with:"
-    assert msg == f"{want} {native.SET_COMMAND} preview_samples_max=6"
+    inst = other.instance()  # a longer preview is above the model description's maximum
+    try:
+        assert set_values(inst, other, {"preview_samples": 6}) == ERROR
+        assert inst.log[-1][2] == "preview_samples = 6 is above its maximum 5"
+    finally:
+        inst.free()
     rec = recordings["E5"]
     values = {"Np": 30, "Nc": 3, "preview_samples": 5, **TIGHT}
     inputs = {**columns(POSE_REF, rec.refs), **columns(POSE_MEAS, rec.meas)}  # (led by 0, not 5: open loop)

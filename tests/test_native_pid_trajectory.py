@@ -521,13 +521,15 @@ def test_pid_proportional_path(native, params):
 def test_pid_refuses_what_it_has_no_gains_for(native):
     msg = native.pid_error(loop_delay_samples=2)
     assert "loop_delay_samples = 2" in msg and "generated delays there: 0, 1" in msg
-    assert msg.endswith("python -m fmus.build --native --set loop_delay_samples=2")
+    assert msg.endswith("python -m stage6dof.fmus.build --kind native --out DIR --set loop_delay_samples=2")
     msg = native.pid_error(sample_time=5e-5)
     assert "sample_time = 5e-05 s" in msg and "generated delays there: none" in msg
     assert msg.endswith("--set loop_delay_samples=0 sample_time=5e-05")
     msg = native.pid_error(parameter_overrides="zeta = 0.02")
     assert msg.startswith("parameter_overrides = 'zeta = 0.02': no design generated")
-    assert msg.endswith("python -m fmus.build --native --set parameter_overrides='zeta = 0.02'")
+    assert msg.endswith(
+        "python -m stage6dof.fmus.build --kind native --out DIR --set parameter_overrides='zeta = 0.02'"
+    )
     # what does not need generated gains works at any delay and sample time
     native.pid(tuning=2, loop_delay_samples=7, sample_time=2e-4)
     native.pid(k_i=(1.0,) * 6, loop_delay_samples=7, sample_time=2e-4)

@@ -1,4 +1,4 @@
-"""StagePlant: determinism, snapshots, loop timing, steps, sensors (docs/model.md §4; INTERFACES §1, §4)."""
+"""StagePlant: determinism, snapshots, loop timing, steps, sensors (docs/model.md §4; docs/interfaces.md §1, §4)."""
 
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ def test_snapshot_restore_every_effect_on() -> None:
 
 
 def test_loop_timing_one_step_zoh_response() -> None:
-    """INTERFACES §1: a step commanded at sample k moves the pose first at k+1, by the Bd column."""
+    """docs/interfaces.md §1: a step commanded at sample k moves the pose first at k+1, by the Bd column."""
     pl = StagePlant(OFF)
     bias = np.full(6, P.actuator.V_bias)
     for _ in range(5):

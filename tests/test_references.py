@@ -1,4 +1,4 @@
-"""Scenario references E1 … E10 (docs/model.md §6), strokes (§3), CSV references, lead (INTERFACES §2)."""
+"""Scenario references E1 … E10 (docs/model.md §6), strokes (§3), CSV references, lead (docs/interfaces.md §2)."""
 
 from __future__ import annotations
 

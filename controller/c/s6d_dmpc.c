@@ -301,7 +301,7 @@ void s6d_dmpc_reset(s6d_dmpc *d) {
     memset(d->learn_v, 0, sizeof d->learn_v);
 }
 
-/* ------------------------------------------------------------------ preview (INTERFACES §2) */
+/* ------------------------------------------------------------------ preview (docs/interfaces.md §2) */
 static void dmpc_push(s6d_dmpc *d, const double r[6]) {
     int j, L = d->L;
     d->undo_count = d->preview_count;
@@ -516,7 +516,7 @@ void s6d_dmpc_status(const s6d_dmpc *d, int *solver_status, int *qp_iterations, 
     if (bound_active) *bound_active = (int)d->status[2];
 }
 
-/* ------------------------------------------------------------------ state (INTERFACES §5) */
+/* ------------------------------------------------------------------ state (docs/interfaces.md §5) */
 /* The learning memory's rows: max(N, 1), as the Python's (controller.learning). */
 static int dmpc_learning_rows(const s6d_dmpc *d) { return d->cfg.learning_period > 0 ? d->cfg.learning_period : 1; }
 

@@ -63,7 +63,7 @@ class Trajectory(AdapterSlave):
         return ramp_in(shaped, float(v[self.vr_ramp]))
 
     def _emit(self, t: float) -> None:
-        """Outputs for communication point ``t``, led by L samples (INTERFACES §2).
+        """Outputs for communication point ``t``, led by L samples (docs/interfaces.md §2).
 
         On the constant-step grid t_k = t_0 + k·h (what our master and most importers
         step) the reference is read at t_0 + (k + L)·h — the direct loop's expression

@@ -176,7 +176,11 @@ S6D_API int s6d_table_check(const s6d_table *t, unsigned vr, double value, s6d_e
         return 0; /* the hot path: no message formatted */
     }
     table_value_text(v, value, a);
-    if (!finite) {
+    if (finite && v->has_min && v->has_max && v->min == v->max) { /* pinned at generation */
+        table_value_text(v, v->min, b);
+        table_fail(err, "%s = %s is fixed at %s in this FMU (generated so: the variable's description names the "
+                   "command for another value)", v->name, a, b);
+    } else if (!finite) {
         table_fail(err, "%s%s = %s is not a finite number", v->causality == S6D_CAUS_INPUT ? "input " : "", v->name, a);
     } else if (below) {
         table_value_text(v, v->min, b);

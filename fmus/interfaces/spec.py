@@ -55,6 +55,11 @@ class FmuInputError(ValueError):
     """A value set on the FMU is not acceptable (names the variable and the value)."""
 
 
+# What a refusal of a value pinned at generation (min = max) adds: where to find how to
+# generate an FMU with another value (docs/fmus/README.md §2).
+PINNED_HINT = " (generated so: the variable's description names the command for another value)"
+
+
 @dataclass(frozen=True)
 class Context:
     """What a start value may depend on: the FMU's parameter file and resources folder."""
@@ -115,6 +120,9 @@ class Variable:
             value = bool(value)
         else:
             value = "" if value is None else str(value)
+        pinned = self.minimum is not None and self.minimum == self.maximum and not isinstance(value, str)
+        if limits and pinned and value != self.minimum:
+            raise FmuInputError(f"{self.name} = {value!r} is fixed at {self.minimum!r} in this FMU{PINNED_HINT}")
         if limits and self.minimum is not None and value < self.minimum:
             raise FmuInputError(f"{self.name} = {value!r} is below its minimum {self.minimum!r}")
         if limits and self.maximum is not None and value > self.maximum:

@@ -42,6 +42,7 @@ class FmuView:
 
     @classmethod
     def of(cls, md: Any) -> FmuView:
+        md = getattr(md, "described", md)  # the description itself, not a scalar view of it
         if str(md.fmiVersion).startswith("3"):
             scalars, elements = scalar_view(md)
             view = copy.copy(md)

@@ -11,7 +11,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/mman.h>
+#include <signal.h>
 #include <sys/prctl.h>
+#include <unistd.h>
 
 #include "s6d_dcp.h"
 #include "s6d_report.h"
@@ -100,6 +102,12 @@ int main(int argc, char **argv) {
     static s6d_session s;
     static s6d_rt rt;
     char err[1024] = "";
+    /* The runner lives no longer than the process that started it: killed with it, as the Python
+     * bridge would be, so the peer's watchdog (not a runner left running) sees the side go. */
+    const pid_t parent = getppid();
+    if (prctl(PR_SET_PDEATHSIG, SIGKILL) != 0 || getppid() != parent) {
+        return 2;
+    }
     if (argc != 2) {
         fprintf(stderr, "usage: s6d_runner PLAN (written by harness/hil/runner.py)\n");
         return 2;
