@@ -5,9 +5,8 @@ FMU's ``resources/stage6dof.toml``, so the FMUs carry its SHA-256) into
 ``<FMU folder>-<first 8 hex digits of its SHA-256>`` beside the default FMU folder
 (:func:`parameter_fmu_dir`; ``build/fmus-1a2b3c4d`` in a checkout): the default FMUs stay
 untouched.
-
-For each Python FMU: stage the project's packages (``plant_model``, ``controller`` and the
-adapters) verbatim under the versioned package name ``stage6dof_v0_1_0`` — they import
+For each Python FMU: stage the project's packages (``plant_model``, ``controller``, the
+adapters and the interfaces) verbatim under the versioned package name ``stage6dof_v0_1_0`` — they import
 each other relatively, so no source text is rewritten; FMUs loaded into one interpreter
 share one ``sys.modules`` (docs/toolchain.md) — write the slave module that names the
 adapter, let pythonfmu write the model description and the resources, then make the

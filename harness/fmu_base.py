@@ -3,7 +3,7 @@ the time and the log (docs/interfaces.md §6), fmpy calls guarded into such erro
 teardown (terminate, reset, close) through fmpy's slave object, and the protocol every
 caller uses whatever the FMI version (the master, its two stepping loops, the HIL bridge):
 
-- ``FMI_VERSION`` ("2.0", "3.0") and :func:`instance_class` / :func:`open_instance`, the
+- ``FMI_VERSION`` ("2.0", "3.0"), which :func:`harness.instances.open_instance` reads, the
   one place that picks the class from a model description;
 - ``scalars(model)``: the variables by name as they are wired (FMI 3.0 arrays as scalars);
 - the hot path ``arrays``, ``set_real``, ``get_real``, ``get_int``, ``do_step``, ``failure``;
@@ -20,7 +20,7 @@ from typing import Any, NamedTuple
 
 from .errors import FmuCallError
 
-__all__ = ["InstanceBase", "CVector", "instance_class", "open_instance", "scalar_model"]
+__all__ = ["InstanceBase", "CVector"]
 
 
 class CVector(NamedTuple):
@@ -124,42 +124,3 @@ class InstanceBase:
         if self._unzip is not None:
             shutil.rmtree(self._unzip, ignore_errors=True)
             self._unzip = None
-
-
-def instance_class(model: Any) -> type:
-    """The instance class of the model description's FMI version (2.0 or 3.0)."""
-    from .fmu3_instance import Fmu3Instance
-    from .fmu_instance import Fmu2Instance
-
-    version = str(model.fmiVersion)
-    for cls in (Fmu2Instance, Fmu3Instance):
-        if version == cls.FMI_VERSION:
-            return cls
-    raise ValueError(f"fmiVersion {version!r} is not supported (2.0 or 3.0)")
-
-
-def open_instance(name: str, fmu: str | Path, model: Any) -> Any:
-    """An instance of the FMU in the class of its FMI version (``model``: its model description,
-    or the :func:`scalar_model` of it)."""
-    model = getattr(model, "described", model)
-    return instance_class(model)(name, fmu, model)
-
-
-def scalar_model(model: Any) -> Any:
-    """The model description as the callers of the protocol see it: ``modelVariables`` the
-    scalars the instance wires (``scalars(model)``: FMI 3.0 arrays' elements with the FMI 2.0
-    names), ``described`` the description itself (what :func:`open_instance` opens)."""
-    return _ScalarModel(model)
-
-
-class _ScalarModel:
-    """A model description with its variables as scalars; every other attribute the description's."""
-
-    def __init__(self, model: Any) -> None:
-        self.described = model
-        self.modelVariables = list(instance_class(model).scalars(model).values())
-
-    def __getattr__(self, name: str) -> Any:
-        if name == "described":  # not set yet (a copy being made): no recursion
-            raise AttributeError(name)
-        return getattr(self.described, name)

@@ -44,7 +44,8 @@ from typing import Any
 
 from ..plant_model.conventions import JACOBI
 from .errors import FmuCallError, HarnessError, SystemDescriptionError
-from .fmu_base import InstanceBase, open_instance
+from .fmu_base import InstanceBase
+from .instances import open_instance
 from .limits import count_problem, max_steps_value, step_limit_problem
 from .recorder import Recorder, Source
 from .stepping import DiscreteFetch, Wired, python_loop

@@ -39,7 +39,7 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 
 from ..plant_model.conventions import COUPLINGS, FMI_VALUE_TYPES, GAUSS_SEIDEL
 from .errors import SystemDescriptionError
-from .fmu_base import instance_class
+from .instances import instance_class
 from .limits import DEFAULT_MAX_STEPS, max_steps_value, step_limit_problem
 from .userfiles import suggestion
 

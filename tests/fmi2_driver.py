@@ -102,11 +102,13 @@ class Variables:
     string: int | None
     step_s: float
     real_in_is_parameter: bool = False  # an FMU without Real inputs (the Trajectory): a parameter is set
+    integer_start: int = 1  # a value the Integer parameter takes (its start: it may be pinned, min = max)
 
 
 def variables_of(folder: Path) -> Variables:
     md = read_model_description(str(folder / "modelDescription.xml"))
-    by = {(v.type, v.causality): v.valueReference for v in reversed(md.modelVariables)}
+    first = {(v.type, v.causality): v for v in reversed(md.modelVariables)}
+    by = {key: v.valueReference for key, v in first.items()}
     ts = next((float(v.start) for v in md.modelVariables if v.name == "sample_time"), 1e-4)
     has_input = ("Real", "input") in by
     return Variables(
@@ -117,6 +119,7 @@ def variables_of(folder: Path) -> Variables:
         string=by.get(("String", "parameter")),
         step_s=ts,
         real_in_is_parameter=not has_input,
+        integer_start=int(first[("Integer", "parameter")].start or 0) if ("Integer", "parameter") in first else 1,
     )
 
 

@@ -12,6 +12,7 @@ import subprocess
 import zipfile
 from pathlib import Path
 
+from stage6dof.fmus import binary
 from tests import native_host as nh
 
 C_DIR = nh.ROOT / "fmus" / "c"
@@ -50,7 +51,7 @@ def loop_plans(fmus: dict[str, nh.Unpacked], dest: Path, n_steps: int, controlle
 def compile_host(out: Path, compiler: str = "gcc", count_malloc: bool = False, static: bool = False) -> Path:
     """The C host for ``compiler``; ``count_malloc``: -DHOST_COUNT_MALLOC -rdynamic (its -a counts strays)."""
     flags = ["-DHOST_COUNT_MALLOC", "-rdynamic"] if count_malloc else []
-    cmd = [compiler, *CFLAGS, *flags, f"-I{C_DIR}", str(nh.HOST_SRC), "-o", str(out), "-ldl"]
+    cmd = [compiler, *CFLAGS, *flags, *binary.include_flags(), str(nh.HOST_SRC), "-o", str(out), "-ldl"]
     cmd += ["-static"] if static else []
     _run(cmd)
     return out

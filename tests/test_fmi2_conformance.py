@@ -208,7 +208,7 @@ def _value_call(inst: Instance, call: str, v, one) -> int:
     ctype = {"Real": c_double, "Integer": c_int, "Boolean": c_int, "String": c_char_p}[kind]
     if call.startswith("Get"):
         return inst.f(call, one(vr), 1, (ctype * 1)())
-    start = {"Real": 0.0, "Integer": 1, "Boolean": 0, "String": b""}[kind]
+    start = {"Real": 0.0, "Integer": v.integer_start, "Boolean": 0, "String": b""}[kind]
     return inst.f(call, one(vr), 1, (ctype * 1)(start))
 
 

@@ -94,5 +94,5 @@ def test_fmpys_build_of_the_shipped_sources_runs_as_the_shipped_binary(kind, nam
     assert cols2 == cols and rows.shape == rows2.shape == (round(DURATION_S / 1e-4) + 1, len(cols))
     assert np.array_equal(rows2, rows), float(np.max(np.abs(rows2 - rows)))
     assert np.ptp(rows[:, cols.index("controller.V_2")]) > 1.0  # the loop moved the stage
-    if name != "PID":  # the DMPC's OSQP path ran in both (solver_status 1 = solved by OSQP, docs/interfaces.md §5)
-        assert np.count_nonzero(rows[:, cols.index("controller.solver_status")] == 1) > 50
+    if name != "PID":  # the DMPC's OSQP path ran in both (status 1 solved, 2 at the budget: docs/interfaces.md §5)
+        assert np.count_nonzero(np.isin(rows[:, cols.index("controller.solver_status")], (1, 2))) > 50

@@ -1,6 +1,6 @@
 """The Python FMUs carry the project's packages verbatim: no source text is rewritten (docs/toolchain.md).
 
-fmus/build.py stages ``plant_model``, ``controller`` and ``fmus/adapters`` under the
+fmus/build.py stages ``plant_model``, ``controller``, ``fmus/adapters`` and ``fmus/interfaces`` under the
 versioned package name (``resources/stage6dof_v0_1_0/…``); they import each other
 relatively, so the copies need no edit. For each of the four Python FMUs: every carried
 file of those packages is byte-identical to the repository's file of the same relative
@@ -22,7 +22,7 @@ from stage6dof.fmus import build
 from stage6dof.plant_model.conventions import FMU_NAMES, FMU_PACKAGE
 
 ROOT = build.PACKAGE_ROOT  # the folder the packages are copied from (the checkout)
-CARRIED = ("plant_model", "controller", "fmus/adapters")
+CARRIED = ("plant_model", "controller", "fmus/adapters", "fmus/interfaces")
 PREFIX = f"resources/{FMU_PACKAGE}/"
 WRITTEN = {"__init__.py", "fmus/__init__.py"}  # the stubs stage_packages writes
 

@@ -348,7 +348,6 @@ def _offset(lib, name: str) -> int:
 @pytest.mark.parametrize(
     ("overrides", "quantity"),
     [
-        ("k_t = 1e300", "k_t = 1e+300"),
         ("m_p = 1e-300", "m_p = 1e-300"),
         ("I_x = 1e-300\nzeta = 0.5", "I_x = 1e-300, zeta = 0.5"),
         ("creep_tau = [1e-300, 1.0, 10.0, 100.0]", "creep_tau = [1e-300, 1, 10, 100]"),
@@ -361,18 +360,6 @@ def test_refuses_parameters_with_a_non_finite_model(lib, overrides, quantity):
     msg = str(exc.value)
     assert msg.startswith("plant: exact ZOH for the sub-step dt = 0.0001 s: expm: the powers of the matrix overflow")
     assert msg.endswith(f"; parameter overrides: {quantity}")
-
-
-@pytest.mark.parametrize(("overrides", "named"), [("m_p = 1e300", "m_p = 1e+300"), ("I_x = 1e300", "I_x = 1e+300")])
-def test_refuses_parameters_with_a_finite_but_unstable_model(lib, overrides, named):
-    load_parameters(overrides=overrides)  # valid entries for the parameter file ...
-    with pytest.raises(NativeError) as exc:  # ... but the discrete model's spectral radius is >= 1
-        NativePlant(lib, overrides)
-    msg = str(exc.value)
-    assert msg.startswith("plant: the discrete structure matrix Ad at dt = 0.0001 s has spectral radius >= 1"), msg
-    assert msg.endswith(f"; parameter overrides: {named}")
-    with pytest.raises(ValueError, match=r"^the discretised plant is unstable \(spectral radius "):
-        StagePlant(load_parameters(overrides=overrides))  # the Python plant's check agrees
 
 
 def test_non_finite_state_is_named(lib):
@@ -401,7 +388,6 @@ ACCEPTED = [
     "k_t = -0.0",
     "Np = 20\nsample_time = 2e-4",  # entries the plant does not use: validated, then ignored
     "V_max = 150\nV_bias = 100",
-    "k_t = 3000000000000000000000000",  # an integer beyond int64 for a float entry
 ]
 
 REFUSED = [
@@ -441,10 +427,16 @@ REFUSED = [
     ("Np = 0", "parameter 'Np' must be > 0, got 0"),
     ("e3_steps = [1, 2, 3]", "parameter 'e3_steps' must be a list of 6 numbers"),
     ("unknown_thing = 1", "unknown parameter 'unknown_thing': unknown_thing = 1"),
+    # magnitudes no stage has (docs/limits.md §3): refused before a matrix is built
+    ("k_t = 1e300", "parameter 'k_t' must lie within"),
+    ("m_p = 1e300", "parameter 'm_p' must lie within"),
+    ("I_x = 1e300", "parameter 'I_x' must lie within"),
+    ("k_t = 3000000000000000000000000", "parameter 'k_t' must lie within"),
 ]
 
-# Accepted by Python (full TOML) and refused by the C subset, with the C's reason.
-PYTHON_ONLY = [
+# Valid TOML outside the one grammar (docs/limits.md §4): refused by Python in one line
+# naming it, and by the C parser with its own reason.
+OUTSIDE_THE_GRAMMAR = [
     ("k_t = 3_390_730", "unexpected text after the value"),
     ("quant_bits = 0x10", "unexpected text after the value"),
     ('"k_t" = 3e6', "quoted names are not accepted"),
@@ -476,9 +468,10 @@ def test_overrides_refused_like_python(lib, text, message):
     assert params.buf.raw == before  # nothing applied
 
 
-@pytest.mark.parametrize(("text", "message"), PYTHON_ONLY)
-def test_overrides_outside_the_c_subset(lib, text, message):
-    load_parameters(overrides=text)
+@pytest.mark.parametrize(("text", "message"), OUTSIDE_THE_GRAMMAR)
+def test_valid_toml_outside_the_grammar_is_refused_by_both(lib, text, message):
+    with pytest.raises(ParameterError, match=r"^parameter_overrides line 1: |^parameter 'misalignment_seed'"):
+        load_parameters(overrides=text)
     with pytest.raises(NativeError, match=re.escape(message)):
         Params(lib, text)
 

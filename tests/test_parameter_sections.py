@@ -179,7 +179,8 @@ def test_a_sweep_refuses_a_flat_name_the_plant_does_not_read(fmu_dir):
 
 def test_parse_overrides_takes_flat_names_of_any_section():
     assert parse_overrides("k_t = 3e6\nNp = 20\ne3_count = 4") == {"k_t": 3e6, "Np": 20, "e3_count": 4}
-    with pytest.raises(ParameterError, match="dotted names are not accepted|unknown parameter 'stiffness'"):
+    refused = "dotted names are not accepted|unknown parameter 'stiffness'|outside the subset"
+    with pytest.raises(ParameterError, match=refused):
         parse_overrides("stiffness.k_t = 3e6")
 
 

@@ -7,7 +7,7 @@
  * - given FMI 2.0's allocateMemory/freeMemory (both non-NULL), the block comes from them;
  * - without them (FMI 3.0 has none, or a host passes NULL), from calloc/free;
  * - built with -DS6D_STATIC_MEMORY, from a static pool of S6D_STATIC_POOL_BYTES bytes
- *   (default 1 MiB) and never from the host or the C library; the glue then allows one
+ *   (default 4 MiB) and never from the host or the C library; the glue then allows one
  *   live instance at a time.
  *
  * Each block carries a small header naming where it came from, so it always returns
@@ -34,7 +34,7 @@ typedef struct {
 } s6d_mem_host;
 
 #ifndef S6D_STATIC_POOL_BYTES
-#define S6D_STATIC_POOL_BYTES (1024u * 1024u)
+#define S6D_STATIC_POOL_BYTES (4096u * 1024u)
 #endif
 
 /* The allocator of the following allocations on this thread (NULL or an empty one: the C library's). */

@@ -60,7 +60,8 @@ from ...controller.reference_csv import load_reference_csv
 from ...controller.references import LeadingReference, Reference
 from ...plant_model.parameters import load_parameters
 from ..errors import FmuCallError, HarnessError
-from ..fmu_base import InstanceBase, open_instance, scalar_model
+from ..fmu_base import InstanceBase
+from ..instances import open_instance, scalar_model
 from .datagram import Codec
 from .inject import InjectSpec
 from .limits import safe_limits
