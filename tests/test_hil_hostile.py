@@ -627,7 +627,9 @@ def _failing_bridge(fmu: Path, tmp: Path, *extra: str) -> tuple[int, str, str, d
             if proc.poll() is not None:
                 break
         rc, out, err = _finish(proc, 60)
-        peer.listen()
+        drained = time.monotonic() + 5  # the bridge may exit before the peer has read its last datagrams
+        while time.monotonic() < drained and not any(d["status"] == STOPPED for d in peer.got):
+            peer.listen()
     finally:
         peer.close()
         if proc.poll() is None:

@@ -128,6 +128,8 @@ def test_sigkill_and_resume_gives_every_run_once_and_the_same_numbers(fmu_dir, t
         "1",
         "--fmu-dir",
         str(fmu_dir),
+        "--fmu-kind",
+        "python",  # the reference below runs the file's kind, python (the command's default is native)
         "--quiet",
     ]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)

@@ -120,7 +120,7 @@ def test_unconnected_input_without_start(tmp_path, fmu_dir):
             data = zin.read(item.filename)
             if item.filename == "modelDescription.xml":
                 text = data.decode()
-                text, n = re.subn(r'(name="V_1"[^>]*>\s*<Real )start="50"', r"\1", text)
+                text, n = re.subn(r'(name="V_1"[^>]*>\s*<Real )start="50(?:\.0)?"', r"\1", text)
                 assert n == 1
                 data = text.encode()
             zout.writestr(item, data)

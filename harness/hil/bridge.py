@@ -282,31 +282,8 @@ class Bridge:
         return applied
 
     def _bridge_stats(self, st: _Setup, link: Link) -> dict[str, Any]:
-        cfg = self.cfg
-        return {
-            "bridge": {
-                "side": st.side,
-                "fmu": str(cfg.fmu),
-                "guid": st.model.guid,
-                "bind": f"{link.bound[0]}:{link.bound[1]}",
-                "peer": link.peer_text,
-                "step_s": st.h,
-                "align": "peer" if st.follower else "lead",
-                "signals": {"receive": list(st.signals.receive), "send": list(st.signals.send)},
-                "watchdog_periods": cfg.watchdog_periods,
-                "watchdog_s": cfg.watchdog_periods * st.h,
-                "hold_periods": st.hold,
-                "duration_s": st.duration,
-                "protocol_version": 1,
-                "sequence_window": link.seq.window,
-                "resync_after": link.seq.resync_after,
-                "reference": st.reference.name if st.reference is not None else None,
-                "preview_samples": cfg.preview if st.side == CONTROLLER else None,
-            },
-            "status": "error",
-            "reason": None,
-            "error": None,
-        }
+        where = {"bind": f"{link.bound[0]}:{link.bound[1]}", "peer": link.peer_text}
+        return bridge_section(st, self.cfg, st.model.guid, where, (link.seq.window, link.seq.resync_after))
 
     def _start_fmu(self, inst: InstanceBase, st: _Setup, link: Link) -> Session:
         """Parameters, initialisation, warm-up, safe-state limits: the session, ready to connect."""
@@ -446,3 +423,34 @@ class Bridge:
 def run_bridge(cfg: BridgeConfig) -> dict[str, Any]:
     """Run one bridge (see :class:`Bridge`)."""
     return Bridge(cfg).run()
+
+
+def bridge_section(
+    st: _Setup, cfg: BridgeConfig, guid: str, where: dict[str, str], window: tuple[int, int], **more: Any
+) -> dict[str, Any]:
+    """The statistics file's start, the same for both runners (docs/hil.md §6): the bridge's set-up
+    (``more`` first: what only one runner reports), status ``error`` until the run says otherwise."""
+    return {
+        "bridge": {
+            **more,
+            "side": st.side,
+            "fmu": str(cfg.fmu),
+            "guid": guid,
+            **where,
+            "step_s": st.h,
+            "align": "peer" if st.follower else "lead",
+            "signals": {"receive": list(st.signals.receive), "send": list(st.signals.send)},
+            "watchdog_periods": cfg.watchdog_periods,
+            "watchdog_s": cfg.watchdog_periods * st.h,
+            "hold_periods": st.hold,
+            "duration_s": st.duration,
+            "protocol_version": 1,
+            "sequence_window": window[0],
+            "resync_after": window[1],
+            "reference": st.reference.name if st.reference is not None else None,
+            "preview_samples": cfg.preview if st.side == CONTROLLER else None,
+        },
+        "status": "error",
+        "reason": None,
+        "error": None,
+    }

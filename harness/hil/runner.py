@@ -33,7 +33,7 @@ from fmpy import extract
 from ...controller.references import LeadingReference
 from ..errors import HarnessError
 from . import bridge as bridge_module
-from .bridge import Bridge, BridgeConfig, _read_model, _Setup
+from .bridge import Bridge, BridgeConfig, _read_model, _Setup, bridge_section
 from .datagram import HOLDING, STATUS_NAMES
 from .limits import safe_limits
 from .pacing import percentiles
@@ -184,33 +184,9 @@ class NativeBridge(Bridge):
         }
 
     def _bridge_section(self, st: _Setup) -> dict[str, Any]:
-        cfg = self.cfg
-        return {
-            "bridge": {
-                "runner": "native",
-                "fmi_version": f"{self.view.fmi_version}.0",
-                "side": st.side,
-                "fmu": str(cfg.fmu),
-                "guid": self._md.guid,
-                "bind": f"{st.bind[0]}:{st.bind[1]}",
-                "peer": f"{st.peer[0]}:{st.peer[1]}",
-                "step_s": st.h,
-                "align": "peer" if st.follower else "lead",
-                "signals": {"receive": list(st.signals.receive), "send": list(st.signals.send)},
-                "watchdog_periods": cfg.watchdog_periods,
-                "watchdog_s": cfg.watchdog_periods * st.h,
-                "hold_periods": st.hold,
-                "duration_s": st.duration,
-                "protocol_version": 1,
-                "sequence_window": SEQ_WINDOW,
-                "resync_after": RESYNC_AFTER,
-                "reference": st.reference.name if st.reference is not None else None,
-                "preview_samples": cfg.preview if st.side == CONTROLLER else None,
-            },
-            "status": "error",
-            "reason": None,
-            "error": None,
-        }
+        where = {"bind": f"{st.bind[0]}:{st.bind[1]}", "peer": f"{st.peer[0]}:{st.peer[1]}"}
+        more = {"runner": "native", "fmi_version": f"{self.view.fmi_version}.0"}
+        return bridge_section(st, self.cfg, self._md.guid, where, (SEQ_WINDOW, RESYNC_AFTER), **more)
 
     # --- the run ---------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
