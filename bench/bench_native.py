@@ -236,7 +236,11 @@ class _Config(ctypes.Structure):
         ("preview_samples", ctypes.c_int),
         ("force_qp", ctypes.c_int),
         ("max_iter", ctypes.c_int),
-    ]
+        ("reference_feedforward", ctypes.c_int),
+        ("learning_period", ctypes.c_int),
+        ("learning_gain", ctypes.c_double),
+        ("learning_q_halfwidth", ctypes.c_int),
+    ]  # s6d_dmpc_config (controller/c/s6d_dmpc.h), field for field
 
 
 def _build_dmpc(out: Path) -> ctypes.CDLL:
