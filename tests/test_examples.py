@@ -6,7 +6,8 @@
 - ``reference-square.csv``: ``stage6dof run reference`` scores the square on x and y only,
   over its whole length (a CSV reference has no period), and the scores are those of the
   recorded time series.
-- the sweep files expand into the runs their tables ask for.
+- the sweep files expand into the runs their tables ask for; the tracking sweep reproduces the
+  shipped move weight.
 """
 
 from __future__ import annotations
@@ -132,3 +133,24 @@ def test_sweep_examples_expand_into_the_runs_they_describe(fmu_dir):
     assert {dict(r.plant)["k_t"] for r in tuning.runs} == {3.39073e6, 3.7298e6}
     for spec in (small, robust, tuning):
         assert len({r.run_id for r in spec.runs}) == len(spec.runs)  # every run distinct
+
+
+def test_tracking_sweep_reproduces_the_shipped_move_weight(fmu_dir, native_fmu_dir, tmp_path):
+    """examples/sweep-tracking.toml (docs/tracking.md §4): every run bounded under Jacobi coupling, and
+    the shipped r_w = 1.0 within 0.05 points of the best move weight on the worst of E4 and E5."""
+    from stage6dof.harness.sweep.driver import run_sweep
+    from stage6dof.harness.sweep.results import read_parquet
+
+    spec = load_sweep(EXAMPLES / "sweep-tracking.toml", fmu_dir=fmu_dir)
+    assert len(spec.runs) == 2 * 4 * 3 and spec.fmu_kind == "native"
+    rows = read_parquet(run_sweep(spec, tmp_path, workers=2, progress=False, report=False).parquet)
+    assert all(r["status"] == "ok" for r in rows)
+    worst: dict[float, float] = {}
+    for r in rows:
+        axes = ("y",) if r["scenario"] == "e4" else ("x", "y")
+        errors = [r[f"max_error{kind}_pct_{a}"] for a in axes for kind in ("", "_true")]
+        assert all(math.isfinite(e) and e < 2.0 for e in errors), r["run_id"]
+        worst[r["ctrl.r_w"]] = max(worst.get(r["ctrl.r_w"], 0.0), *errors[::2])  # the measured pose
+    shipped = load_parameters().value("r_w")
+    assert set(worst) == {0.3, 0.6, 1.0, 2.0} and shipped in worst
+    assert worst[shipped] <= min(worst.values()) + 0.05, worst
