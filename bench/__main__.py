@@ -275,7 +275,7 @@ def print_table(rows: list[Row], results: dict) -> None:
     )
     print("python " + ", ".join(f"{k} {v[k]}" for k in ("python", *PACKAGES)))
     print("µs per step (mean = wall time / steps)")
-    width = max(len(r["what"]) for r in rows) + 2
+    width = max((len(r["what"]) for r in rows), default=20) + 2
     head = f"{'':<7} {'what':<{width}} {'mean':>7} {'median':>7} {'p99':>7} {'max':>7}  note"
     print(head)
     print("-" * len(head))
