@@ -6,7 +6,8 @@
 - ``fmpy.simulate_fmu`` on each native FMU with no step size runs at the 1e-4 s of its
   ``DefaultExperiment``;
 - every shell block of the README but the ``make`` lines runs as written from a checkout
-  (``stage6dof`` being this venv's), and each command leaves the files it names.
+  (``stage6dof`` being this venv's), and each command leaves the files it names;
+- the headline table of errors is what ``stage6dof run`` gives for those controllers.
 """
 
 from __future__ import annotations
@@ -97,3 +98,42 @@ def test_readme_shell_block_runs_as_written(block, fmu_dir, native_fmu_dir, tmp_
             assert json.loads(metrics.read_text())["status"] == "ok", name
         if path.suffix == ".json":
             assert json.loads(path.read_text())["status"] in ("completed", "peer stopped"), name
+
+
+CONTROLLERS = {  # the README table's columns, as stage6dof run options
+    "PID, paper tuning": ["--controller", "pid", "--pid-tuning", "paper"],
+    "PI, margins tuning": ["--controller", "pid"],
+    "DMPC, paper's form": ["--preview", "0"],
+    "DMPC, 10-sample preview": [],
+}
+TABLE_ROWS = {"E4 Y sine": ("e4", "y"), "E5 circle, x": ("e5", "x"), "E5 circle, y": ("e5", "y")}
+
+
+def _readme_table() -> dict[str, list[str]]:
+    head = next(ln for ln in README.splitlines() if ln.startswith("| | PID, paper tuning"))
+    assert [c.strip() for c in head.strip("|").split("|")][1:] == list(CONTROLLERS)
+    rows = {}
+    for line in README.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0] in TABLE_ROWS:
+            rows[cells[0]] = cells[1:]
+    return rows
+
+
+def test_readme_error_table_is_what_the_runs_give(fmu_dir, native_fmu_dir, tmp_path):
+    """The README's headline table (seed 0, native FMUs, measured / true max error in % of range)."""
+    table = _readme_table()
+    assert set(table) == set(TABLE_ROWS)
+    for col, (label, options) in enumerate(CONTROLLERS.items()):
+        for scenario in ("e4", "e5"):
+            out = tmp_path / f"{scenario}-{col}"
+            cmd = [sys.executable, "-m", "stage6dof.harness", "run", scenario, "--fmu-kind", "native", *options]
+            cmd += ["--fmu-dir", str(fmu_dir), "--no-plots", "--quiet", "--out", str(out)]
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
+            assert proc.returncode == 0, proc.stderr
+            axes = json.loads((out / "metrics.json").read_text())["axes"]
+            for row, (sc, axis) in TABLE_ROWS.items():
+                if sc == scenario:
+                    e = axes[axis]
+                    got = f"{e['max_error_pct']:.2f} / {e['max_error_true_pct']:.2f}"
+                    assert table[row][col] == got, (row, label, got)
