@@ -428,7 +428,9 @@ def test_the_c_host_runs_the_plant_as_fmpy_does(host, unpacked):
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
 def test_the_c_host_loop_under_valgrind(host, unpacked):
     folder, u = unpacked["fmi3/StagePlant"], _inputs(3000, seed=4)
+    supp = Path(__file__).resolve().parent / "c_host" / "glibc_tls.supp"  # glibc's TLS bookkeeping only
     valgrind = ("valgrind", "-q", "--error-exitcode=9", "--leak-check=full", "--errors-for-leak-kinds=all")
+    valgrind += (f"--suppressions={supp}",)
     (first, again), proc = run_host(host, folder, u, 1000, valgrind)
     assert proc.returncode == 0, proc.stderr[-5000:]
     assert "==" not in proc.stderr, proc.stderr[-5000:]  # valgrind -q says nothing when nothing is wrong

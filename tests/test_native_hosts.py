@@ -161,6 +161,9 @@ def test_native_binaries_need_no_python(native_fmu_dir, work):
         assert needed and all(re.match(r"(lib(m|c)|ld-linux[-\w.]*)\.so", n) for n in needed), (so.name, needed)
 
 
+LEAK_KINDS = ("definitely lost", "indirectly lost", "possibly lost", "still reachable")
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
 def test_c_host_native_loop_under_valgrind(work, fmu_dir):
@@ -174,11 +177,15 @@ def test_c_host_native_loop_under_valgrind(work, fmu_dir):
         "--show-leak-kinds=all",
         "--errors-for-leak-kinds=all",
         "--track-origins=yes",
+        f"--suppressions={nh.ROOT / 'tests' / 'c_host' / 'glibc_tls.supp'}",  # glibc's TLS bookkeeping only
     )
     rows, proc = run_loop(work, n, "-m", prefix=vg, controller=TIGHT, timeout=1800)
     text = log.read_text()
     assert re.search(r"ERROR SUMMARY: 0 errors from 0 contexts", text), text[-5000:]
-    assert "All heap blocks were freed -- no leaks are possible" in text, text[-5000:]
+    leaks = re.search(r"LEAK SUMMARY:(.*?)suppressed: \d[\d,]* bytes in (\d+) blocks", text, flags=re.S)
+    freed = "All heap blocks were freed -- no leaks are possible" in text
+    clean = leaks is not None and all(f"{kind}: 0 bytes in 0 blocks" in leaks.group(1) for kind in LEAK_KINDS)
+    assert freed or clean, text[-5000:]  # every block ours freed; only glibc's TLS entries suppressed
     assert_no_python(mapped_files(proc.stderr))
     cols, ref = master_rows(fmu_dir, n, **TIGHT)
     assert_rows_equal(work["columns"], rows, cols, ref, "C host under valgrind vs master")
