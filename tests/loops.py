@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +21,9 @@ from stage6dof.plant_model.conventions import POSE_AXES
 from stage6dof.plant_model.parameters import StageParameters, load_parameters
 from stage6dof.plant_model.plant import StagePlant
 
-__all__ = ["direct_run", "master_run", "split_rows", "rel_err", "make_controller"]
+__all__ = ["direct_run", "master_run", "cli_run", "split_rows", "rel_err", "make_controller"]
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def make_controller(p: StageParameters, controller: str, preview: int = 0, tuning: str = "margins"):
@@ -74,6 +79,18 @@ def master_run(
         reference_csv=csv,
     )
     return Master(build_system(spec, load_parameters(), fmu_dir), **master_kwargs).run()
+
+
+def cli_run(scenario: str, out: Path, fmu_dir: Path, *options: str) -> dict:
+    """``stage6dof run SCENARIO --fmu-kind native … --no-plots --quiet --out OUT`` in a fresh process,
+    which must succeed; its metrics.json."""
+    args = ["run", scenario, "--fmu-kind", "native", "--fmu-dir", str(fmu_dir), *options]
+    args += ["--no-plots", "--quiet", "--out", str(out)]
+    proc = subprocess.run(
+        [sys.executable, "-m", "stage6dof.harness", *args], capture_output=True, text=True, cwd=ROOT, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr
+    return json.loads((Path(out) / "metrics.json").read_text())
 
 
 def split_rows(result: RunResult) -> dict[str, np.ndarray]:

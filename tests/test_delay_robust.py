@@ -15,26 +15,13 @@ Gauss-Seidel one.
 
 from __future__ import annotations
 
-import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.loops import cli_run
+
 COUPLINGS = ("gauss-seidel", "jacobi")
-
-
-def _run(fmu_dir: Path, out: Path, scenario: str, coupling: str) -> dict:
-    args = ["run", scenario, "--fmu-kind", "native", "--fmu-dir", str(fmu_dir), "--coupling", coupling]
-    args += ["--no-plots", "--quiet", "--out", str(out)]
-    proc = subprocess.run(
-        [sys.executable, "-m", "stage6dof.harness", *args], capture_output=True, text=True, cwd=ROOT, timeout=600
-    )
-    assert proc.returncode == 0, proc.stderr
-    return json.loads((out / "metrics.json").read_text())
 
 
 def _scores(m: dict) -> dict[str, float]:
@@ -55,7 +42,7 @@ def _scores(m: dict) -> dict[str, float]:
 
 @pytest.mark.parametrize("number", range(1, 11), ids=lambda n: f"e{n}")
 def test_one_more_sample_of_delay_at_most_doubles_the_error(number, fmu_dir, tmp_path):
-    gs, jac = (_scores(_run(fmu_dir, tmp_path / c, f"e{number}", c)) for c in COUPLINGS)
+    gs, jac = (_scores(cli_run(f"e{number}", tmp_path / c, fmu_dir, "--coupling", c)) for c in COUPLINGS)
     assert gs and gs.keys() == jac.keys()
     for name, value in gs.items():
         assert math.isfinite(value) and math.isfinite(jac[name]), name

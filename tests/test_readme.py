@@ -27,6 +27,7 @@ from stage6dof.harness.master import Master
 from stage6dof.harness.scenarios import RunSpec, build_system
 from stage6dof.plant_model.conventions import FMU_NAMES, POSE_AXES
 from stage6dof.plant_model.parameters import load_parameters
+from tests.loops import cli_run
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
@@ -126,12 +127,7 @@ def test_readme_error_table_is_what_the_runs_give(fmu_dir, native_fmu_dir, tmp_p
     assert set(table) == set(TABLE_ROWS)
     for col, (label, options) in enumerate(CONTROLLERS.items()):
         for scenario in ("e4", "e5"):
-            out = tmp_path / f"{scenario}-{col}"
-            cmd = [sys.executable, "-m", "stage6dof.harness", "run", scenario, "--fmu-kind", "native", *options]
-            cmd += ["--fmu-dir", str(fmu_dir), "--no-plots", "--quiet", "--out", str(out)]
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
-            assert proc.returncode == 0, proc.stderr
-            axes = json.loads((out / "metrics.json").read_text())["axes"]
+            axes = cli_run(scenario, tmp_path / f"{scenario}-{col}", fmu_dir, *options)["axes"]
             for row, (sc, axis) in TABLE_ROWS.items():
                 if sc == scenario:
                     e = axes[axis]
